@@ -1,0 +1,10 @@
+//! layermesh: captured 3D surface shape to layered animation models (skeleton, control mesh,
+//! displacement map), after Hilton, Starck & Collins, "From 3D Shape Capture to Animated Models".
+//!
+//! This crate is the safe Rust library; `include/layermesh.h` is its C ABI (module `ffi`).
+
+pub mod error;
+pub mod mesh;
+
+pub use error::{Error, Result};
+pub use mesh::Mesh;

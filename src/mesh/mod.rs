@@ -1,0 +1,394 @@
+//! Validated triangle meshes: f32 positions, u32 triangles, optional per-vertex UVs and normals.
+//!
+//! A [`Mesh`] is immutable once built and always valid: at least one triangle, every index in
+//! range, no triangle repeating a vertex, every coordinate finite. Zero-area and duplicate
+//! triangles and unreferenced vertices are allowed; [`topology`] reports them.
+
+pub mod io;
+pub mod topology;
+
+use glam::{DVec3, Vec2, Vec3};
+
+use crate::error::{Element, Error, Result};
+
+pub use topology::{TopologyReport, topology};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mesh {
+    positions: Vec<Vec3>,
+    triangles: Vec<[u32; 3]>,
+    uvs: Option<Vec<Vec2>>,
+    normals: Option<Vec<Vec3>>,
+}
+
+impl Mesh {
+    /// Builds a mesh, validating it. Errors name the first offending element.
+    pub fn new(positions: Vec<Vec3>, triangles: Vec<[u32; 3]>) -> Result<Mesh> {
+        if positions.len() > u32::MAX as usize {
+            return Err(Error::TooLarge { what: "vertex", count: positions.len() });
+        }
+        if triangles.len() > u32::MAX as usize {
+            return Err(Error::TooLarge { what: "triangle", count: triangles.len() });
+        }
+        if positions.is_empty() || triangles.is_empty() {
+            return Err(Error::EmptyMesh { vertices: positions.len(), triangles: triangles.len() });
+        }
+        check_finite3(&positions, Element::Position)?;
+        let n = positions.len();
+        for (t, tri) in triangles.iter().enumerate() {
+            for (corner, &index) in tri.iter().enumerate() {
+                if index as usize >= n {
+                    return Err(Error::IndexOutOfRange { triangle: t, corner, index, vertex_count: n });
+                }
+            }
+            if tri[0] == tri[1] || tri[0] == tri[2] {
+                return Err(Error::RepeatedIndex { triangle: t, index: tri[0] });
+            }
+            if tri[1] == tri[2] {
+                return Err(Error::RepeatedIndex { triangle: t, index: tri[1] });
+            }
+        }
+        Ok(Mesh { positions, triangles, uvs: None, normals: None })
+    }
+
+    /// Attaches per-vertex texture coordinates (one per vertex, finite).
+    pub fn with_uvs(mut self, uvs: Vec<Vec2>) -> Result<Mesh> {
+        if uvs.len() != self.positions.len() {
+            return Err(Error::AttributeLength {
+                element: Element::Uv,
+                len: uvs.len(),
+                expected: self.positions.len(),
+            });
+        }
+        for (i, uv) in uvs.iter().enumerate() {
+            for c in 0..2 {
+                if !uv[c].is_finite() {
+                    return Err(Error::NonFinite { element: Element::Uv, index: i, component: c });
+                }
+            }
+        }
+        self.uvs = Some(uvs);
+        Ok(self)
+    }
+
+    /// Attaches per-vertex normals as given (one per vertex, finite; not renormalised).
+    pub fn with_normals(mut self, normals: Vec<Vec3>) -> Result<Mesh> {
+        if normals.len() != self.positions.len() {
+            return Err(Error::AttributeLength {
+                element: Element::Normal,
+                len: normals.len(),
+                expected: self.positions.len(),
+            });
+        }
+        check_finite3(&normals, Element::Normal)?;
+        self.normals = Some(normals);
+        Ok(self)
+    }
+
+    pub fn vertex_count(&self) -> usize {
+        self.positions.len()
+    }
+    pub fn triangle_count(&self) -> usize {
+        self.triangles.len()
+    }
+    pub fn positions(&self) -> &[Vec3] {
+        &self.positions
+    }
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+    pub fn uvs(&self) -> Option<&[Vec2]> {
+        self.uvs.as_deref()
+    }
+    /// The normals stored with the mesh (from a file or `with_normals`), if any.
+    pub fn normals(&self) -> Option<&[Vec3]> {
+        self.normals.as_deref()
+    }
+
+    /// Position of vertex `i` in f64.
+    #[inline]
+    pub fn position_f64(&self, i: u32) -> DVec3 {
+        self.positions[i as usize].as_dvec3()
+    }
+
+    /// The three corners of triangle `t` in f64.
+    #[inline]
+    pub fn triangle_f64(&self, t: usize) -> [DVec3; 3] {
+        let [a, b, c] = self.triangles[t];
+        [self.position_f64(a), self.position_f64(b), self.position_f64(c)]
+    }
+
+    /// Twice-area vector (unnormalised normal) of triangle `t`, in f64.
+    #[inline]
+    pub fn triangle_cross(&self, t: usize) -> DVec3 {
+        let [a, b, c] = self.triangle_f64(t);
+        (b - a).cross(c - a)
+    }
+
+    pub fn triangle_area(&self, t: usize) -> f64 {
+        0.5 * self.triangle_cross(t).length()
+    }
+
+    /// Axis-aligned bounding box of all vertices (referenced or not), in f64.
+    pub fn bbox(&self) -> (DVec3, DVec3) {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for p in &self.positions {
+            let p = p.as_dvec3();
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        (lo, hi)
+    }
+
+    /// Length of the bounding-box diagonal.
+    pub fn bbox_diagonal(&self) -> f64 {
+        let (lo, hi) = self.bbox();
+        (hi - lo).length()
+    }
+
+    /// Unit vertex normals: the area-weighted average of the incident face normals (the sum of
+    /// the faces' cross products), normalised. This is the library's normal-volume convention.
+    /// A vertex with no incident area (unreferenced, or only zero-area faces) gets (0, 0, 0).
+    pub fn vertex_normals(&self) -> Vec<DVec3> {
+        let mut acc = vec![DVec3::ZERO; self.positions.len()];
+        for (t, tri) in self.triangles.iter().enumerate() {
+            let n = self.triangle_cross(t);
+            for &v in tri {
+                acc[v as usize] += n;
+            }
+        }
+        acc.into_iter().map(|n| n.normalize_or_zero()).collect()
+    }
+
+    /// Merges vertices whose positions are within `tolerance` of each other (0 = bit-identical
+    /// positions). Each merged vertex keeps the position and attributes of its lowest-index
+    /// member; triangles that collapse (repeat a vertex) are dropped. Returns the welded mesh and
+    /// a report. glTF and OBJ meshes arrive split at UV seams: weld before topology queries.
+    pub fn weld(&self, tolerance: f64) -> Result<(Mesh, WeldReport)> {
+        if !(tolerance.is_finite() && tolerance >= 0.0) {
+            return Err(Error::InvalidArgument(format!(
+                "weld tolerance must be finite and >= 0, got {tolerance}"
+            )));
+        }
+        let rep = weld_representatives(&self.positions, tolerance);
+        // Compact: new index per representative, in order of first appearance.
+        let mut new_index = vec![u32::MAX; self.positions.len()];
+        let mut kept = Vec::new();
+        for (i, &r) in rep.iter().enumerate() {
+            if r as usize == i {
+                new_index[i] = kept.len() as u32;
+                kept.push(i);
+            }
+        }
+        let remap: Vec<u32> = rep.iter().map(|&r| new_index[r as usize]).collect();
+        let mut triangles = Vec::with_capacity(self.triangles.len());
+        let mut dropped = 0usize;
+        for tri in &self.triangles {
+            let t = [remap[tri[0] as usize], remap[tri[1] as usize], remap[tri[2] as usize]];
+            if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+                dropped += 1;
+            } else {
+                triangles.push(t);
+            }
+        }
+        let positions = kept.iter().map(|&i| self.positions[i]).collect();
+        let merged = self.positions.len() - kept.len();
+        let mut mesh = Mesh::new(positions, triangles)?;
+        if let Some(uvs) = &self.uvs {
+            mesh.uvs = Some(kept.iter().map(|&i| uvs[i]).collect());
+        }
+        if let Some(normals) = &self.normals {
+            mesh.normals = Some(kept.iter().map(|&i| normals[i]).collect());
+        }
+        Ok((mesh, WeldReport { merged_vertices: merged, dropped_triangles: dropped, remap }))
+    }
+}
+
+/// What [`Mesh::weld`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WeldReport {
+    /// Vertices removed by merging into another.
+    pub merged_vertices: usize,
+    /// Triangles dropped because two of their corners merged.
+    pub dropped_triangles: usize,
+    /// For every input vertex, its index in the welded mesh.
+    pub remap: Vec<u32>,
+}
+
+fn check_finite3(values: &[Vec3], element: Element) -> Result<()> {
+    for (i, v) in values.iter().enumerate() {
+        for c in 0..3 {
+            if !v[c].is_finite() {
+                return Err(Error::NonFinite { element, index: i, component: c });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// For every vertex, the lowest index of a vertex within `tolerance` of it (transitively through
+/// a grid of cell size `tolerance`; exact-position hashing when tolerance is 0). Deterministic.
+fn weld_representatives(positions: &[Vec3], tolerance: f64) -> Vec<u32> {
+    let n = positions.len();
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(parent: &mut [u32], mut i: u32) -> u32 {
+        while parent[i as usize] != i {
+            let p = parent[i as usize];
+            parent[i as usize] = parent[p as usize];
+            i = p;
+        }
+        i
+    }
+    fn union(parent: &mut [u32], a: u32, b: u32) {
+        let (ra, rb) = (find(parent, a), find(parent, b));
+        // The smaller index becomes the root, so the representative is the lowest index.
+        if ra < rb {
+            parent[rb as usize] = ra;
+        } else if rb < ra {
+            parent[ra as usize] = rb;
+        }
+    }
+    if tolerance == 0.0 {
+        // Sort indices by bit pattern (with -0.0 folded to 0.0) and union equal runs.
+        let key = |p: &Vec3| {
+            let k = |x: f32| if x == 0.0 { 0u32 } else { x.to_bits() };
+            (k(p.x), k(p.y), k(p.z))
+        };
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        order.sort_by_key(|&i| (key(&positions[i as usize]), i));
+        for w in order.windows(2) {
+            if key(&positions[w[0] as usize]) == key(&positions[w[1] as usize]) {
+                union(&mut parent, w[0], w[1]);
+            }
+        }
+    } else {
+        // Grid hashing: a point's neighbours within tolerance lie in its cell or the 26 around it.
+        let cell = |p: &Vec3| {
+            let q = p.as_dvec3() / tolerance;
+            (q.x.floor() as i64, q.y.floor() as i64, q.z.floor() as i64)
+        };
+        let mut order: Vec<(i64, i64, i64, u32)> = positions
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let c = cell(p);
+                (c.0, c.1, c.2, i as u32)
+            })
+            .collect();
+        order.sort_unstable();
+        let lookup = |c: (i64, i64, i64)| {
+            let start = order.partition_point(|e| (e.0, e.1, e.2) < c);
+            let end = order.partition_point(|e| (e.0, e.1, e.2) <= c);
+            start..end
+        };
+        let tol2 = tolerance * tolerance;
+        for i in 0..n {
+            let p = positions[i].as_dvec3();
+            let c = cell(&positions[i]);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        for e in &order[lookup((c.0 + dx, c.1 + dy, c.2 + dz))] {
+                            let j = e.3 as usize;
+                            if j < i && positions[j].as_dvec3().distance_squared(p) <= tol2 {
+                                union(&mut parent, i as u32, j as u32);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    (0..n as u32).map(|i| find(&mut parent, i)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quad() -> (Vec<Vec3>, Vec<[u32; 3]>) {
+        let p = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        ];
+        (p, vec![[0, 1, 2], [0, 2, 3]])
+    }
+
+    #[test]
+    fn validation_names_the_element() {
+        let (p, _) = quad();
+        assert_eq!(
+            Mesh::new(p.clone(), vec![[0, 1, 7]]),
+            Err(Error::IndexOutOfRange { triangle: 0, corner: 2, index: 7, vertex_count: 4 })
+        );
+        assert_eq!(
+            Mesh::new(p.clone(), vec![[0, 1, 2], [3, 1, 3]]),
+            Err(Error::RepeatedIndex { triangle: 1, index: 3 })
+        );
+        let mut bad = p.clone();
+        bad[2].y = f32::NAN;
+        let e = Mesh::new(bad, vec![[0, 1, 2]]).unwrap_err();
+        assert_eq!(e, Error::NonFinite { element: Element::Position, index: 2, component: 1 });
+        assert_eq!(e.to_string(), "positions[2].y is not finite (NaN or Inf)");
+        assert!(matches!(Mesh::new(p, vec![]), Err(Error::EmptyMesh { .. })));
+        assert!(matches!(Mesh::new(vec![], vec![[0, 1, 2]]), Err(Error::EmptyMesh { .. })));
+    }
+
+    #[test]
+    fn attributes_are_checked() {
+        let (p, t) = quad();
+        let m = Mesh::new(p, t).unwrap();
+        assert!(matches!(m.clone().with_uvs(vec![Vec2::ZERO; 3]), Err(Error::AttributeLength { .. })));
+        let mut uv = vec![Vec2::ZERO; 4];
+        uv[1].x = f32::INFINITY;
+        assert_eq!(
+            m.clone().with_uvs(uv),
+            Err(Error::NonFinite { element: Element::Uv, index: 1, component: 0 })
+        );
+        assert!(m.with_normals(vec![Vec3::Z; 4]).unwrap().normals().is_some());
+    }
+
+    #[test]
+    fn vertex_normals_are_area_weighted_units() {
+        // A tent: two faces with different areas and tilts meet at the ridge vertices 0 and 1.
+        let p = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(0.0, -2.0, 2.0),
+        ];
+        let m = Mesh::new(p, vec![[0, 1, 2], [1, 0, 3]]).unwrap();
+        let n = m.vertex_normals();
+        let expected = (m.triangle_cross(0) + m.triangle_cross(1)).normalize();
+        assert!((n[0] - expected).length() < 1e-12);
+        assert!((n[2] - DVec3::Z).length() < 1e-12);
+        assert!((n[0].length() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn weld_merges_seams_and_drops_collapsed_triangles() {
+        // Two triangles sharing an edge, stored split (as at a UV seam), plus a near-duplicate.
+        let p = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(1.0, 1.0, 1e-4),
+        ];
+        let m = Mesh::new(p, vec![[0, 1, 2], [3, 5, 4], [5, 6, 4]]).unwrap();
+        let (w, r) = m.weld(0.0).unwrap();
+        assert_eq!(w.vertex_count(), 5);
+        assert_eq!(r.merged_vertices, 2);
+        assert_eq!(w.triangles(), &[[0, 1, 2], [1, 3, 2], [3, 4, 2]]);
+        let (w, r) = m.weld(1e-3).unwrap();
+        assert_eq!(w.vertex_count(), 4);
+        assert_eq!(r.dropped_triangles, 1);
+        assert_eq!(r.remap, vec![0, 1, 2, 1, 2, 3, 3]);
+        assert!(m.weld(-1.0).is_err());
+    }
+}
