@@ -8,3 +8,4 @@ pub mod mesh;
 
 pub use error::{Error, Result};
 pub use mesh::Mesh;
+pub mod spatial;

@@ -1,5 +1,508 @@
-//! Topology report (being written).
+//! Topology report: counts, components, boundaries, manifoldness, orientation, Euler
+//! characteristic and genus, bounding box and area. Nothing here is fatal: a scan with holes,
+//! non-manifold bits or flipped patches is described, not rejected.
+
+use glam::DVec3;
+
 use super::Mesh;
+
+/// Per connected component (vertices connected through triangles).
 #[derive(Clone, Debug, PartialEq)]
-pub struct TopologyReport {}
-pub fn topology(_mesh: &Mesh) -> TopologyReport { TopologyReport {} }
+pub struct ComponentSummary {
+    pub vertices: usize,
+    pub triangles: usize,
+    pub edges: usize,
+    pub boundary_loops: usize,
+    /// V - E + F of this component.
+    pub euler_characteristic: i64,
+    /// No non-manifold edges or vertices.
+    pub manifold: bool,
+    /// The faces can be oriented consistently (across manifold edges).
+    pub orientable: bool,
+    /// (2 - chi - boundary_loops) / 2, defined for manifold orientable components.
+    pub genus: Option<i64>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct TopologyReport {
+    pub vertices: usize,
+    pub triangles: usize,
+    /// Vertices that no triangle references.
+    pub unreferenced_vertices: usize,
+    /// Undirected edges.
+    pub edges: usize,
+    /// Edges used by exactly one triangle.
+    pub boundary_edges: usize,
+    /// Connected components of the boundary-edge graph.
+    pub boundary_loops: usize,
+    /// Edges used by more than two triangles.
+    pub non_manifold_edges: usize,
+    /// Vertices whose incident triangles form more than one fan (joined through manifold edges).
+    pub non_manifold_vertices: usize,
+    /// Manifold edges whose two triangles traverse them in the same direction.
+    pub inconsistent_edges: usize,
+    /// Every manifold edge is traversed in opposite directions by its two triangles.
+    pub consistently_oriented: bool,
+    /// Every component can be oriented consistently.
+    pub orientable: bool,
+    /// Triangles with area below 1e-14 diagonal^2 (numerically degenerate in f32).
+    pub zero_area_triangles: usize,
+    /// Triangles repeating another's vertex set (any order); the first copy is not counted.
+    pub duplicate_triangles: usize,
+    pub components: usize,
+    /// Components with no boundary edge.
+    pub closed_components: usize,
+    /// V - E + F over referenced vertices.
+    pub euler_characteristic: i64,
+    /// Sum of the components' genera, when every component is manifold and orientable.
+    pub genus: Option<i64>,
+    pub bbox_min: DVec3,
+    pub bbox_max: DVec3,
+    pub diagonal: f64,
+    pub area: f64,
+    pub component_summaries: Vec<ComponentSummary>,
+}
+
+struct UnionFind(Vec<u32>);
+
+impl UnionFind {
+    fn new(n: usize) -> Self {
+        UnionFind((0..n as u32).collect())
+    }
+    fn find(&mut self, mut i: u32) -> u32 {
+        while self.0[i as usize] != i {
+            let p = self.0[i as usize];
+            self.0[i as usize] = self.0[p as usize];
+            i = p;
+        }
+        i
+    }
+    fn union(&mut self, a: u32, b: u32) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+            self.0[hi as usize] = lo;
+        }
+    }
+}
+
+/// Undirected edges, sorted, each with the triangles using it and the direction each uses.
+struct EdgeTable {
+    /// (lo, hi) vertex pair per edge.
+    keys: Vec<(u32, u32)>,
+    /// CSR offsets into `uses`.
+    offsets: Vec<usize>,
+    /// (triangle, forward) where forward = the triangle goes lo -> hi.
+    uses: Vec<(u32, bool)>,
+}
+
+impl EdgeTable {
+    fn new(triangles: &[[u32; 3]]) -> Self {
+        let mut half: Vec<(u32, u32, u32, bool)> = Vec::with_capacity(triangles.len() * 3);
+        for (t, tri) in triangles.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                half.push((a.min(b), a.max(b), t as u32, a < b));
+            }
+        }
+        half.sort_unstable();
+        let mut keys = Vec::new();
+        let mut offsets = vec![0];
+        let mut uses = Vec::with_capacity(half.len());
+        for (i, h) in half.iter().enumerate() {
+            if i > 0 && (half[i - 1].0, half[i - 1].1) != (h.0, h.1) {
+                offsets.push(uses.len());
+            }
+            if i == 0 || (half[i - 1].0, half[i - 1].1) != (h.0, h.1) {
+                keys.push((h.0, h.1));
+            }
+            uses.push((h.2, h.3));
+        }
+        offsets.push(uses.len());
+        EdgeTable { keys, offsets, uses }
+    }
+    fn len(&self) -> usize {
+        self.keys.len()
+    }
+    fn uses(&self, e: usize) -> &[(u32, bool)] {
+        &self.uses[self.offsets[e]..self.offsets[e + 1]]
+    }
+    fn find(&self, a: u32, b: u32) -> usize {
+        let key = (a.min(b), a.max(b));
+        self.keys.binary_search(&key).expect("edge of a mesh triangle is in the table")
+    }
+}
+
+pub fn topology(mesh: &Mesh) -> TopologyReport {
+    let tris = mesh.triangles();
+    let nv = mesh.vertex_count();
+    let edges = EdgeTable::new(tris);
+
+    let mut referenced = vec![false; nv];
+    for tri in tris {
+        for &v in tri {
+            referenced[v as usize] = true;
+        }
+    }
+
+    // Components over vertices, through triangles.
+    let mut comp_uf = UnionFind::new(nv);
+    for tri in tris {
+        comp_uf.union(tri[0], tri[1]);
+        comp_uf.union(tri[0], tri[2]);
+    }
+    let mut comp_of_root = vec![u32::MAX; nv];
+    let mut comp_vertex = vec![u32::MAX; nv];
+    let mut ncomp = 0usize;
+    for v in 0..nv {
+        if referenced[v] {
+            let r = comp_uf.find(v as u32) as usize;
+            if comp_of_root[r] == u32::MAX {
+                comp_of_root[r] = ncomp as u32;
+                ncomp += 1;
+            }
+            comp_vertex[v] = comp_of_root[r];
+        }
+    }
+    let mut summaries = vec![
+        ComponentSummary {
+            vertices: 0,
+            triangles: 0,
+            edges: 0,
+            boundary_loops: 0,
+            euler_characteristic: 0,
+            manifold: true,
+            orientable: true,
+            genus: None,
+        };
+        ncomp
+    ];
+    for v in 0..nv {
+        if referenced[v] {
+            summaries[comp_vertex[v] as usize].vertices += 1;
+        }
+    }
+    for tri in tris {
+        summaries[comp_vertex[tri[0] as usize] as usize].triangles += 1;
+    }
+
+    // Edge classes, boundary graph, orientation consistency.
+    let mut boundary_edges = 0;
+    let mut non_manifold_edges = 0;
+    let mut inconsistent_edges = 0;
+    let mut boundary_uf = UnionFind::new(nv);
+    let mut on_boundary = vec![false; nv];
+    for e in 0..edges.len() {
+        let (a, b) = edges.keys[e];
+        let c = comp_vertex[a as usize] as usize;
+        summaries[c].edges += 1;
+        let uses = edges.uses(e);
+        match uses.len() {
+            1 => {
+                boundary_edges += 1;
+                boundary_uf.union(a, b);
+                on_boundary[a as usize] = true;
+                on_boundary[b as usize] = true;
+            }
+            2 => {
+                if uses[0].1 == uses[1].1 {
+                    inconsistent_edges += 1;
+                }
+            }
+            _ => {
+                non_manifold_edges += 1;
+                summaries[c].manifold = false;
+            }
+        }
+    }
+    let mut boundary_loops = 0;
+    for v in 0..nv {
+        if on_boundary[v] && boundary_uf.find(v as u32) == v as u32 {
+            boundary_loops += 1;
+            summaries[comp_vertex[v] as usize].boundary_loops += 1;
+        }
+    }
+
+    // Vertex fans: incident triangles joined through manifold edges at that vertex.
+    let mut offsets = vec![0usize; nv + 1];
+    for tri in tris {
+        for &v in tri {
+            offsets[v as usize + 1] += 1;
+        }
+    }
+    for v in 0..nv {
+        offsets[v + 1] += offsets[v];
+    }
+    let mut fill = offsets.clone();
+    let mut incident = vec![0u32; offsets[nv]];
+    for (t, tri) in tris.iter().enumerate() {
+        for &v in tri {
+            incident[fill[v as usize]] = t as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    let mut non_manifold_vertices = 0;
+    let mut local: Vec<u32> = Vec::new();
+    for v in 0..nv {
+        let faces = &incident[offsets[v]..offsets[v + 1]];
+        if faces.len() <= 1 {
+            continue;
+        }
+        local.clear();
+        local.extend(0..faces.len() as u32);
+        let find = |local: &mut Vec<u32>, mut i: u32| {
+            while local[i as usize] != i {
+                i = local[i as usize];
+            }
+            i
+        };
+        for (i, &f) in faces.iter().enumerate() {
+            for &w in &tris[f as usize] {
+                if w as usize == v {
+                    continue;
+                }
+                let uses = edges.uses(edges.find(v as u32, w));
+                if uses.len() != 2 {
+                    continue;
+                }
+                let other = if uses[0].0 == f { uses[1].0 } else { uses[0].0 };
+                if let Some(j) = faces.iter().position(|&g| g == other) {
+                    let (ri, rj) = (find(&mut local, i as u32), find(&mut local, j as u32));
+                    if ri != rj {
+                        local[ri.max(rj) as usize] = ri.min(rj);
+                    }
+                }
+            }
+        }
+        let fans = (0..faces.len() as u32).filter(|&i| find(&mut local, i) == i).count();
+        if fans > 1 {
+            non_manifold_vertices += 1;
+            summaries[comp_vertex[v] as usize].manifold = false;
+        }
+    }
+
+    // Orientability: propagate a flip bit across manifold edges; a contradiction means none.
+    let mut flip: Vec<i8> = vec![-1; tris.len()];
+    let mut stack = Vec::new();
+    for seed in 0..tris.len() {
+        if flip[seed] >= 0 {
+            continue;
+        }
+        flip[seed] = 0;
+        stack.push(seed as u32);
+        while let Some(f) = stack.pop() {
+            let tri = tris[f as usize];
+            for k in 0..3 {
+                let e = edges.find(tri[k], tri[(k + 1) % 3]);
+                let uses = edges.uses(e);
+                if uses.len() != 2 {
+                    continue;
+                }
+                let (mine, other) = if uses[0].0 == f { (uses[0], uses[1]) } else { (uses[1], uses[0]) };
+                // Same traversal direction means one of the two must be flipped.
+                let want = flip[f as usize] ^ i8::from(mine.1 == other.1);
+                let o = other.0 as usize;
+                if flip[o] < 0 {
+                    flip[o] = want;
+                    stack.push(other.0);
+                } else if flip[o] != want {
+                    summaries[comp_vertex[tri[0] as usize] as usize].orientable = false;
+                }
+            }
+        }
+    }
+
+    let mut genus_sum = Some(0i64);
+    for s in &mut summaries {
+        s.euler_characteristic = s.vertices as i64 - s.edges as i64 + s.triangles as i64;
+        if s.manifold && s.orientable {
+            let g2 = 2 - s.euler_characteristic - s.boundary_loops as i64;
+            s.genus = (g2 >= 0 && g2 % 2 == 0).then_some(g2 / 2);
+        }
+        genus_sum = match (genus_sum, s.genus) {
+            (Some(a), Some(b)) => Some(a + b),
+            _ => None,
+        };
+    }
+
+    let (bbox_min, bbox_max) = mesh.bbox();
+    let diagonal = (bbox_max - bbox_min).length();
+    let degenerate_area = 1e-14 * diagonal * diagonal;
+    let mut area = 0.0;
+    let mut zero_area_triangles = 0;
+    for t in 0..tris.len() {
+        let a = mesh.triangle_area(t);
+        area += a;
+        if a <= degenerate_area {
+            zero_area_triangles += 1;
+        }
+    }
+    let mut sorted: Vec<[u32; 3]> = tris
+        .iter()
+        .map(|t| {
+            let mut s = *t;
+            s.sort_unstable();
+            s
+        })
+        .collect();
+    sorted.sort_unstable();
+    let duplicate_triangles = sorted.windows(2).filter(|w| w[0] == w[1]).count();
+
+    let referenced_count = referenced.iter().filter(|&&r| r).count();
+    TopologyReport {
+        vertices: nv,
+        triangles: tris.len(),
+        unreferenced_vertices: nv - referenced_count,
+        edges: edges.len(),
+        boundary_edges,
+        boundary_loops,
+        non_manifold_edges,
+        non_manifold_vertices,
+        inconsistent_edges,
+        consistently_oriented: inconsistent_edges == 0,
+        orientable: summaries.iter().all(|s| s.orientable),
+        zero_area_triangles,
+        duplicate_triangles,
+        components: ncomp,
+        closed_components: summaries.iter().filter(|s| s.boundary_loops == 0).count(),
+        euler_characteristic: referenced_count as i64 - edges.len() as i64 + tris.len() as i64,
+        genus: genus_sum,
+        bbox_min,
+        bbox_max,
+        diagonal,
+        area,
+        component_summaries: summaries,
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use glam::Vec3;
+
+    /// A closed octahedron (genus 0), outward-facing.
+    pub(crate) fn octahedron() -> Mesh {
+        let p = vec![
+            Vec3::X,
+            Vec3::NEG_X,
+            Vec3::Y,
+            Vec3::NEG_Y,
+            Vec3::Z,
+            Vec3::NEG_Z,
+        ];
+        let t = vec![
+            [0, 2, 4],
+            [2, 1, 4],
+            [1, 3, 4],
+            [3, 0, 4],
+            [2, 0, 5],
+            [1, 2, 5],
+            [3, 1, 5],
+            [0, 3, 5],
+        ];
+        Mesh::new(p, t).unwrap()
+    }
+
+    /// A torus of `n` x `m` quads (genus 1).
+    pub(crate) fn torus(n: u32, m: u32) -> Mesh {
+        let mut p = Vec::new();
+        for i in 0..n {
+            for j in 0..m {
+                let (u, v) = (
+                    i as f32 / n as f32 * std::f32::consts::TAU,
+                    j as f32 / m as f32 * std::f32::consts::TAU,
+                );
+                let r = 2.0 + 0.5 * v.cos();
+                p.push(Vec3::new(r * u.cos(), r * u.sin(), 0.5 * v.sin()));
+            }
+        }
+        let id = |i: u32, j: u32| (i % n) * m + (j % m);
+        let mut t = Vec::new();
+        for i in 0..n {
+            for j in 0..m {
+                t.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                t.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+            }
+        }
+        Mesh::new(p, t).unwrap()
+    }
+
+    #[test]
+    fn closed_sphere_and_torus() {
+        let r = topology(&octahedron());
+        assert_eq!((r.vertices, r.triangles, r.edges), (6, 8, 12));
+        assert_eq!((r.boundary_edges, r.boundary_loops, r.non_manifold_edges), (0, 0, 0));
+        assert_eq!((r.euler_characteristic, r.genus, r.components), (2, Some(0), 1));
+        assert!(r.consistently_oriented && r.orientable);
+        assert_eq!(r.closed_components, 1);
+        assert!((r.diagonal - 12f64.sqrt()).abs() < 1e-12);
+        assert!((r.area - 8.0 * 3f64.sqrt() / 2.0).abs() < 1e-6);
+        let r = topology(&torus(12, 8));
+        assert_eq!((r.euler_characteristic, r.genus), (0, Some(1)));
+    }
+
+    #[test]
+    fn open_and_broken_meshes_are_described() {
+        let oct = octahedron();
+        // Remove one face: one hole of 3 boundary edges, genus still 0.
+        let m = Mesh::new(oct.positions().to_vec(), oct.triangles()[1..].to_vec()).unwrap();
+        let r = topology(&m);
+        assert_eq!((r.boundary_edges, r.boundary_loops, r.genus), (3, 1, Some(0)));
+        assert_eq!(r.closed_components, 0);
+        // Flip one face: 3 inconsistent edges, still orientable.
+        let mut t = oct.triangles().to_vec();
+        t[0].swap(1, 2);
+        let r = topology(&Mesh::new(oct.positions().to_vec(), t.clone()).unwrap());
+        assert_eq!(r.inconsistent_edges, 3);
+        assert!(!r.consistently_oriented && r.orientable);
+        // A fin on edge (0,2): non-manifold edge; plus a duplicate face and an unreferenced vertex.
+        let mut p = oct.positions().to_vec();
+        p.push(Vec3::new(2.0, 2.0, 0.0));
+        p.push(Vec3::splat(9.0));
+        let mut t = oct.triangles().to_vec();
+        t.push([0, 2, 6]);
+        t.push([4, 0, 2]);
+        let r = topology(&Mesh::new(p, t).unwrap());
+        // Edge (0,2) now has 4 faces; the duplicate puts edges (2,4) and (4,0) at 3.
+        assert_eq!(r.non_manifold_edges, 3);
+        assert_eq!(r.duplicate_triangles, 1);
+        assert_eq!(r.unreferenced_vertices, 1);
+        assert_eq!(r.genus, None);
+    }
+
+    #[test]
+    fn bowtie_vertex_and_moebius_strip() {
+        // Two triangles touching at one vertex: a non-manifold vertex, two fans.
+        let p = vec![
+            Vec3::ZERO,
+            Vec3::X,
+            Vec3::Y,
+            Vec3::NEG_X,
+            Vec3::NEG_Y,
+        ];
+        let r = topology(&Mesh::new(p, vec![[0, 1, 2], [0, 3, 4]]).unwrap());
+        assert_eq!((r.non_manifold_vertices, r.non_manifold_edges, r.components), (1, 0, 1));
+        assert_eq!(r.boundary_loops, 1);
+        // A Moebius strip of 5 quads is not orientable.
+        let n = 5u32;
+        let mut p = Vec::new();
+        for i in 0..n {
+            let a = i as f32 / n as f32 * std::f32::consts::TAU;
+            for s in [-0.3f32, 0.3] {
+                let w = s * (a / 2.0).cos();
+                let h = s * (a / 2.0).sin();
+                p.push(Vec3::new((1.0 + w) * a.cos(), (1.0 + w) * a.sin(), h));
+            }
+        }
+        let mut t = Vec::new();
+        for i in 0..n {
+            let (a0, a1) = (2 * i, 2 * i + 1);
+            let (b0, b1) = if i + 1 < n { (2 * i + 2, 2 * i + 3) } else { (1, 0) };
+            t.push([a0, b0, b1]);
+            t.push([a0, b1, a1]);
+        }
+        let r = topology(&Mesh::new(p, t).unwrap());
+        assert!(!r.orientable);
+        assert_eq!((r.boundary_loops, r.genus), (1, None));
+    }
+}
