@@ -9,3 +9,6 @@ pub mod mesh;
 pub use error::{Error, Result};
 pub use mesh::Mesh;
 pub mod spatial;
+pub mod metro;
+pub mod parallel;
+pub mod progress;

@@ -1,0 +1,389 @@
+//! Metro-style surface distance between two meshes (Cignoni, Rocchini & Scopigno 1998, the
+//! paper's ref [1]): each surface is sampled and every sample's exact distance to the other
+//! surface is measured; max, mean and RMS per direction, and the symmetric Hausdorff distance.
+//!
+//! Sampling (per direction, on the sampled mesh):
+//! - vertex samples: every vertex referenced by a triangle (on by default, as in Metro);
+//! - edge samples: `edge_samples` points over the unique edges, proportional to length,
+//!   evenly spaced along each edge with a seeded offset (off by default);
+//! - face samples: `face_samples` points, area-uniform and stratified: triangle i receives
+//!   floor(N C(i+1)/A + r) - floor(N C(i)/A + r) samples (C = cumulative area, one seeded
+//!   r in [0,1): systematic sampling, so the total is exactly N and counts follow area), placed
+//!   inside the triangle by a rank-1 lattice (the R2 sequence) with a seeded per-triangle shift
+//!   folded into the triangle. Expected density is uniform in area, with lower variance than
+//!   Monte Carlo.
+//!
+//! Mean and RMS are over all samples with equal weight (as Metro and MeshLab do). Everything is
+//! seeded and deterministic: samples are processed in fixed chunks whose partial sums are
+//! combined in order, so the result is bit-identical for any thread count.
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::mesh::Mesh;
+use crate::progress::{Progress, Tracker};
+use crate::spatial::TriangleBvh;
+
+/// Which length the relative figures are divided by.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DiagonalMode {
+    /// The bounding-box diagonal of the first mesh (`a`).
+    FirstMesh,
+    /// Metro's own convention: the union of both bounding boxes, enlarged on every side by 2 %
+    /// of its diagonal.
+    MetroUnionBox,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct MetroOptions {
+    /// Area samples per direction; None = 10 x the larger triangle count (Metro's default).
+    pub face_samples: Option<u64>,
+    /// Samples over edges per direction (0 = no edge sampling).
+    pub edge_samples: u64,
+    /// Sample every referenced vertex.
+    pub sample_vertices: bool,
+    pub seed: u64,
+    pub diagonal: DiagonalMode,
+}
+
+impl Default for MetroOptions {
+    fn default() -> Self {
+        MetroOptions { face_samples: None, edge_samples: 0, sample_vertices: true, seed: 0x4d45_5452_4f, diagonal: DiagonalMode::FirstMesh }
+    }
+}
+
+/// Distances from the samples of one mesh to the other surface.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DistanceStats {
+    pub max: f64,
+    pub mean: f64,
+    pub rms: f64,
+    pub samples: u64,
+    /// Where the maximum was found (a sample point on the sampled mesh).
+    pub max_at: DVec3,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MetroReport {
+    /// Samples on `a` measured against `b`.
+    pub forward: DistanceStats,
+    /// Samples on `b` measured against `a`.
+    pub backward: DistanceStats,
+    /// max(forward.max, backward.max).
+    pub hausdorff: f64,
+    /// The diagonal chosen by `DiagonalMode`; divide by it for relative figures.
+    pub diagonal: f64,
+}
+
+/// Measures the distance between `a` and `b` both ways.
+pub fn metro(a: &Mesh, b: &Mesh, options: &MetroOptions, progress: Option<&dyn Progress>) -> Result<MetroReport> {
+    let face_samples = match options.face_samples {
+        Some(n) => n,
+        None => 10 * a.triangle_count().max(b.triangle_count()) as u64,
+    };
+    let plan_a = SamplePlan::new(a, face_samples, options);
+    let plan_b = SamplePlan::new(b, face_samples, options);
+    let total = plan_a.total().checked_add(plan_b.total()).ok_or_else(|| {
+        Error::InvalidArgument(format!("sample count {face_samples} is too large"))
+    })?;
+    if total == 0 {
+        return Err(Error::InvalidArgument("no samples: enable vertex, edge or face sampling".into()));
+    }
+    let tracker = Tracker::new(progress, total);
+    let bvh_a = TriangleBvh::from_mesh(a);
+    let bvh_b = TriangleBvh::from_mesh(b);
+    let forward = plan_a.measure(a, &bvh_b, &tracker)?;
+    let backward = plan_b.measure(b, &bvh_a, &tracker)?;
+    tracker.finish()?;
+    let diagonal = match options.diagonal {
+        DiagonalMode::FirstMesh => a.bbox_diagonal(),
+        DiagonalMode::MetroUnionBox => {
+            let (la, ha) = a.bbox();
+            let (lb, hb) = b.bbox();
+            let (lo, hi) = (la.min(lb), ha.max(hb));
+            let pad = DVec3::splat(0.02 * (hi - lo).length());
+            ((hi + pad) - (lo - pad)).length()
+        }
+    };
+    Ok(MetroReport { forward, backward, hausdorff: forward.max.max(backward.max), diagonal })
+}
+
+/// Distances from the samples of `sampled` to the surface in `target` (one direction).
+pub fn one_sided(sampled: &Mesh, target: &TriangleBvh, options: &MetroOptions, face_samples: u64) -> Result<DistanceStats> {
+    let plan = SamplePlan::new(sampled, face_samples, options);
+    plan.measure(sampled, target, &Tracker::new(None, plan.total()))
+}
+
+/// Samples per chunk: the unit of parallel work, of progress and of the ordered reduction.
+const CHUNK: u64 = 4096;
+
+/// Where every sample of one mesh comes from, indexable without materialising the samples.
+struct SamplePlan {
+    vertices: Vec<u32>,
+    /// Unique edges (a, b), and cumulative sample counts per edge (len = edges + 1).
+    edges: Vec<[u32; 2]>,
+    edge_prefix: Vec<u64>,
+    /// Cumulative face sample counts per triangle (len = triangles + 1).
+    face_prefix: Vec<u64>,
+    seed: u64,
+}
+
+fn splitmix(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    x ^ (x >> 31)
+}
+
+fn unit(x: u64) -> f64 {
+    (x >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Systematic allocation of `n` samples over items with the given weights.
+fn allocate(weights: impl Iterator<Item = f64>, n: u64, r: f64) -> Vec<u64> {
+    let weights: Vec<f64> = weights.collect();
+    let total: f64 = weights.iter().sum();
+    let mut prefix = Vec::with_capacity(weights.len() + 1);
+    prefix.push(0);
+    if total <= 0.0 || n == 0 {
+        prefix.resize(weights.len() + 1, 0);
+        return prefix;
+    }
+    let mut acc = 0.0;
+    let start = r.floor() as u64; // 0
+    for w in &weights {
+        acc += w;
+        let c = ((n as f64) * (acc / total) + r).floor() as u64 - start;
+        prefix.push(c.min(n));
+    }
+    // Rounding in the last cumulative sum must not lose or add samples.
+    *prefix.last_mut().unwrap() = n;
+    for i in (0..weights.len()).rev() {
+        prefix[i] = prefix[i].min(prefix[i + 1]);
+    }
+    prefix
+}
+
+impl SamplePlan {
+    fn new(mesh: &Mesh, face_samples: u64, options: &MetroOptions) -> SamplePlan {
+        let seed = splitmix(options.seed);
+        let vertices = if options.sample_vertices {
+            let mut used = vec![false; mesh.vertex_count()];
+            for t in mesh.triangles() {
+                for &v in t {
+                    used[v as usize] = true;
+                }
+            }
+            (0..mesh.vertex_count() as u32).filter(|&v| used[v as usize]).collect()
+        } else {
+            Vec::new()
+        };
+        let (edges, edge_prefix) = if options.edge_samples > 0 {
+            let mut edges: Vec<[u32; 2]> = mesh
+                .triangles()
+                .iter()
+                .flat_map(|t| [[t[0], t[1]], [t[1], t[2]], [t[2], t[0]]])
+                .map(|[a, b]| [a.min(b), a.max(b)])
+                .collect();
+            edges.sort_unstable();
+            edges.dedup();
+            let lengths = edges.iter().map(|e| mesh.position_f64(e[0]).distance(mesh.position_f64(e[1])));
+            let prefix = allocate(lengths, options.edge_samples, unit(splitmix(seed ^ 1)));
+            (edges, prefix)
+        } else {
+            (Vec::new(), vec![0])
+        };
+        let areas = (0..mesh.triangle_count()).map(|t| mesh.triangle_area(t));
+        let face_prefix = allocate(areas, face_samples, unit(splitmix(seed ^ 2)));
+        SamplePlan { vertices, edges, edge_prefix, face_prefix, seed }
+    }
+
+    fn total(&self) -> u64 {
+        self.vertices.len() as u64 + self.edge_prefix.last().unwrap() + self.face_prefix.last().unwrap()
+    }
+
+    /// The sample with global index `i` (vertices, then edges, then faces), and the triangle it
+    /// lies on when it is a face sample (a good closest-point hint for its neighbours).
+    fn sample(&self, mesh: &Mesh, i: u64) -> DVec3 {
+        let nv = self.vertices.len() as u64;
+        if i < nv {
+            return mesh.position_f64(self.vertices[i as usize]);
+        }
+        let i = i - nv;
+        let ne = *self.edge_prefix.last().unwrap();
+        if i < ne {
+            let e = self.edge_prefix.partition_point(|&c| c <= i) - 1;
+            let (k, count) = (i - self.edge_prefix[e], self.edge_prefix[e + 1] - self.edge_prefix[e]);
+            let shift = unit(splitmix(self.seed ^ 0x4544_4745 ^ (e as u64).wrapping_mul(0x9e37)));
+            let t = (k as f64 + shift) / count as f64;
+            let [a, b] = self.edges[e];
+            return mesh.position_f64(a).lerp(mesh.position_f64(b), t);
+        }
+        let i = i - ne;
+        let t = self.face_prefix.partition_point(|&c| c <= i) - 1;
+        let k = i - self.face_prefix[t];
+        let h = splitmix(self.seed ^ (t as u64).wrapping_mul(0xd1b5_4a32_d192_ed03));
+        // R2 lattice (Roberts 2018) with a per-triangle random shift.
+        const A1: f64 = 0.754_877_666_246_692_8;
+        const A2: f64 = 0.569_840_290_998_053_3;
+        let mut u = (unit(h) + k as f64 * A1).fract();
+        let mut v = (unit(splitmix(h)) + k as f64 * A2).fract();
+        if u + v > 1.0 {
+            u = 1.0 - u;
+            v = 1.0 - v;
+        }
+        let [a, b, c] = mesh.triangle_f64(t);
+        a + (b - a) * u + (c - a) * v
+    }
+
+    fn measure(&self, mesh: &Mesh, target: &TriangleBvh, tracker: &Tracker) -> Result<DistanceStats> {
+        let total = self.total();
+        let chunks = total.div_ceil(CHUNK);
+        let partials: Vec<Result<(f64, DVec3, f64, f64)>> = (0..chunks)
+            .into_par_iter()
+            .map(|c| {
+                tracker.check()?;
+                let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(total));
+                let mut hint = None;
+                let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
+                for i in lo..hi {
+                    let p = self.sample(mesh, i);
+                    let q = target.closest_point_within(p, f64::INFINITY, hint).expect("target has triangles");
+                    hint = Some(q.triangle);
+                    let d = q.distance();
+                    if d > max {
+                        max = d;
+                        at = p;
+                    }
+                    sum += d;
+                    sum2 += d * d;
+                }
+                tracker.advance(hi - lo)?;
+                Ok((max, at, sum, sum2))
+            })
+            .collect();
+        let (mut max, mut at, mut sum, mut sum2) = (0.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
+        for p in partials {
+            let (m, a, s, s2) = p?;
+            if m > max {
+                max = m;
+                at = a;
+            }
+            sum += s;
+            sum2 += s2;
+        }
+        let n = total.max(1) as f64;
+        Ok(DistanceStats { max, mean: sum / n, rms: (sum2 / n).sqrt(), samples: total, max_at: at })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::topology::tests::torus;
+    use glam::Vec3;
+
+    fn grid(n: u32, z: impl Fn(f32, f32) -> f32) -> Mesh {
+        let mut p = Vec::new();
+        for j in 0..=n {
+            for i in 0..=n {
+                let (x, y) = (i as f32 / n as f32, j as f32 / n as f32);
+                p.push(Vec3::new(x, y, z(x, y)));
+            }
+        }
+        let id = |i: u32, j: u32| j * (n + 1) + i;
+        let mut t = Vec::new();
+        for j in 0..n {
+            for i in 0..n {
+                t.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                t.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+            }
+        }
+        Mesh::new(p, t).unwrap()
+    }
+
+    #[test]
+    fn parallel_planes_give_the_offset_everywhere() {
+        let a = grid(10, |_, _| 0.0);
+        let b = grid(7, |_, _| 0.25);
+        let r = metro(&a, &b, &MetroOptions { face_samples: Some(10_000), ..Default::default() }, None).unwrap();
+        for s in [r.forward, r.backward] {
+            assert!((s.max - 0.25).abs() < 1e-7 && (s.mean - 0.25).abs() < 1e-7 && (s.rms - 0.25).abs() < 1e-7);
+        }
+        assert_eq!(r.forward.samples, 121 + 10_000);
+        assert_eq!(r.backward.samples, 64 + 10_000);
+        assert!((r.diagonal - 2f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn tilted_plane_has_the_analytic_mean_and_rms() {
+        // b is z = 0; a is z = x * s. Distance from a's samples to b is |z| = s x, x uniform in
+        // [0,1] over a's area: mean s/2, rms s/sqrt(3), max s.
+        let s = 0.1f32;
+        let a = grid(20, |x, _| x * s);
+        let b = grid(3, |_, _| 0.0);
+        let opts = MetroOptions { face_samples: Some(200_000), sample_vertices: false, ..Default::default() };
+        let r = metro(&a, &b, &opts, None).unwrap();
+        let s = s as f64;
+        assert!((r.forward.mean - s / 2.0).abs() < 1e-4 * s, "{}", r.forward.mean);
+        assert!((r.forward.rms - s / 3f64.sqrt()).abs() < 1e-4 * s, "{}", r.forward.rms);
+        assert!(r.forward.max <= s + 1e-7 && r.forward.max > 0.999 * s);
+        assert!((r.hausdorff - r.forward.max.max(r.backward.max)).abs() == 0.0);
+    }
+
+    #[test]
+    fn sample_allocation_is_exact_and_area_proportional() {
+        let prefix = allocate([1.0, 3.0, 0.0, 6.0].into_iter(), 1000, 0.37);
+        assert_eq!(prefix, vec![0, 100, 400, 400, 1000]);
+        let mesh = torus(30, 10);
+        let plan = SamplePlan::new(&mesh, 12_345, &MetroOptions { edge_samples: 777, ..Default::default() });
+        assert_eq!(plan.total(), 300 + 777 + 12_345);
+        // Every face sample lies on its triangle's plane within the triangle's bounds.
+        let nf = *plan.face_prefix.last().unwrap();
+        let base = plan.total() - nf;
+        for i in (0..nf).step_by(97) {
+            let p = plan.sample(&mesh, base + i);
+            let t = plan.face_prefix.partition_point(|&c| c <= i) - 1;
+            let [a, b, c] = mesh.triangle_f64(t);
+            let (q, _) = crate::spatial::closest_point_on_triangle(p, a, b, c);
+            assert!(q.distance(p) < 1e-12);
+        }
+    }
+
+    #[test]
+    fn deterministic_across_thread_counts_and_seeded() {
+        let a = torus(40, 16);
+        let b = torus(13, 7);
+        let opts = MetroOptions { face_samples: Some(50_000), edge_samples: 5_000, ..Default::default() };
+        let run = |n: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+            pool.install(|| metro(&a, &b, &opts, None).unwrap())
+        };
+        let one = run(1);
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(4));
+        let other = metro(&a, &b, &MetroOptions { seed: 99, ..opts.clone() }, None).unwrap();
+        assert_ne!(one.forward.mean, other.forward.mean);
+        assert!((one.forward.mean - other.forward.mean).abs() < 0.01 * one.forward.mean);
+    }
+
+    #[test]
+    fn metro_union_box_diagonal() {
+        let a = grid(2, |_, _| 0.0);
+        let b = grid(2, |_, _| 1.0);
+        let opts = MetroOptions { diagonal: DiagonalMode::MetroUnionBox, face_samples: Some(10), ..Default::default() };
+        let r = metro(&a, &b, &opts, None).unwrap();
+        // Union box is the unit cube (diagonal d); each side moves out by 0.02 d.
+        let d = 3f64.sqrt();
+        assert!((r.diagonal - 3f64.sqrt() * (1.0 + 0.04 * d)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn cancel_stops_with_cancelled() {
+        let a = torus(40, 16);
+        let cancel = |f: f32| if f > 0.2 { std::ops::ControlFlow::Break(()) } else { std::ops::ControlFlow::Continue(()) };
+        let r = metro(&a, &a, &MetroOptions { face_samples: Some(200_000), ..Default::default() }, Some(&cancel));
+        assert_eq!(r, Err(Error::Cancelled));
+    }
+}

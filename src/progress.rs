@@ -1,0 +1,114 @@
+//! Progress reporting and cancellation for long operations.
+//!
+//! A stage counts its work units on a [`Tracker`]; the tracker forwards a throttled, monotone
+//! fraction in [0, 1] to the caller's [`Progress`] sink (at most about 100 calls, serialized by a
+//! mutex, the last one exactly 1.0 on success) and turns a cancel request into
+//! [`Error::Cancelled`] at the stage's next checkpoint.
+
+use std::ops::ControlFlow;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use crate::error::{Error, Result};
+
+/// Receives progress; return `ControlFlow::Break(())` to cancel.
+pub trait Progress: Sync {
+    fn report(&self, fraction: f32) -> ControlFlow<()>;
+}
+
+impl<F: Fn(f32) -> ControlFlow<()> + Sync> Progress for F {
+    fn report(&self, fraction: f32) -> ControlFlow<()> {
+        self(fraction)
+    }
+}
+
+pub struct Tracker<'a> {
+    sink: Option<&'a dyn Progress>,
+    total: u64,
+    done: AtomicU64,
+    cancelled: AtomicBool,
+    /// Last fraction passed to the sink; the lock also serializes the calls.
+    last: Mutex<f32>,
+}
+
+const STEP: f32 = 0.01;
+
+impl<'a> Tracker<'a> {
+    pub fn new(sink: Option<&'a dyn Progress>, total: u64) -> Tracker<'a> {
+        Tracker { sink, total: total.max(1), done: AtomicU64::new(0), cancelled: AtomicBool::new(false), last: Mutex::new(0.0) }
+    }
+
+    /// Records `units` of finished work; Err(Cancelled) once the sink has asked to stop.
+    pub fn advance(&self, units: u64) -> Result<()> {
+        let done = self.done.fetch_add(units, Ordering::Relaxed) + units;
+        if let Some(sink) = self.sink {
+            // Never report 1.0 before `finish`: the last call on success is the only 1.0.
+            let fraction = (done as f64 / self.total as f64).min(0.999) as f32;
+            let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
+            if fraction >= *last + STEP && !self.cancelled.load(Ordering::Relaxed) {
+                *last = fraction;
+                if sink.report(fraction).is_break() {
+                    self.cancelled.store(true, Ordering::Relaxed);
+                }
+            }
+        }
+        self.check()
+    }
+
+    /// Err(Cancelled) if the sink asked to stop.
+    pub fn check(&self) -> Result<()> {
+        if self.cancelled.load(Ordering::Relaxed) { Err(Error::Cancelled) } else { Ok(()) }
+    }
+
+    /// Reports 1.0 (the operation succeeded). A cancel requested at this last call still cancels.
+    pub fn finish(&self) -> Result<()> {
+        self.check()?;
+        if let Some(sink) = self.sink {
+            let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
+            *last = 1.0;
+            if sink.report(1.0).is_break() {
+                self.cancelled.store(true, Ordering::Relaxed);
+            }
+        }
+        self.check()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fractions_are_monotone_throttled_and_end_at_one() {
+        let seen = Mutex::new(Vec::new());
+        let sink = |f: f32| {
+            seen.lock().unwrap().push(f);
+            ControlFlow::Continue(())
+        };
+        let t = Tracker::new(Some(&sink), 100_000);
+        for _ in 0..100_000 {
+            t.advance(1).unwrap();
+        }
+        t.finish().unwrap();
+        let seen = seen.into_inner().unwrap();
+        assert!(seen.len() <= 101, "{} calls", seen.len());
+        assert!(seen.windows(2).all(|w| w[0] < w[1]));
+        assert_eq!(*seen.last().unwrap(), 1.0);
+        assert_eq!(seen.iter().filter(|&&f| f == 1.0).count(), 1);
+    }
+
+    #[test]
+    fn break_cancels_at_the_next_checkpoint() {
+        let sink = |f: f32| if f > 0.5 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) };
+        let t = Tracker::new(Some(&sink), 100);
+        let mut stopped_at = None;
+        for i in 0..100 {
+            if t.advance(1).is_err() {
+                stopped_at = Some(i);
+                break;
+            }
+        }
+        assert_eq!(stopped_at, Some(50));
+        assert_eq!(t.finish(), Err(Error::Cancelled));
+    }
+}
