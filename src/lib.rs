@@ -12,3 +12,6 @@ pub mod spatial;
 pub mod metro;
 pub mod parallel;
 pub mod progress;
+
+#[doc(hidden)]
+pub mod ffi;

@@ -1,0 +1,457 @@
+//! LmMesh: creation, queries, copies, files, topology, welding.
+
+use std::ffi::c_char;
+
+use glam::Vec3;
+
+use super::args::{copy_out, read_path, read_triangles, read_vec2s, read_vec3s, require_capacity, require_out, write_out};
+use super::guard::{entry, infallible};
+use super::handle;
+use super::options::{Versioned, report_size, write_report};
+use super::status::{FfiError, LmStatus};
+use crate::mesh::{Mesh, io, topology};
+
+/// An immutable triangle mesh (f32 positions, u32 triangles, optional UVs and normals).
+/// Opaque; create with lm_mesh_create / lm_mesh_load, free with lm_mesh_destroy.
+/// Thread-safe: may be used from many threads at once.
+pub struct LmMesh {
+    pub(crate) mesh: Mesh,
+}
+
+const _: fn() = || {
+    fn send_sync<T: Send + Sync>() {}
+    send_sync::<LmMesh>();
+};
+
+/// Topology of a mesh (see lm_mesh_topology). Counts are over the mesh as stored.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LmTopologyReport {
+    /// Set to sizeof(LmTopologyReport) before the call.
+    pub size: u32,
+    pub reserved0: u32,
+    pub vertices: u64,
+    pub triangles: u64,
+    /// Vertices no triangle references.
+    pub unreferenced_vertices: u64,
+    /// Undirected edges.
+    pub edges: u64,
+    /// Edges used by exactly one triangle.
+    pub boundary_edges: u64,
+    /// Connected components of the boundary-edge graph (holes).
+    pub boundary_loops: u64,
+    /// Edges used by more than two triangles.
+    pub non_manifold_edges: u64,
+    /// Vertices whose triangles form more than one fan.
+    pub non_manifold_vertices: u64,
+    /// Manifold edges traversed in the same direction by both triangles.
+    pub inconsistent_edges: u64,
+    /// Triangles with area <= 1e-14 * diagonal^2.
+    pub zero_area_triangles: u64,
+    /// Triangles repeating another's vertex set.
+    pub duplicate_triangles: u64,
+    /// Connected components (through shared vertices).
+    pub components: u64,
+    /// Components without boundary edges.
+    pub closed_components: u64,
+    /// V - E + F over referenced vertices.
+    pub euler_characteristic: i64,
+    /// Sum of the components' genera (2 - chi - boundary_loops) / 2; -1 when some component is
+    /// non-manifold or non-orientable.
+    pub genus: i64,
+    /// 1 if every component can be oriented consistently.
+    pub orientable: u32,
+    /// 1 if every manifold edge is traversed in opposite directions by its triangles.
+    pub consistently_oriented: u32,
+    pub bbox_min: [f64; 3],
+    pub bbox_max: [f64; 3],
+    /// Bounding-box diagonal length.
+    pub diagonal: f64,
+    /// Total surface area.
+    pub area: f64,
+}
+
+unsafe impl Versioned for LmTopologyReport {
+    const MIN_SIZE: usize = std::mem::size_of::<LmTopologyReport>();
+}
+
+/// What a file loader did beyond building the mesh (see lm_mesh_load_with_report).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LmLoadReport {
+    /// Set to sizeof(LmLoadReport) before the call.
+    pub size: u32,
+    pub reserved0: u32,
+    /// Triangles dropped because they repeat a vertex or have fewer than 3 corners
+    /// (e.g. PLY strip restarts).
+    pub dropped_triangles: u64,
+    /// Polygons with more than 3 corners, fan-triangulated.
+    pub triangulated_polygons: u64,
+}
+
+unsafe impl Versioned for LmLoadReport {
+    const MIN_SIZE: usize = std::mem::size_of::<LmLoadReport>();
+}
+
+/// What lm_mesh_weld did.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LmWeldReport {
+    /// Set to sizeof(LmWeldReport) before the call.
+    pub size: u32,
+    pub reserved0: u32,
+    /// Vertices merged into another.
+    pub merged_vertices: u64,
+    /// Triangles dropped because two corners merged.
+    pub dropped_triangles: u64,
+}
+
+unsafe impl Versioned for LmWeldReport {
+    const MIN_SIZE: usize = std::mem::size_of::<LmWeldReport>();
+}
+
+fn give(out: *mut *mut LmMesh, mesh: Mesh) {
+    // SAFETY: `out` checked non-NULL by the caller before the work.
+    unsafe { write_out(out, handle::into_raw(LmMesh { mesh })) };
+}
+
+/// Creates a mesh from positions and triangles, validating it.
+///
+/// - `positions`: `vertex_count` float3 records, `position_stride_bytes` apart (0 = packed,
+///   else a multiple of 4 that is >= 12); 4-byte aligned; copied.
+/// - `triangles`: `3 * triangle_count` vertex indices; copied.
+/// - `out_mesh`: receives a new handle on success (free with lm_mesh_destroy); untouched on
+///   failure.
+///
+/// Returns LM_STATUS_OK; LM_STATUS_NULL_ARGUMENT (a NULL pointer, named in the message);
+/// LM_STATUS_INVALID_ARGUMENT (bad stride, misaligned pointer, count above 2^32-1, NaN/Inf
+/// coordinate: "positions[7].y is not finite"); LM_STATUS_INVALID_MESH (no vertices or
+/// triangles, an index out of range: "triangles[12] corner 2 references vertex 9001,
+/// vertex_count is 8000", a triangle repeating a vertex); LM_STATUS_OUT_OF_MEMORY;
+/// LM_STATUS_INTERNAL. Zero-area and duplicate triangles and unreferenced vertices are
+/// accepted (see lm_mesh_topology). Thread-safe.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_create(
+    positions: *const f32,
+    vertex_count: usize,
+    position_stride_bytes: usize,
+    triangles: *const u32,
+    triangle_count: usize,
+    out_mesh: *mut *mut LmMesh,
+) -> LmStatus {
+    entry("lm_mesh_create", || {
+        require_out(out_mesh, "out_mesh")?;
+        let p = unsafe { read_vec3s(positions, vertex_count, position_stride_bytes, "positions")? };
+        let t = unsafe { read_triangles(triangles, triangle_count, "triangles")? };
+        give(out_mesh, Mesh::new(p, t)?);
+        Ok(())
+    })
+}
+
+/// As lm_mesh_create, with optional per-vertex UVs (float2) and normals (float3).
+///
+/// - `uvs`: NULL for none, else `vertex_count` float2 records `uv_stride_bytes` apart (0 = packed).
+/// - `normals`: NULL for none, else `vertex_count` float3 records (stored as given).
+///
+/// Returns as lm_mesh_create; a NaN/Inf UV or normal is LM_STATUS_INVALID_ARGUMENT. Thread-safe.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_create_with_attributes(
+    positions: *const f32,
+    vertex_count: usize,
+    position_stride_bytes: usize,
+    uvs: *const f32,
+    uv_stride_bytes: usize,
+    normals: *const f32,
+    normal_stride_bytes: usize,
+    triangles: *const u32,
+    triangle_count: usize,
+    out_mesh: *mut *mut LmMesh,
+) -> LmStatus {
+    entry("lm_mesh_create_with_attributes", || {
+        require_out(out_mesh, "out_mesh")?;
+        let p = unsafe { read_vec3s(positions, vertex_count, position_stride_bytes, "positions")? };
+        let t = unsafe { read_triangles(triangles, triangle_count, "triangles")? };
+        let mut mesh = Mesh::new(p, t)?;
+        if !uvs.is_null() {
+            mesh = mesh.with_uvs(unsafe { read_vec2s(uvs, vertex_count, uv_stride_bytes, "uvs")? })?;
+        }
+        if !normals.is_null() {
+            mesh = mesh.with_normals(unsafe { read_vec3s(normals, vertex_count, normal_stride_bytes, "normals")? })?;
+        }
+        give(out_mesh, mesh);
+        Ok(())
+    })
+}
+
+/// Releases a mesh. NULL is a no-op. Must not be called twice on the same handle, nor while
+/// another thread uses it. Handles built from this mesh stay valid.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_destroy(mesh: *mut LmMesh) {
+    infallible((), || unsafe { handle::destroy(mesh) })
+}
+
+/// Number of vertices (0 for NULL). Thread-safe.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_vertex_count(mesh: *const LmMesh) -> usize {
+    infallible(0, || unsafe { mesh.as_ref() }.map_or(0, |m| m.mesh.vertex_count()))
+}
+
+/// Number of triangles (0 for NULL). Thread-safe.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_triangle_count(mesh: *const LmMesh) -> usize {
+    infallible(0, || unsafe { mesh.as_ref() }.map_or(0, |m| m.mesh.triangle_count()))
+}
+
+/// 1 if the mesh carries per-vertex UVs, else 0 (also for NULL).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_has_uvs(mesh: *const LmMesh) -> u32 {
+    infallible(0, || unsafe { mesh.as_ref() }.map_or(0, |m| u32::from(m.mesh.uvs().is_some())))
+}
+
+/// 1 if the mesh carries stored per-vertex normals (from a file or
+/// lm_mesh_create_with_attributes), else 0 (also for NULL).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_has_normals(mesh: *const LmMesh) -> u32 {
+    infallible(0, || unsafe { mesh.as_ref() }.map_or(0, |m| u32::from(m.mesh.normals().is_some())))
+}
+
+unsafe fn copy_floats(out: *mut f32, capacity: usize, values: &[f32]) -> Result<(), FfiError> {
+    require_out(out, "out")?;
+    require_capacity(capacity, values.len(), "out", "floats")?;
+    unsafe { copy_out(out, values) };
+    Ok(())
+}
+
+fn flat3(v: &[Vec3]) -> &[f32] {
+    // Vec3 is three packed f32 (glam's scalar Vec3, size 12, align 4).
+    const _: () = assert!(std::mem::size_of::<Vec3>() == 12 && std::mem::align_of::<Vec3>() == 4);
+    // SAFETY: Vec3 is repr(C) { x, y, z: f32 }.
+    unsafe { std::slice::from_raw_parts(v.as_ptr() as *const f32, v.len() * 3) }
+}
+
+/// Copies the positions, packed xyz, into `out` (capacity in floats, >= 3 * vertex_count).
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL (nothing written), _INTERNAL.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_copy_positions(mesh: *const LmMesh, out: *mut f32, out_capacity_floats: usize) -> LmStatus {
+    entry("lm_mesh_copy_positions", || {
+        let m = unsafe { handle::borrow(mesh, "mesh")? };
+        unsafe { copy_floats(out, out_capacity_floats, flat3(m.mesh.positions())) }
+    })
+}
+
+/// Copies the triangles' vertex indices into `out` (capacity in uint32 values, >= 3 *
+/// triangle_count).
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL (nothing written), _INTERNAL.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_copy_triangles(mesh: *const LmMesh, out: *mut u32, out_capacity: usize) -> LmStatus {
+    entry("lm_mesh_copy_triangles", || {
+        let m = unsafe { handle::borrow(mesh, "mesh")? };
+        require_out(out, "out")?;
+        let flat = m.mesh.triangles().as_flattened();
+        require_capacity(out_capacity, flat.len(), "out", "indices")?;
+        unsafe { copy_out(out, flat) };
+        Ok(())
+    })
+}
+
+/// Copies the UVs, packed uv, into `out` (capacity in floats, >= 2 * vertex_count).
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (the mesh has no UVs),
+/// _BUFFER_TOO_SMALL, _INTERNAL.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_copy_uvs(mesh: *const LmMesh, out: *mut f32, out_capacity_floats: usize) -> LmStatus {
+    entry("lm_mesh_copy_uvs", || {
+        let m = unsafe { handle::borrow(mesh, "mesh")? };
+        let uvs = m.mesh.uvs().ok_or_else(|| FfiError::invalid("mesh has no UVs"))?;
+        unsafe { copy_floats(out, out_capacity_floats, uvs.iter().flat_map(|u| [u.x, u.y]).collect::<Vec<_>>().as_slice()) }
+    })
+}
+
+/// Copies the stored normals (as given; see lm_mesh_has_normals), packed xyz.
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (no stored normals),
+/// _BUFFER_TOO_SMALL, _INTERNAL.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_copy_normals(mesh: *const LmMesh, out: *mut f32, out_capacity_floats: usize) -> LmStatus {
+    entry("lm_mesh_copy_normals", || {
+        let m = unsafe { handle::borrow(mesh, "mesh")? };
+        let n = m.mesh.normals().ok_or_else(|| FfiError::invalid("mesh has no stored normals"))?;
+        unsafe { copy_floats(out, out_capacity_floats, flat3(n)) }
+    })
+}
+
+/// Computes the library's vertex normals (unit, area-weighted average of face normals; (0,0,0)
+/// for a vertex without incident area) and copies them, packed xyz.
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL, _INTERNAL.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_copy_vertex_normals(mesh: *const LmMesh, out: *mut f32, out_capacity_floats: usize) -> LmStatus {
+    entry("lm_mesh_copy_vertex_normals", || {
+        let m = unsafe { handle::borrow(mesh, "mesh")? };
+        require_out(out, "out")?;
+        require_capacity(out_capacity_floats, 3 * m.mesh.vertex_count(), "out", "floats")?;
+        let n: Vec<Vec3> = m.mesh.vertex_normals().iter().map(|n| n.as_vec3()).collect();
+        unsafe { copy_out(out, flat3(&n)) };
+        Ok(())
+    })
+}
+
+/// Loads a mesh from an OBJ or PLY (ASCII, binary little/big endian) file, chosen by the
+/// extension (case-insensitive). Polygons are fan-triangulated; triangles repeating a vertex
+/// (e.g. PLY strip restarts) are dropped. UVs and normals are kept when the file has them for
+/// every vertex.
+///
+/// - `path`: NUL-terminated UTF-8.
+/// - `out_mesh`: receives a new handle on success; untouched on failure.
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (path not UTF-8), _IO (cannot
+/// open/read), _PARSE (malformed, with the line or element), _UNSUPPORTED (extension),
+/// _OUT_OF_MEMORY, _INTERNAL. Thread-safe.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_load(path: *const c_char, out_mesh: *mut *mut LmMesh) -> LmStatus {
+    entry("lm_mesh_load", || {
+        require_out(out_mesh, "out_mesh")?;
+        let path = unsafe { read_path(path, "path")? };
+        let (mesh, _) = io::load(&path)?;
+        give(out_mesh, mesh);
+        Ok(())
+    })
+}
+
+/// As lm_mesh_load, and fills `out_report` (may be NULL; set its `size` first).
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_load_with_report(
+    path: *const c_char,
+    out_mesh: *mut *mut LmMesh,
+    out_report: *mut LmLoadReport,
+) -> LmStatus {
+    entry("lm_mesh_load_with_report", || {
+        require_out(out_mesh, "out_mesh")?;
+        let size = unsafe { report_size(out_report, "out_report")? };
+        let path = unsafe { read_path(path, "path")? };
+        let (mesh, report) = io::load(&path)?;
+        give(out_mesh, mesh);
+        let r = LmLoadReport {
+            size: 0,
+            reserved0: 0,
+            dropped_triangles: report.dropped_triangles as u64,
+            triangulated_polygons: report.triangulated_polygons as u64,
+        };
+        unsafe { write_report(out_report, size, r) };
+        Ok(())
+    })
+}
+
+/// Saves a mesh as OBJ (.obj) or binary little-endian PLY (.ply), with UVs and stored normals
+/// when present. Floats are written so that reading back is bit-exact.
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT, _IO, _UNSUPPORTED (extension),
+/// _INTERNAL. Thread-safe.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_save(mesh: *const LmMesh, path: *const c_char) -> LmStatus {
+    entry("lm_mesh_save", || {
+        let m = unsafe { handle::borrow(mesh, "mesh")? };
+        let path = unsafe { read_path(path, "path")? };
+        io::save(&m.mesh, &path)?;
+        Ok(())
+    })
+}
+
+/// Computes the topology report: counts, components, boundary loops, non-manifold edges and
+/// vertices, orientation, Euler characteristic, genus, bounding box, area.
+///
+/// - `out_report`: required; set `out_report->size = sizeof(LmTopologyReport)` first.
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (size), _INTERNAL. Thread-safe.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_topology(mesh: *const LmMesh, out_report: *mut LmTopologyReport) -> LmStatus {
+    entry("lm_mesh_topology", || {
+        let m = unsafe { handle::borrow(mesh, "mesh")? };
+        require_out(out_report, "out_report")?;
+        let size = unsafe { report_size(out_report, "out_report")? };
+        let t = topology(&m.mesh);
+        let r = LmTopologyReport {
+            size: 0,
+            reserved0: 0,
+            vertices: t.vertices as u64,
+            triangles: t.triangles as u64,
+            unreferenced_vertices: t.unreferenced_vertices as u64,
+            edges: t.edges as u64,
+            boundary_edges: t.boundary_edges as u64,
+            boundary_loops: t.boundary_loops as u64,
+            non_manifold_edges: t.non_manifold_edges as u64,
+            non_manifold_vertices: t.non_manifold_vertices as u64,
+            inconsistent_edges: t.inconsistent_edges as u64,
+            zero_area_triangles: t.zero_area_triangles as u64,
+            duplicate_triangles: t.duplicate_triangles as u64,
+            components: t.components as u64,
+            closed_components: t.closed_components as u64,
+            euler_characteristic: t.euler_characteristic,
+            genus: t.genus.unwrap_or(-1),
+            orientable: u32::from(t.orientable),
+            consistently_oriented: u32::from(t.consistently_oriented),
+            bbox_min: t.bbox_min.to_array(),
+            bbox_max: t.bbox_max.to_array(),
+            diagonal: t.diagonal,
+            area: t.area,
+        };
+        unsafe { write_report(out_report, size, r) };
+        Ok(())
+    })
+}
+
+/// Welds vertices closer than `tolerance` (0 = identical positions) into a new mesh. Each
+/// merged vertex keeps the lowest-index member's position and attributes; triangles that
+/// collapse are dropped. glTF/OBJ meshes split at UV seams become one surface.
+///
+/// - `out_remap`: NULL, or a buffer of `remap_capacity` >= vertex_count uint32 receiving each
+///   input vertex's index in the welded mesh.
+/// - `out_report`: may be NULL; set its `size` first.
+///
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (negative or non-finite tolerance),
+/// _INVALID_MESH (everything collapsed), _BUFFER_TOO_SMALL, _INTERNAL. Thread-safe.
+#[must_use]
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn lm_mesh_weld(
+    mesh: *const LmMesh,
+    tolerance: f64,
+    out_mesh: *mut *mut LmMesh,
+    out_remap: *mut u32,
+    remap_capacity: usize,
+    out_report: *mut LmWeldReport,
+) -> LmStatus {
+    entry("lm_mesh_weld", || {
+        let m = unsafe { handle::borrow(mesh, "mesh")? };
+        require_out(out_mesh, "out_mesh")?;
+        if !out_remap.is_null() {
+            require_capacity(remap_capacity, m.mesh.vertex_count(), "out_remap", "indices")?;
+        }
+        let size = unsafe { report_size(out_report, "out_report")? };
+        let (welded, report) = m.mesh.weld(tolerance)?;
+        if !out_remap.is_null() {
+            unsafe { copy_out(out_remap, &report.remap) };
+        }
+        give(out_mesh, welded);
+        let r = LmWeldReport {
+            size: 0,
+            reserved0: 0,
+            merged_vertices: report.merged_vertices as u64,
+            dropped_triangles: report.dropped_triangles as u64,
+        };
+        unsafe { write_report(out_report, size, r) };
+        Ok(())
+    })
+}
