@@ -57,6 +57,12 @@
 #define LM_METRO_SAMPLE_FACES 2
 
 /**
+ * LmMetroOptions.flags: sample the edges (by length), where the largest distances of a
+ * coarse mesh to a scan usually are.
+ */
+#define LM_METRO_SAMPLE_EDGES 4
+
+/**
  * LmMetroOptions.diagonal: relative figures use the first mesh's bounding-box diagonal.
  */
 #define LM_METRO_DIAGONAL_FIRST_MESH 0
@@ -236,7 +242,8 @@ typedef struct LmMetroOptions {
    */
   uint32_t size;
   /**
-   * LM_METRO_SAMPLE_* bits; default VERTICES | FACES. Unknown bits are rejected.
+   * LM_METRO_SAMPLE_* bits; default VERTICES | FACES | EDGES (as Metro). Unknown bits are
+   * rejected.
    */
   uint32_t flags;
   /**
@@ -244,7 +251,8 @@ typedef struct LmMetroOptions {
    */
   uint64_t face_samples;
   /**
-   * Samples spread over the edges per direction, by length; 0 (default) = none.
+   * Samples spread over the edges per direction, by length; 0 (default) = as many as face
+   * samples. Ignored without LM_METRO_SAMPLE_EDGES.
    */
   uint64_t edge_samples;
   /**
@@ -566,8 +574,8 @@ LmStatus lm_mesh_weld(const struct LmMesh *mesh,
                       struct LmWeldReport *out_report);
 
 /**
- * Default options: vertex + face sampling, 10 samples per triangle of the larger mesh,
- * first-mesh diagonal, all cores, no progress.
+ * Default options: vertex, edge and face sampling (10 face and 10 edge samples per triangle
+ * of the larger mesh), first-mesh diagonal, all cores, no progress.
  */
 struct LmMetroOptions lm_metro_options_default(void);
 

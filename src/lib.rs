@@ -8,10 +8,10 @@ pub mod mesh;
 
 pub use error::{Error, Result};
 pub use mesh::Mesh;
-pub mod spatial;
 pub mod metro;
 pub mod parallel;
 pub mod progress;
+pub mod spatial;
 
 #[doc(hidden)]
 pub mod ffi;

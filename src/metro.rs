@@ -5,7 +5,9 @@
 //! Sampling (per direction, on the sampled mesh):
 //! - vertex samples: every vertex referenced by a triangle (on by default, as in Metro);
 //! - edge samples: `edge_samples` points over the unique edges, proportional to length,
-//!   evenly spaced along each edge with a seeded offset (off by default);
+//!   evenly spaced along each edge with a seeded offset (on by default, as in Metro, with as
+//!   many edge samples as face samples). They matter: the largest distance from a coarse mesh
+//!   to a scan usually lies on the coarse mesh's creases, which area samples hit only by luck;
 //! - face samples: `face_samples` points, area-uniform and stratified: triangle i receives
 //!   floor(N C(i+1)/A + r) - floor(N C(i)/A + r) samples (C = cumulative area, one seeded
 //!   r in [0,1): systematic sampling, so the total is exactly N and counts follow area), placed
@@ -39,8 +41,8 @@ pub enum DiagonalMode {
 pub struct MetroOptions {
     /// Area samples per direction; None = 10 x the larger triangle count (Metro's default).
     pub face_samples: Option<u64>,
-    /// Samples over edges per direction (0 = no edge sampling).
-    pub edge_samples: u64,
+    /// Samples over edges per direction; None = as many as face samples, 0 = none.
+    pub edge_samples: Option<u64>,
     /// Sample every referenced vertex.
     pub sample_vertices: bool,
     pub seed: u64,
@@ -49,7 +51,13 @@ pub struct MetroOptions {
 
 impl Default for MetroOptions {
     fn default() -> Self {
-        MetroOptions { face_samples: None, edge_samples: 0, sample_vertices: true, seed: 0x4d45_5452_4f, diagonal: DiagonalMode::FirstMesh }
+        MetroOptions {
+            face_samples: None,
+            edge_samples: None,
+            sample_vertices: true,
+            seed: 0x4d45_5452_4f,
+            diagonal: DiagonalMode::FirstMesh,
+        }
     }
 }
 
@@ -77,16 +85,23 @@ pub struct MetroReport {
 }
 
 /// Measures the distance between `a` and `b` both ways.
-pub fn metro(a: &Mesh, b: &Mesh, options: &MetroOptions, progress: Option<&dyn Progress>) -> Result<MetroReport> {
+pub fn metro(
+    a: &Mesh,
+    b: &Mesh,
+    options: &MetroOptions,
+    progress: Option<&dyn Progress>,
+) -> Result<MetroReport> {
     let face_samples = match options.face_samples {
         Some(n) => n,
         None => 10 * a.triangle_count().max(b.triangle_count()) as u64,
     };
-    let plan_a = SamplePlan::new(a, face_samples, options);
-    let plan_b = SamplePlan::new(b, face_samples, options);
-    let total = plan_a.total().checked_add(plan_b.total()).ok_or_else(|| {
-        Error::InvalidArgument(format!("sample count {face_samples} is too large"))
-    })?;
+    let edge_samples = options.edge_samples.unwrap_or(face_samples);
+    let plan_a = SamplePlan::new(a, face_samples, edge_samples, options);
+    let plan_b = SamplePlan::new(b, face_samples, edge_samples, options);
+    let total = plan_a
+        .total()
+        .checked_add(plan_b.total())
+        .ok_or_else(|| Error::InvalidArgument(format!("sample count {face_samples} is too large")))?;
     if total == 0 {
         return Err(Error::InvalidArgument("no samples: enable vertex, edge or face sampling".into()));
     }
@@ -110,8 +125,13 @@ pub fn metro(a: &Mesh, b: &Mesh, options: &MetroOptions, progress: Option<&dyn P
 }
 
 /// Distances from the samples of `sampled` to the surface in `target` (one direction).
-pub fn one_sided(sampled: &Mesh, target: &TriangleBvh, options: &MetroOptions, face_samples: u64) -> Result<DistanceStats> {
-    let plan = SamplePlan::new(sampled, face_samples, options);
+pub fn one_sided(
+    sampled: &Mesh,
+    target: &TriangleBvh,
+    options: &MetroOptions,
+    face_samples: u64,
+) -> Result<DistanceStats> {
+    let plan = SamplePlan::new(sampled, face_samples, options.edge_samples.unwrap_or(face_samples), options);
     plan.measure(sampled, target, &Tracker::new(None, plan.total()))
 }
 
@@ -166,7 +186,7 @@ fn allocate(weights: impl Iterator<Item = f64>, n: u64, r: f64) -> Vec<u64> {
 }
 
 impl SamplePlan {
-    fn new(mesh: &Mesh, face_samples: u64, options: &MetroOptions) -> SamplePlan {
+    fn new(mesh: &Mesh, face_samples: u64, edge_samples: u64, options: &MetroOptions) -> SamplePlan {
         let seed = splitmix(options.seed);
         let vertices = if options.sample_vertices {
             let mut used = vec![false; mesh.vertex_count()];
@@ -179,7 +199,7 @@ impl SamplePlan {
         } else {
             Vec::new()
         };
-        let (edges, edge_prefix) = if options.edge_samples > 0 {
+        let (edges, edge_prefix) = if edge_samples > 0 {
             let mut edges: Vec<[u32; 2]> = mesh
                 .triangles()
                 .iter()
@@ -189,7 +209,7 @@ impl SamplePlan {
             edges.sort_unstable();
             edges.dedup();
             let lengths = edges.iter().map(|e| mesh.position_f64(e[0]).distance(mesh.position_f64(e[1])));
-            let prefix = allocate(lengths, options.edge_samples, unit(splitmix(seed ^ 1)));
+            let prefix = allocate(lengths, edge_samples, unit(splitmix(seed ^ 1)));
             (edges, prefix)
         } else {
             (Vec::new(), vec![0])
@@ -249,7 +269,8 @@ impl SamplePlan {
                 let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
                 for i in lo..hi {
                     let p = self.sample(mesh, i);
-                    let q = target.closest_point_within(p, f64::INFINITY, hint).expect("target has triangles");
+                    let q =
+                        target.closest_point_within(p, f64::INFINITY, hint).expect("target has triangles");
                     hint = Some(q.triangle);
                     let d = q.distance();
                     if d > max {
@@ -307,9 +328,12 @@ mod tests {
     fn parallel_planes_give_the_offset_everywhere() {
         let a = grid(10, |_, _| 0.0);
         let b = grid(7, |_, _| 0.25);
-        let r = metro(&a, &b, &MetroOptions { face_samples: Some(10_000), ..Default::default() }, None).unwrap();
+        let r =
+            metro(&a, &b, &MetroOptions { face_samples: Some(10_000), edge_samples: Some(0), ..Default::default() }, None).unwrap();
         for s in [r.forward, r.backward] {
-            assert!((s.max - 0.25).abs() < 1e-7 && (s.mean - 0.25).abs() < 1e-7 && (s.rms - 0.25).abs() < 1e-7);
+            assert!(
+                (s.max - 0.25).abs() < 1e-7 && (s.mean - 0.25).abs() < 1e-7 && (s.rms - 0.25).abs() < 1e-7
+            );
         }
         assert_eq!(r.forward.samples, 121 + 10_000);
         assert_eq!(r.backward.samples, 64 + 10_000);
@@ -323,7 +347,7 @@ mod tests {
         let s = 0.1f32;
         let a = grid(20, |x, _| x * s);
         let b = grid(3, |_, _| 0.0);
-        let opts = MetroOptions { face_samples: Some(200_000), sample_vertices: false, ..Default::default() };
+        let opts = MetroOptions { face_samples: Some(200_000), edge_samples: Some(0), sample_vertices: false, ..Default::default() };
         let r = metro(&a, &b, &opts, None).unwrap();
         let s = s as f64;
         assert!((r.forward.mean - s / 2.0).abs() < 1e-4 * s, "{}", r.forward.mean);
@@ -337,7 +361,7 @@ mod tests {
         let prefix = allocate([1.0, 3.0, 0.0, 6.0].into_iter(), 1000, 0.37);
         assert_eq!(prefix, vec![0, 100, 400, 400, 1000]);
         let mesh = torus(30, 10);
-        let plan = SamplePlan::new(&mesh, 12_345, &MetroOptions { edge_samples: 777, ..Default::default() });
+        let plan = SamplePlan::new(&mesh, 12_345, 777, &MetroOptions::default());
         assert_eq!(plan.total(), 300 + 777 + 12_345);
         // Every face sample lies on its triangle's plane within the triangle's bounds.
         let nf = *plan.face_prefix.last().unwrap();
@@ -355,7 +379,7 @@ mod tests {
     fn deterministic_across_thread_counts_and_seeded() {
         let a = torus(40, 16);
         let b = torus(13, 7);
-        let opts = MetroOptions { face_samples: Some(50_000), edge_samples: 5_000, ..Default::default() };
+        let opts = MetroOptions { face_samples: Some(50_000), edge_samples: Some(5_000), ..Default::default() };
         let run = |n: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
             pool.install(|| metro(&a, &b, &opts, None).unwrap())
@@ -372,7 +396,11 @@ mod tests {
     fn metro_union_box_diagonal() {
         let a = grid(2, |_, _| 0.0);
         let b = grid(2, |_, _| 1.0);
-        let opts = MetroOptions { diagonal: DiagonalMode::MetroUnionBox, face_samples: Some(10), ..Default::default() };
+        let opts = MetroOptions {
+            diagonal: DiagonalMode::MetroUnionBox,
+            face_samples: Some(10),
+            ..Default::default()
+        };
         let r = metro(&a, &b, &opts, None).unwrap();
         // Union box is the unit cube (diagonal d); each side moves out by 0.02 d.
         let d = 3f64.sqrt();
@@ -382,8 +410,11 @@ mod tests {
     #[test]
     fn cancel_stops_with_cancelled() {
         let a = torus(40, 16);
-        let cancel = |f: f32| if f > 0.2 { std::ops::ControlFlow::Break(()) } else { std::ops::ControlFlow::Continue(()) };
-        let r = metro(&a, &a, &MetroOptions { face_samples: Some(200_000), ..Default::default() }, Some(&cancel));
+        let cancel = |f: f32| {
+            if f > 0.2 { std::ops::ControlFlow::Break(()) } else { std::ops::ControlFlow::Continue(()) }
+        };
+        let r =
+            metro(&a, &a, &MetroOptions { face_samples: Some(200_000), ..Default::default() }, Some(&cancel));
         assert_eq!(r, Err(Error::Cancelled));
     }
 }

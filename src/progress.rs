@@ -35,7 +35,13 @@ const STEP: f32 = 0.01;
 
 impl<'a> Tracker<'a> {
     pub fn new(sink: Option<&'a dyn Progress>, total: u64) -> Tracker<'a> {
-        Tracker { sink, total: total.max(1), done: AtomicU64::new(0), cancelled: AtomicBool::new(false), last: Mutex::new(0.0) }
+        Tracker {
+            sink,
+            total: total.max(1),
+            done: AtomicU64::new(0),
+            cancelled: AtomicBool::new(false),
+            last: Mutex::new(0.0),
+        }
     }
 
     /// Records `units` of finished work; Err(Cancelled) once the sink has asked to stop.
@@ -99,7 +105,9 @@ mod tests {
 
     #[test]
     fn break_cancels_at_the_next_checkpoint() {
-        let sink = |f: f32| if f > 0.5 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) };
+        let sink = |f: f32| {
+            if f > 0.5 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        };
         let t = Tracker::new(Some(&sink), 100);
         let mut stopped_at = None;
         for i in 0..100 {

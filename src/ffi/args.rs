@@ -20,8 +20,9 @@ fn check_count(count: usize, name: &str) -> Result<(), FfiError> {
 
 fn alloc<T>(count: usize, name: &str) -> Result<Vec<T>, FfiError> {
     let mut v = Vec::new();
-    v.try_reserve_exact(count)
-        .map_err(|_| FfiError::new(LM_STATUS_OUT_OF_MEMORY, format!("cannot allocate {count} elements for {name}")))?;
+    v.try_reserve_exact(count).map_err(|_| {
+        FfiError::new(LM_STATUS_OUT_OF_MEMORY, format!("cannot allocate {count} elements for {name}"))
+    })?;
     Ok(v)
 }
 
@@ -54,7 +55,9 @@ unsafe fn read_f32n<const N: usize>(
     }
     let span = (count - 1).checked_mul(stride).and_then(|s| s.checked_add(elem));
     if span.is_none_or(|s| s > isize::MAX as usize) {
-        return Err(FfiError::invalid(format!("{name}: {count} records of stride {stride} overflow the address space")));
+        return Err(FfiError::invalid(format!(
+            "{name}: {count} records of stride {stride} overflow the address space"
+        )));
     }
     let mut out = alloc(count, name)?;
     let base = ptr as *const u8;
@@ -72,13 +75,23 @@ unsafe fn read_f32n<const N: usize>(
 
 /// # Safety
 /// See `read_f32n`.
-pub(crate) unsafe fn read_vec3s(ptr: *const f32, count: usize, stride_bytes: usize, name: &str) -> Result<Vec<Vec3>, FfiError> {
+pub(crate) unsafe fn read_vec3s(
+    ptr: *const f32,
+    count: usize,
+    stride_bytes: usize,
+    name: &str,
+) -> Result<Vec<Vec3>, FfiError> {
     Ok(unsafe { read_f32n::<3>(ptr, count, stride_bytes, name)? }.into_iter().map(Vec3::from_array).collect())
 }
 
 /// # Safety
 /// See `read_f32n`.
-pub(crate) unsafe fn read_vec2s(ptr: *const f32, count: usize, stride_bytes: usize, name: &str) -> Result<Vec<Vec2>, FfiError> {
+pub(crate) unsafe fn read_vec2s(
+    ptr: *const f32,
+    count: usize,
+    stride_bytes: usize,
+    name: &str,
+) -> Result<Vec<Vec2>, FfiError> {
     Ok(unsafe { read_f32n::<2>(ptr, count, stride_bytes, name)? }.into_iter().map(Vec2::from_array).collect())
 }
 
@@ -86,7 +99,11 @@ pub(crate) unsafe fn read_vec2s(ptr: *const f32, count: usize, stride_bytes: usi
 ///
 /// # Safety
 /// When `count > 0`, `ptr` must point to `3 * count` uint32 values.
-pub(crate) unsafe fn read_triangles(ptr: *const u32, count: usize, name: &str) -> Result<Vec<[u32; 3]>, FfiError> {
+pub(crate) unsafe fn read_triangles(
+    ptr: *const u32,
+    count: usize,
+    name: &str,
+) -> Result<Vec<[u32; 3]>, FfiError> {
     check_count(count, name)?;
     if count == 0 {
         return Ok(Vec::new());
@@ -127,7 +144,12 @@ pub(crate) fn require_out<T>(ptr: *mut T, name: &str) -> Result<(), FfiError> {
 }
 
 /// Fails unless an output buffer of `capacity` elements can hold `needed`.
-pub(crate) fn require_capacity(capacity: usize, needed: usize, name: &str, unit: &str) -> Result<(), FfiError> {
+pub(crate) fn require_capacity(
+    capacity: usize,
+    needed: usize,
+    name: &str,
+    unit: &str,
+) -> Result<(), FfiError> {
     if capacity < needed {
         return Err(FfiError::new(
             LM_STATUS_BUFFER_TOO_SMALL,

@@ -4,7 +4,9 @@ use std::ffi::c_char;
 
 use glam::Vec3;
 
-use super::args::{copy_out, read_path, read_triangles, read_vec2s, read_vec3s, require_capacity, require_out, write_out};
+use super::args::{
+    copy_out, read_path, read_triangles, read_vec2s, read_vec3s, require_capacity, require_out, write_out,
+};
 use super::guard::{entry, infallible};
 use super::handle;
 use super::options::{Versioned, report_size, write_report};
@@ -178,7 +180,9 @@ pub unsafe extern "C" fn lm_mesh_create_with_attributes(
             mesh = mesh.with_uvs(unsafe { read_vec2s(uvs, vertex_count, uv_stride_bytes, "uvs")? })?;
         }
         if !normals.is_null() {
-            mesh = mesh.with_normals(unsafe { read_vec3s(normals, vertex_count, normal_stride_bytes, "normals")? })?;
+            mesh = mesh.with_normals(unsafe {
+                read_vec3s(normals, vertex_count, normal_stride_bytes, "normals")?
+            })?;
         }
         give(out_mesh, mesh);
         Ok(())
@@ -236,7 +240,11 @@ fn flat3(v: &[Vec3]) -> &[f32] {
 /// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL (nothing written), _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn lm_mesh_copy_positions(mesh: *const LmMesh, out: *mut f32, out_capacity_floats: usize) -> LmStatus {
+pub unsafe extern "C" fn lm_mesh_copy_positions(
+    mesh: *const LmMesh,
+    out: *mut f32,
+    out_capacity_floats: usize,
+) -> LmStatus {
     entry("lm_mesh_copy_positions", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         unsafe { copy_floats(out, out_capacity_floats, flat3(m.mesh.positions())) }
@@ -249,7 +257,11 @@ pub unsafe extern "C" fn lm_mesh_copy_positions(mesh: *const LmMesh, out: *mut f
 /// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL (nothing written), _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn lm_mesh_copy_triangles(mesh: *const LmMesh, out: *mut u32, out_capacity: usize) -> LmStatus {
+pub unsafe extern "C" fn lm_mesh_copy_triangles(
+    mesh: *const LmMesh,
+    out: *mut u32,
+    out_capacity: usize,
+) -> LmStatus {
     entry("lm_mesh_copy_triangles", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         require_out(out, "out")?;
@@ -266,11 +278,21 @@ pub unsafe extern "C" fn lm_mesh_copy_triangles(mesh: *const LmMesh, out: *mut u
 /// _BUFFER_TOO_SMALL, _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn lm_mesh_copy_uvs(mesh: *const LmMesh, out: *mut f32, out_capacity_floats: usize) -> LmStatus {
+pub unsafe extern "C" fn lm_mesh_copy_uvs(
+    mesh: *const LmMesh,
+    out: *mut f32,
+    out_capacity_floats: usize,
+) -> LmStatus {
     entry("lm_mesh_copy_uvs", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         let uvs = m.mesh.uvs().ok_or_else(|| FfiError::invalid("mesh has no UVs"))?;
-        unsafe { copy_floats(out, out_capacity_floats, uvs.iter().flat_map(|u| [u.x, u.y]).collect::<Vec<_>>().as_slice()) }
+        unsafe {
+            copy_floats(
+                out,
+                out_capacity_floats,
+                uvs.iter().flat_map(|u| [u.x, u.y]).collect::<Vec<_>>().as_slice(),
+            )
+        }
     })
 }
 
@@ -280,7 +302,11 @@ pub unsafe extern "C" fn lm_mesh_copy_uvs(mesh: *const LmMesh, out: *mut f32, ou
 /// _BUFFER_TOO_SMALL, _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn lm_mesh_copy_normals(mesh: *const LmMesh, out: *mut f32, out_capacity_floats: usize) -> LmStatus {
+pub unsafe extern "C" fn lm_mesh_copy_normals(
+    mesh: *const LmMesh,
+    out: *mut f32,
+    out_capacity_floats: usize,
+) -> LmStatus {
     entry("lm_mesh_copy_normals", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         let n = m.mesh.normals().ok_or_else(|| FfiError::invalid("mesh has no stored normals"))?;
@@ -294,7 +320,11 @@ pub unsafe extern "C" fn lm_mesh_copy_normals(mesh: *const LmMesh, out: *mut f32
 /// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL, _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn lm_mesh_copy_vertex_normals(mesh: *const LmMesh, out: *mut f32, out_capacity_floats: usize) -> LmStatus {
+pub unsafe extern "C" fn lm_mesh_copy_vertex_normals(
+    mesh: *const LmMesh,
+    out: *mut f32,
+    out_capacity_floats: usize,
+) -> LmStatus {
     entry("lm_mesh_copy_vertex_normals", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         require_out(out, "out")?;
@@ -377,7 +407,10 @@ pub unsafe extern "C" fn lm_mesh_save(mesh: *const LmMesh, path: *const c_char) 
 /// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (size), _INTERNAL. Thread-safe.
 #[must_use]
 #[unsafe(no_mangle)]
-pub unsafe extern "C" fn lm_mesh_topology(mesh: *const LmMesh, out_report: *mut LmTopologyReport) -> LmStatus {
+pub unsafe extern "C" fn lm_mesh_topology(
+    mesh: *const LmMesh,
+    out_report: *mut LmTopologyReport,
+) -> LmStatus {
     entry("lm_mesh_topology", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         require_out(out_report, "out_report")?;

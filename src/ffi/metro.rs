@@ -16,7 +16,10 @@ use crate::progress::Progress;
 pub const LM_METRO_SAMPLE_VERTICES: u32 = 1;
 /// LmMetroOptions.flags: sample the faces (area-uniform, stratified).
 pub const LM_METRO_SAMPLE_FACES: u32 = 2;
-const METRO_KNOWN_FLAGS: u32 = LM_METRO_SAMPLE_VERTICES | LM_METRO_SAMPLE_FACES;
+/// LmMetroOptions.flags: sample the edges (by length), where the largest distances of a
+/// coarse mesh to a scan usually are.
+pub const LM_METRO_SAMPLE_EDGES: u32 = 4;
+const METRO_KNOWN_FLAGS: u32 = LM_METRO_SAMPLE_VERTICES | LM_METRO_SAMPLE_FACES | LM_METRO_SAMPLE_EDGES;
 
 /// LmMetroOptions.diagonal: relative figures use the first mesh's bounding-box diagonal.
 pub const LM_METRO_DIAGONAL_FIRST_MESH: u32 = 0;
@@ -33,11 +36,13 @@ pub const LM_MAX_THREADS: u32 = 1024;
 pub struct LmMetroOptions {
     /// sizeof(LmMetroOptions); set by lm_metro_options_default().
     pub size: u32,
-    /// LM_METRO_SAMPLE_* bits; default VERTICES | FACES. Unknown bits are rejected.
+    /// LM_METRO_SAMPLE_* bits; default VERTICES | FACES | EDGES (as Metro). Unknown bits are
+    /// rejected.
     pub flags: u32,
     /// Face samples per direction; 0 = 10 x the larger triangle count (Metro's default).
     pub face_samples: u64,
-    /// Samples spread over the edges per direction, by length; 0 (default) = none.
+    /// Samples spread over the edges per direction, by length; 0 (default) = as many as face
+    /// samples. Ignored without LM_METRO_SAMPLE_EDGES.
     pub edge_samples: u64,
     /// Seed of the sampler; the same seed gives the same result.
     pub seed: u64,
@@ -86,14 +91,14 @@ unsafe impl Versioned for LmMetroReport {
     const MIN_SIZE: usize = std::mem::size_of::<LmMetroReport>();
 }
 
-/// Default options: vertex + face sampling, 10 samples per triangle of the larger mesh,
-/// first-mesh diagonal, all cores, no progress.
+/// Default options: vertex, edge and face sampling (10 face and 10 edge samples per triangle
+/// of the larger mesh), first-mesh diagonal, all cores, no progress.
 #[unsafe(no_mangle)]
 pub extern "C" fn lm_metro_options_default() -> LmMetroOptions {
     let d = MetroOptions::default();
     LmMetroOptions {
         size: std::mem::size_of::<LmMetroOptions>() as u32,
-        flags: LM_METRO_SAMPLE_VERTICES | LM_METRO_SAMPLE_FACES,
+        flags: LM_METRO_SAMPLE_VERTICES | LM_METRO_SAMPLE_FACES | LM_METRO_SAMPLE_EDGES,
         face_samples: 0,
         edge_samples: 0,
         seed: d.seed,
@@ -137,12 +142,19 @@ pub unsafe extern "C" fn lm_metro(
         require_out(out_report, "out_report")?;
         let size = unsafe { report_size(out_report, "out_report")? };
         if o.flags & !METRO_KNOWN_FLAGS != 0 {
-            return Err(FfiError::invalid(format!("options->flags has unknown bits 0x{:x}", o.flags & !METRO_KNOWN_FLAGS)));
+            return Err(FfiError::invalid(format!(
+                "options->flags has unknown bits 0x{:x}",
+                o.flags & !METRO_KNOWN_FLAGS
+            )));
         }
         let diagonal = match o.diagonal {
             LM_METRO_DIAGONAL_FIRST_MESH => DiagonalMode::FirstMesh,
             LM_METRO_DIAGONAL_METRO => DiagonalMode::MetroUnionBox,
-            d => return Err(FfiError::invalid(format!("options->diagonal {d} is not an LM_METRO_DIAGONAL_* value"))),
+            d => {
+                return Err(FfiError::invalid(format!(
+                    "options->diagonal {d} is not an LM_METRO_DIAGONAL_* value"
+                )));
+            }
         };
         let threads = check_threads(o.num_threads)?;
         let core = MetroOptions {
@@ -153,7 +165,13 @@ pub unsafe extern "C" fn lm_metro(
             } else {
                 Some(o.face_samples)
             },
-            edge_samples: o.edge_samples,
+            edge_samples: if o.flags & LM_METRO_SAMPLE_EDGES == 0 {
+                Some(0)
+            } else if o.edge_samples == 0 {
+                None
+            } else {
+                Some(o.edge_samples)
+            },
             sample_vertices: o.flags & LM_METRO_SAMPLE_VERTICES != 0,
             seed: o.seed,
             diagonal,
@@ -162,7 +180,12 @@ pub unsafe extern "C" fn lm_metro(
         let r = crate::parallel::with_threads(threads, || {
             metro(&a.mesh, &b.mesh, &core, progress.as_ref().map(|p| p as &dyn Progress))
         })??;
-        let stats = |s: crate::metro::DistanceStats| LmDistanceStats { max: s.max, mean: s.mean, rms: s.rms, samples: s.samples };
+        let stats = |s: crate::metro::DistanceStats| LmDistanceStats {
+            max: s.max,
+            mean: s.mean,
+            rms: s.rms,
+            samples: s.samples,
+        };
         let report = LmMetroReport {
             size: 0,
             reserved0: 0,

@@ -23,7 +23,11 @@ pub(crate) unsafe trait Versioned: Copy {
 
 /// # Safety
 /// `ptr` must be NULL or point to a struct whose first `size` bytes are readable.
-pub(crate) unsafe fn read_options<T: Versioned>(ptr: *const T, defaults: T, name: &str) -> Result<T, FfiError> {
+pub(crate) unsafe fn read_options<T: Versioned>(
+    ptr: *const T,
+    defaults: T,
+    name: &str,
+) -> Result<T, FfiError> {
     if ptr.is_null() {
         return Ok(defaults);
     }
@@ -41,7 +45,9 @@ pub(crate) unsafe fn read_options<T: Versioned>(ptr: *const T, defaults: T, name
     if size > ours {
         return Err(FfiError::new(
             LM_STATUS_UNSUPPORTED,
-            format!("{name}->size is {size} but this layermesh knows {ours} bytes: the struct is from a newer layermesh"),
+            format!(
+                "{name}->size is {size} but this layermesh knows {ours} bytes: the struct is from a newer layermesh"
+            ),
         ));
     }
     let mut value = defaults;

@@ -61,7 +61,9 @@ impl From<Error> for FfiError {
             | Error::IndexOutOfRange { .. }
             | Error::RepeatedIndex { .. }
             | Error::AttributeLength { .. } => LM_STATUS_INVALID_MESH,
-            Error::NonFinite { .. } | Error::InvalidArgument(_) | Error::TooLarge { .. } => LM_STATUS_INVALID_ARGUMENT,
+            Error::NonFinite { .. } | Error::InvalidArgument(_) | Error::TooLarge { .. } => {
+                LM_STATUS_INVALID_ARGUMENT
+            }
             Error::NotManifold(_) => LM_STATUS_NOT_MANIFOLD,
             Error::Io { .. } => LM_STATUS_IO,
             Error::Parse { .. } => LM_STATUS_PARSE,

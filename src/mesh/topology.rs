@@ -382,24 +382,8 @@ pub(crate) mod tests {
 
     /// A closed octahedron (genus 0), outward-facing.
     pub(crate) fn octahedron() -> Mesh {
-        let p = vec![
-            Vec3::X,
-            Vec3::NEG_X,
-            Vec3::Y,
-            Vec3::NEG_Y,
-            Vec3::Z,
-            Vec3::NEG_Z,
-        ];
-        let t = vec![
-            [0, 2, 4],
-            [2, 1, 4],
-            [1, 3, 4],
-            [3, 0, 4],
-            [2, 0, 5],
-            [1, 2, 5],
-            [3, 1, 5],
-            [0, 3, 5],
-        ];
+        let p = vec![Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z];
+        let t = vec![[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
         Mesh::new(p, t).unwrap()
     }
 
@@ -473,13 +457,7 @@ pub(crate) mod tests {
     #[test]
     fn bowtie_vertex_and_moebius_strip() {
         // Two triangles touching at one vertex: a non-manifold vertex, two fans.
-        let p = vec![
-            Vec3::ZERO,
-            Vec3::X,
-            Vec3::Y,
-            Vec3::NEG_X,
-            Vec3::NEG_Y,
-        ];
+        let p = vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::NEG_X, Vec3::NEG_Y];
         let r = topology(&Mesh::new(p, vec![[0, 1, 2], [0, 3, 4]]).unwrap());
         assert_eq!((r.non_manifold_vertices, r.non_manifold_edges, r.components), (1, 0, 1));
         assert_eq!(r.boundary_loops, 1);

@@ -12,10 +12,10 @@ mod geometry;
 use std::time::Duration;
 
 use glam::{DVec3, Vec3A};
+use obvhs::BvhBuildParams;
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::Bvh2;
 use obvhs::bvh2::builder::build_bvh2;
-use obvhs::BvhBuildParams;
 
 use crate::mesh::Mesh;
 
@@ -149,7 +149,12 @@ impl TriangleBvh {
     /// The exact closest point within `max_distance` (inclusive), or None. `hint` is a triangle
     /// id likely to be close (e.g. the previous query's answer); it speeds the search up and
     /// never changes the result.
-    pub fn closest_point_within(&self, p: DVec3, max_distance: f64, hint: Option<u32>) -> Option<ClosestPoint> {
+    pub fn closest_point_within(
+        &self,
+        p: DVec3,
+        max_distance: f64,
+        hint: Option<u32>,
+    ) -> Option<ClosestPoint> {
         let nodes = &self.bvh.nodes;
         if nodes.is_empty() {
             return None;
@@ -167,7 +172,8 @@ impl TriangleBvh {
             };
             if better {
                 *best_d2 = d2;
-                *best = Some(ClosestPoint { triangle: id, point: q, barycentric: bary, distance_squared: d2 });
+                *best =
+                    Some(ClosestPoint { triangle: id, point: q, barycentric: bary, distance_squared: d2 });
             }
         };
         if let Some(&slot) = hint.and_then(|h| self.id_slots.get(h as usize)) {
@@ -277,7 +283,8 @@ impl TriangleBvh {
                 let r1 = box_line_range(nodes[c as usize + 1].aabb(), origin, inv, tmin, limit);
                 match (r0, r1) {
                     (Some(a), Some(b)) => {
-                        let (near, far) = if a.0 <= b.0 { ((c, a.0), (c + 1, b.0)) } else { ((c + 1, b.0), (c, a.0)) };
+                        let (near, far) =
+                            if a.0 <= b.0 { ((c, a.0), (c + 1, b.0)) } else { ((c + 1, b.0), (c, a.0)) };
                         stack.push(far);
                         stack.push(near);
                     }

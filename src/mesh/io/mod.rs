@@ -89,20 +89,15 @@ fn unsupported_extension(path: &Path) -> Error {
         Some(e) => format!("extension '.{}'", e.to_string_lossy()),
         None => "no extension".to_string(),
     };
-    Error::Unsupported(format!(
-        "{}: unsupported mesh file ({ext}); expected .obj or .ply",
-        path.display()
-    ))
+    Error::Unsupported(format!("{}: unsupported mesh file ({ext}); expected .obj or .ply", path.display()))
 }
 
 /// Reads a mesh file; the format comes from the extension (`.obj` or `.ply`, any case).
 pub fn load(path: &Path) -> Result<(Mesh, LoadReport)> {
     let kind = kind_of(path).ok_or_else(|| unsupported_extension(path))?;
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::Io {
-        path: name.clone(),
-        message: format!("cannot read file: {e}"),
-    })?;
+    let bytes = std::fs::read(path)
+        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })?;
     match kind {
         Kind::Obj => read_obj(&bytes, &name),
         Kind::Ply => read_ply(&bytes, &name),
@@ -124,10 +119,8 @@ pub fn save(mesh: &Mesh, path: &Path) -> Result<()> {
 /// partial file is removed.
 pub fn save_as(mesh: &Mesh, path: &Path, format: Format) -> Result<()> {
     let name = path.display().to_string();
-    let file = File::create(path).map_err(|e| Error::Io {
-        path: name.clone(),
-        message: format!("cannot create file: {e}"),
-    })?;
+    let file = File::create(path)
+        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot create file: {e}") })?;
     let mut out = BufWriter::with_capacity(1 << 16, file);
     let written = match format {
         Format::Obj => write_obj(mesh, &mut out),
@@ -137,19 +130,12 @@ pub fn save_as(mesh: &Mesh, path: &Path, format: Format) -> Result<()> {
     drop(out);
     written.map_err(|e| {
         let _ = std::fs::remove_file(path);
-        Error::Io {
-            path: name,
-            message: format!("cannot write file: {e}"),
-        }
+        Error::Io { path: name, message: format!("cannot write file: {e}") }
     })
 }
 
 fn parse_error(path: &str, location: impl Into<String>, message: impl Into<String>) -> Error {
-    Error::Parse {
-        path: path.to_string(),
-        location: location.into(),
-        message: message.into(),
-    }
+    Error::Parse { path: path.to_string(), location: location.into(), message: message.into() }
 }
 
 /// Appends the fan triangulation of one face to `triangles`, updating the report counters.
@@ -197,23 +183,14 @@ fn flush_if_full(buf: &mut Vec<u8>, out: &mut impl Write) -> std::io::Result<()>
 pub(crate) fn test_data_dir() -> Option<PathBuf> {
     let dir = match std::env::var_os("LAYERMESH_DATA") {
         Some(d) => PathBuf::from(d),
-        None => Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("..")
-            .join("shared")
-            .join("data"),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("shared").join("data"),
     };
     if dir.is_dir() {
         Some(dir)
     } else if std::env::var_os("CI").is_some() {
-        panic!(
-            "test data directory {} is missing (set LAYERMESH_DATA)",
-            dir.display()
-        );
+        panic!("test data directory {} is missing (set LAYERMESH_DATA)", dir.display());
     } else {
-        eprintln!(
-            "note: test data directory {} not found; skipping",
-            dir.display()
-        );
+        eprintln!("note: test data directory {} not found; skipping", dir.display());
         None
     }
 }
@@ -261,9 +238,7 @@ pub(crate) mod test_util {
     }
 
     pub fn bits3(v: &[Vec3]) -> Vec<[u32; 3]> {
-        v.iter()
-            .map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
-            .collect()
+        v.iter().map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()]).collect()
     }
 
     pub fn bits2(v: &[Vec2]) -> Vec<[u32; 2]> {
@@ -348,10 +323,7 @@ mod tests {
         let m = sample_mesh(false, false);
         for file in ["x.stl", "x", "x.obj.gz"] {
             let path = temp_path(file);
-            assert!(
-                matches!(save(&m, &path), Err(Error::Unsupported(_))),
-                "{file}"
-            );
+            assert!(matches!(save(&m, &path), Err(Error::Unsupported(_))), "{file}");
             assert!(matches!(load(&path), Err(Error::Unsupported(_))), "{file}");
         }
         let missing = temp_path("does-not-exist.ply");
@@ -372,14 +344,7 @@ mod tests {
         let mut out = Vec::new();
         push_fan(&[0u32, 1, 2, 3, 3], |c| c, &mut r, |t| out.push(t));
         assert_eq!(out, vec![[0, 1, 2], [0, 2, 3]]);
-        assert_eq!(
-            (
-                r.dropped_triangles,
-                r.triangulated_polygons,
-                r.dropped_faces
-            ),
-            (1, 1, 0)
-        );
+        assert_eq!((r.dropped_triangles, r.triangulated_polygons, r.dropped_faces), (1, 1, 0));
         push_fan(&[0u32, 1], |c| c, &mut r, |t| out.push(t));
         push_fan(&[], |c: u32| c, &mut r, |t| out.push(t));
         assert_eq!(r.dropped_faces, 2);
@@ -391,13 +356,7 @@ mod tests {
     fn real_data_files() {
         let Some(dir) = test_data_dir() else { return };
         let cases: [(&str, usize, usize, bool, Format); 4] = [
-            (
-                "horse.ply",
-                48_485,
-                96_966,
-                true,
-                Format::PlyBinaryLittleEndian,
-            ),
+            ("horse.ply", 48_485, 96_966, true, Format::PlyBinaryLittleEndian),
             ("bun_zipper.ply", 35_947, 69_451, false, Format::PlyAscii),
             ("nefertiti-lowres.obj", 35_002, 70_000, false, Format::Obj),
             ("smpl_human_man.obj", 6_890, 13_776, false, Format::Obj),
@@ -414,10 +373,7 @@ mod tests {
             assert!(mesh.uvs().is_none(), "{file}");
             assert_eq!(
                 report,
-                LoadReport {
-                    format,
-                    ..LoadReport::default()
-                },
+                LoadReport { format, ..LoadReport::default() },
                 "{file}: nothing dropped or triangulated"
             );
             // Diagonals from the data README.
@@ -428,10 +384,7 @@ mod tests {
                 "nefertiti-lowres.obj" => 658.15,
                 _ => 2.584,
             };
-            assert!(
-                (diag / expected - 1.0).abs() < 1e-3,
-                "{file}: diagonal {diag}"
-            );
+            assert!((diag / expected - 1.0).abs() < 1e-3, "{file}: diagonal {diag}");
             // Every format round-trips the real mesh exactly.
             for out_format in [Format::Obj, Format::PlyAscii, Format::PlyBinaryBigEndian] {
                 let mut buf = Vec::new();
@@ -447,10 +400,7 @@ mod tests {
         }
         // First vertex / face of the bunny, as written in the file.
         let (bunny, _) = load(&dir.join("bun_zipper.ply")).unwrap();
-        assert_eq!(
-            bunny.positions()[0],
-            glam::Vec3::new(-0.0378297, 0.12794, 0.00447467)
-        );
+        assert_eq!(bunny.positions()[0], glam::Vec3::new(-0.0378297, 0.12794, 0.00447467));
         let (man, _) = load(&dir.join("smpl_human_man.obj")).unwrap();
         assert_eq!(man.triangles()[0], [0, 1, 2]);
         assert_eq!(man.triangles()[1], [2, 1, 3]);

@@ -80,12 +80,9 @@ fn resolve(
     face: usize,
     corner: usize,
 ) -> std::result::Result<(u32, bool), String> {
-    let index: i64 = text.parse().map_err(|_| {
-        format!(
-            "face {face} corner {corner}: invalid {} index '{text}'",
-            stream.name()
-        )
-    })?;
+    let index: i64 = text
+        .parse()
+        .map_err(|_| format!("face {face} corner {corner}: invalid {} index '{text}'", stream.name()))?;
     if index == 0 {
         return Err(format!(
             "face {face} corner {corner}: {} index 0 is invalid (OBJ indices start at 1)",
@@ -95,10 +92,7 @@ fn resolve(
     if index < 0 {
         let back = index.unsigned_abs();
         let zero_based = (count as u64).checked_sub(back);
-        return match zero_based
-            .and_then(|i| u32::try_from(i).ok())
-            .filter(|&i| i != NONE)
-        {
+        return match zero_based.and_then(|i| u32::try_from(i).ok()).filter(|&i| i != NONE) {
             Some(i) => Ok((i, false)),
             None => Err(format!(
                 "face {face} corner {corner}: relative {what} index {index} refers before the first {what} ({count} defined so far)",
@@ -119,9 +113,7 @@ fn parse_coord(
     found: usize,
 ) -> std::result::Result<f32, String> {
     let tok = tok.ok_or_else(|| format!("'{keyword}' needs {needed} numbers, found {found}"))?;
-    let x: f32 = tok
-        .parse()
-        .map_err(|_| format!("invalid number '{tok}' in '{keyword}' statement"))?;
+    let x: f32 = tok.parse().map_err(|_| format!("invalid number '{tok}' in '{keyword}' statement"))?;
     if x.is_finite() {
         Ok(x)
     } else {
@@ -141,15 +133,9 @@ fn parse3(rest: &str, keyword: &str) -> std::result::Result<Vec3, String> {
 
 /// Splits a line into its keyword and the rest (leading blanks skipped).
 fn keyword(line: &[u8]) -> (&[u8], &[u8]) {
-    let start = line
-        .iter()
-        .position(|b| !b.is_ascii_whitespace())
-        .unwrap_or(line.len());
+    let start = line.iter().position(|b| !b.is_ascii_whitespace()).unwrap_or(line.len());
     let line = line.get(start..).unwrap_or_default();
-    let end = line
-        .iter()
-        .position(|b| b.is_ascii_whitespace())
-        .unwrap_or(line.len());
+    let end = line.iter().position(|b| b.is_ascii_whitespace()).unwrap_or(line.len());
     line.split_at(end)
 }
 
@@ -165,10 +151,7 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
     let mut corners: Vec<Corner> = Vec::new();
     let mut face: Vec<Corner> = Vec::new();
     let mut forward: Vec<Forward> = Vec::new();
-    let mut report = LoadReport {
-        format: Format::Obj,
-        ..LoadReport::default()
-    };
+    let mut report = LoadReport { format: Format::Obj, ..LoadReport::default() };
     let mut faces = 0usize;
 
     for (i, raw) in bytes.split(|&b| b == b'\n').enumerate() {
@@ -230,12 +213,7 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
                     let vn = one(vn_text, normals.len(), Stream::Normal)?;
                     face.push(Corner { v, vt, vn });
                 }
-                push_fan(
-                    &face,
-                    |c| c.v,
-                    &mut report,
-                    |t| corners.extend_from_slice(&t),
-                );
+                push_fan(&face, |c| c.v, &mut report, |t| corners.extend_from_slice(&t));
             }
         }
     }
@@ -247,10 +225,7 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
             Stream::Normal => normals.len(),
         };
         if fw.index > count as i64 {
-            return Err(err(
-                fw.line,
-                out_of_range(fw.face, fw.corner, fw.stream, fw.index, count),
-            ));
+            return Err(err(fw.line, out_of_range(fw.face, fw.corner, fw.stream, fw.index, count)));
         }
     }
     if corners.is_empty() {
@@ -275,21 +250,12 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
         report.dropped_attributes.push("normals");
     }
     // Indices were all checked above; this keeps the assembly panic-free regardless.
-    let internal = || {
-        parse_error(
-            name,
-            "end of file",
-            "internal error: face index out of range",
-        )
-    };
+    let internal = || parse_error(name, "end of file", "internal error: face index out of range");
     let fetch2 = |v: &[Vec2], i: u32| v.get(i as usize).copied().ok_or_else(internal);
     let fetch3 = |v: &[Vec3], i: u32| v.get(i as usize).copied().ok_or_else(internal);
 
     if !use_vt && !use_vn {
-        let triangles = corners
-            .chunks_exact(3)
-            .map(|t| [t[0].v, t[1].v, t[2].v])
-            .collect();
+        let triangles = corners.chunks_exact(3).map(|t| [t[0].v, t[1].v, t[2].v]).collect();
         return Ok((Mesh::new(positions, triangles)?, report));
     }
     if !use_vt {
@@ -329,8 +295,7 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
                 let fits = (!use_vt || i < uvs.len()) && (!use_vn || i < normals.len());
                 match u32::try_from(i) {
                     Ok(i) if identity && fits && i != NONE => {
-                        *slot =
-                            Some((if use_vt { i } else { NONE }, if use_vn { i } else { NONE }));
+                        *slot = Some((if use_vt { i } else { NONE }, if use_vn { i } else { NONE }));
                     }
                     _ => {
                         consistent = false;
@@ -352,10 +317,7 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
                 out_normals.push(fetch3(&normals, vn)?);
             }
         }
-        let triangles = corners
-            .chunks_exact(3)
-            .map(|t| [t[0].v, t[1].v, t[2].v])
-            .collect();
+        let triangles = corners.chunks_exact(3).map(|t| [t[0].v, t[1].v, t[2].v]).collect();
         (positions, out_uvs, out_normals, triangles)
     } else {
         drop(assigned);
@@ -371,11 +333,8 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
                 *slot = match map.get(&key) {
                     Some(&i) => i,
                     None => {
-                        let i =
-                            u32::try_from(out_positions.len()).map_err(|_| Error::TooLarge {
-                                what: "vertex",
-                                count: out_positions.len(),
-                            })?;
+                        let i = u32::try_from(out_positions.len())
+                            .map_err(|_| Error::TooLarge { what: "vertex", count: out_positions.len() })?;
                         out_positions.push(fetch3(&positions, key.v)?);
                         if use_vt {
                             out_uvs.push(fetch2(&uvs, key.vt)?);
@@ -408,12 +367,7 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
 /// Rust's shortest round-trip formatting, so [`read_obj`] gives back bit-identical values.
 pub fn write_obj(mesh: &Mesh, out: &mut impl Write) -> std::io::Result<()> {
     let mut buf: Vec<u8> = Vec::with_capacity(1 << 17);
-    writeln!(
-        buf,
-        "# layermesh: {} vertices, {} triangles",
-        mesh.vertex_count(),
-        mesh.triangle_count()
-    )?;
+    writeln!(buf, "# layermesh: {} vertices, {} triangles", mesh.vertex_count(), mesh.triangle_count())?;
     for p in mesh.positions() {
         writeln!(buf, "v {} {} {}", p.x, p.y, p.z)?;
         flush_if_full(&mut buf, out)?;
@@ -455,11 +409,7 @@ mod tests {
 
     fn parse_err(text: &str) -> (String, String) {
         match read(text) {
-            Err(Error::Parse {
-                path,
-                location,
-                message,
-            }) => {
+            Err(Error::Parse { path, location, message }) => {
                 assert_eq!(path, "t.obj");
                 (location, message)
             }
@@ -511,15 +461,7 @@ mod tests {
         let (m, r) = read(text).unwrap();
         assert_eq!(
             m.triangles(),
-            &[
-                [0, 1, 2],
-                [0, 2, 3],
-                [1, 2, 4],
-                [0, 1, 2],
-                [0, 2, 3],
-                [0, 3, 4],
-                [0, 1, 2]
-            ]
+            &[[0, 1, 2], [0, 2, 3], [1, 2, 4], [0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 1, 2]]
         );
         assert_eq!(r.triangulated_polygons, 3);
         // f 1 1 2 (1) and the (1,2,2) fan triangle of f 1 2 2 3.
@@ -592,34 +534,22 @@ mod tests {
         assert_eq!(loc, "line 3");
         assert_eq!(msg, "invalid number '1.0.0' in 'v' statement");
         let (loc, msg) = parse_err("v 0 0 0\nv 1 0\n");
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("line 2", "'v' needs 3 numbers, found 2")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("line 2", "'v' needs 3 numbers, found 2"));
         let (loc, msg) = parse_err("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 7\n");
         assert_eq!(loc, "line 5");
-        assert_eq!(
-            msg,
-            "face 1 corner 2: vertex index 7 is out of range (3 vertices defined)"
-        );
+        assert_eq!(msg, "face 1 corner 2: vertex index 7 is out of range (3 vertices defined)");
         let (loc, msg) = parse_err("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 -4 3\n");
         assert_eq!(loc, "line 4");
         assert!(msg.contains("relative vertex index -4"), "{msg}");
         let (loc, msg) = parse_err("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2/1 3/1\n");
         assert_eq!(loc, "line 4");
-        assert!(
-            msg.contains("texture coordinate index 1 is out of range"),
-            "{msg}"
-        );
+        assert!(msg.contains("texture coordinate index 1 is out of range"), "{msg}");
         let (loc, msg) = parse_err("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 0 3\n");
         assert_eq!(loc, "line 4");
         assert!(msg.contains("index 0 is invalid"), "{msg}");
         let (loc, msg) = parse_err("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2/x 3\n");
         assert_eq!(loc, "line 4");
-        assert!(
-            msg.contains("invalid texture coordinate index 'x'"),
-            "{msg}"
-        );
+        assert!(msg.contains("invalid texture coordinate index 'x'"), "{msg}");
         let (loc, _) = parse_err("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2/1/1/1 3\n");
         assert_eq!(loc, "line 4");
         let (loc, _) = parse_err("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 99999999999999999999 3\n");
@@ -634,17 +564,11 @@ mod tests {
         // Forward reference never satisfied: reported at the face's line.
         let (loc, msg) = parse_err("f 1 2 4\nv 0 0 0\nv 1 0 0\nv 0 1 0\n");
         assert_eq!(loc, "line 1");
-        assert!(
-            msg.contains("vertex index 4 is out of range (3 vertices defined)"),
-            "{msg}"
-        );
+        assert!(msg.contains("vertex index 4 is out of range (3 vertices defined)"), "{msg}");
         // Empty meshes.
         let (loc, msg) = parse_err("v 0 0 0\nv 1 0 0\nv 0 1 0\n");
         assert_eq!(loc, "end of file");
-        assert!(
-            msg.starts_with("no usable triangles (3 vertices, 0 faces"),
-            "{msg}"
-        );
+        assert!(msg.starts_with("no usable triangles (3 vertices, 0 faces"), "{msg}");
         let (loc, _) = parse_err("");
         assert_eq!(loc, "end of file");
         let (loc, msg) = parse_err("v 0 0 0\nv 1 0 0\nf 1 2 1\n");

@@ -122,10 +122,7 @@ type HeaderErr = (String, String);
 
 fn parse_header(bytes: &[u8]) -> std::result::Result<Header, HeaderErr> {
     if !bytes.starts_with(b"ply") {
-        return Err((
-            "header line 1".into(),
-            "not a PLY file: it must start with a 'ply' line".into(),
-        ));
+        return Err(("header line 1".into(), "not a PLY file: it must start with a 'ply' line".into()));
     }
     let mut pos = 0usize;
     let mut line_no = 0usize;
@@ -134,25 +131,19 @@ fn parse_header(bytes: &[u8]) -> std::result::Result<Header, HeaderErr> {
     loop {
         let rest = bytes.get(pos..).unwrap_or_default();
         let Some(nl) = rest.iter().position(|&b| b == b'\n') else {
-            return Err((
-                "header".into(),
-                "no end_header line (truncated or not a PLY file)".into(),
-            ));
+            return Err(("header".into(), "no end_header line (truncated or not a PLY file)".into()));
         };
         let raw = rest.get(..nl).unwrap_or_default();
         let raw = raw.strip_suffix(b"\r").unwrap_or(raw);
         pos += nl + 1;
         line_no += 1;
         let here = |message: String| (format!("header line {line_no}"), message);
-        let text =
-            std::str::from_utf8(raw).map_err(|_| here("header line is not ASCII text".into()))?;
+        let text = std::str::from_utf8(raw).map_err(|_| here("header line is not ASCII text".into()))?;
         let mut tok = text.split_ascii_whitespace();
         let keyword = tok.next();
         if line_no == 1 {
             if keyword != Some("ply") || tok.next().is_some() {
-                return Err(here(
-                    "not a PLY file: it must start with a 'ply' line".into(),
-                ));
+                return Err(here("not a PLY file: it must start with a 'ply' line".into()));
             }
             continue;
         }
@@ -186,18 +177,14 @@ fn parse_header(bytes: &[u8]) -> std::result::Result<Header, HeaderErr> {
                 if elements.iter().any(|e| e.name == name) {
                     return Err(here(format!("element {name} declared twice")));
                 }
-                elements.push(ElementDef {
-                    name: name.to_string(),
-                    count,
-                    props: Vec::new(),
-                    line: line_no,
-                });
+                elements.push(ElementDef { name: name.to_string(), count, props: Vec::new(), line: line_no });
             }
             Some("property") => {
                 let scalar = |t: Option<&str>| match t {
                     None => Err(here("incomplete property line".into())),
-                    Some(t) => Scalar::from_name(t)
-                        .ok_or_else(|| here(format!("unknown property type '{t}'"))),
+                    Some(t) => {
+                        Scalar::from_name(t).ok_or_else(|| here(format!("unknown property type '{t}'")))
+                    }
                 };
                 let first = tok.next();
                 let ty = if first == Some("list") {
@@ -213,28 +200,18 @@ fn parse_header(bytes: &[u8]) -> std::result::Result<Header, HeaderErr> {
                 } else {
                     PropType::Scalar(scalar(first)?)
                 };
-                let name = tok
-                    .next()
-                    .ok_or_else(|| here("property line has no name".into()))?;
+                let name = tok.next().ok_or_else(|| here("property line has no name".into()))?;
                 let Some(element) = elements.last_mut() else {
                     return Err(here("property before any element".into()));
                 };
-                element.props.push(Property {
-                    name: name.to_string(),
-                    ty,
-                });
+                element.props.push(Property { name: name.to_string(), ty });
             }
             Some("end_header") => break,
             Some(other) => return Err(here(format!("unknown header keyword '{other}'"))),
         }
     }
     let format = format.ok_or_else(|| ("header".to_string(), "no format line".to_string()))?;
-    Ok(Header {
-        format,
-        elements,
-        data_start: pos,
-        lines: line_no,
-    })
+    Ok(Header { format, elements, data_start: pos, lines: line_no })
 }
 
 /// Fewest data bytes one instance of `el` can take.
@@ -257,11 +234,7 @@ fn min_instance_bytes(el: &ElementDef, ascii: bool) -> usize {
 fn check_sizes(header: &Header, data_len: usize) -> std::result::Result<(), HeaderErr> {
     let ascii = header.format == Format::PlyAscii;
     // A final ASCII token needs no trailing separator.
-    let available = if ascii {
-        data_len.saturating_add(1)
-    } else {
-        data_len
-    };
+    let available = if ascii { data_len.saturating_add(1) } else { data_len };
     let mut need = 0usize;
     for el in &header.elements {
         let per = min_instance_bytes(el, ascii);
@@ -330,11 +303,7 @@ impl Binary<'_> {
 macro_rules! binary_read {
     ($self:ident, $t:ty, $n:literal) => {{
         let b = $self.bytes::<$n>()?;
-        if $self.big_endian {
-            <$t>::from_be_bytes(b)
-        } else {
-            <$t>::from_le_bytes(b)
-        }
+        if $self.big_endian { <$t>::from_be_bytes(b) } else { <$t>::from_le_bytes(b) }
     }};
 }
 
@@ -417,15 +386,10 @@ impl Source for Ascii<'_> {
         if !ty.is_int() {
             return Err(format!("expected an integer type, found {}", ty.name()));
         }
-        let value: i64 = token
-            .parse()
-            .map_err(|_| format!("invalid {} value '{token}'", ty.name()))?;
+        let value: i64 = token.parse().map_err(|_| format!("invalid {} value '{token}'", ty.name()))?;
         let (lo, hi) = ty.range();
         if value < lo || value > hi {
-            return Err(format!(
-                "value {value} is out of range for type {}",
-                ty.name()
-            ));
+            return Err(format!("value {value} is out of range for type {}", ty.name()));
         }
         Ok(value)
     }
@@ -434,15 +398,11 @@ impl Source for Ascii<'_> {
         match ty {
             Scalar::F32 => {
                 let token = self.token()?;
-                token
-                    .parse::<f32>()
-                    .map_err(|_| format!("invalid float value '{token}'"))
+                token.parse::<f32>().map_err(|_| format!("invalid float value '{token}'"))
             }
             Scalar::F64 => {
                 let token = self.token()?;
-                let x = token
-                    .parse::<f64>()
-                    .map_err(|_| format!("invalid double value '{token}'"))?;
+                let x = token.parse::<f64>().map_err(|_| format!("invalid double value '{token}'"))?;
                 Ok(x as f32)
             }
             _ => Ok(self.int(ty)? as f32),
@@ -494,17 +454,9 @@ enum Role {
 }
 
 enum ElementKind {
-    Vertex {
-        roles: Vec<Role>,
-        normals: bool,
-        uvs: bool,
-    },
-    Faces {
-        roles: Vec<Role>,
-    },
-    Strips {
-        roles: Vec<Role>,
-    },
+    Vertex { roles: Vec<Role>, normals: bool, uvs: bool },
+    Faces { roles: Vec<Role> },
+    Strips { roles: Vec<Role> },
     Other,
 }
 
@@ -528,10 +480,7 @@ fn vertex_slot(name: &str) -> Option<(usize, &'static str)> {
     })
 }
 
-fn classify(
-    el: &ElementDef,
-    report: &mut LoadReport,
-) -> std::result::Result<ElementKind, HeaderErr> {
+fn classify(el: &ElementDef, report: &mut LoadReport) -> std::result::Result<ElementKind, HeaderErr> {
     let here = |message: String| (format!("header line {}", el.line), message);
     match el.name.as_str() {
         "vertex" => {
@@ -565,12 +514,7 @@ fn classify(
                 }
             }
             let has = |range: std::ops::Range<usize>| {
-                names
-                    .get(range)
-                    .unwrap_or_default()
-                    .iter()
-                    .filter(|n| !n.is_empty())
-                    .count()
+                names.get(range).unwrap_or_default().iter().filter(|n| !n.is_empty()).count()
             };
             let normals = has(NX..NX + 3) == 3;
             if !normals && has(NX..NX + 3) > 0 {
@@ -580,11 +524,7 @@ fn classify(
             if !uvs && has(U..U + 2) > 0 {
                 report.dropped_attributes.push("uvs");
             }
-            Ok(ElementKind::Vertex {
-                roles,
-                normals,
-                uvs,
-            })
+            Ok(ElementKind::Vertex { roles, normals, uvs })
         }
         "face" | "tristrips" => {
             let mut found = false;
@@ -613,11 +553,7 @@ fn classify(
                     el.name
                 )));
             }
-            Ok(if el.name == "face" {
-                ElementKind::Faces { roles }
-            } else {
-                ElementKind::Strips { roles }
-            })
+            Ok(if el.name == "face" { ElementKind::Faces { roles } } else { ElementKind::Strips { roles } })
         }
         _ => Ok(ElementKind::Other),
     }
@@ -672,11 +608,7 @@ fn strip_triangles(strip: &[u32], out: &mut Vec<[u32; 3]>, report: &mut LoadRepo
     }
     report.strips_read += 1;
     for (j, w) in strip.windows(3).enumerate() {
-        let t = if j % 2 == 0 {
-            [w[0], w[1], w[2]]
-        } else {
-            [w[1], w[0], w[2]]
-        };
+        let t = if j % 2 == 0 { [w[0], w[1], w[2]] } else { [w[1], w[0], w[2]] };
         if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
             report.dropped_triangles += 1;
         } else {
@@ -694,11 +626,7 @@ fn read_instance(
     out: &mut Output,
 ) -> Res<()> {
     match kind {
-        ElementKind::Vertex {
-            roles,
-            normals,
-            uvs,
-        } => {
+        ElementKind::Vertex { roles, normals, uvs } => {
             let mut values = [0f32; SLOTS];
             for (p, role) in el.props.iter().zip(roles) {
                 match (role, p.ty) {
@@ -717,8 +645,7 @@ fn read_instance(
                     _ => skip_property(src, p.ty)?,
                 }
             }
-            out.positions
-                .push(Vec3::new(values[0], values[1], values[2]));
+            out.positions.push(Vec3::new(values[0], values[1], values[2]));
             if *normals {
                 out.normals.push(Vec3::new(values[3], values[4], values[5]));
             }
@@ -731,14 +658,7 @@ fn read_instance(
             for (p, role) in el.props.iter().zip(roles) {
                 match (role, p.ty) {
                     (Role::Indices, PropType::List { count, item }) => {
-                        read_indices(
-                            src,
-                            (count, item),
-                            vertex_count,
-                            index,
-                            strips,
-                            &mut out.corners,
-                        )?;
+                        read_indices(src, (count, item), vertex_count, index, strips, &mut out.corners)?;
                         if strips {
                             for strip in out.corners.split(|&c| c == u32::MAX) {
                                 strip_triangles(strip, &mut out.triangles, &mut out.report);
@@ -791,18 +711,12 @@ pub fn read_ply(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
     let data = bytes.get(header.data_start..).unwrap_or_default();
     check_sizes(&header, data.len()).map_err(herr)?;
 
-    let mut report = LoadReport {
-        format: header.format,
-        ..LoadReport::default()
-    };
+    let mut report = LoadReport { format: header.format, ..LoadReport::default() };
     let mut kinds = Vec::with_capacity(header.elements.len());
     for el in &header.elements {
         kinds.push(classify(el, &mut report).map_err(herr)?);
     }
-    let Some(vertex_index) = kinds
-        .iter()
-        .position(|k| matches!(k, ElementKind::Vertex { .. }))
-    else {
+    let Some(vertex_index) = kinds.iter().position(|k| matches!(k, ElementKind::Vertex { .. })) else {
         return Err(parse_error(name, "header", "no element vertex"));
     };
     let vertex_count = header.elements.get(vertex_index).map_or(0, |e| e.count);
@@ -822,12 +736,7 @@ pub fn read_ply(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
     match header.format {
         Format::PlyAscii => {
             let first = header.lines + 1;
-            let mut src = Ascii {
-                data,
-                pos: 0,
-                line: first,
-                token_line: first,
-            };
+            let mut src = Ascii { data, pos: 0, line: first, token_line: first };
             read_body(&mut src, &header, &kinds, vertex_count, &mut out, name)?;
         }
         format => {
@@ -840,14 +749,7 @@ pub fn read_ply(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
             read_body(&mut src, &header, &kinds, vertex_count, &mut out, name)?;
         }
     }
-    let Output {
-        positions,
-        uvs: out_uvs,
-        normals: out_normals,
-        triangles,
-        report,
-        ..
-    } = out;
+    let Output { positions, uvs: out_uvs, normals: out_normals, triangles, report, .. } = out;
     if triangles.is_empty() {
         return Err(parse_error(
             name,
@@ -886,11 +788,7 @@ pub fn write_ply(mesh: &Mesh, format: Format, out: &mut impl Write) -> std::io::
             ));
         }
     };
-    let index_type = if mesh.vertex_count() > i32::MAX as usize {
-        "uint"
-    } else {
-        "int"
-    };
+    let index_type = if mesh.vertex_count() > i32::MAX as usize { "uint" } else { "int" };
     let mut buf: Vec<u8> = Vec::with_capacity(1 << 17);
     write!(buf, "ply\nformat {encoding} 1.0\ncomment layermesh\n")?;
     writeln!(buf, "element vertex {}", mesh.vertex_count())?;
@@ -902,18 +800,11 @@ pub fn write_ply(mesh: &Mesh, format: Format, out: &mut impl Write) -> std::io::
         buf.extend_from_slice(b"property float u\nproperty float v\n");
     }
     writeln!(buf, "element face {}", mesh.triangle_count())?;
-    writeln!(
-        buf,
-        "property list uchar {index_type} vertex_indices\nend_header"
-    )?;
+    writeln!(buf, "property list uchar {index_type} vertex_indices\nend_header")?;
 
     let ascii = format == Format::PlyAscii;
     let put = |buf: &mut Vec<u8>, x: f32| {
-        buf.extend_from_slice(&if big_endian {
-            x.to_be_bytes()
-        } else {
-            x.to_le_bytes()
-        })
+        buf.extend_from_slice(&if big_endian { x.to_be_bytes() } else { x.to_le_bytes() })
     };
     for (i, p) in mesh.positions().iter().enumerate() {
         let mut values = [0f32; SLOTS];
@@ -945,11 +836,7 @@ pub fn write_ply(mesh: &Mesh, format: Format, out: &mut impl Write) -> std::io::
         } else {
             buf.push(3);
             for i in [a, b, c] {
-                buf.extend_from_slice(&if big_endian {
-                    i.to_be_bytes()
-                } else {
-                    i.to_le_bytes()
-                });
+                buf.extend_from_slice(&if big_endian { i.to_be_bytes() } else { i.to_le_bytes() });
             }
         }
         flush_if_full(&mut buf, out)?;
@@ -965,11 +852,7 @@ mod tests {
 
     fn parse_err(bytes: &[u8]) -> (String, String) {
         match read_ply(bytes, "t.ply") {
-            Err(Error::Parse {
-                path,
-                location,
-                message,
-            }) => {
+            Err(Error::Parse { path, location, message }) => {
                 assert_eq!(path, "t.ply");
                 (location, message)
             }
@@ -981,11 +864,8 @@ mod tests {
         read_ply(text.as_bytes(), "t.ply")
     }
 
-    const FORMATS: [Format; 3] = [
-        Format::PlyAscii,
-        Format::PlyBinaryLittleEndian,
-        Format::PlyBinaryBigEndian,
-    ];
+    const FORMATS: [Format; 3] =
+        [Format::PlyAscii, Format::PlyBinaryLittleEndian, Format::PlyBinaryBigEndian];
 
     #[test]
     fn round_trip_all_formats() {
@@ -996,21 +876,13 @@ mod tests {
                 write_ply(&m, format, &mut buf).unwrap();
                 let (back, report) = read_ply(&buf, "rt").unwrap();
                 assert_bit_identical(&m, &back);
-                assert_eq!(
-                    report,
-                    LoadReport {
-                        format,
-                        ..LoadReport::default()
-                    }
-                );
+                assert_eq!(report, LoadReport { format, ..LoadReport::default() });
             }
         }
         let mut buf = Vec::new();
         write_ply(&sample_mesh(true, true), Format::PlyAscii, &mut buf).unwrap();
         let text = String::from_utf8(buf).unwrap();
-        assert!(text.contains(
-            "property float nx\nproperty float ny\nproperty float nz\nproperty float u\n"
-        ));
+        assert!(text.contains("property float nx\nproperty float ny\nproperty float nz\nproperty float u\n"));
         assert!(text.contains("\n3 0 1 2\n3 0 2 3\n3 3 2 1\n"), "{text}");
         assert!(write_ply(&sample_mesh(false, false), Format::Obj, &mut Vec::new()).is_err());
     }
@@ -1029,14 +901,7 @@ mod tests {
         assert_eq!(m.uvs().unwrap()[4], Vec2::new(0.5, 0.5));
         assert_eq!(m.uvs().unwrap()[1], Vec2::new(1.0, 0.0));
         assert!(m.normals().is_none());
-        assert_eq!(
-            (
-                r.triangulated_polygons,
-                r.dropped_faces,
-                r.dropped_triangles
-            ),
-            (1, 1, 1)
-        );
+        assert_eq!((r.triangulated_polygons, r.dropped_faces, r.dropped_triangles), (1, 1, 1));
         // Partial normals are dropped and reported.
         let text = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
                     property float z\nproperty float nx\nelement face 1\n\
@@ -1054,10 +919,7 @@ mod tests {
                     8 0 1 2 3 -1 3 4 5\n\
                     6 0 1 2 2 3 4\n";
         let (m, r) = ascii(text).unwrap();
-        assert_eq!(
-            m.triangles(),
-            &[[0, 1, 2], [2, 1, 3], [3, 4, 5], [0, 1, 2], [3, 2, 4]]
-        );
+        assert_eq!(m.triangles(), &[[0, 1, 2], [2, 1, 3], [3, 4, 5], [0, 1, 2], [3, 2, 4]]);
         assert_eq!(r.dropped_triangles, 2);
         assert_eq!(r.strips_read, 3);
         // Unsigned index type: the maximum value is the restart marker.
@@ -1070,45 +932,26 @@ mod tests {
         // A strip index out of range is named.
         let (loc, msg) = parse_err(text.replace("1 3 2\n", "1 3 9\n").as_bytes());
         assert_eq!(loc, "line 14");
-        assert_eq!(
-            msg,
-            "strip 0 corner 6: vertex index 9 is out of range (vertex count 4)"
-        );
+        assert_eq!(msg, "strip 0 corner 6: vertex index 9 is out of range (vertex count 4)");
     }
 
     /// Binary writer for hand-built test files.
     struct Bytes(Vec<u8>, bool);
     impl Bytes {
         fn f32(&mut self, x: f32) -> &mut Self {
-            self.0.extend_from_slice(&if self.1 {
-                x.to_be_bytes()
-            } else {
-                x.to_le_bytes()
-            });
+            self.0.extend_from_slice(&if self.1 { x.to_be_bytes() } else { x.to_le_bytes() });
             self
         }
         fn f64(&mut self, x: f64) -> &mut Self {
-            self.0.extend_from_slice(&if self.1 {
-                x.to_be_bytes()
-            } else {
-                x.to_le_bytes()
-            });
+            self.0.extend_from_slice(&if self.1 { x.to_be_bytes() } else { x.to_le_bytes() });
             self
         }
         fn i32(&mut self, x: i32) -> &mut Self {
-            self.0.extend_from_slice(&if self.1 {
-                x.to_be_bytes()
-            } else {
-                x.to_le_bytes()
-            });
+            self.0.extend_from_slice(&if self.1 { x.to_be_bytes() } else { x.to_le_bytes() });
             self
         }
         fn u16(&mut self, x: u16) -> &mut Self {
-            self.0.extend_from_slice(&if self.1 {
-                x.to_be_bytes()
-            } else {
-                x.to_le_bytes()
-            });
+            self.0.extend_from_slice(&if self.1 { x.to_be_bytes() } else { x.to_le_bytes() });
             self
         }
         fn u8(&mut self, x: u8) -> &mut Self {
@@ -1126,21 +969,10 @@ mod tests {
                 .to_vec(),
             true,
         );
-        for (i, p) in [
-            [0.0, 0.0, 0.0],
-            [1.5, 0.0, -2.0],
-            [0.0, 1.0, 1e-3],
-            [1.0, 1.0, 7.0],
-        ]
-        .iter()
-        .enumerate()
+        for (i, p) in
+            [[0.0, 0.0, 0.0], [1.5, 0.0, -2.0], [0.0, 1.0, 1e-3], [1.0, 1.0, 7.0]].iter().enumerate()
         {
-            b.f32(p[0])
-                .f32(p[1])
-                .f32(p[2])
-                .f64(0.0)
-                .f64(0.0)
-                .f64(i as f64);
+            b.f32(p[0]).f32(p[1]).f32(p[2]).f64(0.0).f64(0.0).f64(i as f64);
         }
         b.u8(4).u16(0).u16(1).u16(3).u16(2);
         let (m, r) = read_ply(&b.0, "be").unwrap();
@@ -1151,9 +983,7 @@ mod tests {
         assert_eq!(m.normals().unwrap()[3], Vec3::new(0.0, 0.0, 3.0));
         assert_eq!(m.triangles(), &[[0, 1, 3], [0, 3, 2]]);
         // The same bytes read as little-endian are garbage, but must not panic.
-        let le: Vec<u8> = String::from_utf8_lossy(&b.0)
-            .replace("big", "little")
-            .into_bytes();
+        let le: Vec<u8> = String::from_utf8_lossy(&b.0).replace("big", "little").into_bytes();
         let _ = read_ply(&le, "le");
     }
 
@@ -1181,14 +1011,8 @@ mod tests {
             b.f32(k as f32);
         }
         b.u8(0).i32(4).i32(0).i32(2).i32(3).i32(1).u8(0);
-        for (i, p) in [
-            [0.0f32, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [1.0, 1.0, 0.0],
-            [0.0, 1.0, 0.0],
-        ]
-        .iter()
-        .enumerate()
+        for (i, p) in
+            [[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]].iter().enumerate()
         {
             b.u16(i as u16);
             for k in 0..i {
@@ -1205,10 +1029,7 @@ mod tests {
         // Truncating inside the trailing element is an error naming it.
         let (loc, msg) = parse_err(&b.0[..b.0.len() - 1]);
         assert_eq!(loc, "element edge 0");
-        assert!(
-            msg.starts_with("unexpected end of data: 2 bytes needed at byte"),
-            "{msg}"
-        );
+        assert!(msg.starts_with("unexpected end of data: 2 bytes needed at byte"), "{msg}");
     }
 
     fn binary_triangle(vertex_count: &str) -> Vec<u8> {
@@ -1221,12 +1042,7 @@ mod tests {
             .into_bytes(),
             false,
         );
-        for p in [
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [1.0, 1.0, 0.0],
-        ] {
+        for p in [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]] {
             b.f32(p[0]).f32(p[1]).f32(p[2]);
         }
         b.u8(3).i32(0).i32(1).i32(2).u8(3).i32(1).i32(3).i32(2);
@@ -1262,15 +1078,9 @@ mod tests {
         bad[at..].copy_from_slice(&9i32.to_le_bytes());
         let (loc, msg) = parse_err(&bad);
         assert_eq!(loc, "element face 1");
-        assert_eq!(
-            msg,
-            "face 1 corner 2: vertex index 9 is out of range (vertex count 4)"
-        );
+        assert_eq!(msg, "face 1 corner 2: vertex index 9 is out of range (vertex count 4)");
         bad[at..].copy_from_slice(&(-3i32).to_le_bytes());
-        assert_eq!(
-            parse_err(&bad).1,
-            "face 1 corner 2: vertex index -3 is out of range (vertex count 4)"
-        );
+        assert_eq!(parse_err(&bad).1, "face 1 corner 2: vertex index -3 is out of range (vertex count 4)");
         // Huge vertex count with a tiny file: rejected before allocating.
         let (loc, msg) = parse_err(&binary_triangle("4000000000"));
         assert_eq!(loc, "header line 3");
@@ -1290,26 +1100,17 @@ mod tests {
         assert_eq!(parse_err(b"solid cube\n").0, "header line 1");
         let (loc, msg) = parse_err(b"ply\nformat binary_middle_endian 1.0\nend_header\n");
         assert_eq!(loc, "header line 2");
-        assert!(
-            msg.starts_with("unknown format 'binary_middle_endian'"),
-            "{msg}"
-        );
+        assert!(msg.starts_with("unknown format 'binary_middle_endian'"), "{msg}");
         let (loc, msg) = parse_err(b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n");
         assert_eq!(
             (loc.as_str(), msg.as_str()),
             ("header", "no end_header line (truncated or not a PLY file)")
         );
         let (loc, msg) = parse_err(b"ply\nformat ascii 1.0\nproperty float x\nend_header\n");
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("header line 3", "property before any element")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("header line 3", "property before any element"));
         let (loc, msg) =
             parse_err(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty int64 x\nend_header\n");
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("header line 4", "unknown property type 'int64'")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("header line 4", "unknown property type 'int64'"));
         let (loc, _) = parse_err(b"ply\nformat ascii 1.0\nelemental vertex 1\nend_header\n");
         assert_eq!(loc, "header line 3");
         let (loc, msg) = parse_err(b"ply\nelement vertex 0\nend_header\n");
@@ -1318,15 +1119,9 @@ mod tests {
         let (loc, msg) = parse_err(
             b"ply\nformat ascii 1.0\ncomment c\nelement vertex 1\nproperty float x\nproperty float z\nend_header\n0 0\n",
         );
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("header line 4", "element vertex has no property y")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("header line 4", "element vertex has no property y"));
         let (loc, msg) = parse_err(b"ply\nformat ascii 1.0\nelement face 0\nend_header\n");
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("header", "no element vertex")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("header", "no element vertex"));
         let (loc, _) = parse_err(
             b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\n\
               element face 1\nproperty list uchar float vertex_indices\nend_header\n0 0 0\n0\n",
@@ -1337,43 +1132,25 @@ mod tests {
         let head = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
                     property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
         let (loc, msg) = parse_err(format!("{head}0 0 0\n1 0 0\n0 1x 0\n3 0 1 2\n").as_bytes());
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("line 12", "invalid float value '1x'")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("line 12", "invalid float value '1x'"));
         let (loc, msg) = parse_err(format!("{head}0 0 0\n1 0 0\n0 nan 0\n3 0 1 2\n").as_bytes());
         assert_eq!(loc, "line 12");
         assert!(msg.starts_with("vertex 2: y is not finite"), "{msg}");
         let (loc, msg) = parse_err(format!("{head}0 0 0\n1 0 0\n0 1 0\n3 0 1 3\n").as_bytes());
         assert_eq!(
             (loc.as_str(), msg.as_str()),
-            (
-                "line 13",
-                "face 0 corner 2: vertex index 3 is out of range (vertex count 3)"
-            )
+            ("line 13", "face 0 corner 2: vertex index 3 is out of range (vertex count 3)")
         );
         let (loc, msg) = parse_err(format!("{head}0 0 0\n1 0 0\n0 1 0\n3 0 1\n").as_bytes());
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("line 13", "unexpected end of file (data truncated?)")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("line 13", "unexpected end of file (data truncated?)"));
         let (loc, msg) = parse_err(format!("{head}0 0 0\n1 0 0\n0 1 0\n256 0 1 2\n").as_bytes());
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("line 13", "value 256 is out of range for type uchar")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("line 13", "value 256 is out of range for type uchar"));
         let (loc, msg) = parse_err(format!("{head}0 0 0\n1 0 0\n0 1 0\n3 0 1.5 2\n").as_bytes());
-        assert_eq!(
-            (loc.as_str(), msg.as_str()),
-            ("line 13", "invalid int value '1.5'")
-        );
+        assert_eq!((loc.as_str(), msg.as_str()), ("line 13", "invalid int value '1.5'"));
         // Empty mesh.
         let (loc, msg) = parse_err(format!("{head}0 0 0\n1 0 0\n0 1 0\n3 0 1 1\n").as_bytes());
         assert_eq!(loc, "end of file");
-        assert_eq!(
-            msg,
-            "no usable triangles (3 vertices, 0 dropped faces, 1 dropped triangles)"
-        );
+        assert_eq!(msg, "no usable triangles (3 vertices, 0 dropped faces, 1 dropped triangles)");
     }
 
     #[test]
