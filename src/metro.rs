@@ -55,7 +55,7 @@ impl Default for MetroOptions {
             face_samples: None,
             edge_samples: None,
             sample_vertices: true,
-            seed: 0x4d45_5452_4f,
+            seed: 0x004d_4554_524f,
             diagonal: DiagonalMode::FirstMesh,
         }
     }
@@ -328,8 +328,13 @@ mod tests {
     fn parallel_planes_give_the_offset_everywhere() {
         let a = grid(10, |_, _| 0.0);
         let b = grid(7, |_, _| 0.25);
-        let r =
-            metro(&a, &b, &MetroOptions { face_samples: Some(10_000), edge_samples: Some(0), ..Default::default() }, None).unwrap();
+        let r = metro(
+            &a,
+            &b,
+            &MetroOptions { face_samples: Some(10_000), edge_samples: Some(0), ..Default::default() },
+            None,
+        )
+        .unwrap();
         for s in [r.forward, r.backward] {
             assert!(
                 (s.max - 0.25).abs() < 1e-7 && (s.mean - 0.25).abs() < 1e-7 && (s.rms - 0.25).abs() < 1e-7
@@ -347,7 +352,12 @@ mod tests {
         let s = 0.1f32;
         let a = grid(20, |x, _| x * s);
         let b = grid(3, |_, _| 0.0);
-        let opts = MetroOptions { face_samples: Some(200_000), edge_samples: Some(0), sample_vertices: false, ..Default::default() };
+        let opts = MetroOptions {
+            face_samples: Some(200_000),
+            edge_samples: Some(0),
+            sample_vertices: false,
+            ..Default::default()
+        };
         let r = metro(&a, &b, &opts, None).unwrap();
         let s = s as f64;
         assert!((r.forward.mean - s / 2.0).abs() < 1e-4 * s, "{}", r.forward.mean);
@@ -379,7 +389,8 @@ mod tests {
     fn deterministic_across_thread_counts_and_seeded() {
         let a = torus(40, 16);
         let b = torus(13, 7);
-        let opts = MetroOptions { face_samples: Some(50_000), edge_samples: Some(5_000), ..Default::default() };
+        let opts =
+            MetroOptions { face_samples: Some(50_000), edge_samples: Some(5_000), ..Default::default() };
         let run = |n: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
             pool.install(|| metro(&a, &b, &opts, None).unwrap())

@@ -227,17 +227,22 @@ fn metro_cmd(args: &Args) -> Result<(), String> {
     let [pa, pb] = args.positional.as_slice() else {
         return Err("metro takes two meshes A B".into());
     };
-    let mut opts = MetroOptions::default();
-    opts.face_samples = args.number::<u64>("--samples")?;
-    opts.edge_samples = if args.has("--no-edge-samples") { Some(0) } else { args.number::<u64>("--edge-samples")? };
-    opts.sample_vertices = !args.has("--no-vertex-samples");
-    if let Some(s) = args.number::<u64>("--seed")? {
-        opts.seed = s;
-    }
-    opts.diagonal = match args.value("--diagonal") {
+    let diagonal = match args.value("--diagonal") {
         None | Some("first") => DiagonalMode::FirstMesh,
         Some("metro") => DiagonalMode::MetroUnionBox,
         Some(d) => return Err(format!("--diagonal: '{d}' is not 'first' or 'metro'")),
+    };
+    let defaults = MetroOptions::default();
+    let opts = MetroOptions {
+        face_samples: args.number::<u64>("--samples")?,
+        edge_samples: if args.has("--no-edge-samples") {
+            Some(0)
+        } else {
+            args.number::<u64>("--edge-samples")?
+        },
+        sample_vertices: !args.has("--no-vertex-samples"),
+        seed: args.number::<u64>("--seed")?.unwrap_or(defaults.seed),
+        diagonal,
     };
     let threads = args.number::<usize>("--threads")?.unwrap_or(0);
     let a = load(pa)?;

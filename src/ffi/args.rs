@@ -50,7 +50,7 @@ unsafe fn read_f32n<const N: usize>(
     if ptr.is_null() {
         return Err(FfiError::null(name));
     }
-    if (ptr as usize) % std::mem::align_of::<f32>() != 0 {
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<f32>()) {
         return Err(FfiError::invalid(format!("{name} is not 4-byte aligned")));
     }
     let span = (count - 1).checked_mul(stride).and_then(|s| s.checked_add(elem));
@@ -111,7 +111,7 @@ pub(crate) unsafe fn read_triangles(
     if ptr.is_null() {
         return Err(FfiError::null(name));
     }
-    if (ptr as usize) % std::mem::align_of::<u32>() != 0 {
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<u32>()) {
         return Err(FfiError::invalid(format!("{name} is not 4-byte aligned")));
     }
     let mut out = alloc(count, name)?;

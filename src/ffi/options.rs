@@ -31,13 +31,13 @@ pub(crate) unsafe fn read_options<T: Versioned>(
     if ptr.is_null() {
         return Ok(defaults);
     }
-    if (ptr as usize) % std::mem::align_of::<T>() != 0 {
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<T>()) {
         return Err(FfiError::invalid(format!("{name} is not aligned")));
     }
     // SAFETY: the leading u32 of a caller's struct.
     let size = unsafe { (ptr as *const u32).read() } as usize;
     let ours = std::mem::size_of::<T>();
-    if size < T::MIN_SIZE || size % 4 != 0 {
+    if size < T::MIN_SIZE || !size.is_multiple_of(4) {
         return Err(FfiError::invalid(format!(
             "{name}->size is {size}; initialise it with the matching _options_default() (sizeof is {ours})"
         )));
@@ -64,11 +64,11 @@ pub(crate) unsafe fn report_size<T: Versioned>(ptr: *mut T, name: &str) -> Resul
     if ptr.is_null() {
         return Ok(None);
     }
-    if (ptr as usize) % std::mem::align_of::<T>() != 0 {
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<T>()) {
         return Err(FfiError::invalid(format!("{name} is not aligned")));
     }
     let size = unsafe { (ptr as *const u32).read() } as usize;
-    if size < 4 || size % 4 != 0 {
+    if size < 4 || !size.is_multiple_of(4) {
         return Err(FfiError::invalid(format!(
             "{name}->size is {size}; set it to sizeof the struct ({})",
             std::mem::size_of::<T>()

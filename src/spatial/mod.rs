@@ -231,10 +231,11 @@ impl TriangleBvh {
                 let first = node.first_index as usize;
                 for slot in first..first + node.prim_count as usize {
                     let tri = &self.slot_triangles[slot];
-                    if let Some((t, bary)) = ray_triangle(origin, dir, tri[0], tri[1], tri[2]) {
-                        if t >= tmin && t <= tmax {
-                            hits.push(RayHit { triangle: self.slot_ids[slot], t, barycentric: bary });
-                        }
+                    if let Some((t, bary)) = ray_triangle(origin, dir, tri[0], tri[1], tri[2])
+                        && t >= tmin
+                        && t <= tmax
+                    {
+                        hits.push(RayHit { triangle: self.slot_ids[slot], t, barycentric: bary });
                     }
                 }
             } else {
