@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# The one test command (README "Testing"): installs what it needs on a fresh Debian machine
+# with the Rust toolchain, then runs every check. CI runs exactly this (.ci/run).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+step() { printf '\n==== %s\n' "$*"; }
+
+step "system packages"
+need=()
+command -v cmake >/dev/null || need+=(cmake)
+command -v valgrind >/dev/null || need+=(valgrind)
+command -v pkg-config >/dev/null || need+=(pkg-config)
+command -v c++ >/dev/null || need+=(g++)
+if [ ${#need[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}"
+fi
+
+step "python packages"
+python3 -m pip install --quiet --disable-pip-version-check numpy pytest pymeshlab
+
+step "format and lints"
+cargo fmt --all -- --check
+cargo clippy --release --all-targets -- -D warnings
+
+step "build"
+cargo build --release
+
+step "rust tests, C ABI tests under valgrind, header drift"
+LM_VALGRIND=1 cargo test --release
+
+step "metro cross-check against pymeshlab"
+LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q -s tests/python
+
+step "cmake build, install, find_package and pkg-config consumers"
+bash scripts/cmake_check.sh
+
+step "all checks passed"
