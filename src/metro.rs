@@ -96,12 +96,14 @@ pub fn metro(
         None => 10 * a.triangle_count().max(b.triangle_count()) as u64,
     };
     let edge_samples = options.edge_samples.unwrap_or(face_samples);
+    if face_samples.max(edge_samples) > MAX_SAMPLES {
+        return Err(Error::InvalidArgument(format!(
+            "at most {MAX_SAMPLES} face and edge samples per direction, got {face_samples} and {edge_samples}"
+        )));
+    }
     let plan_a = SamplePlan::new(a, face_samples, edge_samples, options);
     let plan_b = SamplePlan::new(b, face_samples, edge_samples, options);
-    let total = plan_a
-        .total()
-        .checked_add(plan_b.total())
-        .ok_or_else(|| Error::InvalidArgument(format!("sample count {face_samples} is too large")))?;
+    let total = plan_a.total() + plan_b.total();
     if total == 0 {
         return Err(Error::InvalidArgument("no samples: enable vertex, edge or face sampling".into()));
     }
@@ -134,6 +136,9 @@ pub fn one_sided(
     let plan = SamplePlan::new(sampled, face_samples, options.edge_samples.unwrap_or(face_samples), options);
     plan.measure(sampled, target, &Tracker::new(None, plan.total()))
 }
+
+/// Largest face or edge sample count per direction (keeps every count exact in f64 and u64).
+pub const MAX_SAMPLES: u64 = 1 << 40;
 
 /// Samples per chunk: the unit of parallel work, of progress and of the ordered reduction.
 const CHUNK: u64 = 4096;
@@ -171,10 +176,9 @@ fn allocate(weights: impl Iterator<Item = f64>, n: u64, r: f64) -> Vec<u64> {
         return prefix;
     }
     let mut acc = 0.0;
-    let start = r.floor() as u64; // 0
     for w in &weights {
         acc += w;
-        let c = ((n as f64) * (acc / total) + r).floor() as u64 - start;
+        let c = ((n as f64) * (acc / total) + r).floor() as u64;
         prefix.push(c.min(n));
     }
     // Rounding in the last cumulative sum must not lose or add samples.
@@ -416,6 +420,20 @@ mod tests {
         // Union box is the unit cube (diagonal d); each side moves out by 0.02 d.
         let d = 3f64.sqrt();
         assert!((r.diagonal - 3f64.sqrt() * (1.0 + 0.04 * d)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn absurd_or_empty_sampling_is_rejected() {
+        let a = torus(6, 4);
+        let huge = MetroOptions { face_samples: Some(MAX_SAMPLES + 1), ..Default::default() };
+        assert!(matches!(metro(&a, &a, &huge, None), Err(Error::InvalidArgument(_))));
+        let none = MetroOptions {
+            face_samples: Some(0),
+            edge_samples: Some(0),
+            sample_vertices: false,
+            ..Default::default()
+        };
+        assert!(matches!(metro(&a, &a, &none, None), Err(Error::InvalidArgument(_))));
     }
 
     #[test]
