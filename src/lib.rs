@@ -15,3 +15,4 @@ pub mod spatial;
 
 #[doc(hidden)]
 pub mod ffi;
+pub mod param;

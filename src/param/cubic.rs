@@ -1,0 +1,149 @@
+//! Real roots of a polynomial of degree <= 3 inside an interval, robustly: the interval is split
+//! at the derivative's real roots into monotone pieces, each bracketed root is found by
+//! bisection polished with Newton steps, and a critical point where the polynomial touches zero
+//! (a double root, no sign change) is reported too. Degenerate leading coefficients reduce the
+//! degree naturally, so parallel normals (lower-degree equations) need no special case.
+
+/// Roots of c[0] + c[1] d + c[2] d^2 + c[3] d^3 in [lo, hi], ascending, within `tol` of each
+/// other merged. `tol` is an absolute tolerance on d.
+pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Vec<f64> {
+    let scale = c.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let mut out = Vec::new();
+    if scale == 0.0 || !scale.is_finite() || lo > hi {
+        return out;
+    }
+    let c = c.map(|x| x / scale);
+    let f = |d: f64| ((c[3] * d + c[2]) * d + c[1]) * d + c[0];
+    let df = |d: f64| (3.0 * c[3] * d + 2.0 * c[2]) * d + c[1];
+    // Critical points: roots of 3 c3 d^2 + 2 c2 d + c1.
+    let mut cuts = vec![lo];
+    let (a, b, k) = (3.0 * c[3], 2.0 * c[2], c[1]);
+    if a.abs() > 1e-14 {
+        let disc = b * b - 4.0 * a * k;
+        if disc >= 0.0 {
+            let q = -0.5 * (b + b.signum() * disc.sqrt());
+            let mut r = [q / a, if q != 0.0 { k / q } else { -b / (2.0 * a) }];
+            r.sort_by(f64::total_cmp);
+            cuts.extend(r.into_iter().filter(|&x| x > lo && x < hi));
+        }
+    } else if b.abs() > 1e-14 {
+        let x = -k / b;
+        if x > lo && x < hi {
+            cuts.push(x);
+        }
+    }
+    cuts.push(hi);
+    // Value tolerance for "touches zero": |f| below what a d-error of tol can explain.
+    let touch = |d: f64| f(d).abs() <= tol * df(d).abs().max(1e-12) + 1e-13;
+    for w in cuts.windows(2) {
+        let (mut a, mut b) = (w[0], w[1]);
+        let (fa, fb) = (f(a), f(b));
+        if fa == 0.0 {
+            out.push(a);
+        }
+        if fa.signum() * fb.signum() < 0.0 {
+            let mut fa = fa;
+            for _ in 0..200 {
+                let m = 0.5 * (a + b);
+                let fm = f(m);
+                if fm == 0.0 || (b - a) < 1e-15 * (1.0 + m.abs()) {
+                    a = m;
+                    b = m;
+                    break;
+                }
+                if fm.signum() == fa.signum() {
+                    a = m;
+                    fa = fm;
+                } else {
+                    b = m;
+                }
+                if b - a < tol * 1e-3 {
+                    break;
+                }
+            }
+            let mut r = 0.5 * (a + b);
+            for _ in 0..2 {
+                let d = df(r);
+                if d != 0.0 {
+                    let n = r - f(r) / d;
+                    if n >= w[0] && n <= w[1] {
+                        r = n;
+                    }
+                }
+            }
+            out.push(r);
+        } else if fb != 0.0 && w[1] < hi && touch(w[1]) {
+            // A double root at an interior critical point.
+            out.push(w[1]);
+        }
+    }
+    if f(hi) == 0.0 {
+        out.push(hi);
+    }
+    out.sort_by(f64::total_cmp);
+    out.dedup_by(|x, y| (*x - *y).abs() <= tol);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn poly(roots: &[f64], lead: f64) -> [f64; 4] {
+        // lead * prod (d - r_i), padded to degree 3.
+        let mut c = vec![lead];
+        for &r in roots {
+            let mut n = vec![0.0; c.len() + 1];
+            for (i, &ci) in c.iter().enumerate() {
+                n[i + 1] += ci;
+                n[i] -= r * ci;
+            }
+            c = n;
+        }
+        let mut out = [0.0; 4];
+        out[..c.len()].copy_from_slice(&c);
+        out
+    }
+
+    #[test]
+    fn simple_double_and_degenerate_cases() {
+        let r = roots_in(poly(&[-0.5, 0.1, 2.0], 3.0), -1.0, 1.0, 1e-12);
+        assert_eq!(r.len(), 2);
+        assert!((r[0] + 0.5).abs() < 1e-12 && (r[1] - 0.1).abs() < 1e-12);
+        // Double root at 0.3 (touching) plus a simple root at -0.2.
+        let r = roots_in(poly(&[0.3, 0.3, -0.2], 1.0), -1.0, 1.0, 1e-9);
+        assert_eq!(r.len(), 2, "{r:?}");
+        assert!((r[1] - 0.3).abs() < 1e-6);
+        // Parallel normals: linear equation 2 d - 0.4 = 0.
+        let r = roots_in([-0.4, 2.0, 0.0, 0.0], -1.0, 1.0, 1e-12);
+        assert_eq!(r, vec![0.2]);
+        // Quadratic with two roots; tiny cubic term.
+        let mut c = poly(&[-0.25, 0.75], 1.0);
+        c[3] = 1e-18;
+        let r = roots_in(c, -1.0, 1.0, 1e-12);
+        assert!(r.len() == 2 && (r[0] + 0.25).abs() < 1e-9 && (r[1] - 0.75).abs() < 1e-9);
+        assert!(roots_in([1.0, 0.0, 0.0, 0.0], -1.0, 1.0, 1e-12).is_empty());
+        assert!(roots_in([0.0; 4], -1.0, 1.0, 1e-12).is_empty());
+    }
+
+    #[test]
+    fn random_cubics_match_their_roots() {
+        let mut s = 99u64;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..2000 {
+            let roots = [rnd() * 1.5, rnd() * 1.5, rnd() * 1.5];
+            let lead = rnd() * 10.0 + 0.01;
+            let found = roots_in(poly(&roots, lead), -1.0, 1.0, 1e-10);
+            let mut inside: Vec<f64> = roots.iter().copied().filter(|r| r.abs() <= 1.0).collect();
+            inside.sort_by(f64::total_cmp);
+            inside.dedup_by(|a, b| (*a - *b).abs() <= 1e-6);
+            // Every true root in the interval is found (close pairs may merge).
+            for r in &inside {
+                assert!(found.iter().any(|f| (f - r).abs() < 1e-6), "{r} not in {found:?} for {roots:?}");
+            }
+        }
+    }
+}
