@@ -137,10 +137,10 @@ impl Param {
         points: &[DVec3],
         options: &ParamOptions,
     ) -> Result<(Param, ParamReport)> {
-        if let Some(l) = options.max_abs_d {
-            if !(l.is_finite() && l > 0.0) {
-                return Err(Error::InvalidArgument(format!("max_abs_d must be finite and > 0, got {l}")));
-            }
+        if let Some(l) = options.max_abs_d
+            && !(l.is_finite() && l > 0.0)
+        {
+            return Err(Error::InvalidArgument(format!("max_abs_d must be finite and > 0, got {l}")));
         }
         let tol = options.barycentric_tolerance;
         if !(tol.is_finite() && (0.0..0.5).contains(&tol)) {
