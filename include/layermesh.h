@@ -74,6 +74,11 @@
 #define LM_METRO_DIAGONAL_METRO 1
 
 /**
+ * Largest face_samples or edge_samples accepted.
+ */
+#define LM_METRO_MAX_SAMPLES (1 << 40)
+
+/**
  * Largest thread count accepted.
  */
 #define LM_MAX_THREADS 1024
@@ -248,6 +253,7 @@ typedef struct LmMetroOptions {
   uint32_t flags;
   /**
    * Face samples per direction; 0 = 10 x the larger triangle count (Metro's default).
+   * At most LM_METRO_MAX_SAMPLES.
    */
   uint64_t face_samples;
   /**

@@ -27,6 +27,10 @@ pub const LM_METRO_DIAGONAL_FIRST_MESH: u32 = 0;
 /// enlarged on every side by 2 % of its diagonal.
 pub const LM_METRO_DIAGONAL_METRO: u32 = 1;
 
+/// Largest face_samples or edge_samples accepted.
+pub const LM_METRO_MAX_SAMPLES: u64 = 1 << 40;
+const _: () = assert!(LM_METRO_MAX_SAMPLES == crate::metro::MAX_SAMPLES);
+
 /// Largest thread count accepted.
 pub const LM_MAX_THREADS: u32 = 1024;
 
@@ -40,6 +44,7 @@ pub struct LmMetroOptions {
     /// rejected.
     pub flags: u32,
     /// Face samples per direction; 0 = 10 x the larger triangle count (Metro's default).
+    /// At most LM_METRO_MAX_SAMPLES.
     pub face_samples: u64,
     /// Samples spread over the edges per direction, by length; 0 (default) = as many as face
     /// samples. Ignored without LM_METRO_SAMPLE_EDGES.
