@@ -76,7 +76,7 @@
 /**
  * Largest face_samples or edge_samples accepted.
  */
-#define LM_METRO_MAX_SAMPLES (1 << 40)
+#define LM_METRO_MAX_SAMPLES 1099511627776
 
 /**
  * Largest thread count accepted.

@@ -28,7 +28,7 @@ pub const LM_METRO_DIAGONAL_FIRST_MESH: u32 = 0;
 pub const LM_METRO_DIAGONAL_METRO: u32 = 1;
 
 /// Largest face_samples or edge_samples accepted.
-pub const LM_METRO_MAX_SAMPLES: u64 = 1 << 40;
+pub const LM_METRO_MAX_SAMPLES: u64 = 1_099_511_627_776; // 2^40
 const _: () = assert!(LM_METRO_MAX_SAMPLES == crate::metro::MAX_SAMPLES);
 
 /// Largest thread count accepted.
