@@ -50,7 +50,14 @@ impl<'a> Tracker<'a> {
         if let Some(sink) = self.sink {
             // Never report 1.0 before `finish`: the last call on success is the only 1.0.
             let fraction = (done as f64 / self.total as f64).min(0.999) as f32;
-            let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
+            // Never wait for the lock: a callback may itself run a parallel lm_* call that
+            // needs this pool's workers, and a worker blocked here would deadlock it. If
+            // another thread is reporting, this update is simply skipped (throttled anyway).
+            let mut last = match self.last.try_lock() {
+                Ok(guard) => guard,
+                Err(std::sync::TryLockError::Poisoned(e)) => e.into_inner(),
+                Err(std::sync::TryLockError::WouldBlock) => return self.check(),
+            };
             if fraction >= *last + STEP && !self.cancelled.load(Ordering::Relaxed) {
                 *last = fraction;
                 if sink.report(fraction).is_break() {

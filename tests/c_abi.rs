@@ -1,0 +1,262 @@
+//! C ABI tests: compiles every `tests/c/*.c` program against the committed header
+//! (`include/layermesh.h`) and the real shared library (`liblayermesh.so`, the crate's cdylib
+//! that `cargo test` builds next to this test binary), runs it, and requires exit code 0 (each
+//! program prints "N passed, M failed"). Also checks that the header compiles as C++17.
+//!
+//! With `LM_VALGRIND=1` every program runs under valgrind (memcheck, full leak check) and must
+//! report 0 errors and 0 bytes definitely lost.
+//!
+//! Run: `cargo test --test c_abi -- --nocapture` (add `LM_VALGRIND=1` for memcheck).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const MANIFEST_DIR: &str = env!("CARGO_MANIFEST_DIR");
+
+/// The directory holding the cdylib built for this test run. `cargo test` builds the library
+/// target with all its crate types into `target/<profile>/deps` (next to this test binary) but,
+/// unlike `cargo build`, does not copy the cdylib up to `target/<profile>`: a copy there is from
+/// the last `cargo build` and may be stale. So `deps` comes first; `target/<profile>` is only a
+/// fallback.
+fn library_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("current_exe");
+    let deps = exe.parent().expect("test binary directory").to_path_buf();
+    let name = format!("{}layermesh{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let candidates = [deps.clone(), deps.parent().map(Path::to_path_buf).unwrap_or_else(|| deps.clone())];
+    for dir in &candidates {
+        if dir.join(&name).is_file() {
+            return dir.clone();
+        }
+    }
+    panic!(
+        "{name} not found in {} or {}: cargo did not build the cdylib (is `cdylib` still in [lib] crate-type?)",
+        candidates[0].display(),
+        candidates[1].display()
+    );
+}
+
+fn out_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("c_abi")
+}
+
+fn compiler(cpp: bool) -> cc::Tool {
+    cc::Build::new()
+        .cargo_metadata(false)
+        .cpp(cpp)
+        .target(env!("LM_TARGET"))
+        .host(env!("LM_HOST"))
+        .opt_level(0)
+        .out_dir(env!("CARGO_TARGET_TMPDIR"))
+        .get_compiler()
+}
+
+/// `program arg1 arg2 ...` (Command's Debug form also lists the whole environment).
+fn command_line(cmd: &Command) -> String {
+    std::iter::once(cmd.get_program())
+        .chain(cmd.get_args())
+        .map(|a| a.to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn show(output: &Output) -> String {
+    format!(
+        "--- stdout ---\n{}\n--- stderr ---\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    )
+}
+
+/// Compiles `tests/c/<name>.c` into an executable linked against the cdylib.
+fn compile_c(name: &str, extra: &[&str]) -> PathBuf {
+    let lib = library_dir();
+    let out = out_dir();
+    std::fs::create_dir_all(&out).expect("create the output directory");
+    // Per-process names, so concurrent `cargo test` runs never overwrite each other's programs.
+    let exe = out.join(format!("c_{name}-{}", std::process::id()));
+    let src = Path::new(MANIFEST_DIR).join("tests/c").join(format!("{name}.c"));
+    let mut cmd = compiler(false).to_command();
+    cmd.current_dir(MANIFEST_DIR)
+        .args(["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror"])
+        .arg(format!("-I{}", Path::new(MANIFEST_DIR).join("include").display()))
+        .arg(&src)
+        .args(extra)
+        .arg(format!("-L{}", lib.display()))
+        .arg("-llayermesh")
+        .arg("-lm")
+        .arg(format!("-Wl,-rpath,{}", lib.display()))
+        .arg("-o")
+        .arg(&exe);
+    let line = command_line(&cmd);
+    let output = cmd.output().unwrap_or_else(|e| panic!("cannot run the C compiler ({line}): {e}"));
+    assert!(output.status.success(), "compiling {} failed: {line}\n{}", src.display(), show(&output));
+    exe
+}
+
+fn valgrind_requested() -> bool {
+    matches!(std::env::var("LM_VALGRIND").as_deref(), Ok("1") | Ok("true") | Ok("yes"))
+}
+
+/// The lines of valgrind's report worth printing.
+fn valgrind_summary(stderr: &str) -> Vec<&str> {
+    const KEYS: [&str; 8] = [
+        "ERROR SUMMARY",
+        "definitely lost",
+        "indirectly lost",
+        "possibly lost",
+        "still reachable",
+        "in use at exit",
+        "All heap blocks were freed",
+        "no leaks are possible",
+    ];
+    stderr.lines().filter(|l| KEYS.iter().any(|k| l.contains(k))).collect()
+}
+
+/// Prints valgrind's summary and returns what is wrong with it: errors, or memory definitely lost.
+fn check_valgrind(name: &str, stderr: &str) -> Vec<String> {
+    println!("[{name}] valgrind summary:");
+    for line in valgrind_summary(stderr) {
+        println!("  {line}");
+    }
+    // Every process valgrind saw (a program may fork) must be clean.
+    let mut problems = Vec::new();
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.contains("ERROR SUMMARY:")).collect();
+    if errors.is_empty() || errors.iter().any(|l| !l.contains("ERROR SUMMARY: 0 errors")) {
+        problems.push("valgrind reported errors (see stderr)".to_string());
+    }
+    let lost: Vec<&str> = stderr.lines().filter(|l| l.contains("definitely lost:")).collect();
+    let no_leaks = stderr.contains("All heap blocks were freed") || stderr.contains("no leaks are possible");
+    if lost.iter().any(|l| !l.contains("definitely lost: 0 bytes")) || (lost.is_empty() && !no_leaks) {
+        problems.push("valgrind reported memory definitely lost (see stderr)".to_string());
+    }
+    problems
+}
+
+/// Runs a compiled C test program (under valgrind when LM_VALGRIND=1) and checks its result.
+fn run(name: &str, exe: &Path) {
+    let valgrind = valgrind_requested();
+    let mut cmd = if valgrind {
+        let probe = Command::new("valgrind").arg("--version").output();
+        assert!(
+            probe.as_ref().is_ok_and(|o| o.status.success()),
+            "LM_VALGRIND=1 is set but valgrind is not installed or does not run \
+             (install it, e.g. apt-get install valgrind, or unset LM_VALGRIND)"
+        );
+        let mut c = Command::new("valgrind");
+        c.env("LM_UNDER_VALGRIND", "1"); // the C programs allow more time for their watchdogs
+        c.args([
+            "--error-exitcode=1",
+            "--leak-check=full",
+            "--errors-for-leak-kinds=definite",
+            "--show-leak-kinds=definite",
+        ])
+        .arg(exe);
+        c
+    } else {
+        Command::new(exe)
+    };
+    // cargo test puts target/<profile> first on LD_LIBRARY_PATH, which beats the executable's
+    // RUNPATH; the liblayermesh.so there is whatever the last `cargo build` uplifted (possibly
+    // stale). Put the library built for this run first.
+    let lib = library_dir();
+    let mut path = std::ffi::OsString::from(lib.as_os_str());
+    if let Some(old) = std::env::var_os("LD_LIBRARY_PATH") {
+        path.push(":");
+        path.push(old);
+    }
+    cmd.env("LD_LIBRARY_PATH", path).current_dir(out_dir());
+    let output = cmd.output().unwrap_or_else(|e| panic!("cannot run {}: {e}", exe.display()));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    println!("[{name}] {} ({})", exe.display(), if valgrind { "under valgrind" } else { "native" });
+    print!("{stdout}");
+    if !stderr.is_empty() && !valgrind {
+        eprintln!("[{name}] stderr:\n{stderr}");
+    }
+    let summary_line = stdout.lines().rev().find(|l| l.ends_with(" failed") && l.contains(" passed, "));
+    let mut problems = Vec::new();
+    match summary_line {
+        None => problems.push("did not print \"N passed, M failed\" (crashed?)".to_string()),
+        Some(l) if !l.ends_with(" 0 failed") => problems.push(format!("reported failures: {l}")),
+        Some(_) => {}
+    }
+    if !output.status.success() {
+        problems.push(format!("exited with {}", output.status));
+    }
+    if valgrind {
+        problems.extend(check_valgrind(name, &stderr));
+        if !problems.is_empty() {
+            eprintln!("[{name}] valgrind stderr:\n{stderr}");
+        }
+    }
+    assert!(problems.is_empty(), "[{name}] {}", problems.join("; "));
+    let _ = std::fs::remove_file(exe); // kept for debugging when the test fails
+}
+
+#[test]
+fn c_mesh() {
+    let exe = compile_c("mesh", &[]);
+    run("mesh", &exe);
+}
+
+#[test]
+fn c_metro() {
+    let exe = compile_c("metro", &[]);
+    run("metro", &exe);
+}
+
+#[test]
+fn c_threads() {
+    let exe = compile_c("threads", &["-pthread"]);
+    run("threads", &exe);
+}
+
+/// Every tests/c/*.c program has a #[test] above (a new file needs one).
+#[test]
+fn every_c_program_is_tested() {
+    let mut names: Vec<String> = std::fs::read_dir(Path::new(MANIFEST_DIR).join("tests/c"))
+        .expect("tests/c")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".c"))
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["mesh.c", "metro.c", "threads.c"],
+        "add a #[test] in tests/c_abi.rs for each new C program"
+    );
+}
+
+/// The header is valid C++17 (extern "C", no C-only constructs), warnings as errors.
+#[test]
+fn header_compiles_as_cpp17() {
+    let out = out_dir();
+    std::fs::create_dir_all(&out).expect("create the output directory");
+    let src = out.join(format!("header_cpp17-{}.cpp", std::process::id()));
+    std::fs::write(
+        &src,
+        "#include \"layermesh.h\"\n\
+         #include <type_traits>\n\
+         static_assert(LM_ABI_VERSION >= 1, \"abi\");\n\
+         static_assert(std::is_standard_layout<LmMetroOptions>::value, \"options are C structs\");\n\
+         static_assert(sizeof(LmStatus) == 4, \"LmStatus is int32_t\");\n\
+         static_assert(offsetof(LmMetroOptions, size) == 0, \"size comes first\");\n\
+         extern \"C\" int lm_cpp_progress(void *user, float fraction) { (void)user; return fraction > 2.0f; }\n\
+         LmStatus lm_cpp_probe(const LmMesh *m, LmMetroReport *r) {\n\
+           LmMetroOptions o = lm_metro_options_default();\n\
+           o.progress = lm_cpp_progress;\n\
+           return lm_metro(m, m, &o, r);\n\
+         }\n",
+    )
+    .expect("write the C++ probe");
+    let mut cmd = compiler(true).to_command();
+    cmd.current_dir(MANIFEST_DIR)
+        .args(["-std=c++17", "-Wall", "-Wextra", "-pedantic", "-Werror", "-x", "c++", "-fsyntax-only"])
+        .arg(format!("-I{}", Path::new(MANIFEST_DIR).join("include").display()))
+        .arg(&src);
+    let line = command_line(&cmd);
+    let output = cmd.output().unwrap_or_else(|e| panic!("cannot run the C++ compiler ({line}): {e}"));
+    assert!(output.status.success(), "layermesh.h does not compile as C++17: {line}\n{}", show(&output));
+    let _ = std::fs::remove_file(&src);
+}
