@@ -285,6 +285,7 @@ pub unsafe extern "C" fn lm_mesh_copy_uvs(
 ) -> LmStatus {
     entry("lm_mesh_copy_uvs", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
+        require_out(out, "out")?;
         let uvs = m.mesh.uvs().ok_or_else(|| FfiError::invalid("mesh has no UVs"))?;
         unsafe {
             copy_floats(
@@ -309,6 +310,7 @@ pub unsafe extern "C" fn lm_mesh_copy_normals(
 ) -> LmStatus {
     entry("lm_mesh_copy_normals", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
+        require_out(out, "out")?;
         let n = m.mesh.normals().ok_or_else(|| FfiError::invalid("mesh has no stored normals"))?;
         unsafe { copy_floats(out, out_capacity_floats, flat3(n)) }
     })

@@ -249,7 +249,10 @@ fn weld_representatives(positions: &[Vec3], tolerance: f64) -> Vec<u32> {
             parent[ra as usize] = rb;
         }
     }
-    if tolerance == 0.0 {
+    // A tolerance below 1e-15 of the coordinates cannot separate f32 positions from exact
+    // equality, and would overflow the grid's cell indices: weld exactly then.
+    let extent = positions.iter().fold(0.0f64, |m, p| m.max(p.abs().max_element() as f64));
+    if tolerance == 0.0 || extent / tolerance > 1e15 {
         // Sort indices by bit pattern (with -0.0 folded to 0.0) and union equal runs.
         let key = |p: &Vec3| {
             let k = |x: f32| if x == 0.0 { 0u32 } else { x.to_bits() };
@@ -385,6 +388,8 @@ mod tests {
         assert_eq!(w.vertex_count(), 5);
         assert_eq!(r.merged_vertices, 2);
         assert_eq!(w.triangles(), &[[0, 1, 2], [1, 3, 2], [3, 4, 2]]);
+        // A tolerance far below the coordinates' precision welds exactly (no grid overflow).
+        assert_eq!(m.weld(1e-30).unwrap().0.vertex_count(), 5);
         let (w, r) = m.weld(1e-3).unwrap();
         assert_eq!(w.vertex_count(), 4);
         assert_eq!(r.dropped_triangles, 1);

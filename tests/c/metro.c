@@ -432,7 +432,7 @@ static int reentrant_child(uint32_t outer_threads) {
     nested_b = make_grid(3, NULL, 0.2);
     if (!a || !b || !nested_a || !nested_b) return 2;
     o.flags = LM_METRO_SAMPLE_FACES;
-    o.face_samples = 20000; /* about 10 progress calls */
+    o.face_samples = 20000; /* about 10 chunks, so several progress calls */
     o.num_threads = outer_threads;
     o.progress = nested_metro_progress;
     s = lm_metro(a, b, &o, &r);
@@ -495,7 +495,12 @@ static void test_progress_callback_calls_lm_metro(void) {
         }
         CHECK(!hung);
         CHECK(!hung && WIFEXITED(status) && WEXITSTATUS(status) == 0);
-        CHECK(hung || beats >= 5);
+        /* At least one call during the work and the final 1.0: updates arriving while another
+         * thread is inside the callback are skipped, so there may be fewer calls than chunks. */
+        if (!CHECK(hung || beats >= 2)) {
+            fprintf(stderr, "    outer num_threads=%u, nested num_threads=%u: only %d nested calls\n",
+                    (unsigned)cases[k][0], (unsigned)cases[k][1], beats);
+        }
     }
 }
 
