@@ -11,6 +11,7 @@ pub use mesh::Mesh;
 pub mod metro;
 pub mod parallel;
 pub mod progress;
+mod sampling;
 pub mod spatial;
 
 #[doc(hidden)]

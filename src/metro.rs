@@ -25,6 +25,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 use crate::progress::{Progress, Tracker};
+use crate::sampling::{FaceSamples, allocate, splitmix, unit};
 use crate::spatial::TriangleBvh;
 
 /// Which length the relative figures are divided by.
@@ -149,44 +150,8 @@ struct SamplePlan {
     /// Unique edges (a, b), and cumulative sample counts per edge (len = edges + 1).
     edges: Vec<[u32; 2]>,
     edge_prefix: Vec<u64>,
-    /// Cumulative face sample counts per triangle (len = triangles + 1).
-    face_prefix: Vec<u64>,
+    faces: FaceSamples,
     seed: u64,
-}
-
-fn splitmix(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    x ^ (x >> 31)
-}
-
-fn unit(x: u64) -> f64 {
-    (x >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// Systematic allocation of `n` samples over items with the given weights.
-fn allocate(weights: impl Iterator<Item = f64>, n: u64, r: f64) -> Vec<u64> {
-    let weights: Vec<f64> = weights.collect();
-    let total: f64 = weights.iter().sum();
-    let mut prefix = Vec::with_capacity(weights.len() + 1);
-    prefix.push(0);
-    if total <= 0.0 || n == 0 {
-        prefix.resize(weights.len() + 1, 0);
-        return prefix;
-    }
-    let mut acc = 0.0;
-    for w in &weights {
-        acc += w;
-        let c = ((n as f64) * (acc / total) + r).floor() as u64;
-        prefix.push(c.min(n));
-    }
-    // Rounding in the last cumulative sum must not lose or add samples.
-    *prefix.last_mut().unwrap() = n;
-    for i in (0..weights.len()).rev() {
-        prefix[i] = prefix[i].min(prefix[i + 1]);
-    }
-    prefix
 }
 
 impl SamplePlan {
@@ -218,13 +183,12 @@ impl SamplePlan {
         } else {
             (Vec::new(), vec![0])
         };
-        let areas = (0..mesh.triangle_count()).map(|t| mesh.triangle_area(t));
-        let face_prefix = allocate(areas, face_samples, unit(splitmix(seed ^ 2)));
-        SamplePlan { vertices, edges, edge_prefix, face_prefix, seed }
+        let faces = FaceSamples::new(mesh, face_samples, options.seed);
+        SamplePlan { vertices, edges, edge_prefix, faces, seed }
     }
 
     fn total(&self) -> u64 {
-        self.vertices.len() as u64 + self.edge_prefix.last().unwrap() + self.face_prefix.last().unwrap()
+        self.vertices.len() as u64 + self.edge_prefix.last().unwrap() + self.faces.len()
     }
 
     /// The sample with global index `i` (vertices, then edges, then faces), and the triangle it
@@ -244,21 +208,9 @@ impl SamplePlan {
             let [a, b] = self.edges[e];
             return mesh.position_f64(a).lerp(mesh.position_f64(b), t);
         }
-        let i = i - ne;
-        let t = self.face_prefix.partition_point(|&c| c <= i) - 1;
-        let k = i - self.face_prefix[t];
-        let h = splitmix(self.seed ^ (t as u64).wrapping_mul(0xd1b5_4a32_d192_ed03));
-        // R2 lattice (Roberts 2018) with a per-triangle random shift.
-        const A1: f64 = 0.754_877_666_246_692_8;
-        const A2: f64 = 0.569_840_290_998_053_3;
-        let mut u = (unit(h) + k as f64 * A1).fract();
-        let mut v = (unit(splitmix(h)) + k as f64 * A2).fract();
-        if u + v > 1.0 {
-            u = 1.0 - u;
-            v = 1.0 - v;
-        }
+        let (t, w) = self.faces.get(i - ne);
         let [a, b, c] = mesh.triangle_f64(t);
-        a + (b - a) * u + (c - a) * v
+        a + (b - a) * w[1] + (c - a) * w[2]
     }
 
     fn measure(&self, mesh: &Mesh, target: &TriangleBvh, tracker: &Tracker) -> Result<DistanceStats> {
@@ -378,11 +330,11 @@ mod tests {
         let plan = SamplePlan::new(&mesh, 12_345, 777, &MetroOptions::default());
         assert_eq!(plan.total(), 300 + 777 + 12_345);
         // Every face sample lies on its triangle's plane within the triangle's bounds.
-        let nf = *plan.face_prefix.last().unwrap();
+        let nf = plan.faces.len();
         let base = plan.total() - nf;
         for i in (0..nf).step_by(97) {
             let p = plan.sample(&mesh, base + i);
-            let t = plan.face_prefix.partition_point(|&c| c <= i) - 1;
+            let (t, _) = plan.faces.get(i);
             let [a, b, c] = mesh.triangle_f64(t);
             let (q, _) = crate::spatial::closest_point_on_triangle(p, a, b, c);
             assert!(q.distance(p) < 1e-12);

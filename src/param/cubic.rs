@@ -4,11 +4,44 @@
 //! (a double root, no sign change) is reported too. Degenerate leading coefficients reduce the
 //! degree naturally, so parallel normals (lower-degree equations) need no special case.
 
+/// At most a handful of roots, without allocating.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Roots {
+    vals: [f64; 6],
+    len: usize,
+}
+
+impl Roots {
+    fn push(&mut self, x: f64) {
+        if self.len < self.vals.len() {
+            self.vals[self.len] = x;
+            self.len += 1;
+        }
+    }
+
+    pub fn as_slice(&self) -> &[f64] {
+        &self.vals[..self.len]
+    }
+
+    fn sort_dedup(&mut self, tol: f64) {
+        let v = &mut self.vals[..self.len];
+        v.sort_by(f64::total_cmp);
+        let mut n = 0;
+        for i in 0..v.len() {
+            if n == 0 || (v[i] - v[n - 1]).abs() > tol {
+                v[n] = v[i];
+                n += 1;
+            }
+        }
+        self.len = n;
+    }
+}
+
 /// Roots of c[0] + c[1] d + c[2] d^2 + c[3] d^3 in [lo, hi], ascending, within `tol` of each
 /// other merged. `tol` is an absolute tolerance on d.
-pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Vec<f64> {
+pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Roots {
     let scale = c.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    let mut out = Vec::new();
+    let mut out = Roots::default();
     if scale == 0.0 || !scale.is_finite() || lo > hi {
         return out;
     }
@@ -16,7 +49,12 @@ pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Vec<f64> {
     let f = |d: f64| ((c[3] * d + c[2]) * d + c[1]) * d + c[0];
     let df = |d: f64| (3.0 * c[3] * d + 2.0 * c[2]) * d + c[1];
     // Critical points: roots of 3 c3 d^2 + 2 c2 d + c1.
-    let mut cuts = vec![lo];
+    let mut cuts = [lo; 4];
+    let mut ncuts = 1;
+    let mut cut = |x: f64| {
+        cuts[ncuts] = x;
+        ncuts += 1;
+    };
     let (a, b, k) = (3.0 * c[3], 2.0 * c[2], c[1]);
     if a.abs() > 1e-14 {
         let disc = b * b - 4.0 * a * k;
@@ -24,51 +62,52 @@ pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Vec<f64> {
             let q = -0.5 * (b + b.signum() * disc.sqrt());
             let mut r = [q / a, if q != 0.0 { k / q } else { -b / (2.0 * a) }];
             r.sort_by(f64::total_cmp);
-            cuts.extend(r.into_iter().filter(|&x| x > lo && x < hi));
+            for x in r {
+                if x > lo && x < hi {
+                    cut(x);
+                }
+            }
         }
     } else if b.abs() > 1e-14 {
         let x = -k / b;
         if x > lo && x < hi {
-            cuts.push(x);
+            cut(x);
         }
     }
-    cuts.push(hi);
+    cut(hi);
     // Value tolerance for "touches zero": |f| below what a d-error of tol can explain.
     let touch = |d: f64| f(d).abs() <= tol * df(d).abs().max(1e-12) + 1e-13;
-    for w in cuts.windows(2) {
+    for w in cuts[..ncuts].windows(2) {
         let (mut a, mut b) = (w[0], w[1]);
         let (fa, fb) = (f(a), f(b));
         if fa == 0.0 {
             out.push(a);
         }
         if fa.signum() * fb.signum() < 0.0 {
+            // Safeguarded Newton: a Newton step when it stays inside the shrinking bracket,
+            // bisection otherwise. The function is monotone on the piece.
             let mut fa = fa;
-            for _ in 0..200 {
-                let m = 0.5 * (a + b);
-                let fm = f(m);
-                if fm == 0.0 || (b - a) < 1e-15 * (1.0 + m.abs()) {
-                    a = m;
-                    b = m;
+            // Start at the end nearest d = 0: the roots that matter are the small ones.
+            let mut r = 0.0f64.clamp(a, b);
+            for _ in 0..100 {
+                let fr = f(r);
+                if fr == 0.0 {
                     break;
                 }
-                if fm.signum() == fa.signum() {
-                    a = m;
-                    fa = fm;
+                if fr.signum() == fa.signum() {
+                    a = r;
+                    fa = fr;
                 } else {
-                    b = m;
+                    b = r;
                 }
-                if b - a < tol * 1e-3 {
-                    break;
-                }
-            }
-            let mut r = 0.5 * (a + b);
-            for _ in 0..2 {
                 let d = df(r);
-                if d != 0.0 {
-                    let n = r - f(r) / d;
-                    if n >= w[0] && n <= w[1] {
-                        r = n;
-                    }
+                let newton = if d != 0.0 { r - fr / d } else { f64::NAN };
+                let next = if newton >= a && newton <= b { newton } else { 0.5 * (a + b) };
+                let step = (next - r).abs();
+                r = next;
+                // Newton converges quadratically: a step below tol leaves an error far below it.
+                if step <= tol || b - a <= 1e-15 * (1.0 + r.abs()) {
+                    break;
                 }
             }
             out.push(r);
@@ -80,14 +119,17 @@ pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Vec<f64> {
     if f(hi) == 0.0 {
         out.push(hi);
     }
-    out.sort_by(f64::total_cmp);
-    out.dedup_by(|x, y| (*x - *y).abs() <= tol);
+    out.sort_dedup(tol);
     out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn roots_in_vec(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Vec<f64> {
+        roots_in(c, lo, hi, tol).as_slice().to_vec()
+    }
 
     fn poly(roots: &[f64], lead: f64) -> [f64; 4] {
         // lead * prod (d - r_i), padded to degree 3.
@@ -107,23 +149,23 @@ mod tests {
 
     #[test]
     fn simple_double_and_degenerate_cases() {
-        let r = roots_in(poly(&[-0.5, 0.1, 2.0], 3.0), -1.0, 1.0, 1e-12);
+        let r = roots_in_vec(poly(&[-0.5, 0.1, 2.0], 3.0), -1.0, 1.0, 1e-12);
         assert_eq!(r.len(), 2);
         assert!((r[0] + 0.5).abs() < 1e-12 && (r[1] - 0.1).abs() < 1e-12);
         // Double root at 0.3 (touching) plus a simple root at -0.2.
-        let r = roots_in(poly(&[0.3, 0.3, -0.2], 1.0), -1.0, 1.0, 1e-9);
+        let r = roots_in_vec(poly(&[0.3, 0.3, -0.2], 1.0), -1.0, 1.0, 1e-9);
         assert_eq!(r.len(), 2, "{r:?}");
         assert!((r[1] - 0.3).abs() < 1e-6);
         // Parallel normals: linear equation 2 d - 0.4 = 0.
-        let r = roots_in([-0.4, 2.0, 0.0, 0.0], -1.0, 1.0, 1e-12);
+        let r = roots_in_vec([-0.4, 2.0, 0.0, 0.0], -1.0, 1.0, 1e-12);
         assert_eq!(r, vec![0.2]);
         // Quadratic with two roots; tiny cubic term.
         let mut c = poly(&[-0.25, 0.75], 1.0);
         c[3] = 1e-18;
-        let r = roots_in(c, -1.0, 1.0, 1e-12);
+        let r = roots_in_vec(c, -1.0, 1.0, 1e-12);
         assert!(r.len() == 2 && (r[0] + 0.25).abs() < 1e-9 && (r[1] - 0.75).abs() < 1e-9);
-        assert!(roots_in([1.0, 0.0, 0.0, 0.0], -1.0, 1.0, 1e-12).is_empty());
-        assert!(roots_in([0.0; 4], -1.0, 1.0, 1e-12).is_empty());
+        assert!(roots_in_vec([1.0, 0.0, 0.0, 0.0], -1.0, 1.0, 1e-12).is_empty());
+        assert!(roots_in_vec([0.0; 4], -1.0, 1.0, 1e-12).is_empty());
     }
 
     #[test]
@@ -136,7 +178,7 @@ mod tests {
         for _ in 0..2000 {
             let roots = [rnd() * 1.5, rnd() * 1.5, rnd() * 1.5];
             let lead = rnd() * 10.0 + 0.01;
-            let found = roots_in(poly(&roots, lead), -1.0, 1.0, 1e-10);
+            let found = roots_in_vec(poly(&roots, lead), -1.0, 1.0, 1e-10);
             let mut inside: Vec<f64> = roots.iter().copied().filter(|r| r.abs() <= 1.0).collect();
             inside.sort_by(f64::total_cmp);
             inside.dedup_by(|a, b| (*a - *b).abs() <= 1e-6);

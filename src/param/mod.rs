@@ -12,19 +12,26 @@
 //!
 //! A point inside no normal-volume is never dropped: it gets status `Outside` and the fallback
 //! mapping (closest point on the control surface, r and (a, b) of that point, and d the signed
-//! distance along the interpolated normal there), so rebuilding is always defined.
+//! distance along the interpolated normal there, divided by that normal's squared length so
+//! that eq 6 rebuilds a point on the normal line), so rebuilding is always defined.
 //!
-//! (Work in progress for issue 3: build and rebuild. Injectivity/fold tests, serialisation and
-//! the C ABI follow.)
+//! `check` tests a mapped mesh for injectivity (eq 10, orientation against the interpolated
+//! normal, unmapped vertices) and runs the consistent fold test; `io` is the `.lmp` file format.
 
+mod check;
 mod cubic;
+mod io;
+mod mapper;
+
+pub use check::{CheckOptions, CheckReport, FoldStats, TriangleFlags};
 
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::error::{Error, Result};
+use crate::error::{Element, Error, Result};
 use crate::mesh::Mesh;
-use crate::spatial::{BoxBvh, TriangleBvh};
+use crate::progress::{Progress, Tracker};
+use mapper::{Mapper, Scratch, control_corners};
 
 /// How a point was parameterised.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,7 +45,7 @@ pub enum PointStatus {
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamOptions {
-    /// Envelope: the largest |d| searched. None = 0.25 x the control mesh's bbox diagonal.
+    /// Envelope: the largest |d| searched. None = the control mesh's bbox diagonal.
     pub max_abs_d: Option<f64>,
     /// Slack on the barycentric bounds, so points on shared edges and vertices map and
     /// neighbouring normal-volumes leave no gaps.
@@ -61,11 +68,13 @@ pub struct PointParam {
     pub status: PointStatus,
 }
 
+/// A parameterisation: the control mesh it was built on and every point's (r, alpha, beta, d).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Param {
-    /// Triangle count of the control mesh it was built on (rebuild requires the same).
-    control_triangles: usize,
-    control_vertices: usize,
+    control: Mesh,
+    /// The envelope and barycentric slack used to build it (kept for checks and files).
+    max_abs_d: f64,
+    barycentric_tolerance: f64,
     points: Vec<PointParam>,
 }
 
@@ -81,53 +90,26 @@ pub struct ParamReport {
     pub mean_abs_d: f64,
 }
 
-/// The control mesh's geometry as the mapping needs it.
-struct Control<'a> {
-    mesh: &'a Mesh,
-    normals: Vec<DVec3>,
-}
+/// Points per unit of parallel work and progress; the previous point's triangle seeds the next.
+const CHUNK: usize = 2048;
 
-impl Control<'_> {
-    fn corners(&self, t: usize) -> ([DVec3; 3], [DVec3; 3]) {
-        let [i, j, k] = self.mesh.triangles()[t];
-        (
-            self.mesh.triangle_f64(t),
-            [self.normals[i as usize], self.normals[j as usize], self.normals[k as usize]],
-        )
+fn validate_options(control: &Mesh, options: &ParamOptions) -> Result<(f64, f64)> {
+    if let Some(l) = options.max_abs_d
+        && !(l.is_finite() && l > 0.0)
+    {
+        return Err(Error::InvalidArgument(format!("max_abs_d must be finite and > 0, got {l}")));
     }
-}
-
-fn det(a: DVec3, b: DVec3, c: DVec3) -> f64 {
-    a.dot(b.cross(c))
-}
-
-/// All solutions (alpha, beta, d) of eq 6 for one triangle with |d| <= limit, barycentrics
-/// within tolerance.
-fn solve_triangle(x: DVec3, v: [DVec3; 3], n: [DVec3; 3], limit: f64, tol: f64) -> Vec<(f64, f64, f64)> {
-    let u = [v[0] - x, v[1] - x, v[2] - x];
-    let c = [
-        det(u[0], u[1], u[2]),
-        det(n[0], u[1], u[2]) + det(u[0], n[1], u[2]) + det(u[0], u[1], n[2]),
-        det(n[0], n[1], u[2]) + det(n[0], u[1], n[2]) + det(u[0], n[1], n[2]),
-        det(n[0], n[1], n[2]),
-    ];
-    let scale = (v[1] - v[0]).length().max((v[2] - v[0]).length()).max(1e-300);
-    let mut out = Vec::new();
-    for d in cubic::roots_in(c, -limit, limit, 1e-12 * scale) {
-        let p = [v[0] + n[0] * d, v[1] + n[1] * d, v[2] + n[2] * d];
-        let nn = (p[1] - p[0]).cross(p[2] - p[0]);
-        let area2 = nn.length_squared();
-        if area2 <= 0.0 || !area2.is_finite() {
-            continue;
-        }
-        let a = (p[1] - x).cross(p[2] - x).dot(nn) / area2;
-        let b = (p[2] - x).cross(p[0] - x).dot(nn) / area2;
-        let g = 1.0 - a - b;
-        if a >= -tol && b >= -tol && g >= -tol {
-            out.push((a, b, d));
-        }
+    let tol = options.barycentric_tolerance;
+    if !(tol.is_finite() && (0.0..0.5).contains(&tol)) {
+        return Err(Error::InvalidArgument(format!("barycentric_tolerance must be in [0, 0.5), got {tol}")));
     }
-    out
+    let limit = options.max_abs_d.unwrap_or(control.bbox_diagonal());
+    if !(limit.is_finite() && limit > 0.0) {
+        return Err(Error::InvalidArgument(format!(
+            "the control mesh's bbox diagonal is {limit}; give max_abs_d explicitly"
+        )));
+    }
+    Ok((limit, tol))
 }
 
 impl Param {
@@ -136,133 +118,100 @@ impl Param {
         control: &Mesh,
         points: &[DVec3],
         options: &ParamOptions,
+        progress: Option<&dyn Progress>,
     ) -> Result<(Param, ParamReport)> {
-        if let Some(l) = options.max_abs_d
-            && !(l.is_finite() && l > 0.0)
-        {
-            return Err(Error::InvalidArgument(format!("max_abs_d must be finite and > 0, got {l}")));
+        let (limit, tol) = validate_options(control, options)?;
+        if let Some(i) = points.iter().position(|p| !p.is_finite()) {
+            let component = (0..3).find(|&c| !points[i][c].is_finite()).unwrap_or(0);
+            return Err(Error::NonFinite { element: Element::Point, index: i, component });
         }
-        let tol = options.barycentric_tolerance;
-        if !(tol.is_finite() && (0.0..0.5).contains(&tol)) {
-            return Err(Error::InvalidArgument(format!(
-                "barycentric_tolerance must be in [0, 0.5), got {tol}"
-            )));
-        }
-        let limit = options.max_abs_d.unwrap_or(0.25 * control.bbox_diagonal());
-        let ctl = Control { mesh: control, normals: control.vertex_normals() };
-        // Prism bounds of every normal-volume within the envelope.
-        let boxes: Vec<(DVec3, DVec3)> = (0..control.triangle_count())
-            .map(|t| {
-                let (v, n) = ctl.corners(t);
-                let mut lo = DVec3::splat(f64::INFINITY);
-                let mut hi = DVec3::splat(f64::NEG_INFINITY);
-                for i in 0..3 {
-                    for s in [-limit, limit] {
-                        let p = v[i] + n[i] * s;
-                        lo = lo.min(p);
-                        hi = hi.max(p);
-                    }
-                }
-                (lo, hi)
+        let tracker = Tracker::new(progress, points.len() as u64);
+        let mapper = Mapper::new(control, limit, tol);
+        let chunks: Vec<Result<Vec<PointParam>>> = points
+            .par_chunks(CHUNK)
+            .map(|chunk| {
+                tracker.check()?;
+                let mut scratch = Scratch::default();
+                let out = chunk.iter().map(|&x| mapper.map(x, &mut scratch)).collect();
+                tracker.advance(chunk.len() as u64)?;
+                Ok(out)
             })
             .collect();
-        let prisms = BoxBvh::new(&boxes);
-        let surface = TriangleBvh::from_mesh(control);
-        let params: Vec<PointParam> = points
-            .par_iter()
-            .map(|&x| {
-                let mut best: Option<PointParam> = None;
-                for t in prisms.containing_point(x) {
-                    let (v, n) = ctl.corners(t as usize);
-                    for (a, b, d) in solve_triangle(x, v, n, limit, tol) {
-                        // Candidates come in ascending t, so strict < keeps the smaller index.
-                        if best.is_none_or(|p| d.abs() < p.d.abs()) {
-                            best = Some(PointParam {
-                                triangle: t,
-                                alpha: a,
-                                beta: b,
-                                d,
-                                status: PointStatus::Mapped,
-                            });
-                        }
-                    }
-                }
-                best.unwrap_or_else(|| fallback(&ctl, &surface, x))
-            })
-            .collect();
-        let mapped: Vec<&PointParam> = params.iter().filter(|p| p.status == PointStatus::Mapped).collect();
+        let mut params = Vec::with_capacity(points.len());
+        for c in chunks {
+            params.extend(c?);
+        }
+        tracker.finish()?;
+        let param =
+            Param { control: control.clone(), max_abs_d: limit, barycentric_tolerance: tol, points: params };
+        let report = param.report();
+        Ok((param, report))
+    }
+
+    /// Parameterises the vertices of `detail` over `control`.
+    pub fn build(
+        control: &Mesh,
+        detail: &Mesh,
+        options: &ParamOptions,
+        progress: Option<&dyn Progress>,
+    ) -> Result<(Param, ParamReport)> {
+        let points: Vec<DVec3> = detail.positions().iter().map(|p| p.as_dvec3()).collect();
+        Self::build_points(control, &points, options, progress)
+    }
+
+    /// Counts and |d| statistics of the points.
+    pub fn report(&self) -> ParamReport {
+        let mapped: Vec<&PointParam> =
+            self.points.iter().filter(|p| p.status == PointStatus::Mapped).collect();
         let max_abs_d = mapped.iter().fold(0.0f64, |m, p| m.max(p.d.abs()));
         let mean_abs_d = if mapped.is_empty() {
             0.0
         } else {
             mapped.iter().map(|p| p.d.abs()).sum::<f64>() / mapped.len() as f64
         };
-        let report = ParamReport {
-            points: params.len(),
+        ParamReport {
+            points: self.points.len(),
             mapped: mapped.len(),
-            outside: params.len() - mapped.len(),
-            max_abs_d_limit: limit,
+            outside: self.points.len() - mapped.len(),
+            max_abs_d_limit: self.max_abs_d,
             max_abs_d,
             mean_abs_d,
-        };
-        Ok((
-            Param {
-                control_triangles: control.triangle_count(),
-                control_vertices: control.vertex_count(),
-                points: params,
-            },
-            report,
-        ))
-    }
-
-    /// Parameterises the vertices of `detail` over `control`.
-    pub fn build(control: &Mesh, detail: &Mesh, options: &ParamOptions) -> Result<(Param, ParamReport)> {
-        let points: Vec<DVec3> = detail.positions().iter().map(|p| p.as_dvec3()).collect();
-        Self::build_points(control, &points, options)
+        }
     }
 
     pub fn points(&self) -> &[PointParam] {
         &self.points
     }
 
+    /// The control mesh it was built on.
+    pub fn control(&self) -> &Mesh {
+        &self.control
+    }
+
+    /// The envelope (largest |d| searched) it was built with.
+    pub fn max_abs_d(&self) -> f64 {
+        self.max_abs_d
+    }
+
     /// Positions from (r, alpha, beta, d) over `control_like`: the control mesh it was built on
     /// (an exact round trip for mapped points) or a deformed copy with the same topology, whose
     /// normals are recomputed from its positions.
     pub fn rebuild(&self, control_like: &Mesh) -> Result<Vec<DVec3>> {
-        if control_like.triangle_count() != self.control_triangles
-            || control_like.vertex_count() != self.control_vertices
+        if control_like.triangles() != self.control.triangles()
+            || control_like.vertex_count() != self.control.vertex_count()
         {
             return Err(Error::InvalidArgument(format!(
-                "control mesh has {} vertices and {} triangles; the parameterisation was built on {} and {}",
+                "the control mesh ({} vertices, {} triangles) does not have the topology the \
+                 parameterisation was built on ({} vertices, {} triangles, same triangle list)",
                 control_like.vertex_count(),
                 control_like.triangle_count(),
-                self.control_vertices,
-                self.control_triangles
+                self.control.vertex_count(),
+                self.control.triangle_count()
             )));
         }
-        let ctl = Control { mesh: control_like, normals: control_like.vertex_normals() };
-        Ok(self
-            .points
-            .par_iter()
-            .map(|p| {
-                let (v, n) = ctl.corners(p.triangle as usize);
-                let g = 1.0 - p.alpha - p.beta;
-                (v[0] + n[0] * p.d) * p.alpha + (v[1] + n[1] * p.d) * p.beta + (v[2] + n[2] * p.d) * g
-            })
-            .collect())
+        let corners = control_corners(control_like);
+        Ok(self.points.par_iter().map(|p| corners[p.triangle as usize].point(p.alpha, p.beta, p.d)).collect())
     }
-}
-
-/// Closest point on the control surface; d along the interpolated (unnormalised) normal there,
-/// so that rebuilding lands on the line through x's projection.
-fn fallback(ctl: &Control, surface: &TriangleBvh, x: DVec3) -> PointParam {
-    let q = surface.closest_point(x).expect("control mesh has triangles");
-    let (_, n) = ctl.corners(q.triangle as usize);
-    let w = q.barycentric;
-    let normal = n[0] * w.x + n[1] * w.y + n[2] * w.z;
-    let len2 = normal.length_squared();
-    let d = if len2 > 0.0 { (x - q.point).dot(normal) / len2 } else { 0.0 };
-    PointParam { triangle: q.triangle, alpha: w.x, beta: w.y, d, status: PointStatus::Outside }
 }
 
 #[cfg(test)]
@@ -344,7 +293,7 @@ mod tests {
     fn bumpy_sphere_maps_completely_and_round_trips_exactly() {
         let control = icosphere(1, 1.0);
         let detail = bumpy(4);
-        let (param, report) = Param::build(&control, &detail, &ParamOptions::default()).unwrap();
+        let (param, report) = Param::build(&control, &detail, &ParamOptions::default(), None).unwrap();
         assert_eq!(report.mapped, detail.vertex_count());
         assert_eq!(report.outside, 0);
         let rebuilt = param.rebuild(&control).unwrap();
@@ -373,7 +322,7 @@ mod tests {
             let (a, b) = (control.position_f64(t[0]), control.position_f64(t[1]));
             pts.push((a + b) * 0.5);
         }
-        let (param, report) = Param::build_points(&control, &pts, &ParamOptions::default()).unwrap();
+        let (param, report) = Param::build_points(&control, &pts, &ParamOptions::default(), None).unwrap();
         assert_eq!(report.outside, 0);
         for (i, p) in param.points().iter().take(control.vertex_count()).enumerate() {
             assert!((p.d - 0.01).abs() < 1e-9, "vertex {i}: d = {}", p.d);
@@ -384,9 +333,13 @@ mod tests {
     fn far_points_fall_back_and_are_counted() {
         let control = icosphere(1, 1.0);
         let pts = [DVec3::new(0.0, 0.0, 5.0), DVec3::new(0.0, 0.0, 1.05)];
-        let (param, report) =
-            Param::build_points(&control, &pts, &ParamOptions { max_abs_d: Some(0.5), ..Default::default() })
-                .unwrap();
+        let (param, report) = Param::build_points(
+            &control,
+            &pts,
+            &ParamOptions { max_abs_d: Some(0.5), ..Default::default() },
+            None,
+        )
+        .unwrap();
         assert_eq!((report.mapped, report.outside), (1, 1));
         assert_eq!(param.points()[0].status, PointStatus::Outside);
         // The fallback rebuilds on the line through the closest point along the normal.
@@ -399,7 +352,7 @@ mod tests {
     fn rebuild_follows_a_deformed_control_and_checks_topology() {
         let control = icosphere(1, 1.0);
         let detail = bumpy(3);
-        let (param, _) = Param::build(&control, &detail, &ParamOptions::default()).unwrap();
+        let (param, _) = Param::build(&control, &detail, &ParamOptions::default(), None).unwrap();
         // Scale the control by 2: the rebuilt detail scales about the origin too (normals are
         // unchanged by a uniform scale, positions double, offsets d stay in absolute units).
         let scaled =
@@ -407,12 +360,7 @@ mod tests {
                 .unwrap();
         let r = param.rebuild(&scaled).unwrap();
         for ((q, p), pp) in r.iter().zip(detail.positions()).zip(param.points()) {
-            let expected = {
-                let (v, n) =
-                    Control { mesh: &scaled, normals: scaled.vertex_normals() }.corners(pp.triangle as usize);
-                let g = 1.0 - pp.alpha - pp.beta;
-                (v[0] + n[0] * pp.d) * pp.alpha + (v[1] + n[1] * pp.d) * pp.beta + (v[2] + n[2] * pp.d) * g
-            };
+            let expected = control_corners(&scaled)[pp.triangle as usize].point(pp.alpha, pp.beta, pp.d);
             assert!((*q - expected).length() < 1e-12);
             assert!(q.length() > 1.5 * p.length() as f64);
         }
@@ -426,7 +374,7 @@ mod tests {
         let detail = bumpy(3);
         let run = |n: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
-            pool.install(|| Param::build(&control, &detail, &ParamOptions::default()).unwrap())
+            pool.install(|| Param::build(&control, &detail, &ParamOptions::default(), None).unwrap())
         };
         let one = run(1);
         assert_eq!(one, run(2));

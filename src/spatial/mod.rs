@@ -324,12 +324,20 @@ impl BoxBvh {
     /// Ids of the boxes overlapping the box `[lo, hi]` (boundary inclusive), ascending.
     pub fn overlapping(&self, lo: DVec3, hi: DVec3) -> Vec<u32> {
         let mut out = Vec::new();
+        self.overlapping_into(lo, hi, &mut out);
+        out
+    }
+
+    /// As `overlapping`, appending to `out` (a buffer reused across queries).
+    pub fn overlapping_into(&self, lo: DVec3, hi: DVec3, out: &mut Vec<u32>) {
+        let start = out.len();
         let nodes = &self.bvh.nodes;
         if nodes.is_empty() {
-            return out;
+            return;
         }
         let overlaps = |a: DVec3, b: DVec3| a.cmple(hi).all() && b.cmpge(lo).all();
-        let mut stack = vec![0u32];
+        let mut stack = Vec::with_capacity(64);
+        stack.push(0u32);
         while let Some(n) = stack.pop() {
             let node = &nodes[n as usize];
             let (a, b) = box_lo_hi(node.aabb());
@@ -349,8 +357,7 @@ impl BoxBvh {
                 stack.push(node.first_index + 1);
             }
         }
-        out.sort_unstable();
-        out
+        out[start..].sort_unstable();
     }
 }
 

@@ -1,0 +1,245 @@
+//! Injectivity and fold tests of a mapped detail mesh (DESIGN.md, "injectivity is more than
+//! eq 10").
+//!
+//! Per detail triangle (x_i, x_j, x_k) with base points p = (eq 5) on the control surface:
+//! - unmapped vertex: a vertex with status `Outside` (the other tests are then not evaluated);
+//! - eq 10: [(p_j - p_i) x (p_k - p_i)] . [(x_j - x_i) x (x_k - x_i)] > 0 is required;
+//! - flipped: the mapped triangle's normal (p_j - p_i) x (p_k - p_i) must agree with the
+//!   control surface's interpolated normal (summed over the three base points): a dot product
+//!   <= 0 is a flip. Eq 10 alone cannot see an overhang over (nearly) parallel normals.
+//!
+//! Globally, the consistent fold test: stratified samples p on the control surface, the line
+//! p + d n(p) for |d| <= envelope, and its crossings y of the detail surface whose own mapping
+//! lands back on p. Exactly one such crossing means the displacement is single-valued at p;
+//! none is a hole; more is a fold-over.
+
+use rayon::prelude::*;
+
+use super::mapper::{Mapper, Scratch, control_corners};
+use super::{Param, PointStatus};
+use crate::error::{Error, Result};
+use crate::mesh::Mesh;
+use crate::progress::{Progress, Tracker};
+use crate::sampling::FaceSamples;
+use crate::spatial::TriangleBvh;
+
+/// Bits of the per-triangle result.
+pub struct TriangleFlags;
+
+impl TriangleFlags {
+    pub const EQ10: u8 = 1;
+    pub const FLIPPED: u8 = 2;
+    pub const UNMAPPED_VERTEX: u8 = 4;
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckOptions {
+    /// Fold-test samples on the control surface (area-proportional, stratified); 0 skips it.
+    pub fold_samples: u64,
+    pub seed: u64,
+}
+
+impl Default for CheckOptions {
+    fn default() -> Self {
+        CheckOptions { fold_samples: 100_000, seed: 0x464f_4c44 }
+    }
+}
+
+/// Largest fold-test sample count.
+pub const MAX_FOLD_SAMPLES: u64 = 1 << 32;
+
+/// Consistent fold-test counts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FoldStats {
+    pub samples: u64,
+    pub exactly_once: u64,
+    pub none: u64,
+    pub multiple: u64,
+    /// All crossings of the detail surface, consistent or not.
+    pub crossings: u64,
+    pub consistent_crossings: u64,
+}
+
+impl FoldStats {
+    fn fraction(&self, n: u64) -> f64 {
+        if self.samples == 0 { 0.0 } else { n as f64 / self.samples as f64 }
+    }
+    pub fn exactly_once_fraction(&self) -> f64 {
+        self.fraction(self.exactly_once)
+    }
+    pub fn none_fraction(&self) -> f64 {
+        self.fraction(self.none)
+    }
+    pub fn multiple_fraction(&self) -> f64 {
+        self.fraction(self.multiple)
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckReport {
+    /// `TriangleFlags` bits per detail triangle.
+    pub flags: Vec<u8>,
+    pub eq10_violations: usize,
+    pub flipped: usize,
+    pub triangles_with_unmapped_vertex: usize,
+    /// Triangles failing the injectivity test: any flag set.
+    pub violations: usize,
+    pub fold: FoldStats,
+    /// Largest distance between a mapped detail vertex and its rebuild on the control mesh.
+    pub roundtrip_max_error: f64,
+}
+
+impl CheckReport {
+    /// The triangles with any of the `mask` bits set, ascending.
+    pub fn triangles_with(&self, mask: u8) -> Vec<u32> {
+        (0..self.flags.len() as u32).filter(|&t| self.flags[t as usize] & mask != 0).collect()
+    }
+}
+
+/// Fold-test samples per unit of parallel work and progress.
+const CHUNK: u64 = 1024;
+
+impl Param {
+    /// Tests `detail` (the mesh whose vertices this parameterisation maps, in order).
+    pub fn check(
+        &self,
+        detail: &Mesh,
+        options: &CheckOptions,
+        progress: Option<&dyn Progress>,
+    ) -> Result<CheckReport> {
+        if detail.vertex_count() != self.points.len() {
+            return Err(Error::InvalidArgument(format!(
+                "the detail mesh has {} vertices; the parameterisation maps {} points",
+                detail.vertex_count(),
+                self.points.len()
+            )));
+        }
+        if options.fold_samples > MAX_FOLD_SAMPLES {
+            return Err(Error::InvalidArgument(format!(
+                "at most {MAX_FOLD_SAMPLES} fold samples, got {}",
+                options.fold_samples
+            )));
+        }
+        let tracker = Tracker::new(progress, detail.triangle_count() as u64 + options.fold_samples);
+        let corners = control_corners(&self.control);
+        let base = |i: u32| {
+            let p = &self.points[i as usize];
+            let c = &corners[p.triangle as usize];
+            (c.base(p.alpha, p.beta), c.normal(p.alpha, p.beta))
+        };
+        let flags: Vec<u8> = detail
+            .triangles()
+            .par_iter()
+            .map(|&[i, j, k]| {
+                if [i, j, k].iter().any(|&v| self.points[v as usize].status != PointStatus::Mapped) {
+                    return TriangleFlags::UNMAPPED_VERTEX;
+                }
+                let ((pi, ni), (pj, nj), (pk, nk)) = (base(i), base(j), base(k));
+                let mapped = (pj - pi).cross(pk - pi);
+                let (xi, xj, xk) = (detail.position_f64(i), detail.position_f64(j), detail.position_f64(k));
+                let own = (xj - xi).cross(xk - xi);
+                let mut f = 0;
+                if mapped.dot(own) <= 0.0 {
+                    f |= TriangleFlags::EQ10;
+                }
+                if mapped.dot(ni + nj + nk) <= 0.0 {
+                    f |= TriangleFlags::FLIPPED;
+                }
+                f
+            })
+            .collect();
+        tracker.advance(detail.triangle_count() as u64)?;
+        let count = |mask: u8| flags.iter().filter(|&&f| f & mask != 0).count();
+        let rebuilt = self.rebuild(&self.control)?;
+        let roundtrip_max_error = rebuilt
+            .iter()
+            .zip(detail.positions())
+            .zip(&self.points)
+            .filter(|(_, p)| p.status == PointStatus::Mapped)
+            .fold(0.0f64, |m, ((r, x), _)| m.max(r.distance(x.as_dvec3())));
+        let fold = self.fold_test(detail, options, &tracker)?;
+        tracker.finish()?;
+        Ok(CheckReport {
+            eq10_violations: count(TriangleFlags::EQ10),
+            flipped: count(TriangleFlags::FLIPPED),
+            triangles_with_unmapped_vertex: count(TriangleFlags::UNMAPPED_VERTEX),
+            violations: count(0xff),
+            flags,
+            fold,
+            roundtrip_max_error,
+        })
+    }
+
+    fn fold_test(&self, detail: &Mesh, options: &CheckOptions, tracker: &Tracker) -> Result<FoldStats> {
+        let n = options.fold_samples;
+        if n == 0 || detail.triangle_count() == 0 {
+            return Ok(FoldStats::default());
+        }
+        let mapper = Mapper::new(&self.control, self.max_abs_d, self.barycentric_tolerance);
+        let surface = TriangleBvh::from_mesh(detail);
+        let samples = FaceSamples::new(&self.control, n, options.seed);
+        let diag = self.control.bbox_diagonal();
+        // A crossing maps back when its base point is this close to the sample's.
+        let same_point = 1e-7 * diag;
+        let limit = self.max_abs_d;
+        let parts: Vec<Result<FoldStats>> = (0..samples.len().div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                tracker.check()?;
+                let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(samples.len()));
+                let mut scratch = Scratch::default();
+                let mut s = FoldStats::default();
+                for i in lo..hi {
+                    let (t, w) = samples.get(i);
+                    let corner = &mapper.corners[t];
+                    let (p, dir) = (corner.base(w[0], w[1]), corner.normal(w[0], w[1]));
+                    let hits = surface.line_hits(p, dir, -limit, limit);
+                    // Hits on shared detail edges or vertices are one crossing.
+                    let merge = 1e-9 * diag / dir.length().max(1e-300);
+                    let mut consistent = 0u64;
+                    let mut last_t = f64::NEG_INFINITY;
+                    let mut last_consistent = false;
+                    for h in &hits {
+                        let y = p + dir * h.t;
+                        let m = mapper.map(y, &mut scratch);
+                        let back = m.status == PointStatus::Mapped
+                            && mapper.corners[m.triangle as usize].base(m.alpha, m.beta).distance(p)
+                                <= same_point;
+                        if h.t - last_t <= merge {
+                            // Same crossing: count it once, consistent if any copy is.
+                            if back && !last_consistent {
+                                consistent += 1;
+                                last_consistent = true;
+                            }
+                        } else {
+                            s.crossings += 1;
+                            last_consistent = back;
+                            consistent += back as u64;
+                        }
+                        last_t = h.t;
+                    }
+                    s.consistent_crossings += consistent;
+                    s.samples += 1;
+                    match consistent {
+                        0 => s.none += 1,
+                        1 => s.exactly_once += 1,
+                        _ => s.multiple += 1,
+                    }
+                }
+                tracker.advance(hi - lo)?;
+                Ok(s)
+            })
+            .collect();
+        let mut total = FoldStats::default();
+        for p in parts {
+            let p = p?;
+            total.samples += p.samples;
+            total.exactly_once += p.exactly_once;
+            total.none += p.none;
+            total.multiple += p.multiple;
+            total.crossings += p.crossings;
+            total.consistent_crossings += p.consistent_crossings;
+        }
+        Ok(total)
+    }
+}
