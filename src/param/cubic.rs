@@ -40,6 +40,12 @@ impl Roots {
 /// Roots of c[0] + c[1] d + c[2] d^2 + c[3] d^3 in [lo, hi], ascending, within `tol` of each
 /// other merged. `tol` is an absolute tolerance on d.
 pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Roots {
+    roots_within(c, lo, hi, tol, f64::INFINITY)
+}
+
+/// As `roots_in`, skipping the monotone pieces of [lo, hi] that hold no d with |d| <= within.
+/// A root found is bit-identical to `roots_in`'s: the pieces depend on [lo, hi] only.
+pub fn roots_within(c: [f64; 4], lo: f64, hi: f64, tol: f64, within: f64) -> Roots {
     let scale = c.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let mut out = Roots::default();
     if scale == 0.0 || !scale.is_finite() || lo > hi {
@@ -79,6 +85,9 @@ pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Roots {
     let touch = |d: f64| f(d).abs() <= tol * df(d).abs().max(1e-12) + 1e-13;
     for w in cuts[..ncuts].windows(2) {
         let (mut a, mut b) = (w[0], w[1]);
+        if a > within || b < -within {
+            continue;
+        }
         let (fa, fb) = (f(a), f(b));
         if fa == 0.0 {
             out.push(a);

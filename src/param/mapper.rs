@@ -61,11 +61,12 @@ fn det(a: DVec3, b: DVec3, c: DVec3) -> f64 {
 }
 
 /// Every solution (alpha, beta, d) of eq 6 on one triangle with |d| <= limit and barycentrics
-/// in [-tol, 1 + tol], passed to `found`.
+/// in [-tol, 1 + tol], passed to `found`; those with |d| > within may be skipped.
 pub(crate) fn solve_triangle(
     x: DVec3,
     c: &Corners,
     limit: f64,
+    within: f64,
     tol: f64,
     mut found: impl FnMut(f64, f64, f64),
 ) {
@@ -79,7 +80,7 @@ pub(crate) fn solve_triangle(
         det(n[0], n[1], n[2]),
     ];
     let scale = (v[1] - v[0]).length().max((v[2] - v[0]).length()).max(1e-300);
-    for &d in cubic::roots_in(k, -limit, limit, 1e-12 * scale).as_slice() {
+    for &d in cubic::roots_within(k, -limit, limit, 1e-12 * scale, within).as_slice() {
         let p = [u[0] + n[0] * d, u[1] + n[1] * d, u[2] + n[2] * d];
         let nn = (p[1] - p[0]).cross(p[2] - p[0]);
         let area2 = nn.length_squared();
@@ -182,8 +183,8 @@ impl Mapper {
 
     fn consider(&self, x: DVec3, t: u32, best: &mut Option<PointParam>) {
         // Only roots that could beat the current best matter.
-        let bound = best.map_or(self.limit, |b| self.limit.min(self.reach(b.d)));
-        solve_triangle(x, &self.corners[t as usize], bound, self.tol, |alpha, beta, d| {
+        let within = best.map_or(self.limit, |b| self.reach(b.d));
+        solve_triangle(x, &self.corners[t as usize], self.limit, within, self.tol, |alpha, beta, d| {
             if better(d, t, best) {
                 *best = Some(PointParam { triangle: t, alpha, beta, d, status: PointStatus::Mapped });
             }
