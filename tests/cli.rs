@@ -94,3 +94,42 @@ fn errors_go_to_stderr_with_a_failing_exit_code() {
     let out = bin().args(["metro", "a", "b", "--samples", "many"]).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("'many' is not a valid number"));
 }
+
+#[test]
+fn param_json_has_the_documented_keys_and_saves_the_file() {
+    let (c, d, out) = (tmp("param-control.ply"), tmp("param-detail.ply"), tmp("param.lmp"));
+    layermesh::mesh::io::save(&grid(4, 0.0), &c).unwrap();
+    // A height field over the flat control: injective, single-valued everywhere.
+    let wavy = grid(40, 0.0);
+    let p =
+        wavy.positions().iter().map(|p| Vec3::new(p.x, p.y, 0.05 * (6.0 * p.x).sin() * (4.0 * p.y).cos()));
+    layermesh::mesh::io::save(&Mesh::new(p.collect(), wavy.triangles().to_vec()).unwrap(), &d).unwrap();
+    let args =
+        [c.to_str().unwrap(), d.to_str().unwrap(), "-o", out.to_str().unwrap(), "--fold-samples", "5000"];
+    let v = json(&bin().arg("param").args(args).arg("--json").output().unwrap());
+    assert_eq!(v["mapped_fraction"], 1.0);
+    assert_eq!(v["outside"], 0);
+    for key in ["eq10_violations", "flipped", "violations", "triangles_with_unmapped_vertex"] {
+        assert_eq!(v[key], 0, "{key}");
+    }
+    assert_eq!(v["fold_exactly_once_fraction"], 1.0);
+    assert_eq!(
+        (v["fold_none_fraction"].as_f64(), v["fold_multiple_fraction"].as_f64()),
+        (Some(0.0), Some(0.0))
+    );
+    assert!(v["roundtrip_max_error"].as_f64().unwrap() < 1e-12);
+    let max_d = v["max_abs_d"].as_f64().unwrap();
+    assert!(max_d > 0.04 && max_d <= 0.05 + 1e-6, "{max_d}");
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(&bytes[..8], b"LMPARAM\0");
+    let param = layermesh::param::Param::load(&out).unwrap();
+    assert_eq!(param.points().len(), 41 * 41);
+    // The text report names the figures too.
+    let text = bin().arg("param").args(&args[..2]).output().unwrap();
+    assert!(String::from_utf8_lossy(&text.stdout).contains("fold test"));
+    // Bad input: an unknown option and an invalid envelope fail with a message.
+    let bad = bin().arg("param").args(&args[..2]).arg("--max-abs-d").arg("-1").output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("max_abs_d"));
+    let bad = bin().arg("param").args(&args[..2]).arg("--frobnicate").output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown option"));
+}

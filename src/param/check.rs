@@ -9,8 +9,9 @@
 //!   <= 0 is a flip. Eq 10 alone cannot see an overhang over (nearly) parallel normals.
 //!
 //! Globally, the consistent fold test: stratified samples p on the control surface, the line
-//! p + d n(p) for |d| <= envelope, and its crossings y of the detail surface whose own mapping
-//! lands back on p. Exactly one such crossing means the displacement is single-valued at p;
+//! p + d n(p) for |d| <= min(envelope, 2 x the largest |d| of the mapped vertices), and its
+//! crossings y of the detail surface whose own mapping lands back on p (no normal-volume holds
+//! y with a smaller |d| at another base point). Exactly one such crossing means the displacement is single-valued at p;
 //! none is a hole; more is a fold-over.
 
 use rayon::prelude::*;
@@ -181,7 +182,10 @@ impl Param {
         let diag = self.control.bbox_diagonal();
         // A crossing maps back when its base point is this close to the sample's.
         let same_point = 1e-7 * diag;
-        let limit = self.max_abs_d;
+        // Lines reach twice the largest |d| of the mapped vertices (a crossing that maps back
+        // lies on a detail triangle whose vertices are all within that), at most the envelope.
+        let max_d = self.report().max_abs_d;
+        let limit = if max_d > 0.0 { self.max_abs_d.min(2.0 * max_d + 1e-9 * diag) } else { self.max_abs_d };
         let parts: Vec<Result<FoldStats>> = (0..samples.len().div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
@@ -201,10 +205,8 @@ impl Param {
                     let mut last_consistent = false;
                     for h in &hits {
                         let y = p + dir * h.t;
-                        let m = mapper.map(y, &mut scratch);
-                        let back = m.status == PointStatus::Mapped
-                            && mapper.corners[m.triangle as usize].base(m.alpha, m.beta).distance(p)
-                                <= same_point;
+                        let back = h.t.abs() <= limit
+                            && mapper.maps_back(y, t as u32, h.t, p, same_point, &mut scratch);
                         if h.t - last_t <= merge {
                             // Same crossing: count it once, consistent if any copy is.
                             if back && !last_consistent {

@@ -39,6 +39,7 @@ impl Roots {
 
 /// Roots of c[0] + c[1] d + c[2] d^2 + c[3] d^3 in [lo, hi], ascending, within `tol` of each
 /// other merged. `tol` is an absolute tolerance on d.
+#[cfg(test)]
 pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Roots {
     roots_within(c, lo, hi, tol, f64::INFINITY)
 }

@@ -261,6 +261,35 @@ impl Mapper {
         p
     }
 
+    /// Does the point y = (triangle t's point at alpha, beta, d) map back to base point `p`,
+    /// i.e. does no other normal-volume hold y with a smaller |d| (ties to the smaller index)
+    /// at a base point away from p? The fold test's question, answered without a full search:
+    /// t's own solution is the seed, and the first better solution elsewhere ends it.
+    pub fn maps_back(&self, y: DVec3, t: u32, d: f64, p: DVec3, same_point: f64, scratch: &mut Scratch) -> bool {
+        scratch.ids.clear();
+        let r = DVec3::splat(self.reach(d));
+        self.box_bvh.overlapping_into(y - r, y + r, &mut scratch.ids);
+        let mut back = true;
+        for &u in &scratch.ids {
+            // t itself too: beyond a focal point its own normal-volume holds y twice.
+            let c = &self.corners[u as usize];
+            let foot = closest_point_on_triangle(y, c.v[0], c.v[1], c.v[2]).0;
+            if y.distance(foot) > self.reach(d) {
+                continue;
+            }
+            solve_triangle(y, c, self.limit, self.reach(d), self.tol, |alpha, beta, e| {
+                let wins = e.abs() < d.abs() || (e.abs() == d.abs() && u < t);
+                if wins && c.base(alpha, beta).distance(p) > same_point {
+                    back = false;
+                }
+            });
+            if !back {
+                return false;
+            }
+        }
+        true
+    }
+
     /// The closest point on the control surface, with d along the interpolated normal there,
     /// so rebuilding lands on the line through x's projection.
     fn fallback(&self, x: DVec3, t: u32, w: DVec3) -> PointParam {
