@@ -64,10 +64,10 @@ def test_scan_over_a_simplified_control(tmp_path, name, faces, peer):
     assert 0.5 * peer[0] <= r["eq10_violations"] <= 2 * peer[0]
     assert 0.5 * peer[1] <= r["flipped"] <= 2 * peer[1]
     assert max(r["eq10_violations"], r["flipped"]) <= r["violations"] <= r["eq10_violations"] + r["flipped"]
-    # The checker counts fewer samples as exactly-once where the control is coarse over open
-    # or thin parts (bunny 0.907, statue-1000 0.989): its crossings "map back" through the
-    # detail triangle's interpolated vertex parameters, ours through the crossing point's own
-    # normal-volume mapping (DESIGN.md's definition). The two agree within 0.001 elsewhere.
+    # The checker counts fewer samples as exactly-once on the open bunny (0.907 vs our 0.988)
+    # and statue-1000 (0.989 vs 0.997); on horse and statue-84 the two agree within 0.0005.
+    # Ours decides "maps back" by the crossing point's own normal-volume mapping (DESIGN.md);
+    # peer-baselines.md does not spell out the checker's rule, so only a floor is asserted.
     assert r["fold_exactly_once_fraction"] >= peer[2] - 0.005
     assert r["fold_exactly_once_fraction"] < 1.0
     total = r["fold_exactly_once_fraction"] + r["fold_none_fraction"] + r["fold_multiple_fraction"]
