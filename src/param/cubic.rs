@@ -23,6 +23,7 @@ impl Roots {
         &self.vals[..self.len]
     }
 
+    #[cfg(test)]
     fn sort_dedup(&mut self, tol: f64) {
         let v = &mut self.vals[..self.len];
         v.sort_by(f64::total_cmp);
@@ -46,53 +47,126 @@ pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Roots {
 
 /// As `roots_in`, skipping the monotone pieces of [lo, hi] that hold no d with |d| <= within.
 /// A root found is bit-identical to `roots_in`'s: the pieces depend on [lo, hi] only.
+#[cfg(test)]
 pub fn roots_within(c: [f64; 4], lo: f64, hi: f64, tol: f64, within: f64) -> Roots {
-    let scale = c.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let mut out = Roots::default();
-    if scale == 0.0 || !scale.is_finite() || lo > hi {
+    let Some(p) = Pieces::new(c, lo, hi) else {
         return out;
-    }
-    let c = c.map(|x| x / scale);
-    let f = |d: f64| ((c[3] * d + c[2]) * d + c[1]) * d + c[0];
-    let df = |d: f64| (3.0 * c[3] * d + 2.0 * c[2]) * d + c[1];
-    // Critical points: roots of 3 c3 d^2 + 2 c2 d + c1.
-    let mut cuts = [lo; 4];
-    let mut ncuts = 1;
-    let mut cut = |x: f64| {
-        cuts[ncuts] = x;
-        ncuts += 1;
     };
-    let (a, b, k) = (3.0 * c[3], 2.0 * c[2], c[1]);
-    if a.abs() > 1e-14 {
-        let disc = b * b - 4.0 * a * k;
-        if disc >= 0.0 {
-            let q = -0.5 * (b + b.signum() * disc.sqrt());
-            let mut r = [q / a, if q != 0.0 { k / q } else { -b / (2.0 * a) }];
-            r.sort_by(f64::total_cmp);
-            for x in r {
-                if x > lo && x < hi {
-                    cut(x);
-                }
+    for w in p.cuts[..p.n].windows(2) {
+        if w[0] <= within && w[1] >= -within {
+            p.solve(w[0], w[1], tol, &mut out);
+        }
+    }
+    out.sort_dedup(tol);
+    out
+}
+
+/// The roots nearest d = 0 first: pieces are visited by their distance from 0, and once
+/// `accept` takes a root r, pieces farther than |r| are skipped. Each root's value is the one
+/// `roots_in` gives (same pieces, same iteration).
+pub fn roots_nearest(
+    c: [f64; 4],
+    lo: f64,
+    hi: f64,
+    tol: f64,
+    within: f64,
+    mut accept: impl FnMut(f64) -> bool,
+) {
+    let Some(p) = Pieces::new(c, lo, hi) else {
+        return;
+    };
+    let gap = |a: f64, b: f64| {
+        if a > 0.0 {
+            a
+        } else if b < 0.0 {
+            -b
+        } else {
+            0.0
+        }
+    };
+    let mut order: [(f64, usize); 3] = [(f64::INFINITY, 0); 3];
+    for i in 0..p.n - 1 {
+        order[i] = (gap(p.cuts[i], p.cuts[i + 1]), i);
+    }
+    order[..p.n - 1].sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut within = within;
+    for &(g, i) in &order[..p.n - 1] {
+        if g > within {
+            break;
+        }
+        let mut roots = Roots::default();
+        p.solve(p.cuts[i], p.cuts[i + 1], tol, &mut roots);
+        let mut r = roots;
+        r.vals[..r.len].sort_by(|a, b| a.abs().total_cmp(&b.abs()).then(a.total_cmp(b)));
+        for &x in r.as_slice() {
+            if x.abs() <= within && accept(x) {
+                within = within.min(x.abs());
             }
         }
-    } else if b.abs() > 1e-14 {
-        let x = -k / b;
-        if x > lo && x < hi {
-            cut(x);
-        }
     }
-    cut(hi);
-    // Value tolerance for "touches zero": |f| below what a d-error of tol can explain.
-    let touch = |d: f64| f(d).abs() <= tol * df(d).abs().max(1e-12) + 1e-13;
-    for w in cuts[..ncuts].windows(2) {
-        let (mut a, mut b) = (w[0], w[1]);
-        if a > within || b < -within {
-            continue;
+}
+
+/// A cubic split at its critical points into monotone pieces of [lo, hi].
+struct Pieces {
+    c: [f64; 4],
+    cuts: [f64; 4],
+    n: usize,
+    hi: f64,
+}
+
+impl Pieces {
+    fn new(c: [f64; 4], lo: f64, hi: f64) -> Option<Pieces> {
+        let scale = c.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        if scale == 0.0 || !scale.is_finite() || lo > hi {
+            return None;
         }
-        let (fa, fb) = (f(a), f(b));
+        let c = c.map(|x| x / scale);
+        // Critical points: roots of 3 c3 d^2 + 2 c2 d + c1.
+        let mut cuts = [lo; 4];
+        let mut n = 1;
+        let mut cut = |x: f64| {
+            if x > lo && x < hi {
+                cuts[n] = x;
+                n += 1;
+            }
+        };
+        let (a, b, k) = (3.0 * c[3], 2.0 * c[2], c[1]);
+        if a.abs() > 1e-14 {
+            let disc = b * b - 4.0 * a * k;
+            if disc >= 0.0 {
+                let q = -0.5 * (b + b.signum() * disc.sqrt());
+                let mut r = [q / a, if q != 0.0 { k / q } else { -b / (2.0 * a) }];
+                r.sort_by(f64::total_cmp);
+                r.into_iter().for_each(&mut cut);
+            }
+        } else if b.abs() > 1e-14 {
+            cut(-k / b);
+        }
+        cuts[n] = hi;
+        Some(Pieces { c, cuts, n: n + 1, hi })
+    }
+
+    fn f(&self, d: f64) -> f64 {
+        let c = &self.c;
+        ((c[3] * d + c[2]) * d + c[1]) * d + c[0]
+    }
+
+    fn df(&self, d: f64) -> f64 {
+        let c = &self.c;
+        (3.0 * c[3] * d + 2.0 * c[2]) * d + c[1]
+    }
+
+    /// The roots in the monotone piece [w0, w1]: a sign change, a zero at w0 (or at hi), or a
+    /// double root touching zero at an interior critical point w1.
+    fn solve(&self, w0: f64, w1: f64, tol: f64, out: &mut Roots) {
+        let (mut a, mut b) = (w0, w1);
+        let (fa, fb) = (self.f(a), self.f(b));
         if fa == 0.0 {
             out.push(a);
         }
+        // Value tolerance for "touches zero": |f| below what a d-error of tol can explain.
+        let touch = |d: f64| self.f(d).abs() <= tol * self.df(d).abs().max(1e-12) + 1e-13;
         if fa.signum() * fb.signum() < 0.0 {
             // Safeguarded Newton: a Newton step when it stays inside the shrinking bracket,
             // bisection otherwise. The function is monotone on the piece.
@@ -100,7 +174,7 @@ pub fn roots_within(c: [f64; 4], lo: f64, hi: f64, tol: f64, within: f64) -> Roo
             // Start at the end nearest d = 0: the roots that matter are the small ones.
             let mut r = 0.0f64.clamp(a, b);
             for _ in 0..100 {
-                let fr = f(r);
+                let fr = self.f(r);
                 if fr == 0.0 {
                     break;
                 }
@@ -110,7 +184,7 @@ pub fn roots_within(c: [f64; 4], lo: f64, hi: f64, tol: f64, within: f64) -> Roo
                 } else {
                     b = r;
                 }
-                let d = df(r);
+                let d = self.df(r);
                 let newton = if d != 0.0 { r - fr / d } else { f64::NAN };
                 let next = if newton >= a && newton <= b { newton } else { 0.5 * (a + b) };
                 let step = (next - r).abs();
@@ -121,16 +195,13 @@ pub fn roots_within(c: [f64; 4], lo: f64, hi: f64, tol: f64, within: f64) -> Roo
                 }
             }
             out.push(r);
-        } else if fb != 0.0 && w[1] < hi && touch(w[1]) {
-            // A double root at an interior critical point.
-            out.push(w[1]);
+        } else if fb != 0.0 && w1 < self.hi && touch(w1) {
+            out.push(w1);
+        }
+        if w1 == self.hi && fb == 0.0 {
+            out.push(w1);
         }
     }
-    if f(hi) == 0.0 {
-        out.push(hi);
-    }
-    out.sort_dedup(tol);
-    out
 }
 
 #[cfg(test)]

@@ -80,20 +80,22 @@ pub(crate) fn solve_triangle(
         det(n[0], n[1], n[2]),
     ];
     let scale = (v[1] - v[0]).length().max((v[2] - v[0]).length()).max(1e-300);
-    for &d in cubic::roots_within(k, -limit, limit, 1e-12 * scale, within).as_slice() {
+    cubic::roots_nearest(k, -limit, limit, 1e-12 * scale, within, |d| {
         let p = [u[0] + n[0] * d, u[1] + n[1] * d, u[2] + n[2] * d];
         let nn = (p[1] - p[0]).cross(p[2] - p[0]);
         let area2 = nn.length_squared();
         if area2 <= 0.0 || !area2.is_finite() {
-            continue;
+            return false;
         }
         let a = p[1].cross(p[2]).dot(nn) / area2;
         let b = p[2].cross(p[0]).dot(nn) / area2;
         let g = 1.0 - a - b;
-        if a >= -tol && b >= -tol && g >= -tol {
+        let inside = a >= -tol && b >= -tol && g >= -tol;
+        if inside {
             found(a, b, d);
         }
-    }
+        inside
+    });
 }
 
 /// Is (d, t) a better candidate than the current best? Smallest |d|, then smallest t.
@@ -107,6 +109,7 @@ fn better(d: f64, t: u32, best: &Option<PointParam>) -> bool {
 pub(crate) struct Mapper {
     pub corners: Vec<Corners>,
     /// Triangle boxes, grown by the barycentric slack.
+    boxes: Vec<(DVec3, DVec3)>,
     box_bvh: BoxBvh,
     /// Normal-volume bounds for |d| <= limit.
     prisms: BoxBvh,
@@ -170,6 +173,7 @@ impl Mapper {
         }
         Mapper {
             box_bvh: BoxBvh::new(&boxes),
+            boxes,
             prisms: BoxBvh::new(&prism_boxes),
             surface: TriangleBvh::from_mesh(control),
             corners,
@@ -189,6 +193,16 @@ impl Mapper {
                 *best = Some(PointParam { triangle: t, alpha, beta, d, status: PointStatus::Mapped });
             }
         });
+    }
+
+    /// Is triangle t farther than r from x?
+    fn farther_than(&self, x: DVec3, t: u32, r: f64) -> bool {
+        let (lo, hi) = self.boxes[t as usize];
+        if (lo - x).max(x - hi).max(DVec3::ZERO).length_squared() > r * r {
+            return true;
+        }
+        let c = &self.corners[t as usize];
+        x.distance(closest_point_on_triangle(x, c.v[0], c.v[1], c.v[2]).0) > r
     }
 
     /// How far from x a solution with offset d can lie (|x - p| <= |d| |n|, |n| <= 1 up to the
@@ -244,10 +258,9 @@ impl Mapper {
         }
         for &t in &scratch.ids {
             if let Some(b) = &best {
-                // A triangle farther from x than the best |d| cannot hold a better solution.
-                let c = &self.corners[t as usize];
-                let foot = closest_point_on_triangle(x, c.v[0], c.v[1], c.v[2]).0;
-                if t == b.triangle || x.distance(foot) > self.reach(b.d) {
+                // A triangle farther from x than the best |d| cannot hold a better solution
+                // (its box first, as a cheap lower bound).
+                if t == b.triangle || self.farther_than(x, t, self.reach(b.d)) {
                     continue;
                 }
             }
@@ -265,18 +278,25 @@ impl Mapper {
     /// i.e. does no other normal-volume hold y with a smaller |d| (ties to the smaller index)
     /// at a base point away from p? The fold test's question, answered without a full search:
     /// t's own solution is the seed, and the first better solution elsewhere ends it.
-    pub fn maps_back(&self, y: DVec3, t: u32, d: f64, p: DVec3, same_point: f64, scratch: &mut Scratch) -> bool {
+    pub fn maps_back(
+        &self,
+        y: DVec3,
+        t: u32,
+        d: f64,
+        p: DVec3,
+        same_point: f64,
+        scratch: &mut Scratch,
+    ) -> bool {
         scratch.ids.clear();
         let r = DVec3::splat(self.reach(d));
         self.box_bvh.overlapping_into(y - r, y + r, &mut scratch.ids);
         let mut back = true;
         for &u in &scratch.ids {
             // t itself too: beyond a focal point its own normal-volume holds y twice.
-            let c = &self.corners[u as usize];
-            let foot = closest_point_on_triangle(y, c.v[0], c.v[1], c.v[2]).0;
-            if y.distance(foot) > self.reach(d) {
+            if self.farther_than(y, u, self.reach(d)) {
                 continue;
             }
+            let c = &self.corners[u as usize];
             solve_triangle(y, c, self.limit, self.reach(d), self.tol, |alpha, beta, e| {
                 let wins = e.abs() < d.abs() || (e.abs() == d.abs() && u < t);
                 if wins && c.base(alpha, beta).distance(p) > same_point {
