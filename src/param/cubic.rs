@@ -86,8 +86,8 @@ pub fn roots_nearest(
         }
     };
     let mut order: [(f64, usize); 3] = [(f64::INFINITY, 0); 3];
-    for i in 0..p.n - 1 {
-        order[i] = (gap(p.cuts[i], p.cuts[i + 1]), i);
+    for (i, o) in order.iter_mut().enumerate().take(p.n - 1) {
+        *o = (gap(p.cuts[i], p.cuts[i + 1]), i);
     }
     order[..p.n - 1].sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut within = within;
