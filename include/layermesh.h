@@ -84,6 +84,41 @@
 #define LM_MAX_THREADS 1024
 
 /**
+ * Per-triangle flag bit (lm_param_check_triangles): eq 10 fails, i.e. the triangle's own
+ * normal and the normal of its image on the control surface point apart (dot product <= 0).
+ */
+#define LM_PARAM_EQ10 1
+
+/**
+ * Per-triangle flag bit: the triangle's image on the control surface is flipped against the
+ * control surface's interpolated normal (an overhang eq 10 alone cannot see).
+ */
+#define LM_PARAM_FLIPPED 2
+
+/**
+ * Per-triangle flag bit: a vertex of the triangle has status LM_PARAM_STATUS_OUTSIDE (the
+ * other tests are then not evaluated for it).
+ */
+#define LM_PARAM_UNMAPPED_VERTEX 4
+
+/**
+ * Per-point status (lm_param_copy): inside a normal-volume; eq 6 rebuilds the point exactly.
+ */
+#define LM_PARAM_STATUS_MAPPED 0
+
+/**
+ * Per-point status: inside no normal-volume within the envelope (|d| <= max_abs_d). The point
+ * gets the fallback mapping (closest point on the control surface, d along the interpolated
+ * normal there), so rebuilding is still defined, but not exact.
+ */
+#define LM_PARAM_STATUS_OUTSIDE 1
+
+/**
+ * Largest LmParamCheckOptions.fold_samples accepted.
+ */
+#define LM_PARAM_MAX_FOLD_SAMPLES 4294967296
+
+/**
  * Bumped on any incompatible ABI change (removed/changed signature, renumbered constant,
  * reordered or retyped struct field, changed meaning). Appending is compatible.
  */
@@ -101,6 +136,17 @@
  * Thread-safe: may be used from many threads at once.
  */
 typedef struct LmMesh LmMesh;
+
+/**
+ * A normal-volume parameterisation: the control mesh it was built on (a private copy) and, for
+ * every detail point, the control triangle r and (alpha, beta, d) with
+ * x = alpha (v_r + d n_r) + beta (v_s + d n_s) + (1 - alpha - beta) (v_t + d n_t) (eq 6), where
+ * (v_r, v_s, v_t) are triangle r's corners in order (as lm_mesh_copy_triangles lists them) and
+ * n their unit area-weighted vertex normals (lm_mesh_copy_vertex_normals).
+ * Opaque; create with lm_param_build / lm_param_build_points / lm_param_load, free with
+ * lm_param_destroy. Immutable and thread-safe: may be used from many threads at once.
+ */
+typedef struct LmParam LmParam;
 
 /**
  * Result of every fallible lm_* function. Values never change; new codes are appended.
@@ -319,6 +365,202 @@ typedef struct LmMetroReport {
    */
   double diagonal;
 } LmMetroReport;
+
+/**
+ * Options for lm_param_build and lm_param_build_points. Initialise with
+ * lm_param_options_default().
+ */
+typedef struct LmParamOptions {
+  /**
+   * sizeof(LmParamOptions); set by lm_param_options_default().
+   */
+  uint32_t size;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved0;
+  /**
+   * Envelope: the largest |d| searched, in mesh units; finite and > 0, or 0 (default) for the
+   * control mesh's bounding-box diagonal. Points farther away get LM_PARAM_STATUS_OUTSIDE.
+   */
+  double max_abs_d;
+  /**
+   * Slack on the barycentric bounds, so that points on shared edges and vertices map and
+   * neighbouring normal-volumes leave no gaps; in [0, 0.5), default 1e-9.
+   */
+  double barycentric_tolerance;
+  /**
+   * Worker threads; 0 (default) = all cores. Results do not depend on it.
+   */
+  uint32_t num_threads;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved1;
+  /**
+   * Optional progress callback (NULL = none); non-zero return cancels.
+   */
+  LmProgressFn progress;
+  /**
+   * Passed to `progress`.
+   */
+  void *progress_user;
+} LmParamOptions;
+
+/**
+ * Options for lm_param_check and lm_param_check_triangles. Initialise with
+ * lm_param_check_options_default().
+ */
+typedef struct LmParamCheckOptions {
+  /**
+   * sizeof(LmParamCheckOptions); set by lm_param_check_options_default().
+   */
+  uint32_t size;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved0;
+  /**
+   * Samples of the consistent fold test on the control surface (area-proportional,
+   * stratified); default 100000; **0 skips the fold test**. At most
+   * LM_PARAM_MAX_FOLD_SAMPLES.
+   */
+  uint64_t fold_samples;
+  /**
+   * Seed of the fold-test sampler; the same seed gives the same result.
+   */
+  uint64_t seed;
+  /**
+   * Worker threads; 0 (default) = all cores. Results do not depend on it.
+   */
+  uint32_t num_threads;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved1;
+  /**
+   * Optional progress callback (NULL = none); non-zero return cancels.
+   */
+  LmProgressFn progress;
+  /**
+   * Passed to `progress`.
+   */
+  void *progress_user;
+} LmParamCheckOptions;
+
+/**
+ * Counts and |d| statistics of a parameterisation (lm_param_build, lm_param_report).
+ */
+typedef struct LmParamReport {
+  /**
+   * Set to sizeof(LmParamReport) before the call.
+   */
+  uint32_t size;
+  /**
+   * Written as 0.
+   */
+  uint32_t reserved0;
+  /**
+   * Points parameterised (the detail mesh's vertex count, or point_count).
+   */
+  uint64_t points;
+  /**
+   * Points with status LM_PARAM_STATUS_MAPPED.
+   */
+  uint64_t mapped;
+  /**
+   * Points with status LM_PARAM_STATUS_OUTSIDE.
+   */
+  uint64_t outside;
+  /**
+   * The envelope used (LmParamOptions.max_abs_d, or the control mesh's bbox diagonal).
+   */
+  double max_abs_d_limit;
+  /**
+   * Largest |d| over the mapped points (0 when none is mapped).
+   */
+  double max_abs_d;
+  /**
+   * Mean |d| over the mapped points (0 when none is mapped).
+   */
+  double mean_abs_d;
+} LmParamReport;
+
+/**
+ * Result of lm_param_check: injectivity per detail triangle and the consistent fold test.
+ */
+typedef struct LmParamCheckReport {
+  /**
+   * Set to sizeof(LmParamCheckReport) before the call.
+   */
+  uint32_t size;
+  /**
+   * Written as 0.
+   */
+  uint32_t reserved0;
+  /**
+   * Detail triangles tested.
+   */
+  uint64_t triangles;
+  /**
+   * Triangles with LM_PARAM_EQ10 set.
+   */
+  uint64_t eq10_violations;
+  /**
+   * Triangles with LM_PARAM_FLIPPED set.
+   */
+  uint64_t flipped;
+  /**
+   * Triangles with LM_PARAM_UNMAPPED_VERTEX set.
+   */
+  uint64_t triangles_with_unmapped_vertex;
+  /**
+   * Triangles failing the injectivity test: any flag set. 0 means injective.
+   */
+  uint64_t violations;
+  /**
+   * Fold-test samples taken on the control surface (0 when skipped).
+   */
+  uint64_t fold_samples;
+  /**
+   * Samples whose normal line crosses the detail surface exactly once at a point that maps
+   * back to the sample: the displacement is single-valued there.
+   */
+  uint64_t fold_exactly_once;
+  /**
+   * Samples with no such crossing: a hole.
+   */
+  uint64_t fold_none;
+  /**
+   * Samples with more than one such crossing: a fold-over.
+   */
+  uint64_t fold_multiple;
+  /**
+   * All crossings of the detail surface by the samples' normal lines, consistent or not.
+   */
+  uint64_t fold_crossings;
+  /**
+   * Crossings that map back to their sample.
+   */
+  uint64_t fold_consistent_crossings;
+  /**
+   * fold_exactly_once / fold_samples (0 when fold_samples is 0).
+   */
+  double fold_exactly_once_fraction;
+  /**
+   * fold_none / fold_samples (0 when fold_samples is 0).
+   */
+  double fold_none_fraction;
+  /**
+   * fold_multiple / fold_samples (0 when fold_samples is 0).
+   */
+  double fold_multiple_fraction;
+  /**
+   * Largest distance between a mapped detail vertex and its rebuild (eq 6) over the control
+   * mesh, in mesh units.
+   */
+  double roundtrip_max_error;
+} LmParamCheckReport;
 
 /**
  * Success.
@@ -603,6 +845,205 @@ LmStatus lm_metro(const struct LmMesh *a,
                   const struct LmMesh *b,
                   const struct LmMetroOptions *options,
                   struct LmMetroReport *out_report);
+
+/**
+ * Default build options: envelope = the control mesh's bbox diagonal (max_abs_d 0),
+ * barycentric_tolerance 1e-9, all cores, no progress.
+ */
+struct LmParamOptions lm_param_options_default(void);
+
+/**
+ * Default check options: 100000 fold-test samples, a fixed seed, all cores, no progress.
+ */
+struct LmParamCheckOptions lm_param_check_options_default(void);
+
+/**
+ * Parameterises the vertices of `detail` over the normal-volumes of `control` (eq 5-6).
+ *
+ * Every vertex gets a control triangle r and (alpha, beta, d): among the normal-volumes
+ * containing it within the envelope |d| <= max_abs_d, the one with the smallest |d| (ties: the
+ * smaller triangle index). A vertex inside none gets status LM_PARAM_STATUS_OUTSIDE and the
+ * fallback mapping; it is counted, never dropped.
+ *
+ * - `control`, `detail`: borrowed meshes. The parameterisation keeps its own copy of
+ *   `control`; both meshes may be destroyed right after the call.
+ * - `options`: NULL for defaults; else initialised by lm_param_options_default().
+ * - `out_param`: receives a new handle on success (free with lm_param_destroy); untouched on
+ *   failure.
+ * - `out_report`: may be NULL; else set its `size` first. Written only on success.
+ *
+ * Deterministic: bit-identical results for any num_threads.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (max_abs_d negative or not finite,
+ * barycentric_tolerance outside [0, 0.5), num_threads, reserved fields, options/report size),
+ * _UNSUPPORTED (options from a newer header), _CANCELLED, _OUT_OF_MEMORY, _INTERNAL.
+ * Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_param_build(const struct LmMesh *control,
+                        const struct LmMesh *detail,
+                        const struct LmParamOptions *options,
+                        struct LmParam **out_param,
+                        struct LmParamReport *out_report);
+
+/**
+ * As lm_param_build, for bare points instead of a mesh's vertices.
+ *
+ * - `points`: `point_count` float3 records, `stride_bytes` apart (0 = packed, else a multiple
+ *   of 4 that is >= 12); 4-byte aligned; copied. May be NULL when `point_count` is 0 (an empty
+ *   parameterisation).
+ *
+ * Returns as lm_param_build; also LM_STATUS_INVALID_ARGUMENT for a bad stride, a misaligned
+ * pointer, a count above 2^32-1 or a NaN/Inf coordinate ("points[7].y is not finite").
+ * Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_param_build_points(const struct LmMesh *control,
+                               const float *points,
+                               size_t point_count,
+                               size_t stride_bytes,
+                               const struct LmParamOptions *options,
+                               struct LmParam **out_param,
+                               struct LmParamReport *out_report);
+
+/**
+ * Releases a parameterisation. NULL is a no-op. Must not be called twice on the same handle,
+ * nor while another thread uses it.
+ */
+void lm_param_destroy(struct LmParam *param);
+
+/**
+ * Number of parameterised points (0 for NULL): the capacity lm_param_copy needs. Thread-safe.
+ */
+size_t lm_param_point_count(const struct LmParam *param);
+
+/**
+ * Copies every point's parameters into caller arrays of `capacity` elements each
+ * (>= lm_param_point_count): `triangle` (control triangle r), `alpha`, `beta`, `d` (rounded to
+ * float; use lm_param_copy_f64 for the exact values) and `status` (LM_PARAM_STATUS_*). Each
+ * pointer may be NULL to skip that array; with all five NULL nothing is done.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT (param), _INVALID_ARGUMENT (a misaligned array),
+ * _BUFFER_TOO_SMALL (nothing written), _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_param_copy(const struct LmParam *param,
+                       uint32_t *triangle,
+                       float *alpha,
+                       float *beta,
+                       float *d,
+                       uint8_t *status,
+                       size_t capacity);
+
+/**
+ * As lm_param_copy, with `alpha`, `beta` and `d` as double: the exact values the library
+ * stores (and saves in .lmp files), so that eq 6 rebuilds mapped points to full precision.
+ */
+LM_NODISCARD
+LmStatus lm_param_copy_f64(const struct LmParam *param,
+                           uint32_t *triangle,
+                           double *alpha,
+                           double *beta,
+                           double *d,
+                           uint8_t *status,
+                           size_t capacity);
+
+/**
+ * Fills `out_report` (required; set its `size` first) with the parameterisation's counts and
+ * |d| statistics: the same report lm_param_build gives, also after lm_param_load.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (size), _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_param_report(const struct LmParam *param,
+                         struct LmParamReport *out_report);
+
+/**
+ * Gives a new mesh handle holding a copy of the control mesh the parameterisation was built
+ * on (e.g. after lm_param_load, to rebuild or to deform it). Free it with lm_mesh_destroy.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _OUT_OF_MEMORY, _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD LmStatus lm_param_control(const struct LmParam *param, struct LmMesh **out_mesh);
+
+/**
+ * Rebuilds every point from its (r, alpha, beta, d) by eq 6 over `control_like`: the control
+ * mesh the parameterisation was built on (mapped points come back to within float rounding)
+ * or a deformed copy with the same topology, whose vertex normals are recomputed from its
+ * positions.
+ *
+ * - `out_positions`: packed xyz, `out_capacity_floats` >= 3 * lm_param_point_count; 4-byte
+ *   aligned.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (`control_like` has a different
+ * vertex count or triangle list, a misaligned buffer), _BUFFER_TOO_SMALL (nothing written),
+ * _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_param_rebuild(const struct LmParam *param,
+                          const struct LmMesh *control_like,
+                          float *out_positions,
+                          size_t out_capacity_floats);
+
+/**
+ * Tests the parameterisation of `detail` (the mesh whose vertices it maps, in order) for
+ * injectivity and folds: per triangle eq 10, orientation against the control surface's
+ * interpolated normal, and unmapped vertices (see LM_PARAM_EQ10, _FLIPPED, _UNMAPPED_VERTEX);
+ * then the consistent fold test (options->fold_samples normal lines of the control surface,
+ * each of which should cross the detail surface exactly once at a point mapping back to it);
+ * and the round-trip error of the mapped vertices.
+ *
+ * - `detail`: the same vertex count as the parameterisation's points (normally the mesh given
+ *   to lm_param_build).
+ * - `options`: NULL for defaults; else initialised by lm_param_check_options_default().
+ * - `out_report`: required; set its `size` first. Written only on success.
+ *
+ * Deterministic: the same inputs and seed give bit-identical results for any num_threads.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (detail vertex count differs,
+ * fold_samples above LM_PARAM_MAX_FOLD_SAMPLES, num_threads, reserved fields, options/report
+ * size), _UNSUPPORTED (options from a newer header), _CANCELLED, _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_param_check(const struct LmParam *param,
+                        const struct LmMesh *detail,
+                        const struct LmParamCheckOptions *options,
+                        struct LmParamCheckReport *out_report);
+
+/**
+ * The per-triangle part of lm_param_check: writes each detail triangle's LM_PARAM_* flag bits
+ * (0 = passes) into `out_flags`, `capacity` >= lm_mesh_triangle_count(detail). The fold test
+ * is not run: options->fold_samples and seed are ignored; num_threads and progress are used.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (as lm_param_check),
+ * _BUFFER_TOO_SMALL (nothing written), _UNSUPPORTED, _CANCELLED, _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_param_check_triangles(const struct LmParam *param,
+                                  const struct LmMesh *detail,
+                                  const struct LmParamCheckOptions *options,
+                                  uint8_t *out_flags,
+                                  size_t capacity);
+
+/**
+ * Saves the parameterisation with its control mesh as a self-contained `.lmp` file (binary,
+ * little-endian, content hash; see src/param/io.rs). Values are stored exactly.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (path empty or not UTF-8), _IO,
+ * _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD LmStatus lm_param_save(const struct LmParam *param, const char *path);
+
+/**
+ * Loads a `.lmp` file written by lm_param_save; the result equals the saved parameterisation
+ * (lm_param_copy_f64 gives identical arrays; lm_param_control the same control mesh).
+ *
+ * - `out_param`: receives a new handle on success; untouched on failure.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (path empty or not UTF-8), _IO
+ * (cannot open or read, e.g. a missing file), _PARSE (truncated or corrupt: bad magic or
+ * version, sizes, hash, or an out-of-range value; the message says which), _OUT_OF_MEMORY,
+ * _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD LmStatus lm_param_load(const char *path, struct LmParam **out_param);
 
 /**
  * The calling thread's message for its most recent failed lm_* call: UTF-8, never NULL, empty

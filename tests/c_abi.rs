@@ -206,6 +206,12 @@ fn c_metro() {
 }
 
 #[test]
+fn c_param() {
+    let exe = compile_c("param", &[]);
+    run("param", &exe);
+}
+
+#[test]
 fn c_threads() {
     let exe = compile_c("threads", &["-pthread"]);
     run("threads", &exe);
@@ -223,7 +229,7 @@ fn every_c_program_is_tested() {
     names.sort();
     assert_eq!(
         names,
-        ["mesh.c", "metro.c", "threads.c"],
+        ["mesh.c", "metro.c", "param.c", "threads.c"],
         "add a #[test] in tests/c_abi.rs for each new C program"
     );
 }
@@ -242,6 +248,8 @@ fn header_compiles_as_cpp17() {
          static_assert(std::is_standard_layout<LmMetroOptions>::value, \"options are C structs\");\n\
          static_assert(sizeof(LmStatus) == 4, \"LmStatus is int32_t\");\n\
          static_assert(offsetof(LmMetroOptions, size) == 0, \"size comes first\");\n\
+         static_assert(std::is_standard_layout<LmParamOptions>::value, \"options are C structs\");\n\
+         static_assert(std::is_standard_layout<LmParamCheckReport>::value, \"reports are C structs\");\n\
          extern \"C\" int lm_cpp_progress(void *user, float fraction) { (void)user; return fraction > 2.0f; }\n\
          LmStatus lm_cpp_probe(const LmMesh *m, LmMetroReport *r) {\n\
            LmMetroOptions o = lm_metro_options_default();\n\

@@ -18,7 +18,8 @@ fn check_count(count: usize, name: &str) -> Result<(), FfiError> {
     Ok(())
 }
 
-fn alloc<T>(count: usize, name: &str) -> Result<Vec<T>, FfiError> {
+/// An empty vector with room for `count` elements, or LM_STATUS_OUT_OF_MEMORY.
+pub(crate) fn alloc<T>(count: usize, name: &str) -> Result<Vec<T>, FfiError> {
     let mut v = Vec::new();
     v.try_reserve_exact(count).map_err(|_| {
         FfiError::new(LM_STATUS_OUT_OF_MEMORY, format!("cannot allocate {count} elements for {name}"))
@@ -174,4 +175,13 @@ pub(crate) unsafe fn copy_out<T: Copy>(out: *mut T, values: &[T]) {
 /// `out` must be valid for a write of T.
 pub(crate) unsafe fn write_out<T>(out: *mut T, value: T) {
     unsafe { out.write(value) };
+}
+
+/// Fails if a non-NULL output array is not aligned for its element type (writing through it
+/// would be undefined behaviour).
+pub(crate) fn require_aligned<T>(ptr: *mut T, name: &str) -> Result<(), FfiError> {
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<T>()) {
+        return Err(FfiError::invalid(format!("{name} is not {}-byte aligned", std::mem::align_of::<T>())));
+    }
+    Ok(())
 }

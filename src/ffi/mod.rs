@@ -11,11 +11,13 @@ pub mod handle;
 pub mod mesh;
 pub mod metro;
 pub mod options;
+pub mod param;
 pub mod status;
 pub mod version;
 
 pub use mesh::*;
 pub use metro::*;
+pub use param::*;
 pub use status::*;
 pub use version::*;
 
@@ -52,5 +54,50 @@ impl crate::progress::Progress for CProgress {
         } else {
             std::ops::ControlFlow::Continue(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// Every name the committed header declares is in the C ABI's namespace: macros `LM_*`,
+    /// types `Lm*`, functions `lm_*`. Catches core items leaking through cbindgen (extend the
+    /// [export] exclude list in cbindgen.toml; tests/header.rs keeps the header current).
+    #[test]
+    fn header_declares_only_prefixed_names() {
+        let header = include_str!("../../include/layermesh.h");
+        let ident = |s: &str| {
+            s.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).next().unwrap_or("").to_string()
+        };
+        let mut bad = Vec::new();
+        for line in header.lines() {
+            let line = line.trim_start();
+            if let Some(rest) = line.strip_prefix("#define ") {
+                let name = ident(rest);
+                if !(name.starts_with("LM_") || name == "LAYERMESH_H") {
+                    bad.push(name);
+                }
+            } else if let Some(rest) = line.strip_prefix("typedef struct ") {
+                bad.extend(Some(ident(rest)).filter(|n| !n.starts_with("Lm")));
+            } else if let Some(rest) = line.strip_prefix("} ") {
+                bad.extend(Some(ident(rest)).filter(|n| !n.is_empty() && !n.starts_with("Lm")));
+            } else if line.starts_with("typedef ") {
+                // `typedef int32_t LmStatus;` or a function pointer `typedef int (*LmProgressFn)(...)`.
+                let name = match line.split_once("(*") {
+                    Some((_, rest)) => ident(rest),
+                    None => ident(line.trim_end_matches(';').rsplit([' ', '*']).next().unwrap_or("")),
+                };
+                if !name.starts_with("Lm") {
+                    bad.push(name);
+                }
+            } else if !line.starts_with(['*', '/', '#']) && line.contains('(') && line.ends_with([';', ',']) {
+                // A function declaration's first line: the identifier before the '('.
+                let before = &line[..line.find('(').unwrap_or(0)];
+                let name = ident(before.rsplit([' ', '*']).next().unwrap_or(""));
+                if !name.is_empty() && !name.starts_with("lm_") && !line.starts_with("typedef") {
+                    bad.push(name);
+                }
+            }
+        }
+        assert!(bad.is_empty(), "include/layermesh.h declares names outside LM_/Lm/lm_: {bad:?}");
     }
 }
