@@ -256,12 +256,13 @@ impl SamplePlan {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::mesh::topology::tests::torus;
     use glam::Vec3;
 
-    fn grid(n: u32, z: impl Fn(f32, f32) -> f32) -> Mesh {
+    /// A unit-square grid of n x n quads with heights z(x, y).
+    pub(crate) fn grid(n: u32, z: impl Fn(f32, f32) -> f32) -> Mesh {
         let mut p = Vec::new();
         for j in 0..=n {
             for i in 0..=n {

@@ -204,21 +204,7 @@ fn seeded_search_equals_the_exhaustive_definition() {
 
 /// A flat n x n grid control on [0,1]^2 at z = 0, normals +z.
 fn flat_grid(n: u32) -> Mesh {
-    let mut p = Vec::new();
-    let mut t = Vec::new();
-    for j in 0..=n {
-        for i in 0..=n {
-            p.push(Vec3::new(i as f32 / n as f32, j as f32 / n as f32, 0.0));
-        }
-    }
-    let id = |i: u32, j: u32| j * (n + 1) + i;
-    for j in 0..n {
-        for i in 0..n {
-            t.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-            t.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-        }
-    }
-    Mesh::new(p, t).unwrap()
+    crate::metro::tests::grid(n, |_, _| 0.0)
 }
 
 /// A sheet swept along y over [y0, y1] from a curve in the xz-plane.
@@ -240,8 +226,8 @@ fn swept_sheet(curve: &[(f64, f64)], rows: u32, y0: f64, y1: f64) -> Mesh {
     Mesh::new(p, t).unwrap()
 }
 
-/// A polyline through `pts` with straight runs split every `step` and half-circle turns
-/// between consecutive runs (even segment counts, so no segment is exactly vertical).
+/// The S profile in the xz-plane: three straight runs (20 segments each) joined by half-circle
+/// turns (16 segments, an even count, so no segment is exactly vertical).
 fn s_curve() -> Vec<(f64, f64)> {
     let mut c = Vec::new();
     let run = |c: &mut Vec<(f64, f64)>, x0: f64, x1: f64, z: f64| {
@@ -279,11 +265,10 @@ fn bumpy_sphere_is_injective_and_single_valued() {
     assert_eq!(check.fold.samples, 20_000);
     assert_eq!(check.fold.exactly_once, 20_000, "{:?}", check.fold);
     assert!(check.roundtrip_max_error <= 1e-9 * detail.bbox_diagonal());
-    // A control too coarse for the bumps: the check must see something fold.
-    let (coarse, _) = Param::build(&icosphere(0, 0.6), &detail, &ParamOptions::default(), None).unwrap();
-    let c = coarse.check(&detail, &CheckOptions { fold_samples: 0, ..Default::default() }, None).unwrap();
-    assert_eq!(c.fold.samples, 0);
-    assert_eq!(c.flags.len(), detail.triangle_count());
+    // fold_samples = 0 skips the fold test and leaves the per-triangle flags as they were.
+    let c = param.check(&detail, &CheckOptions { fold_samples: 0, ..Default::default() }, None).unwrap();
+    assert_eq!(c.fold, FoldStats::default());
+    assert_eq!(c.flags, check.flags);
 }
 
 #[test]
