@@ -17,3 +17,4 @@ pub mod spatial;
 #[doc(hidden)]
 pub mod ffi;
 pub mod param;
+pub mod simplify;
