@@ -14,6 +14,7 @@
 //! y with a smaller |d| at another base point). Exactly one such crossing means the displacement is single-valued at p;
 //! none is a hole; more is a fold-over.
 
+use glam::DVec3;
 use rayon::prelude::*;
 
 use super::mapper::{Mapper, Scratch, control_corners};
@@ -97,6 +98,22 @@ impl CheckReport {
     }
 }
 
+/// The EQ10 and FLIPPED bits of one mapped detail triangle with corners `x` whose vertices have
+/// base points and interpolated normals `base` on the control surface.
+pub(crate) fn triangle_flags(x: [DVec3; 3], base: [(DVec3, DVec3); 3]) -> u8 {
+    let [(pi, ni), (pj, nj), (pk, nk)] = base;
+    let mapped = (pj - pi).cross(pk - pi);
+    let own = (x[1] - x[0]).cross(x[2] - x[0]);
+    let mut f = 0;
+    if mapped.dot(own) <= 0.0 {
+        f |= TriangleFlags::EQ10;
+    }
+    if mapped.dot(ni + nj + nk) <= 0.0 {
+        f |= TriangleFlags::FLIPPED;
+    }
+    f
+}
+
 /// Fold-test samples per unit of parallel work and progress.
 const CHUNK: u64 = 1024;
 
@@ -135,18 +152,8 @@ impl Param {
                 if [i, j, k].iter().any(|&v| self.points[v as usize].status != PointStatus::Mapped) {
                     return TriangleFlags::UNMAPPED_VERTEX;
                 }
-                let ((pi, ni), (pj, nj), (pk, nk)) = (base(i), base(j), base(k));
-                let mapped = (pj - pi).cross(pk - pi);
-                let (xi, xj, xk) = (detail.position_f64(i), detail.position_f64(j), detail.position_f64(k));
-                let own = (xj - xi).cross(xk - xi);
-                let mut f = 0;
-                if mapped.dot(own) <= 0.0 {
-                    f |= TriangleFlags::EQ10;
-                }
-                if mapped.dot(ni + nj + nk) <= 0.0 {
-                    f |= TriangleFlags::FLIPPED;
-                }
-                f
+                let x = [detail.position_f64(i), detail.position_f64(j), detail.position_f64(k)];
+                triangle_flags(x, [base(i), base(j), base(k)])
             })
             .collect();
         tracker.advance(detail.triangle_count() as u64)?;

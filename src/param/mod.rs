@@ -18,10 +18,10 @@
 //! `check` tests a mapped mesh for injectivity (eq 10, orientation against the interpolated
 //! normal, unmapped vertices) and runs the consistent fold test; `io` is the `.lmp` file format.
 
-mod check;
+pub(crate) mod check;
 mod cubic;
 mod io;
-mod mapper;
+pub(crate) mod mapper;
 
 pub use check::{CheckOptions, CheckReport, FoldStats, TriangleFlags};
 
@@ -148,6 +148,17 @@ impl Param {
         Ok((param, report))
     }
 
+    /// A parameterisation from parts already computed by the definition above (the simplifier
+    /// keeps one up to date while it collapses).
+    pub(crate) fn from_parts(
+        control: Mesh,
+        max_abs_d: f64,
+        barycentric_tolerance: f64,
+        points: Vec<PointParam>,
+    ) -> Param {
+        Param { control, max_abs_d, barycentric_tolerance, points }
+    }
+
     /// Parameterises the vertices of `detail` over `control`.
     pub fn build(
         control: &Mesh,
@@ -215,4 +226,4 @@ impl Param {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -61,7 +61,7 @@ pub(crate) fn icosphere(levels: u32, r: f32) -> Mesh {
     Mesh::new(p.into_iter().map(|v| v * r).collect(), f).unwrap()
 }
 
-fn bumpy(levels: u32) -> Mesh {
+pub(crate) fn bumpy(levels: u32) -> Mesh {
     let s = icosphere(levels, 1.0);
     let p = s
         .positions()

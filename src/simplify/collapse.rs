@@ -1,17 +1,723 @@
-//! The collapse loop.
+//! The collapse loop: a working mesh with triangle slots that die but never move (so slot
+//! order is the output's triangle order), a queue of edge collapses by quadric cost, and the
+//! tests each popped collapse must pass.
 
-use super::{SimplifyOptions, SimplifyReport};
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+use std::time::Instant;
+
+use glam::DVec3;
+
+use super::quadric::Quadric;
+use super::remap::{Failure, Injectivity};
+use super::{Rejections, SimplifyOptions, SimplifyReport, StopReason, Timings};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
-use crate::param::Param;
-use crate::progress::Progress;
+use crate::metro::metro;
+use crate::param::mapper::Corners;
+use crate::param::{CheckOptions, Param, ParamOptions, PointParam};
+use crate::progress::{Progress, Tracker};
+
+/// Weight of the planes that hold open borders in place, relative to the face planes.
+const BOUNDARY_WEIGHT: f64 = 100.0;
+
+/// Quality 4 sqrt(3) area / sum of squared edges from the cross product.
+fn quality(a: DVec3, b: DVec3, c: DVec3) -> f64 {
+    let l = (b - a).length_squared() + (c - b).length_squared() + (a - c).length_squared();
+    if l > 0.0 { 2.0 * 3f64.sqrt() * (b - a).cross(c - a).length() / l } else { 0.0 }
+}
+
+struct Work {
+    pos: Vec<DVec3>,
+    tris: Vec<[u32; 3]>,
+    alive: Vec<bool>,
+    /// Triangle slots around each vertex, ascending (the order `Mesh::vertex_normals` sums in).
+    vtris: Vec<Vec<u32>>,
+    normal: Vec<DVec3>,
+    corners: Vec<Corners>,
+    quadric: Vec<Quadric>,
+    locked: Vec<bool>,
+    boundary: Vec<bool>,
+    stamp: Vec<u32>,
+    alive_triangles: usize,
+}
+
+impl Work {
+    fn cross(&self, t: u32) -> DVec3 {
+        let [a, b, c] = self.tris[t as usize].map(|v| self.pos[v as usize]);
+        (b - a).cross(c - a)
+    }
+
+    fn vertex_normal(&self, v: u32) -> DVec3 {
+        let mut acc = DVec3::ZERO;
+        for &t in &self.vtris[v as usize] {
+            acc += self.cross(t);
+        }
+        acc.normalize_or_zero()
+    }
+
+    fn update_corners(&mut self, t: u32) {
+        let tri = self.tris[t as usize];
+        self.corners[t as usize] =
+            Corners { v: tri.map(|v| self.pos[v as usize]), n: tri.map(|v| self.normal[v as usize]) };
+    }
+
+    /// Neighbouring vertices of v, ascending.
+    fn neighbours(&self, v: u32) -> Vec<u32> {
+        let mut n: Vec<u32> =
+            self.vtris[v as usize].iter().flat_map(|&t| self.tris[t as usize]).filter(|&w| w != v).collect();
+        n.sort_unstable();
+        n.dedup();
+        n
+    }
+
+    /// Does v have an edge with exactly one triangle?
+    fn on_boundary(&self, v: u32) -> bool {
+        let all: Vec<u32> =
+            self.vtris[v as usize].iter().flat_map(|&t| self.tris[t as usize]).filter(|&w| w != v).collect();
+        all.iter().any(|w| all.iter().filter(|&u| u == w).count() == 1)
+    }
+
+    /// Triangles holding both a and b.
+    fn edge_triangles(&self, a: u32, b: u32) -> Vec<u32> {
+        self.vtris[a as usize].iter().copied().filter(|&t| self.tris[t as usize].contains(&b)).collect()
+    }
+}
+
+/// A collapse of edge (keep, gone) onto `p`.
+#[derive(Clone, Copy, Debug)]
+struct Candidate {
+    cost: f64,
+    keep: u32,
+    gone: u32,
+    p: DVec3,
+    error: f64,
+    stamps: [u32; 2],
+}
+
+impl PartialEq for Candidate {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == Ordering::Equal
+    }
+}
+impl Eq for Candidate {}
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Candidate {
+    /// Reversed, so the max-heap pops the cheapest (ties to the smaller vertex pair).
+    fn cmp(&self, o: &Self) -> Ordering {
+        o.cost.total_cmp(&self.cost).then((o.keep, o.gone).cmp(&(self.keep, self.gone)))
+    }
+}
+
+/// What the caller passed, checked.
+struct Limits {
+    target: usize,
+    max_error: f64,
+    cos_deviation: f64,
+    min_quality: f64,
+}
+
+fn validate(mesh: &Mesh, o: &SimplifyOptions) -> Result<Limits> {
+    let bad = |m: String| Err(Error::InvalidArgument(m));
+    if o.target_triangles.is_none() && o.max_error.is_none() && o.max_error_relative.is_none() {
+        return bad("give a target triangle count or a maximum error (absolute or relative)".into());
+    }
+    for (name, v) in [("max_error", o.max_error), ("max_error_relative", o.max_error_relative)] {
+        if let Some(v) = v
+            && !(v.is_finite() && v >= 0.0)
+        {
+            return bad(format!("{name} must be finite and >= 0, got {v}"));
+        }
+    }
+    if !(o.max_normal_deviation_degrees > 0.0 && o.max_normal_deviation_degrees <= 180.0) {
+        return bad(format!(
+            "max_normal_deviation_degrees must be in (0, 180], got {}",
+            o.max_normal_deviation_degrees
+        ));
+    }
+    if !(o.min_triangle_quality >= 0.0 && o.min_triangle_quality < 1.0) {
+        return bad(format!("min_triangle_quality must be in [0, 1), got {}", o.min_triangle_quality));
+    }
+    if let Some(l) = o.max_abs_d
+        && !(l.is_finite() && l > 0.0)
+    {
+        return bad(format!("max_abs_d must be finite and > 0, got {l}"));
+    }
+    if !(o.barycentric_tolerance.is_finite() && (0.0..0.5).contains(&o.barycentric_tolerance)) {
+        return bad(format!("barycentric_tolerance must be in [0, 0.5), got {}", o.barycentric_tolerance));
+    }
+    if o.fold_samples > crate::param::check::MAX_FOLD_SAMPLES {
+        return bad(format!(
+            "at most {} fold samples, got {}",
+            crate::param::check::MAX_FOLD_SAMPLES,
+            o.fold_samples
+        ));
+    }
+    let n = mesh.vertex_count() as u64;
+    if let Some(&v) = o.locked_vertices.iter().find(|&&v| v as u64 >= n) {
+        return bad(format!("locked vertex {v} is out of range (the mesh has {n} vertices)"));
+    }
+    for &[a, b] in &o.locked_edges {
+        if a as u64 >= n || b as u64 >= n {
+            return bad(format!("locked edge ({a}, {b}) is out of range (the mesh has {n} vertices)"));
+        }
+        let is_edge = a != b && mesh.triangles().iter().any(|t| t.contains(&a) && t.contains(&b));
+        if !is_edge {
+            return bad(format!("locked edge ({a}, {b}) is not an edge of the mesh"));
+        }
+    }
+    let diag = mesh.bbox_diagonal();
+    let max_error =
+        o.max_error.unwrap_or(f64::INFINITY).min(o.max_error_relative.map_or(f64::INFINITY, |r| r * diag));
+    Ok(Limits {
+        target: o.target_triangles.unwrap_or(0),
+        max_error,
+        cos_deviation: o.max_normal_deviation_degrees.to_radians().cos(),
+        min_quality: o.min_triangle_quality,
+    })
+}
 
 /// Simplifies `mesh` by edge collapse; returns the control mesh, the parameterisation of
-/// `mesh`'s vertices over it, and the report.
+/// `mesh`'s vertices over it (exactly what `Param::build` with the same envelope gives), and the
+/// report. The report's counts of tried and rejected collapses count attempts: a collapse
+/// rejected and retried later (its neighbourhood changed) counts each time.
 pub fn injective(
-    _mesh: &Mesh,
-    _options: &SimplifyOptions,
-    _progress: Option<&dyn Progress>,
+    mesh: &Mesh,
+    options: &SimplifyOptions,
+    progress: Option<&dyn Progress>,
 ) -> Result<(Mesh, Param, SimplifyReport)> {
-    Err(Error::Unsupported("simplify: in progress".into()))
+    let start = Instant::now();
+    let limits = validate(mesh, options)?;
+    let limit = options.max_abs_d.unwrap_or(mesh.bbox_diagonal());
+    if !(limit.is_finite() && limit > 0.0) {
+        return Err(Error::InvalidArgument(format!(
+            "the mesh's bbox diagonal is {limit}; give max_abs_d explicitly"
+        )));
+    }
+    let tol = options.barycentric_tolerance;
+    let param_options = ParamOptions { max_abs_d: Some(limit), barycentric_tolerance: tol };
+    let input_triangles = mesh.triangle_count();
+    let work_units = input_triangles.saturating_sub(limits.target) as u64;
+    let tracker = Tracker::new(progress, work_units + work_units / 4 + 1);
+
+    let mut work = Work::new(mesh, options);
+    let mut constraint = if options.injective {
+        let (initial, _) = Param::build(mesh, mesh, &param_options, None)?;
+        let points = mesh.positions().iter().map(|p| p.as_dvec3()).collect();
+        Some(Injectivity::new(
+            points,
+            mesh.triangles().to_vec(),
+            initial.points().to_vec(),
+            &work.corners,
+            limit,
+            tol,
+        ))
+    } else {
+        None
+    };
+    let initial_violations = constraint.as_ref().map_or(0, |c| c.excluded.iter().filter(|&&e| e).count());
+    let setup = start.elapsed().as_secs_f64();
+
+    let collapse_start = Instant::now();
+    let mut rejected = Rejections::default();
+    let (mut tried, mut applied) = (0u64, 0u64);
+    let mut max_collapse_error = 0.0f64;
+    let mut skipped_for_error = false;
+    let mut grid_size = constraint.as_ref().map_or(0.0, |c| c.cell_size());
+    let mut reported = 0u64;
+    loop {
+        let mut heap = work.all_candidates();
+        let applied_before = applied;
+        while work.alive_triangles > limits.target {
+            let Some(c) = heap.pop() else { break };
+            if work.stamp[c.keep as usize] != c.stamps[0] || work.stamp[c.gone as usize] != c.stamps[1] {
+                continue;
+            }
+            if c.error > limits.max_error {
+                skipped_for_error = true;
+                continue;
+            }
+            tried += 1;
+            match work.try_collapse(&c, &limits, constraint.as_mut()) {
+                Ok(()) => {
+                    applied += 1;
+                    max_collapse_error = max_collapse_error.max(c.error);
+                    for e in work.candidates_around(c.keep) {
+                        heap.push(e);
+                    }
+                }
+                Err(reason) => reason.count(&mut rejected),
+            }
+            let done = (input_triangles - work.alive_triangles) as u64;
+            if done - reported >= 256 {
+                tracker.advance(done - reported)?;
+                reported = done;
+            }
+            // Keep the grid's cells near the triangles' size as they grow.
+            if let Some(k) = constraint.as_mut()
+                && applied % 64 == 0
+                && work.mean_triangle_size() > 2.0 * grid_size
+            {
+                let alive = work.alive_slots();
+                k.rebuild_grid(&alive, &work.corners);
+                grid_size = k.cell_size();
+            }
+        }
+        // The queue ran dry (or the target is reached): another pass only if this one applied
+        // something, since rejected collapses whose neighbourhood changed may pass now.
+        if work.alive_triangles <= limits.target || applied == applied_before {
+            break;
+        }
+    }
+    let collapse = collapse_start.elapsed().as_secs_f64();
+
+    let (control, slot_index) = work.compact()?;
+    let param = match &constraint {
+        Some(k) => {
+            let mut points: Vec<PointParam> = k
+                .assign
+                .iter()
+                .map(|p| PointParam { triangle: slot_index[p.triangle as usize], ..*p })
+                .collect();
+            // Unconstrained points (unreferenced, or unmapped on the input) get the definition.
+            let loose: Vec<usize> = (0..points.len()).filter(|&i| !k.is_constrained(i)).collect();
+            if !loose.is_empty() {
+                let xs: Vec<DVec3> = loose.iter().map(|&i| mesh.position_f64(i as u32)).collect();
+                let (p, _) = Param::build_points(&control, &xs, &param_options, None)?;
+                for (&i, q) in loose.iter().zip(p.points()) {
+                    points[i] = *q;
+                }
+            }
+            Param::from_parts(control.clone(), limit, tol, points)
+        }
+        None => Param::build(&control, mesh, &param_options, None)?.0,
+    };
+    tracker.check()?;
+    let check_start = Instant::now();
+    let check = param.check(
+        mesh,
+        &CheckOptions { fold_samples: options.fold_samples, ..Default::default() },
+        None,
+    )?;
+    let check_seconds = check_start.elapsed().as_secs_f64();
+    let metro_start = Instant::now();
+    let metro_report = match &options.metro {
+        Some(m) => Some(metro(mesh, &control, m, None)?),
+        None => None,
+    };
+    let metro_seconds = metro_start.elapsed().as_secs_f64();
+    tracker.finish()?;
+    let target_reached = control.triangle_count() <= limits.target;
+    let stop = if target_reached {
+        StopReason::TargetReached
+    } else if skipped_for_error {
+        StopReason::MaxError
+    } else {
+        StopReason::Blocked
+    };
+    let report = SimplifyReport {
+        input_vertices: mesh.vertex_count(),
+        input_triangles,
+        vertices: control.vertex_count(),
+        triangles: control.triangle_count(),
+        target_triangles: options.target_triangles,
+        target_reached,
+        stop,
+        collapses_tried: tried,
+        collapses_applied: applied,
+        rejected,
+        initial_violations,
+        max_collapse_error,
+        metro: metro_report,
+        check,
+        seconds: Timings {
+            setup,
+            collapse,
+            check: check_seconds,
+            metro: metro_seconds,
+            total: start.elapsed().as_secs_f64(),
+        },
+    };
+    Ok((control, param, report))
+}
+
+/// Why a collapse was not applied.
+enum Reject {
+    Topology,
+    Flip,
+    Quality,
+    Lock,
+    Injectivity(Failure),
+}
+
+impl Reject {
+    fn count(self, r: &mut Rejections) {
+        match self {
+            Reject::Topology => r.topology += 1,
+            Reject::Flip => r.flip += 1,
+            Reject::Quality => r.quality += 1,
+            Reject::Lock => r.lock += 1,
+            Reject::Injectivity(Failure::Unmappable) => r.unmappable += 1,
+            Reject::Injectivity(Failure::Eq10) => r.eq10 += 1,
+            Reject::Injectivity(Failure::MappedFlip) => r.mapped_flip += 1,
+        }
+    }
+}
+
+/// What a tentative collapse overwrote, to undo it.
+struct Undo {
+    tris: Vec<(u32, [u32; 3], bool)>,
+    vertices: Vec<(u32, Vec<u32>, DVec3, DVec3, bool)>,
+    corners: Vec<(u32, Corners)>,
+    keep_quadric: Quadric,
+    alive_triangles: usize,
+}
+
+impl Work {
+    fn new(mesh: &Mesh, options: &SimplifyOptions) -> Work {
+        let n = mesh.vertex_count();
+        let pos: Vec<DVec3> = mesh.positions().iter().map(|p| p.as_dvec3()).collect();
+        let tris = mesh.triangles().to_vec();
+        let mut vtris = vec![Vec::new(); n];
+        for (t, tri) in tris.iter().enumerate() {
+            for &v in tri {
+                vtris[v as usize].push(t as u32);
+            }
+        }
+        let mut w = Work {
+            pos,
+            alive: vec![true; tris.len()],
+            alive_triangles: tris.len(),
+            tris,
+            vtris,
+            normal: mesh.vertex_normals(),
+            corners: Vec::new(),
+            quadric: vec![Quadric::default(); n],
+            locked: vec![false; n],
+            boundary: vec![false; n],
+            stamp: vec![0; n],
+        };
+        w.corners = (0..w.tris.len() as u32)
+            .map(|t| {
+                let tri = w.tris[t as usize];
+                Corners { v: tri.map(|v| w.pos[v as usize]), n: tri.map(|v| w.normal[v as usize]) }
+            })
+            .collect();
+        for v in 0..n as u32 {
+            w.boundary[v as usize] = w.on_boundary(v);
+        }
+        for t in 0..w.tris.len() as u32 {
+            let cross = w.cross(t);
+            let area = 0.5 * cross.length();
+            if area > 0.0 {
+                let tri = w.tris[t as usize];
+                let q = Quadric::plane(cross / (2.0 * area), w.pos[tri[0] as usize], area);
+                for v in tri {
+                    w.quadric[v as usize] = w.quadric[v as usize].add(&q);
+                }
+                // Open borders: a plane through the edge, perpendicular to the face.
+                for k in 0..3 {
+                    let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                    if w.edge_triangles(a, b).len() == 1 {
+                        let e = w.pos[b as usize] - w.pos[a as usize];
+                        let m = e.cross(cross).normalize_or_zero();
+                        if m != DVec3::ZERO {
+                            let q =
+                                Quadric::plane(m, w.pos[a as usize], BOUNDARY_WEIGHT * e.length_squared());
+                            w.quadric[a as usize] = w.quadric[a as usize].add(&q);
+                            w.quadric[b as usize] = w.quadric[b as usize].add(&q);
+                        }
+                    }
+                }
+            }
+        }
+        for &v in &options.locked_vertices {
+            w.locked[v as usize] = true;
+        }
+        for &[a, b] in &options.locked_edges {
+            w.locked[a as usize] = true;
+            w.locked[b as usize] = true;
+        }
+        if options.preserve_boundary {
+            for v in 0..n {
+                w.locked[v] |= w.boundary[v];
+            }
+        }
+        w
+    }
+
+    fn alive_slots(&self) -> Vec<u32> {
+        (0..self.tris.len() as u32).filter(|&t| self.alive[t as usize]).collect()
+    }
+
+    fn mean_triangle_size(&self) -> f64 {
+        // Sampled: every 16th live slot is plenty for a size estimate.
+        let (mut sum, mut n) = (0.0, 0usize);
+        for t in (0..self.tris.len()).step_by(16) {
+            if self.alive[t] {
+                let c = &self.corners[t];
+                sum += (c.v[0].max(c.v[1]).max(c.v[2]) - c.v[0].min(c.v[1]).min(c.v[2])).max_element();
+                n += 1;
+            }
+        }
+        if n == 0 { 0.0 } else { sum / n as f64 }
+    }
+
+    /// The collapse of edge (a, b) (with both ends locked it is queued only to be counted as
+    /// rejected), or None when no finite position exists.
+    fn candidate(&self, a: u32, b: u32) -> Option<Candidate> {
+        let (la, lb) = (self.locked[a as usize], self.locked[b as usize]);
+        let q = self.quadric[a as usize].add(&self.quadric[b as usize]);
+        let (keep, gone, p) = match (la, lb) {
+            (true, _) => (a, b, self.pos[a as usize]),
+            (false, true) => (b, a, self.pos[b as usize]),
+            (false, false) => {
+                let (pa, pb) = (self.pos[a as usize], self.pos[b as usize]);
+                let p = q.minimiser().unwrap_or_else(|| {
+                    let mid = (pa + pb) * 0.5;
+                    [pa, pb, mid].into_iter().min_by(|x, y| q.eval(*x).total_cmp(&q.eval(*y))).unwrap_or(mid)
+                });
+                // Tested and returned in f32: round before costing.
+                (a.min(b), a.max(b), p.as_vec3().as_dvec3())
+            }
+        };
+        if !p.is_finite() {
+            return None;
+        }
+        Some(Candidate {
+            cost: q.eval(p),
+            keep,
+            gone,
+            p,
+            error: q.distance(p),
+            stamps: [self.stamp[keep as usize], self.stamp[gone as usize]],
+        })
+    }
+
+    fn all_candidates(&self) -> BinaryHeap<Candidate> {
+        let mut edges = Vec::new();
+        for t in 0..self.tris.len() {
+            if self.alive[t] {
+                let tri = self.tris[t];
+                for k in 0..3 {
+                    let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                    edges.push((a.min(b), a.max(b)));
+                }
+            }
+        }
+        edges.sort_unstable();
+        edges.dedup();
+        edges.into_iter().filter_map(|(a, b)| self.candidate(a, b)).collect()
+    }
+
+    fn candidates_around(&self, v: u32) -> Vec<Candidate> {
+        self.neighbours(v).into_iter().filter_map(|w| self.candidate(v, w)).collect()
+    }
+
+    /// Topology, flip and quality tests (read-only).
+    fn pre_test(&self, c: &Candidate, limits: &Limits) -> std::result::Result<(), Reject> {
+        let (keep, gone) = (c.keep, c.gone);
+        if self.locked[gone as usize] {
+            return Err(Reject::Lock);
+        }
+        let edge = self.edge_triangles(keep, gone);
+        if edge.is_empty() || edge.len() > 2 {
+            return Err(Reject::Topology);
+        }
+        let opposite: Vec<u32> = edge
+            .iter()
+            .map(|&t| *self.tris[t as usize].iter().find(|&&w| w != keep && w != gone).unwrap_or(&keep))
+            .collect();
+        // Link condition: the ends share exactly the edge's opposite vertices.
+        let (nk, ng) = (self.neighbours(keep), self.neighbours(gone));
+        let common = nk.iter().filter(|w| ng.binary_search(w).is_ok()).count();
+        let mut opp = opposite.clone();
+        opp.sort_unstable();
+        opp.dedup();
+        if common != opp.len() || opp.len() != edge.len() || opp.iter().any(|w| nk.binary_search(w).is_err())
+        {
+            return Err(Reject::Topology);
+        }
+        // An interior edge joining two border vertices would pinch the surface.
+        if edge.len() == 2 && self.boundary[keep as usize] && self.boundary[gone as usize] {
+            return Err(Reject::Topology);
+        }
+        for &w in &opposite {
+            let left = self.vtris[w as usize].len() - 1;
+            if left < if self.boundary[w as usize] { 1 } else { 3 } {
+                return Err(Reject::Topology);
+            }
+        }
+        let merged = self.vtris[keep as usize].len() + self.vtris[gone as usize].len() - 2 * edge.len();
+        let interior = !self.boundary[keep as usize] && !self.boundary[gone as usize];
+        if merged < if interior { 3 } else { 1 } {
+            return Err(Reject::Topology);
+        }
+        // Surviving triangles around the ends: no flips, no slivers.
+        let (mut worst_before, mut worst_after) = (f64::INFINITY, f64::INFINITY);
+        let mut flip = false;
+        for v in [keep, gone] {
+            for &t in &self.vtris[v as usize] {
+                let tri = self.tris[t as usize];
+                let old = tri.map(|u| self.pos[u as usize]);
+                worst_before = worst_before.min(quality(old[0], old[1], old[2]));
+                if edge.contains(&t) {
+                    continue;
+                }
+                let new = tri.map(|u| if u == keep || u == gone { c.p } else { self.pos[u as usize] });
+                let (n0, n1) =
+                    ((old[1] - old[0]).cross(old[2] - old[0]), (new[1] - new[0]).cross(new[2] - new[0]));
+                let l = n0.length() * n1.length();
+                if n1 == DVec3::ZERO || (n0 != DVec3::ZERO && n0.dot(n1) <= limits.cos_deviation * l) {
+                    flip = true;
+                }
+                worst_after = worst_after.min(quality(new[0], new[1], new[2]));
+            }
+        }
+        if flip {
+            return Err(Reject::Flip);
+        }
+        if worst_after < limits.min_quality && worst_after < worst_before {
+            return Err(Reject::Quality);
+        }
+        Ok(())
+    }
+
+    fn try_collapse(
+        &mut self,
+        c: &Candidate,
+        limits: &Limits,
+        constraint: Option<&mut Injectivity>,
+    ) -> std::result::Result<(), Reject> {
+        self.pre_test(c, limits)?;
+        let (keep, gone) = (c.keep, c.gone);
+        // Vertices whose normals change: the ends and their rings.
+        let mut ring = self.neighbours(keep);
+        ring.extend(self.neighbours(gone));
+        ring.push(keep);
+        ring.sort_unstable();
+        ring.dedup();
+        ring.retain(|&v| v != gone);
+        // Triangles whose normal-volumes change or vanish: those touching the ring or `gone`.
+        let mut old: Vec<u32> =
+            ring.iter().chain([&gone]).flat_map(|&v| self.vtris[v as usize].iter().copied()).collect();
+        old.sort_unstable();
+        old.dedup();
+        let undo = Undo {
+            tris: old.iter().map(|&t| (t, self.tris[t as usize], self.alive[t as usize])).collect(),
+            vertices: ring
+                .iter()
+                .chain([&gone])
+                .map(|&v| {
+                    let i = v as usize;
+                    (v, self.vtris[i].clone(), self.pos[i], self.normal[i], self.boundary[i])
+                })
+                .collect(),
+            corners: old.iter().map(|&t| (t, self.corners[t as usize])).collect(),
+            keep_quadric: self.quadric[keep as usize],
+            alive_triangles: self.alive_triangles,
+        };
+        self.apply_collapse(c);
+        for &v in &ring {
+            self.normal[v as usize] = self.vertex_normal(v);
+        }
+        let new: Vec<u32> = old.iter().copied().filter(|&t| self.alive[t as usize]).collect();
+        for &t in &new {
+            self.update_corners(t);
+        }
+        if let Some(k) = constraint {
+            match k.evaluate(&old, &new, &self.corners) {
+                Ok(changed) => k.apply(&old, &new, &self.corners, &changed),
+                Err(f) => {
+                    self.undo(undo, keep);
+                    return Err(Reject::Injectivity(f));
+                }
+            }
+        }
+        for &v in &ring {
+            self.boundary[v as usize] = self.on_boundary(v);
+        }
+        self.stamp[keep as usize] += 1;
+        self.stamp[gone as usize] += 1;
+        Ok(())
+    }
+
+    /// Moves `keep` to p and hands it `gone`'s triangles; the edge's triangles die.
+    fn apply_collapse(&mut self, c: &Candidate) {
+        let (keep, gone) = (c.keep, c.gone);
+        let gone_tris = std::mem::take(&mut self.vtris[gone as usize]);
+        for t in gone_tris {
+            let tri = &mut self.tris[t as usize];
+            if tri.contains(&keep) {
+                self.alive[t as usize] = false;
+                self.alive_triangles -= 1;
+                let tri = *tri;
+                for v in tri {
+                    if v != gone {
+                        self.vtris[v as usize].retain(|&u| u != t);
+                    }
+                }
+            } else {
+                for v in tri.iter_mut() {
+                    if *v == gone {
+                        *v = keep;
+                    }
+                }
+                let list = &mut self.vtris[keep as usize];
+                let at = list.partition_point(|&u| u < t);
+                list.insert(at, t);
+            }
+        }
+        self.pos[keep as usize] = c.p;
+        self.quadric[keep as usize] = self.quadric[keep as usize].add(&self.quadric[gone as usize]);
+    }
+
+    fn undo(&mut self, u: Undo, keep: u32) {
+        for (t, tri, alive) in u.tris {
+            self.tris[t as usize] = tri;
+            self.alive[t as usize] = alive;
+        }
+        for (v, list, pos, normal, boundary) in u.vertices {
+            let i = v as usize;
+            self.vtris[i] = list;
+            self.pos[i] = pos;
+            self.normal[i] = normal;
+            self.boundary[i] = boundary;
+        }
+        for (t, c) in u.corners {
+            self.corners[t as usize] = c;
+        }
+        self.quadric[keep as usize] = u.keep_quadric;
+        self.alive_triangles = u.alive_triangles;
+    }
+
+    /// The live mesh in slot order, vertices in index order; and each slot's output index.
+    fn compact(&self) -> Result<(Mesh, Vec<u32>)> {
+        let mut used = vec![false; self.pos.len()];
+        let mut slot_index = vec![u32::MAX; self.tris.len()];
+        let mut tris = Vec::with_capacity(self.alive_triangles);
+        for (t, tri) in self.tris.iter().enumerate() {
+            if self.alive[t] {
+                slot_index[t] = tris.len() as u32;
+                tris.push(*tri);
+                for &v in tri {
+                    used[v as usize] = true;
+                }
+            }
+        }
+        let mut vertex_index = vec![u32::MAX; self.pos.len()];
+        let mut positions = Vec::new();
+        for v in 0..self.pos.len() {
+            if used[v] {
+                vertex_index[v] = positions.len() as u32;
+                positions.push(self.pos[v].as_vec3());
+            }
+        }
+        let tris = tris.into_iter().map(|t| t.map(|v| vertex_index[v as usize])).collect();
+        Ok((Mesh::new(positions, tris)?, slot_index))
+    }
 }

@@ -20,6 +20,10 @@
 //! injective by construction and bit-identical to `Param::build` on the returned mesh.
 
 mod collapse;
+mod quadric;
+mod remap;
+#[cfg(test)]
+mod tests;
 
 use crate::metro::{MetroOptions, MetroReport};
 use crate::param::CheckReport;
