@@ -192,3 +192,44 @@ install(FILES "${CMAKE_CURRENT_BINARY_DIR}/layermesh.pc" DESTINATION "${CMAKE_IN
 if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/examples/cpp/CMakeLists.txt")
   add_subdirectory(examples/cpp)
 endif()
+
+# ---------------------------------------------------------------------------------------------
+# Peer benchmark (issue 4): examples/cpp/simplify_peers runs CGAL's and OpenMesh's simplifiers
+# for benches/simplify_vs_peers.rs. Off by default; needs libcgal-dev (with libeigen3-dev) and
+# libopenmesh-dev. benches/simplify_vs_peers.sh configures and builds it into target/peer-bench:
+#   cmake -S . -B target/peer-bench -DCMAKE_BUILD_TYPE=Release -DLAYERMESH_BUILD_PEER_BENCH=ON
+#   cmake --build target/peer-bench --target simplify_peers
+# ---------------------------------------------------------------------------------------------
+option(LAYERMESH_BUILD_PEER_BENCH "Build examples/cpp/simplify_peers (CGAL and OpenMesh simplifiers, for benches/simplify_vs_peers.rs)" OFF)
+if(LAYERMESH_BUILD_PEER_BENCH)
+  find_package(CGAL REQUIRED)
+  # The Garland-Heckbert policies solve their 4x4 systems with Eigen.
+  find_package(Eigen3 3.1 REQUIRED NO_MODULE)
+  include(CGAL_Eigen3_support)
+  if(NOT TARGET CGAL::Eigen3_support)
+    message(FATAL_ERROR "LAYERMESH_BUILD_PEER_BENCH: CGAL found no Eigen 3 (apt-get install libeigen3-dev)")
+  endif()
+  # OpenMesh (the Decimater lives in OpenMeshTools): its CMake package (Debian ships one) or,
+  # failing that, the bare libraries.
+  find_package(OpenMesh CONFIG QUIET)
+  if(TARGET OpenMeshTools)
+    set(_lm_openmesh OpenMeshTools)
+  else()
+    find_path(LAYERMESH_OPENMESH_INCLUDE_DIR OpenMesh/Tools/Decimater/DecimaterT.hh)
+    find_library(LAYERMESH_OPENMESH_CORE_LIBRARY NAMES OpenMeshCore)
+    find_library(LAYERMESH_OPENMESH_TOOLS_LIBRARY NAMES OpenMeshTools)
+    if(NOT LAYERMESH_OPENMESH_INCLUDE_DIR OR NOT LAYERMESH_OPENMESH_CORE_LIBRARY OR NOT LAYERMESH_OPENMESH_TOOLS_LIBRARY)
+      message(FATAL_ERROR "LAYERMESH_BUILD_PEER_BENCH: OpenMesh not found (apt-get install libopenmesh-dev)")
+    endif()
+    add_library(layermesh_openmesh INTERFACE)
+    target_include_directories(layermesh_openmesh INTERFACE "${LAYERMESH_OPENMESH_INCLUDE_DIR}")
+    target_link_libraries(layermesh_openmesh INTERFACE
+      "${LAYERMESH_OPENMESH_TOOLS_LIBRARY}" "${LAYERMESH_OPENMESH_CORE_LIBRARY}")
+    set(_lm_openmesh layermesh_openmesh)
+  endif()
+  add_executable(simplify_peers "${CMAKE_CURRENT_SOURCE_DIR}/examples/cpp/simplify_peers.cpp")
+  set_target_properties(simplify_peers PROPERTIES CXX_STANDARD 17 CXX_STANDARD_REQUIRED ON CXX_EXTENSIONS OFF)
+  target_compile_definitions(simplify_peers PRIVATE _USE_MATH_DEFINES)
+  target_link_libraries(simplify_peers PRIVATE CGAL::CGAL CGAL::Eigen3_support ${_lm_openmesh})
+  message(STATUS "layermesh: peer benchmark simplify_peers with CGAL ${CGAL_VERSION} and ${_lm_openmesh}")
+endif()
