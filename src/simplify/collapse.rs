@@ -205,20 +205,10 @@ pub fn injective(
     let tracker = Tracker::new(progress, work_units + work_units / 4 + 1);
 
     let mut work = Work::new(mesh, options);
-    let mut constraint = if options.injective {
-        let (initial, _) = Param::build(mesh, mesh, &param_options, None)?;
+    let mut constraint = options.injective.then(|| {
         let points = mesh.positions().iter().map(|p| p.as_dvec3()).collect();
-        Some(Injectivity::new(
-            points,
-            mesh.triangles().to_vec(),
-            initial.points().to_vec(),
-            &work.corners,
-            limit,
-            tol,
-        ))
-    } else {
-        None
-    };
+        Injectivity::new(points, mesh.triangles().to_vec(), &work.corners, limit, tol)
+    });
     let initial_violations = constraint.as_ref().map_or(0, |c| c.excluded.iter().filter(|&&e| e).count());
     let setup = start.elapsed().as_secs_f64();
 
