@@ -8,9 +8,15 @@ use rayon::ThreadPool;
 
 use crate::error::{Error, Result};
 
-/// Runs `f` on a pool of `num_threads` workers (0 = all cores). Pools are created once per
-/// count and reused, so repeated calls do not spawn threads.
+/// Most worker threads a caller may ask for (the C ABI's LM_MAX_THREADS).
+pub const MAX_THREADS: usize = 1024;
+
+/// Runs `f` on a pool of `num_threads` workers (0 = all cores, at most `MAX_THREADS`). Pools
+/// are created once per count and reused, so repeated calls do not spawn threads.
 pub fn with_threads<T: Send>(num_threads: usize, f: impl FnOnce() -> T + Send) -> Result<T> {
+    if num_threads > MAX_THREADS {
+        return Err(Error::InvalidArgument(format!("num_threads {num_threads} exceeds {MAX_THREADS}")));
+    }
     let n = if num_threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {

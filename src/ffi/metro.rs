@@ -33,6 +33,7 @@ const _: () = assert!(LM_METRO_MAX_SAMPLES == crate::metro::MAX_SAMPLES);
 
 /// Largest thread count accepted.
 pub const LM_MAX_THREADS: u32 = 1024;
+const _: () = assert!(LM_MAX_THREADS as usize == crate::parallel::MAX_THREADS);
 
 /// Options for lm_metro. Initialise with lm_metro_options_default().
 #[repr(C)]
