@@ -232,7 +232,20 @@ pub fn injective(
                 continue;
             }
             tried += 1;
-            match work.try_collapse(&c, &limits, constraint.as_mut()) {
+            let mut outcome = work.try_collapse(&c, &limits, constraint.as_mut());
+            let mut c = c;
+            // A placement the constraints refuse may have an acceptable alternative: the ends
+            // and the midpoint, cheapest first, within the error limit.
+            if matches!(outcome, Err(Reject::Flip | Reject::Quality | Reject::Injectivity(_))) {
+                for alt in work.alternatives(&c, limits.max_error) {
+                    if work.try_collapse(&alt, &limits, constraint.as_mut()).is_ok() {
+                        outcome = Ok(());
+                        c = alt;
+                        break;
+                    }
+                }
+            }
+            match outcome {
                 Ok(()) => {
                     applied += 1;
                     max_collapse_error = max_collapse_error.max(c.error);
@@ -486,6 +499,24 @@ impl Work {
             error: q.distance(p),
             stamps: [self.stamp[keep as usize], self.stamp[gone as usize]],
         })
+    }
+
+    /// The other placements of a collapse (ends and midpoint), cheapest first.
+    fn alternatives(&self, c: &Candidate, max_error: f64) -> Vec<Candidate> {
+        if self.locked[c.keep as usize] || self.locked[c.gone as usize] {
+            return Vec::new();
+        }
+        let q = self.quadric[c.keep as usize].add(&self.quadric[c.gone as usize]);
+        let (pk, pg) = (self.pos[c.keep as usize], self.pos[c.gone as usize]);
+        let mid = ((pk + pg) * 0.5).as_vec3().as_dvec3();
+        let mut alts: Vec<Candidate> = [pk, pg, mid]
+            .into_iter()
+            .filter(|&p| p != c.p)
+            .map(|p| Candidate { cost: q.eval(p), error: q.distance(p), p, ..*c })
+            .filter(|a| a.error <= max_error)
+            .collect();
+        alts.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+        alts
     }
 
     fn all_candidates(&self) -> BinaryHeap<Candidate> {

@@ -1,0 +1,221 @@
+use std::ops::ControlFlow;
+
+use glam::Vec3;
+
+use super::*;
+use crate::error::Error;
+use crate::mesh::Mesh;
+use crate::mesh::topology::tests::torus;
+use crate::mesh::topology::topology;
+use crate::metro::tests::grid;
+use crate::param::tests::bumpy;
+use crate::param::{CheckOptions, Param, ParamOptions};
+
+fn options(target: usize) -> SimplifyOptions {
+    SimplifyOptions {
+        target_triangles: Some(target),
+        metro: None,
+        fold_samples: 20_000,
+        ..Default::default()
+    }
+}
+
+/// The guarantees, checked independently of the simplifier's bookkeeping: a fresh
+/// parameterisation of the input over the result is bit-identical to the returned one, and
+/// its check finds every point mapped and no violation.
+fn assert_injective(mesh: &Mesh, control: &Mesh, param: &Param) -> crate::param::CheckReport {
+    let fresh = Param::build(
+        control,
+        mesh,
+        &ParamOptions { max_abs_d: Some(param.max_abs_d()), ..Default::default() },
+        None,
+    )
+    .unwrap()
+    .0;
+    assert!(fresh.points() == param.points(), "the returned parameterisation is not the definition's");
+    let check =
+        fresh.check(mesh, &CheckOptions { fold_samples: 20_000, ..Default::default() }, None).unwrap();
+    assert_eq!(fresh.report().outside, 0);
+    assert_eq!(check.violations, 0, "eq10 {} flipped {}", check.eq10_violations, check.flipped);
+    check
+}
+
+fn brief(r: &SimplifyReport) -> String {
+    format!(
+        "{} -> {} triangles, {:?}, tried {} applied {}, rejected {:?}, violations {}",
+        r.input_triangles,
+        r.triangles,
+        r.stop,
+        r.collapses_tried,
+        r.collapses_applied,
+        r.rejected,
+        r.check.violations
+    )
+}
+
+fn has_position(mesh: &Mesh, p: Vec3) -> bool {
+    mesh.positions().contains(&p)
+}
+
+#[test]
+fn bumpy_sphere_simplifies_injectively_and_keeps_genus() {
+    let mesh = bumpy(4);
+    let (control, param, report) = injective(&mesh, &options(200), None).unwrap();
+    assert!(report.target_reached && control.triangle_count() <= 200, "{}", brief(&report));
+    assert_eq!(report.stop, StopReason::TargetReached);
+    assert_eq!(report.initial_violations, 0);
+    assert_eq!(report.check.violations, 0);
+    let check = assert_injective(&mesh, &control, &param);
+    assert_eq!(check.fold.exactly_once, check.fold.samples, "{:?}", check.fold);
+    let t = topology(&control);
+    assert_eq!((t.genus, t.boundary_edges, t.non_manifold_edges, t.components), (Some(0), 0, 0, 1));
+    assert_eq!(report.collapses_applied as usize, (mesh.triangle_count() - control.triangle_count()) / 2);
+    assert!(
+        report.collapses_tried >= report.collapses_applied + report.rejected.total() - report.rejected.lock
+    );
+}
+
+/// A sphere with deep bumps (radius 1 +- 0.3).
+fn deep_bumps() -> Mesh {
+    let s = crate::param::tests::icosphere(4, 1.0);
+    let p = s.positions().iter().map(|v| *v * (1.0 + 0.3 * (7.0 * v.x).sin() * (5.0 * v.y).cos())).collect();
+    Mesh::new(p, s.triangles().to_vec()).unwrap()
+}
+
+#[test]
+fn the_constraint_blocks_what_plain_qem_breaks() {
+    // At 24 triangles plain QEM folds the deep bumps over (27 violating triangles, measured);
+    // the constrained run refuses those collapses, takes others, and stays injective.
+    let mesh = deep_bumps();
+    let plain = SimplifyOptions { injective: false, ..options(24) };
+    let (pc, pp, pr) = injective(&mesh, &plain, None).unwrap();
+    assert!(pr.target_reached && pc.triangle_count() <= 24);
+    assert!(pr.check.violations > 0, "plain QEM at 24 triangles stayed injective");
+    assert_eq!(pr.rejected.eq10 + pr.rejected.mapped_flip + pr.rejected.unmappable, 0);
+    assert_eq!(pp.points().len(), mesh.vertex_count());
+    let (c, p, r) = injective(&mesh, &options(24), None).unwrap();
+    assert!(r.target_reached, "{}", brief(&r));
+    assert!(r.rejected.eq10 + r.rejected.mapped_flip + r.rejected.unmappable > 0, "{}", brief(&r));
+    assert_injective(&mesh, &c, &p);
+    // A tetrahedron cannot carry the bumps one-to-one: the run stops at the smallest
+    // injective mesh it reaches and says why.
+    let (c, p, r) = injective(&mesh, &options(4), None).unwrap();
+    assert!(!r.target_reached && c.triangle_count() > 4, "{}", brief(&r));
+    assert_eq!(r.stop, StopReason::Blocked);
+    assert!(r.rejected.eq10 + r.rejected.mapped_flip + r.rejected.unmappable > 0);
+    assert_injective(&mesh, &c, &p);
+}
+
+#[test]
+fn torus_keeps_genus_one() {
+    let mesh = torus(40, 16);
+    let (control, param, report) = injective(&mesh, &options(120), None).unwrap();
+    assert!(report.target_reached, "{}", brief(&report));
+    let t = topology(&control);
+    assert_eq!((t.genus, t.boundary_edges, t.non_manifold_edges), (Some(1), 0, 0));
+    assert_injective(&mesh, &control, &param);
+}
+
+fn wavy_sheet() -> Mesh {
+    grid(24, |x, y| 0.05 * (6.0 * x).sin() * (4.0 * y).cos())
+}
+
+#[test]
+fn open_sheet_keeps_its_border_when_asked() {
+    let mesh = wavy_sheet();
+    let border: Vec<Vec3> = mesh
+        .positions()
+        .iter()
+        .copied()
+        .filter(|p| p.x == 0.0 || p.y == 0.0 || p.x == 1.0 || p.y == 1.0)
+        .collect();
+    let o = SimplifyOptions { preserve_boundary: true, ..options(150) };
+    let (control, param, report) = injective(&mesh, &o, None).unwrap();
+    assert!(report.target_reached, "{}", brief(&report));
+    assert!(border.iter().all(|&p| has_position(&control, p)), "a border vertex moved");
+    let t = topology(&control);
+    assert_eq!((t.boundary_loops, t.genus), (1, Some(0)));
+    assert_injective(&mesh, &control, &param);
+    // Without the option the border is simplified too (some border vertex goes).
+    let (free, _, _) = injective(&mesh, &options(150), None).unwrap();
+    assert!(border.iter().any(|&p| !has_position(&free, p)));
+}
+
+#[test]
+fn locked_vertices_and_edges_survive() {
+    let mesh = bumpy(3);
+    let locked_vertices = vec![0, 17, 301];
+    // Two edges of the input (taken from its triangles).
+    let [a, b, c] = mesh.triangles()[100];
+    let locked_edges = vec![[a, b], [b, c]];
+    let o = SimplifyOptions {
+        locked_vertices: locked_vertices.clone(),
+        locked_edges: locked_edges.clone(),
+        ..options(80)
+    };
+    let (control, param, report) = injective(&mesh, &o, None).unwrap();
+    assert!(report.target_reached, "{}", brief(&report));
+    assert!(report.rejected.lock > 0);
+    let index = |v: u32| control.positions().iter().position(|&p| p == mesh.positions()[v as usize]);
+    for &v in &locked_vertices {
+        assert!(index(v).is_some(), "locked vertex {v} moved or went");
+    }
+    for [a, b] in locked_edges {
+        let (ia, ib) = (index(a).unwrap() as u32, index(b).unwrap() as u32);
+        assert!(control.triangles().iter().any(|t| t.contains(&ia) && t.contains(&ib)), "edge lost");
+    }
+    assert_injective(&mesh, &control, &param);
+}
+
+#[test]
+fn max_error_stops_early() {
+    let mesh = bumpy(4);
+    let o = SimplifyOptions { target_triangles: None, max_error_relative: Some(2e-3), ..options(0) };
+    let (control, _, report) = injective(&mesh, &o, None).unwrap();
+    assert_eq!(report.stop, StopReason::MaxError);
+    assert!(!report.target_reached);
+    assert!(report.max_collapse_error <= 2e-3 * mesh.bbox_diagonal());
+    assert!(control.triangle_count() < mesh.triangle_count() && control.triangle_count() > 24);
+}
+
+#[test]
+fn deterministic_across_thread_counts() {
+    let mesh = bumpy(4);
+    let run =
+        |n| crate::parallel::with_threads(n, || injective(&mesh, &options(300), None).unwrap()).unwrap();
+    let (c1, p1, _) = run(1);
+    for n in [2, 4] {
+        let (c, p, _) = run(n);
+        assert_eq!(c, c1);
+        assert!(p.points() == p1.points());
+    }
+}
+
+#[test]
+fn cancellation_returns_cancelled() {
+    let mesh = bumpy(4);
+    let stop = |f: f32| if f > 0.2 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) };
+    match injective(&mesh, &options(100), Some(&stop)) {
+        Err(Error::Cancelled) => {}
+        other => panic!("expected Cancelled, got {:?}", other.map(|r| r.2)),
+    }
+}
+
+#[test]
+fn bad_options_are_rejected_with_reasons() {
+    let mesh = bumpy(2);
+    let err = |o: SimplifyOptions| match injective(&mesh, &o, None) {
+        Err(Error::InvalidArgument(m)) => m,
+        other => panic!("expected InvalidArgument, got {:?}", other.map(|r| r.2)),
+    };
+    assert!(err(SimplifyOptions { target_triangles: None, ..options(0) }).contains("target"));
+    assert!(err(SimplifyOptions { locked_vertices: vec![100_000], ..options(10) }).contains("locked vertex"));
+    let [a, _, _] = mesh.triangles()[0];
+    let far = (0..mesh.vertex_count() as u32)
+        .find(|&v| !mesh.triangles().iter().any(|t| t.contains(&a) && t.contains(&v)))
+        .unwrap();
+    assert!(err(SimplifyOptions { locked_edges: vec![[a, far]], ..options(10) }).contains("not an edge"));
+    assert!(err(SimplifyOptions { max_error: Some(f64::NAN), ..options(10) }).contains("max_error"));
+    assert!(err(SimplifyOptions { min_triangle_quality: 1.0, ..options(10) }).contains("quality"));
+    assert!(err(SimplifyOptions { max_normal_deviation_degrees: 0.0, ..options(10) }).contains("deviation"));
+}
