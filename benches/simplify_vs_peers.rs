@@ -474,15 +474,26 @@ fn main() {
                 rep.seconds.setup,
                 rep.seconds.collapse
             );
+            let c = &rep.check;
+            line += &format!(
+                "; its own check (of the param it returned): violations {}, eq10 {}, flipped {}, unmapped-vertex \
+                 triangles {}",
+                c.violations, c.eq10_violations, c.flipped, c.triangles_with_unmapped_vertex
+            );
             if let Ok(m) = &r.result
                 && let Ok((rebuilt, _)) = Param::build(m, &original, &ParamOptions::default(), None)
             {
-                let differ = rebuilt.points().iter().zip(param.points()).filter(|(a, b)| a != b).count();
+                let pairs = || rebuilt.points().iter().zip(param.points());
+                let differ = pairs().filter(|(a, b)| a != b).count();
                 line += &if differ == 0 && rebuilt.points().len() == param.points().len() {
                     "; returned param bit-identical to Param::build on the returned mesh".to_string()
                 } else {
                     format!(
-                        "; returned param differs from Param::build on the returned mesh at {differ} points"
+                        "; returned param differs from Param::build on the returned mesh at {differ} points \
+                         ({} in another triangle or status, max |d difference| {:.3e} of the diagonal)",
+                        pairs().filter(|(a, b)| a.triangle != b.triangle || a.status != b.status).count(),
+                        pairs().map(|(a, b)| (a.d - b.d).abs()).fold(0.0, f64::max)
+                            / original.bbox_diagonal()
                     )
                 };
             }
