@@ -219,7 +219,7 @@ pub fn injective(
     let mut skipped_for_error = false;
     let mut grid_size = constraint.as_ref().map_or(0.0, |c| c.cell_size());
     let mut reported = 0u64;
-    loop {
+    for pass in 0.. {
         let mut heap = work.all_candidates();
         let applied_before = applied;
         while work.alive_triangles > limits.target {
@@ -234,9 +234,10 @@ pub fn injective(
             tried += 1;
             let mut outcome = work.try_collapse(&c, &limits, constraint.as_mut());
             let mut c = c;
-            // A placement the constraints refuse may have an acceptable alternative: the ends
-            // and the midpoint, cheapest first, within the error limit.
-            if matches!(outcome, Err(Reject::Flip | Reject::Quality | Reject::Injectivity(_))) {
+            // Once the optimal placements are exhausted (later passes), a placement the
+            // constraints refuse may have an acceptable alternative: the ends and the
+            // midpoint, cheapest first, within the error limit.
+            if pass > 0 && matches!(outcome, Err(Reject::Flip | Reject::Quality | Reject::Injectivity(_))) {
                 for alt in work.alternatives(&c, limits.max_error) {
                     if work.try_collapse(&alt, &limits, constraint.as_mut()).is_ok() {
                         outcome = Ok(());

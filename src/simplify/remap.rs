@@ -88,10 +88,27 @@ fn box_distance(lo: DVec3, hi: DVec3, x: DVec3) -> f64 {
     (lo - x).max(x - hi).max(DVec3::ZERO).length()
 }
 
-/// Is triangle c farther than r from x? (Its box first, as a cheap lower bound.)
-fn farther_than(x: DVec3, c: &Corners, r: f64) -> bool {
-    let (lo, hi) = triangle_box(c);
-    box_distance(lo, hi, x) > r || x.distance(closest_point_on_triangle(x, c.v[0], c.v[1], c.v[2]).0) > r
+/// A triangle slot with its corners and box, copied together for the inner loops.
+struct Boxed {
+    t: u32,
+    c: Corners,
+    lo: DVec3,
+    hi: DVec3,
+}
+
+impl Boxed {
+    fn new(t: u32, corners: &[Corners]) -> Boxed {
+        let c = corners[t as usize];
+        let (lo, hi) = triangle_box(&c);
+        Boxed { t, c, lo, hi }
+    }
+
+    /// Is the triangle farther than r from x? (Its box first, as a cheap lower bound.)
+    fn farther_than(&self, x: DVec3, r: f64) -> bool {
+        let c = &self.c;
+        box_distance(self.lo, self.hi, x) > r
+            || x.distance(closest_point_on_triangle(x, c.v[0], c.v[1], c.v[2]).0) > r
+    }
 }
 
 /// Is (d, t) a better answer than `best`? Smallest |d|, then smallest t (as `Param::build`).
@@ -193,14 +210,14 @@ impl Injectivity {
                 let x = s.points[i];
                 let mut best = None;
                 for &t in s.triangles_of(i as u32) {
-                    s.consider(x, t, &corners[t as usize], &mut best);
+                    s.consider(x, &Boxed::new(t, corners), &mut best);
                 }
                 let b = best?;
                 let r = DVec3::splat(s.reach(b.d));
                 let mut near = Vec::new();
                 s.triangles_near(x - r, x + r, &[], &mut near);
                 for &t in &near {
-                    s.consider(x, t, &corners[t as usize], &mut best);
+                    s.consider(x, &Boxed::new(t, corners), &mut best);
                 }
                 best
             })
@@ -343,12 +360,13 @@ impl Injectivity {
         d.abs() * (1.0 + 4.0 * self.tol) + 1e-12 * self.limit
     }
 
-    fn consider(&self, x: DVec3, t: u32, c: &Corners, best: &mut Option<PointParam>) {
+    fn consider(&self, x: DVec3, b: &Boxed, best: &mut Option<PointParam>) {
         let within = best.map_or(self.limit, |b| self.reach(b.d));
-        if best.is_some() && farther_than(x, c, within) {
+        if best.is_some() && b.farther_than(x, within) {
             return;
         }
-        solve_triangle(x, c, self.limit, within, self.tol, |alpha, beta, d| {
+        let t = b.t;
+        solve_triangle(x, &b.c, self.limit, within, self.tol, |alpha, beta, d| {
             if better(d, t, best) {
                 *best = Some(PointParam { triangle: t, alpha, beta, d, status: PointStatus::Mapped });
             }
@@ -357,17 +375,17 @@ impl Injectivity {
 
     /// The best answer of a point mapped into the old patch over the new patch, and whether
     /// unchanged triangles could still beat it. None if no new patch normal-volume holds it.
-    fn remap_inside(&self, i: u32, new: &[u32], corners: &[Corners]) -> Option<(PointParam, bool)> {
+    fn remap_inside(&self, i: u32, patch: &[Boxed]) -> Option<(PointParam, bool)> {
         let x = self.points[i as usize];
         let was = self.assign[i as usize];
         let mut best = None;
         // The old triangle first (if it survives) for a tight bound.
-        if new.binary_search(&was.triangle).is_ok() {
-            self.consider(x, was.triangle, &corners[was.triangle as usize], &mut best);
+        if let Ok(k) = patch.binary_search_by_key(&was.triangle, |b| b.t) {
+            self.consider(x, &patch[k], &mut best);
         }
-        for &t in new {
-            if t != was.triangle {
-                self.consider(x, t, &corners[t as usize], &mut best);
+        for b in patch {
+            if b.t != was.triangle {
+                self.consider(x, b, &mut best);
             }
         }
         // Unchanged triangles lost to the old answer, so they cannot beat a better new one.
@@ -376,12 +394,12 @@ impl Injectivity {
 
     /// The new answer of a point mapped outside the patch, if a new patch normal-volume beats
     /// its current one.
-    fn remap_outside(&self, i: u32, new: &[u32], corners: &[Corners]) -> Option<PointParam> {
+    fn remap_outside(&self, i: u32, patch: &[Boxed]) -> Option<PointParam> {
         let x = self.points[i as usize];
         let was = self.assign[i as usize];
         let mut best = Some(was);
-        for &t in new {
-            self.consider(x, t, &corners[t as usize], &mut best);
+        for b in patch {
+            self.consider(x, b, &mut best);
         }
         best.filter(|b| b.triangle != was.triangle)
     }
@@ -398,12 +416,12 @@ impl Injectivity {
         let mut inside: Vec<u32> =
             old.iter().flat_map(|&t| self.bucket[t as usize].iter().copied()).collect();
         inside.sort_unstable();
+        let patch: Vec<Boxed> = new.iter().map(|&t| Boxed::new(t, corners)).collect();
         // Candidates from elsewhere: within reach of the new patch's box.
         let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-        for &t in new {
-            let (a, b) = triangle_box(&corners[t as usize]);
-            lo = lo.min(a);
-            hi = hi.max(b);
+        for b in &patch {
+            lo = lo.min(b.lo);
+            hi = hi.max(b.hi);
         }
         let mut outside = Vec::new();
         if !new.is_empty() {
@@ -422,7 +440,7 @@ impl Injectivity {
             outside.sort_unstable();
             outside.dedup();
         }
-        let map_inside = |&i: &u32| self.remap_inside(i, new, corners);
+        let map_inside = |&i: &u32| self.remap_inside(i, &patch);
         let inside_results: Vec<Option<(PointParam, bool)>> = if inside.len() >= PARALLEL_POINTS {
             inside.par_iter().map(map_inside).collect()
         } else {
@@ -447,14 +465,15 @@ impl Injectivity {
                 lo = lo.min(self.points[i as usize] - r);
                 hi = hi.max(self.points[i as usize] + r);
             }
-            let mut near = Vec::new();
-            self.triangles_near(lo, hi, old, &mut near);
+            let mut ids = Vec::new();
+            self.triangles_near(lo, hi, old, &mut ids);
+            let near: Vec<Boxed> = ids.iter().map(|&t| Boxed::new(t, corners)).collect();
             let settle = |&k: &usize| {
                 let (i, p) = changed[k];
                 let x = self.points[i as usize];
                 let mut best = Some(p);
-                for &t in &near {
-                    self.consider(x, t, &corners[t as usize], &mut best);
+                for b in &near {
+                    self.consider(x, b, &mut best);
                 }
                 best.unwrap_or(p)
             };
@@ -468,9 +487,9 @@ impl Injectivity {
             }
         }
         let outside_results: Vec<Option<PointParam>> = if outside.len() >= PARALLEL_POINTS {
-            outside.par_iter().map(|&i| self.remap_outside(i, new, corners)).collect()
+            outside.par_iter().map(|&i| self.remap_outside(i, &patch)).collect()
         } else {
-            outside.iter().map(|&i| self.remap_outside(i, new, corners)).collect()
+            outside.iter().map(|&i| self.remap_outside(i, &patch)).collect()
         };
         changed.extend(outside.iter().zip(outside_results).filter_map(|(&i, r)| r.map(|p| (i, p))));
         changed.sort_unstable_by_key(|c| c.0);

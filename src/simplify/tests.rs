@@ -219,3 +219,66 @@ fn bad_options_are_rejected_with_reasons() {
     assert!(err(SimplifyOptions { min_triangle_quality: 1.0, ..options(10) }).contains("quality"));
     assert!(err(SimplifyOptions { max_normal_deviation_degrees: 0.0, ..options(10) }).contains("deviation"));
 }
+
+/// The scans of ../shared/data at the paper's targets and at 1 % of their triangles: the
+/// guarantees, checked by an independent parameterisation of the scan over the result. The
+/// only violating triangles allowed are the scan's own folds: triangles that already fail the
+/// test over the scan itself (face normal against its vertex normals), which no displacement
+/// over any control surface can map one-to-one.
+fn real_scan(name: &str, targets: &[usize], reachable: &[bool], fold_once: f64) {
+    let Some(dir) = crate::mesh::io::test_data_dir() else { return };
+    let (mesh, _) = crate::mesh::io::load(&dir.join(name)).unwrap();
+    let own = Param::build(&mesh, &mesh, &ParamOptions::default(), None).unwrap().0;
+    let folds = own.check(&mesh, &CheckOptions { fold_samples: 0, ..Default::default() }, None).unwrap();
+    for (&target, &reach) in targets.iter().zip(reachable) {
+        let o = SimplifyOptions { fold_samples: 100_000, ..options(target) };
+        let (control, param, report) = injective(&mesh, &o, None).unwrap();
+        eprintln!("{name} -> {target}: {}", brief(&report));
+        assert_eq!(report.target_reached, reach, "{name} -> {target}: {}", brief(&report));
+        if !reach {
+            assert_eq!(report.stop, StopReason::Blocked);
+            assert!(report.rejected.eq10 + report.rejected.mapped_flip + report.rejected.unmappable > 0);
+        }
+        assert_eq!(report.initial_violations, folds.violations);
+        let fresh = Param::build(
+            &control,
+            &mesh,
+            &ParamOptions { max_abs_d: Some(param.max_abs_d()), ..Default::default() },
+            None,
+        )
+        .unwrap()
+        .0;
+        assert!(
+            fresh.points() == param.points(),
+            "{name}: the returned parameterisation is not the definition's"
+        );
+        let check = fresh.check(&mesh, &CheckOptions::default(), None).unwrap();
+        // Every vertex of a triangle is mapped (the bunny's unreferenced vertices are free).
+        assert_eq!(check.triangles_with_unmapped_vertex, 0, "{name}: unmapped vertices");
+        let bad = check.triangles_with(0xff);
+        assert!(
+            bad.iter().all(|&t| folds.flags[t as usize] != 0),
+            "{name} -> {target}: violations beyond the scan's own folds: {bad:?}"
+        );
+        assert!(check.fold.exactly_once_fraction() >= fold_once, "{name}: fold test {:?}", check.fold);
+        let t = topology(&control);
+        assert_eq!(t.genus, topology(&mesh).genus, "{name}: genus changed");
+        assert_eq!(t.non_manifold_edges, 0);
+    }
+}
+
+#[test]
+fn horse_to_504_and_one_percent() {
+    real_scan("horse.ply", &[504, 970], &[true, true], 0.995);
+}
+
+#[test]
+fn bunny_with_holes_to_500_and_one_percent() {
+    // Lines from the control near the scan's holes can miss the scan: a lower floor.
+    real_scan("bun_zipper.ply", &[500, 695], &[true, true], 0.99);
+}
+
+#[test]
+fn statue_to_84_is_blocked_and_one_percent_is_reached() {
+    real_scan("nefertiti-lowres.obj", &[84, 700], &[false, true], 0.99);
+}
