@@ -119,6 +119,40 @@
 #define LM_PARAM_MAX_FOLD_SAMPLES 4294967296
 
 /**
+ * LmSimplifyOptions.flags: plain quadric-error simplification through the same code, without
+ * the injectivity constraint (for comparison). The parameterisation and the report's check are
+ * still computed, so its violations are measured, not prevented.
+ */
+#define LM_SIMPLIFY_UNCONSTRAINED 1
+
+/**
+ * LmSimplifyOptions.flags: keep every boundary vertex of an open mesh where it is.
+ */
+#define LM_SIMPLIFY_PRESERVE_BOUNDARY 2
+
+/**
+ * LmSimplifyOptions.flags: skip the Metro error of the result (the report's metro_* fields are
+ * then 0 and metro_computed is 0).
+ */
+#define LM_SIMPLIFY_NO_METRO 4
+
+/**
+ * LmSimplifyReport.stop_reason: the target triangle count was reached.
+ */
+#define LM_SIMPLIFY_STOP_TARGET_REACHED 0
+
+/**
+ * LmSimplifyReport.stop_reason: every remaining collapse would exceed the error limit.
+ */
+#define LM_SIMPLIFY_STOP_MAX_ERROR 1
+
+/**
+ * LmSimplifyReport.stop_reason: every remaining collapse is rejected by a constraint (the
+ * rejected_* counts say which); the result is the smallest mesh reached.
+ */
+#define LM_SIMPLIFY_STOP_BLOCKED 2
+
+/**
  * Bumped on any incompatible ABI change (removed/changed signature, renumbered constant,
  * reordered or retyped struct field, changed meaning). Appending is compatible.
  */
@@ -561,6 +595,234 @@ typedef struct LmParamCheckReport {
    */
   double roundtrip_max_error;
 } LmParamCheckReport;
+
+/**
+ * Options for lm_simplify_injective. Initialise with lm_simplify_options_default(), then set
+ * at least one stopping criterion: target_triangles, max_error or max_error_relative.
+ */
+typedef struct LmSimplifyOptions {
+  /**
+   * sizeof(LmSimplifyOptions); set by lm_simplify_options_default().
+   */
+  uint32_t size;
+  /**
+   * LM_SIMPLIFY_* bits; default 0 (injective, boundary free to move, Metro computed).
+   * Unknown bits are rejected.
+   */
+  uint32_t flags;
+  /**
+   * Stop once the mesh has at most this many triangles; 0 (default) = no target.
+   */
+  uint64_t target_triangles;
+  /**
+   * Never apply a collapse whose quadric error (a distance, in mesh units: the square root
+   * of the summed squared plane distances) exceeds this; finite and > 0, or 0 (default) =
+   * no limit.
+   */
+  double max_error;
+  /**
+   * The same limit as a fraction of the input's bounding-box diagonal (with max_error too,
+   * the smaller limit wins); finite and > 0, or 0 (default) = no limit.
+   */
+  double max_error_relative;
+  /**
+   * Largest change of a control triangle's normal in one collapse, in degrees (flip guard);
+   * default 90.
+   */
+  double max_normal_deviation_degrees;
+  /**
+   * Smallest allowed control-triangle quality 4 sqrt(3) area / (sum of squared edges), in
+   * [0, 1) (1 = equilateral), unless a collapse improves the worst quality around it;
+   * default 0.02.
+   */
+  double min_triangle_quality;
+  /**
+   * Envelope of the parameterisation: the largest |d| searched, in mesh units; finite and
+   * > 0, or 0 (default) for the input's bounding-box diagonal.
+   */
+  double max_abs_d;
+  /**
+   * Slack on the barycentric bounds of the normal-volumes (as LmParamOptions); in
+   * [0, 0.5), default 1e-9.
+   */
+  double barycentric_tolerance;
+  /**
+   * Samples of the consistent fold test in the report's final check; default 100000; **0
+   * skips the fold test**. At most LM_PARAM_MAX_FOLD_SAMPLES.
+   */
+  uint64_t fold_samples;
+  /**
+   * Face samples per direction of the report's Metro error; 0 (default) = 10 x the larger
+   * triangle count (Metro's default; vertices and edges are sampled too, as lm_metro's
+   * defaults). At most LM_METRO_MAX_SAMPLES. Ignored with LM_SIMPLIFY_NO_METRO.
+   */
+  uint64_t metro_face_samples;
+  /**
+   * Vertices of the input that must survive unmoved: `locked_vertex_count` indices, each
+   * < lm_mesh_vertex_count(mesh); duplicates are allowed. Borrowed for the call, not
+   * modified. May be NULL when the count is 0.
+   */
+  const uint32_t *locked_vertices;
+  size_t locked_vertex_count;
+  /**
+   * Edges of the input that must survive (neither collapsed nor moved): `locked_edge_count`
+   * pairs, i.e. 2 * locked_edge_count indices (a0, b0, a1, b1, ...), each pair an edge of
+   * some input triangle, in either order. Borrowed for the call, not modified. May be NULL
+   * when the count is 0.
+   */
+  const uint32_t *locked_edges;
+  size_t locked_edge_count;
+  /**
+   * Worker threads; 0 (default) = all cores. Results do not depend on it.
+   */
+  uint32_t num_threads;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved0;
+} LmSimplifyOptions;
+
+/**
+ * Result of lm_simplify_injective. The check_* and fold_* fields are the independent
+ * parameterisation check (as lm_param_check) of the input over the control mesh; `points`,
+ * `mapped`, `outside` and `mapped_fraction` describe the returned parameterisation (as
+ * lm_param_report). The seconds_* fields are measured times: the only fields that vary between
+ * runs.
+ */
+typedef struct LmSimplifyReport {
+  /**
+   * Set to sizeof(LmSimplifyReport) before the call.
+   */
+  uint32_t size;
+  /**
+   * LM_SIMPLIFY_STOP_*: why the simplification stopped.
+   */
+  uint32_t stop_reason;
+  /**
+   * The input's vertex and triangle counts.
+   */
+  uint64_t input_vertices;
+  uint64_t input_triangles;
+  /**
+   * The control mesh's vertex and triangle counts (lm_mesh_vertex_count and
+   * lm_mesh_triangle_count of *out_control).
+   */
+  uint64_t vertices;
+  uint64_t triangles;
+  /**
+   * LmSimplifyOptions.target_triangles (0 = none was given).
+   */
+  uint64_t target_triangles;
+  /**
+   * 1 if a target was given and reached, else 0.
+   */
+  uint32_t target_reached;
+  /**
+   * 1 if the metro_* fields were computed (LM_SIMPLIFY_NO_METRO not set), else 0.
+   */
+  uint32_t metro_computed;
+  /**
+   * Collapses taken from the queue and tested.
+   */
+  uint64_t collapses_tried;
+  /**
+   * Collapses applied.
+   */
+  uint64_t collapses_applied;
+  /**
+   * Collapses rejected, in total and by the first test that failed: topology (link
+   * condition, non-manifold result, valence, genus), flip (a control triangle would turn by
+   * more than max_normal_deviation_degrees), quality (below min_triangle_quality), lock (a
+   * locked vertex or edge, or a preserved boundary), unmappable (an input vertex would leave
+   * every normal-volume), eq10 (an input triangle would fail eq 10), mapped_flip (an input
+   * triangle would land flipped against the control's interpolated normal). The last three
+   * are 0 with LM_SIMPLIFY_UNCONSTRAINED.
+   */
+  uint64_t rejected_total;
+  uint64_t rejected_topology;
+  uint64_t rejected_flip;
+  uint64_t rejected_quality;
+  uint64_t rejected_lock;
+  uint64_t rejected_unmappable;
+  uint64_t rejected_eq10;
+  uint64_t rejected_mapped_flip;
+  /**
+   * Input triangles that already fail the injectivity test over the input itself
+   * (degenerate triangles): left out of the constraint, and reported here.
+   */
+  uint64_t initial_violations;
+  /**
+   * Largest quadric error (a distance, in mesh units) of an applied collapse.
+   */
+  double max_collapse_error;
+  /**
+   * Metro error between the control mesh and the input (as lm_metro with the input as `a`
+   * and the control as `b`; 0 when metro_computed is 0).
+   */
+  struct LmDistanceStats metro_forward;
+  struct LmDistanceStats metro_backward;
+  /**
+   * max(metro_forward.max, metro_backward.max).
+   */
+  double metro_hausdorff;
+  /**
+   * The input's bounding-box diagonal, for relative figures.
+   */
+  double metro_diagonal;
+  /**
+   * Points of the parameterisation: the input's vertex count.
+   */
+  uint64_t points;
+  /**
+   * Points with status LM_PARAM_STATUS_MAPPED / LM_PARAM_STATUS_OUTSIDE.
+   */
+  uint64_t mapped;
+  uint64_t outside;
+  /**
+   * mapped / points (1 when there are no points).
+   */
+  double mapped_fraction;
+  /**
+   * Input triangles tested by the check.
+   */
+  uint64_t check_triangles;
+  /**
+   * Input triangles with LM_PARAM_EQ10, LM_PARAM_FLIPPED, LM_PARAM_UNMAPPED_VERTEX set.
+   */
+  uint64_t eq10_violations;
+  uint64_t flipped;
+  uint64_t triangles_with_unmapped_vertex;
+  /**
+   * Input triangles failing the injectivity test (any flag). 0 means injective.
+   */
+  uint64_t violations;
+  /**
+   * The consistent fold test (as LmParamCheckReport; all 0 when fold_samples is 0).
+   */
+  uint64_t fold_samples;
+  uint64_t fold_exactly_once;
+  uint64_t fold_none;
+  uint64_t fold_multiple;
+  uint64_t fold_crossings;
+  uint64_t fold_consistent_crossings;
+  double fold_exactly_once_fraction;
+  double fold_none_fraction;
+  double fold_multiple_fraction;
+  /**
+   * Largest distance between a mapped input vertex and its rebuild (eq 6) over the control
+   * mesh, in mesh units.
+   */
+  double roundtrip_max_error;
+  /**
+   * Seconds per phase: setup (adjacency, quadrics, initial parameterisation, queue), the
+   * collapse loop, the final check, Metro, and the whole call.
+   */
+  double seconds_setup;
+  double seconds_collapse;
+  double seconds_check;
+  double seconds_metro;
+  double seconds_total;
+} LmSimplifyReport;
 
 /**
  * Success.
@@ -1044,6 +1306,57 @@ LM_NODISCARD LmStatus lm_param_save(const struct LmParam *param, const char *pat
  * _INTERNAL. Thread-safe.
  */
 LM_NODISCARD LmStatus lm_param_load(const char *path, struct LmParam **out_param);
+
+/**
+ * Default options: injective, no stopping criterion (set one), boundary free, no locks,
+ * normal deviation 90 degrees, triangle quality 0.02, envelope = the input's bbox diagonal,
+ * barycentric tolerance 1e-9, 100000 fold-test samples, Metro with its default sampling, all
+ * cores.
+ */
+struct LmSimplifyOptions lm_simplify_options_default(void);
+
+/**
+ * Simplifies `mesh` by edge collapse into a control mesh whose normal-volume mapping of
+ * `mesh`'s vertices is injective by construction (paper section 2.5, eq 10), and returns that
+ * mapping. Collapses are ordered by quadric error (Garland-Heckbert, optimal placement) and
+ * applied only if topology (link condition, manifoldness, genus), the flip and quality limits,
+ * the locks and, unless LM_SIMPLIFY_UNCONSTRAINED, the injectivity constraint allow them.
+ * When the constraints block the target, the result is the smallest mesh reached and
+ * stop_reason says so (LM_STATUS_OK; compare triangles with target_triangles).
+ *
+ * - `mesh`: borrowed, not modified; may be destroyed right after the call.
+ * - `options`: initialised by lm_simplify_options_default(), with a stopping criterion set
+ *   (NULL means the defaults, which set none, so it fails).
+ * - `progress`, `user`: optional progress callback (NULL = none) and its argument; a non-zero
+ *   return cancels.
+ * - `out_control`: required; receives the control mesh (free with lm_mesh_destroy).
+ * - `out_param`: may be NULL (parameterisation not wanted); else receives the
+ *   parameterisation of `mesh`'s vertices over the control mesh (lm_param_point_count =
+ *   lm_mesh_vertex_count(mesh); free with lm_param_destroy). It is bit-identical to
+ *   lm_param_build of the control mesh over `mesh` with the same barycentric_tolerance and
+ *   max_abs_d set to the envelope used (lm_param_report's max_abs_d_limit: options->max_abs_d,
+ *   or `mesh`'s bounding-box diagonal, not the control's).
+ * - `out_report`: may be NULL; else set its `size` first.
+ *
+ * Outputs are written only on success; on failure or cancel *out_control, *out_param and
+ * *out_report are untouched. Deterministic: bit-identical outputs for any num_threads (the
+ * report's seconds_* aside).
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT (mesh, out_control, a lock array NULL with a non-zero
+ * count), _INVALID_ARGUMENT (no stopping criterion, a limit negative or not finite, unknown
+ * flags, a locked vertex out of range, a locked edge that is not an edge of the mesh, a
+ * misaligned lock array, num_threads, reserved fields, options/report size, and the ranges
+ * documented in LmSimplifyOptions), _INVALID_MESH, _NOT_MANIFOLD, _UNSUPPORTED (options from a
+ * newer header), _CANCELLED, _OUT_OF_MEMORY, _INTERNAL. Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_simplify_injective(const struct LmMesh *mesh,
+                               const struct LmSimplifyOptions *options,
+                               LmProgressFn progress,
+                               void *user,
+                               struct LmMesh **out_control,
+                               struct LmParam **out_param,
+                               struct LmSimplifyReport *out_report);
 
 /**
  * The calling thread's message for its most recent failed lm_* call: UTF-8, never NULL, empty

@@ -212,6 +212,12 @@ fn c_param() {
 }
 
 #[test]
+fn c_simplify() {
+    let exe = compile_c("simplify", &[]);
+    run("simplify", &exe);
+}
+
+#[test]
 fn c_threads() {
     let exe = compile_c("threads", &["-pthread"]);
     run("threads", &exe);
@@ -229,7 +235,7 @@ fn every_c_program_is_tested() {
     names.sort();
     assert_eq!(
         names,
-        ["mesh.c", "metro.c", "param.c", "threads.c"],
+        ["mesh.c", "metro.c", "param.c", "simplify.c", "threads.c"],
         "add a #[test] in tests/c_abi.rs for each new C program"
     );
 }
@@ -250,11 +256,19 @@ fn header_compiles_as_cpp17() {
          static_assert(offsetof(LmMetroOptions, size) == 0, \"size comes first\");\n\
          static_assert(std::is_standard_layout<LmParamOptions>::value, \"options are C structs\");\n\
          static_assert(std::is_standard_layout<LmParamCheckReport>::value, \"reports are C structs\");\n\
+         static_assert(std::is_standard_layout<LmSimplifyOptions>::value, \"options are C structs\");\n\
+         static_assert(std::is_standard_layout<LmSimplifyReport>::value, \"reports are C structs\");\n\
          extern \"C\" int lm_cpp_progress(void *user, float fraction) { (void)user; return fraction > 2.0f; }\n\
          LmStatus lm_cpp_probe(const LmMesh *m, LmMetroReport *r) {\n\
            LmMetroOptions o = lm_metro_options_default();\n\
            o.progress = lm_cpp_progress;\n\
            return lm_metro(m, m, &o, r);\n\
+         }\n\
+         LmStatus lm_cpp_simplify(const LmMesh *m, LmMesh **c, LmSimplifyReport *r) {\n\
+           LmSimplifyOptions o = lm_simplify_options_default();\n\
+           o.target_triangles = 100;\n\
+           o.flags = LM_SIMPLIFY_UNCONSTRAINED | LM_SIMPLIFY_NO_METRO;\n\
+           return lm_simplify_injective(m, &o, lm_cpp_progress, nullptr, c, nullptr, r);\n\
          }\n",
     )
     .expect("write the C++ probe");

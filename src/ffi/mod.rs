@@ -12,12 +12,14 @@ pub mod mesh;
 pub mod metro;
 pub mod options;
 pub mod param;
+pub mod simplify;
 pub mod status;
 pub mod version;
 
 pub use mesh::*;
 pub use metro::*;
 pub use param::*;
+pub use simplify::*;
 pub use status::*;
 pub use version::*;
 
