@@ -119,8 +119,9 @@ fn better(d: f64, t: u32, best: &Option<PointParam>) -> bool {
     }
 }
 
-/// Points above this many per evaluation are re-mapped in parallel.
-const PARALLEL_POINTS: usize = 48;
+/// Points above this many per evaluation are re-mapped in parallel (measured: below a few
+/// hundred, waking the pool costs more than the work).
+const PARALLEL_POINTS: usize = 1024;
 const MAX_CELLS: usize = 1 << 18;
 
 pub(crate) struct Injectivity {
@@ -505,19 +506,20 @@ impl Injectivity {
             Ok(k) => changed[k].1,
             Err(_) => self.assign[v as usize],
         };
-        let mut failure = None;
-        for &t in &tris {
-            let f = self.flags(t as usize, &param, corners);
-            if f & crate::param::TriangleFlags::EQ10 != 0 {
-                return Err(Failure::Eq10);
-            }
-            if f != 0 {
-                failure = Some(Failure::MappedFlip);
-            }
-        }
-        match failure {
-            Some(f) => Err(f),
-            None => Ok(changed),
+        // Eq 10 first, whichever triangle shows it (the bits are OR-ed, so any order gives
+        // the same answer).
+        let flags = |&t: &u32| self.flags(t as usize, &param, corners);
+        let any = if tris.len() >= 2 * PARALLEL_POINTS {
+            tris.par_iter().map(flags).reduce(|| 0, |a, b| a | b)
+        } else {
+            tris.iter().map(flags).fold(0, |a, b| a | b)
+        };
+        if any & crate::param::TriangleFlags::EQ10 != 0 {
+            Err(Failure::Eq10)
+        } else if any != 0 {
+            Err(Failure::MappedFlip)
+        } else {
+            Ok(changed)
         }
     }
 
