@@ -161,13 +161,22 @@ fn validate(mesh: &Mesh, o: &SimplifyOptions) -> Result<Limits> {
     if let Some(&v) = o.locked_vertices.iter().find(|&&v| v as u64 >= n) {
         return bad(format!("locked vertex {v} is out of range (the mesh has {n} vertices)"));
     }
-    for &[a, b] in &o.locked_edges {
-        if a as u64 >= n || b as u64 >= n {
-            return bad(format!("locked edge ({a}, {b}) is out of range (the mesh has {n} vertices)"));
-        }
-        let is_edge = a != b && mesh.triangles().iter().any(|t| t.contains(&a) && t.contains(&b));
-        if !is_edge {
-            return bad(format!("locked edge ({a}, {b}) is not an edge of the mesh"));
+    if !o.locked_edges.is_empty() {
+        let mut edges: Vec<(u32, u32)> = mesh
+            .triangles()
+            .iter()
+            .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
+            .map(|(a, b)| (a.min(b), a.max(b)))
+            .collect();
+        edges.sort_unstable();
+        edges.dedup();
+        for &[a, b] in &o.locked_edges {
+            if a as u64 >= n || b as u64 >= n {
+                return bad(format!("locked edge ({a}, {b}) is out of range (the mesh has {n} vertices)"));
+            }
+            if edges.binary_search(&(a.min(b), a.max(b))).is_err() {
+                return bad(format!("locked edge ({a}, {b}) is not an edge of the mesh"));
+            }
         }
     }
     let diag = mesh.bbox_diagonal();
