@@ -69,6 +69,64 @@ pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> (DVe
     }
 }
 
+/// Squared distance between segments p0p1 and q0q1 (Ericson, Real-Time Collision Detection,
+/// 5.1.9), measured between two points on the segments.
+pub fn segment_segment_distance_squared(p0: DVec3, p1: DVec3, q0: DVec3, q1: DVec3) -> f64 {
+    let (d1, d2, r) = (p1 - p0, q1 - q0, p0 - q0);
+    let (a, e, f) = (d1.length_squared(), d2.length_squared(), d2.dot(r));
+    let (s, t) = if a <= 0.0 && e <= 0.0 {
+        (0.0, 0.0)
+    } else if a <= 0.0 {
+        (0.0, (f / e).clamp(0.0, 1.0))
+    } else {
+        let c = d1.dot(r);
+        if e <= 0.0 {
+            ((-c / a).clamp(0.0, 1.0), 0.0)
+        } else {
+            let b = d1.dot(d2);
+            let denom = a * e - b * b;
+            let s = if denom > 0.0 { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
+            let t = (b * s + f) / e;
+            if t < 0.0 {
+                ((-c / a).clamp(0.0, 1.0), 0.0)
+            } else if t > 1.0 {
+                (((b - c) / a).clamp(0.0, 1.0), 1.0)
+            } else {
+                (s, t)
+            }
+        }
+    };
+    (p0 + d1 * s).distance_squared(q0 + d2 * t)
+}
+
+/// Distance between two closed triangles: 0 when they intersect (an edge of one crosses the
+/// other), else the smallest vertex-triangle or edge-edge distance. Every candidate is measured
+/// between two points of the triangles, so it is exact up to rounding (callers needing a lower
+/// bound subtract a margin).
+pub fn triangle_triangle_distance(a: &[DVec3; 3], b: &[DVec3; 3]) -> f64 {
+    for (s, t) in [(a, b), (b, a)] {
+        for i in 0..3 {
+            let (p, q) = (s[i], s[(i + 1) % 3]);
+            if ray_triangle(p, q - p, t[0], t[1], t[2]).is_some_and(|(h, _)| (0.0..=1.0).contains(&h)) {
+                return 0.0;
+            }
+        }
+    }
+    let mut best = f64::INFINITY;
+    for (s, t) in [(a, b), (b, a)] {
+        for &p in s {
+            best = best.min(closest_point_on_triangle(p, t[0], t[1], t[2]).0.distance_squared(p));
+        }
+    }
+    for i in 0..3 {
+        for j in 0..3 {
+            let d = segment_segment_distance_squared(a[i], a[(i + 1) % 3], b[j], b[(j + 1) % 3]);
+            best = best.min(d);
+        }
+    }
+    best.sqrt()
+}
+
 /// Intersection of the line `origin + t dir` with triangle abc (both sides, any t), by
 /// Moeller-Trumbore in f64. Returns (t, barycentric) when the crossing lies in the closed
 /// triangle; None for a miss or a line parallel to the triangle's plane.
@@ -133,6 +191,51 @@ mod tests {
         // Degenerate (collinear) triangle falls back to its edges.
         let (q, _) = closest_point_on_triangle(DVec3::new(1.0, 1.0, 0.0), a, DVec3::X, DVec3::X * 2.0);
         assert!((q - DVec3::X).length() < 1e-12);
+    }
+
+    #[test]
+    fn triangle_distances_match_dense_sampling() {
+        let mut state = 777u64;
+        let mut rnd = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for k in 0..300 {
+            let mut v = || DVec3::new(rnd(), rnd(), rnd());
+            let a = [v(), v(), v()];
+            let off = if k % 3 == 0 { DVec3::ZERO } else { DVec3::new(1.5, 0.0, 0.0) };
+            let b = [v() + off, v() + off, v() + off];
+            let got = triangle_triangle_distance(&a, &b);
+            // Dense sampling of a against b: an upper bound, close to the true distance.
+            let mut sampled = f64::INFINITY;
+            let n = 60;
+            for i in 0..=n {
+                for j in 0..=(n - i) {
+                    let (u, w) = (i as f64 / n as f64, j as f64 / n as f64);
+                    let p = a[0] * (1.0 - u - w) + a[1] * u + a[2] * w;
+                    sampled = sampled.min(closest_point_on_triangle(p, b[0], b[1], b[2]).0.distance(p));
+                }
+            }
+            assert!(got <= sampled + 1e-12, "{got} > {sampled}");
+            assert!(sampled - got < 0.05, "{got} vs {sampled}");
+            // Segment distance against sampling.
+            let s = segment_segment_distance_squared(a[0], a[1], b[0], b[1]).sqrt();
+            let mut ss = f64::INFINITY;
+            for i in 0..=200 {
+                let p = a[0].lerp(a[1], i as f64 / 200.0);
+                for j in 0..=200 {
+                    ss = ss.min(p.distance(b[0].lerp(b[1], j as f64 / 200.0)));
+                }
+            }
+            assert!(s <= ss + 1e-12 && ss - s < 0.03, "{s} vs {ss}");
+        }
+        // Crossing triangles are at distance 0; parallel segments and points are handled.
+        let a = [DVec3::new(-1.0, -1.0, 0.0), DVec3::new(1.0, -1.0, 0.0), DVec3::new(0.0, 1.0, 0.0)];
+        let b = [DVec3::new(0.0, 0.0, -1.0), DVec3::new(0.0, 0.0, 1.0), DVec3::new(5.0, 0.0, 1.0)];
+        assert_eq!(triangle_triangle_distance(&a, &b), 0.0);
+        let d = segment_segment_distance_squared(DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::Y + DVec3::X * 3.0);
+        assert!((d - 1.0).abs() < 1e-15);
+        assert_eq!(segment_segment_distance_squared(DVec3::Z, DVec3::Z, DVec3::ZERO, DVec3::ZERO), 1.0);
     }
 
     #[test]

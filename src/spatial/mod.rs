@@ -19,7 +19,9 @@ use obvhs::bvh2::builder::build_bvh2;
 
 use crate::mesh::Mesh;
 
-pub use geometry::{closest_point_on_triangle, ray_triangle};
+pub use geometry::{
+    closest_point_on_triangle, ray_triangle, segment_segment_distance_squared, triangle_triangle_distance,
+};
 
 /// Result of a closest-point query.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -358,6 +360,54 @@ impl BoxBvh {
             }
         }
         out[start..].sort_unstable();
+    }
+
+    /// Branch and bound over the boxes: `bound(lo, hi)` is a lower bound on what any box
+    /// inside [lo, hi] can give; subtrees whose bound is >= the current limit are skipped, nearer
+    /// children are searched first, and `visit(id, lo, hi, limit)` is called for each box whose
+    /// own bound is below the limit and returns the new limit. Returns the final limit.
+    pub fn branch_and_bound(
+        &self,
+        mut limit: f64,
+        mut bound: impl FnMut(DVec3, DVec3) -> f64,
+        mut visit: impl FnMut(u32, DVec3, DVec3, f64) -> f64,
+    ) -> f64 {
+        let nodes = &self.bvh.nodes;
+        if nodes.is_empty() {
+            return limit;
+        }
+        let node_bound = |n: u32, bound: &mut dyn FnMut(DVec3, DVec3) -> f64| {
+            let (a, b) = box_lo_hi(nodes[n as usize].aabb());
+            bound(a, b)
+        };
+        let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
+        stack.push((0, node_bound(0, &mut bound)));
+        while let Some((n, lb)) = stack.pop() {
+            if lb >= limit {
+                continue;
+            }
+            let node = &nodes[n as usize];
+            if node.is_leaf() {
+                let first = node.first_index as usize;
+                for slot in first..first + node.prim_count as usize {
+                    let (a, b) = self.slot_boxes[slot];
+                    if bound(a, b) < limit {
+                        limit = visit(self.slot_ids[slot], a, b, limit);
+                    }
+                }
+            } else {
+                let c = node.first_index;
+                let (l0, l1) = (node_bound(c, &mut bound), node_bound(c + 1, &mut bound));
+                let (near, far) = if l0 <= l1 { ((c, l0), (c + 1, l1)) } else { ((c + 1, l1), (c, l0)) };
+                if far.1 < limit {
+                    stack.push(far);
+                }
+                if near.1 < limit {
+                    stack.push(near);
+                }
+            }
+        }
+        limit
     }
 }
 
