@@ -89,21 +89,36 @@ pub fn roots_nearest(
     for (i, o) in order.iter_mut().enumerate().take(p.n - 1) {
         *o = (gap(p.cuts[i], p.cuts[i + 1]), i);
     }
-    order[..p.n - 1].sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    // Pieces by (gap, index), a strict order: the insertion sort gives what any sort would.
+    insertion_sort(&mut order[..p.n - 1], |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).is_lt());
     let mut within = within;
     for &(g, i) in &order[..p.n - 1] {
         if g > within {
             break;
         }
-        let mut roots = Roots::default();
-        p.solve(p.cuts[i], p.cuts[i + 1], tol, &mut roots);
-        let mut r = roots;
-        r.vals[..r.len].sort_by(|a, b| a.abs().total_cmp(&b.abs()).then(a.total_cmp(b)));
+        let mut r = Roots::default();
+        p.solve(p.cuts[i], p.cuts[i + 1], tol, &mut r);
+        // By |x|, then x (equal keys are equal values): stable, as sort_by was.
+        insertion_sort(&mut r.vals[..r.len], |a, b| a.abs().total_cmp(&b.abs()).then(a.total_cmp(b)).is_lt());
         for &x in r.as_slice() {
             if x.abs() <= within && accept(x) {
                 within = within.min(x.abs());
             }
         }
+    }
+}
+
+/// Stable insertion sort of a handful of elements by the strict `less`.
+#[inline]
+fn insertion_sort<T: Copy>(v: &mut [T], less: impl Fn(&T, &T) -> bool) {
+    for i in 1..v.len() {
+        let x = v[i];
+        let mut j = i;
+        while j > 0 && less(&x, &v[j - 1]) {
+            v[j] = v[j - 1];
+            j -= 1;
+        }
+        v[j] = x;
     }
 }
 
