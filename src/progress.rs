@@ -87,6 +87,29 @@ impl<'a> Tracker<'a> {
     }
 }
 
+/// A nested stage's progress, counted as `units` of its parent tracker's work; a cancel on the
+/// parent cancels the stage.
+pub struct Phase<'t, 'a> {
+    tracker: &'t Tracker<'a>,
+    units: u64,
+    done: AtomicU64,
+}
+
+impl<'a> Tracker<'a> {
+    pub fn phase(&self, units: u64) -> Phase<'_, 'a> {
+        Phase { tracker: self, units, done: AtomicU64::new(0) }
+    }
+}
+
+impl Progress for Phase<'_, '_> {
+    fn report(&self, fraction: f32) -> ControlFlow<()> {
+        let target = (fraction.clamp(0.0, 1.0) as f64 * self.units as f64) as u64;
+        let before = self.done.fetch_max(target, Ordering::Relaxed);
+        let r = if target > before { self.tracker.advance(target - before) } else { self.tracker.check() };
+        if r.is_err() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -125,5 +148,29 @@ mod tests {
         }
         assert_eq!(stopped_at, Some(50));
         assert_eq!(t.finish(), Err(Error::Cancelled));
+    }
+
+    #[test]
+    fn a_phase_counts_into_its_parent_and_carries_its_cancel() {
+        let seen = Mutex::new(Vec::new());
+        let sink = |f: f32| {
+            seen.lock().unwrap().push(f);
+            if f > 0.7 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+        };
+        let parent = Tracker::new(Some(&sink), 200);
+        parent.advance(100).unwrap();
+        let phase = parent.phase(100);
+        let inner = Tracker::new(Some(&phase), 10);
+        let mut stopped = None;
+        for i in 0..10 {
+            if inner.advance(1).is_err() {
+                stopped = Some(i);
+                break;
+            }
+        }
+        // 100 + 10 per inner step: the parent passes 0.7 at the 5th step and cancels both.
+        assert_eq!(stopped, Some(4));
+        assert_eq!(parent.check(), Err(Error::Cancelled));
+        assert!(seen.lock().unwrap().windows(2).all(|w| w[0] < w[1]));
     }
 }

@@ -211,7 +211,9 @@ pub fn injective(
     let param_options = ParamOptions { max_abs_d: Some(limit), barycentric_tolerance: tol };
     let input_triangles = mesh.triangle_count();
     let work_units = input_triangles.saturating_sub(limits.target) as u64;
-    let tracker = Tracker::new(progress, work_units + work_units / 4 + 1);
+    // The check and Metro phases count as an eighth of the collapse work each.
+    let phase_units = work_units / 8 + 1;
+    let tracker = Tracker::new(progress, work_units + 2 * phase_units);
 
     let mut work = Work::new(mesh, options);
     let mut constraint = options.injective.then(|| {
@@ -287,6 +289,8 @@ pub fn injective(
         }
     }
     let collapse = collapse_start.elapsed().as_secs_f64();
+    // A blocked run ends short of the target: the rest of the collapse share is done.
+    tracker.advance(work_units.saturating_sub(reported))?;
 
     let (control, slot_index) = work.compact()?;
     let param = match &constraint {
@@ -311,15 +315,16 @@ pub fn injective(
     };
     tracker.check()?;
     let check_start = Instant::now();
+    let check_progress = tracker.phase(phase_units);
     let check = param.check(
         mesh,
         &CheckOptions { fold_samples: options.fold_samples, ..Default::default() },
-        None,
+        Some(&check_progress),
     )?;
     let check_seconds = check_start.elapsed().as_secs_f64();
     let metro_start = Instant::now();
     let metro_report = match &options.metro {
-        Some(m) => Some(metro(mesh, &control, m, None)?),
+        Some(m) => Some(metro(mesh, &control, m, Some(&tracker.phase(phase_units)))?),
         None => None,
     };
     let metro_seconds = metro_start.elapsed().as_secs_f64();

@@ -199,6 +199,12 @@ fn cancellation_returns_cancelled() {
         Err(Error::Cancelled) => {}
         other => panic!("expected Cancelled, got {:?}", other.map(|r| r.2)),
     }
+    // The final check is 0.8-0.9 of the work: a cancel there is honoured too.
+    let late = |f: f32| if f > 0.85 && f < 1.0 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) };
+    match injective(&mesh, &options(100), Some(&late)) {
+        Err(Error::Cancelled) => {}
+        other => panic!("expected Cancelled in the check, got {:?}", other.map(|r| brief(&r.2))),
+    }
 }
 
 #[test]
