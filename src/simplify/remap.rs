@@ -13,7 +13,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::param::check::triangle_flags;
-use crate::param::mapper::{Corners, solve_triangle};
+use crate::param::mapper::{Corners, Prepared, solve_prepared};
 use crate::param::{PointParam, PointStatus};
 use crate::spatial::closest_point_on_triangle;
 
@@ -92,6 +92,7 @@ fn box_distance(lo: DVec3, hi: DVec3, x: DVec3) -> f64 {
 struct Boxed {
     t: u32,
     c: Corners,
+    pre: Prepared,
     lo: DVec3,
     hi: DVec3,
 }
@@ -100,7 +101,7 @@ impl Boxed {
     fn new(t: u32, corners: &[Corners]) -> Boxed {
         let c = corners[t as usize];
         let (lo, hi) = triangle_box(&c);
-        Boxed { t, c, lo, hi }
+        Boxed { t, c, pre: Prepared::new(&c), lo, hi }
     }
 
     /// Is the triangle farther than r from x? (Its box first, as a cheap lower bound.)
@@ -367,7 +368,7 @@ impl Injectivity {
             return;
         }
         let t = b.t;
-        solve_triangle(x, &b.c, self.limit, within, self.tol, |alpha, beta, d| {
+        solve_prepared(x, &b.c, &b.pre, self.limit, within, self.tol, |alpha, beta, d| {
             if better(d, t, best) {
                 *best = Some(PointParam { triangle: t, alpha, beta, d, status: PointStatus::Mapped });
             }
