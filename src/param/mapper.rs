@@ -172,9 +172,9 @@ fn better(d: f64, t: u32, best: &Option<PointParam>) -> bool {
 
 /// No triangle (a border edge's missing neighbour, an empty grid cell).
 const NONE: u32 = u32::MAX;
-/// Walk steps from the previous point's triangle before trying the seed grid, and from the
-/// seed grid's triangle.
-const HINT_STEPS: usize = 2;
+/// Walk steps from the previous point's triangle before trying the seed grid (0: only when x
+/// lies over it; on a jump the grid is the better start), and from the seed grid's triangle.
+const HINT_STEPS: usize = 0;
 const GRID_STEPS: usize = 6;
 /// Solves on the seed and on the neighbours its roots point to, before the slow path.
 const PROBE_STEPS: usize = 3;
@@ -234,8 +234,9 @@ struct Local {
     /// entries that lie farthest beyond e: when ring_min[e] + (om_e - m_e . x) > reach for
     /// every e, no 1-ring triangle can hold a better solution.
     ring_min: [f64; 3],
-    /// A lower bound on the distance from t to every triangle outside its 1-ring (capped at
-    /// t's longest edge), less the rounding margin.
+    /// A lower bound on the distance from t to every triangle outside its 1-ring, less the
+    /// rounding margin, capped at half t's longest edge (the search for it stops there; the
+    /// triangles just outside the ring usually lie about that far).
     clearance: f64,
     /// How far a solution's base point may lie outside t (barycentrics down to -tol, the root
     /// off by its tolerance), plus the rounding margin.
@@ -339,20 +340,28 @@ fn vertex_rings(triangles: &[[u32; 3]], vertices: usize) -> (Vec<u32>, Vec<u32>)
 
 /// Per triangle, the other triangles sharing a vertex with it (CSR, ascending).
 fn triangle_rings(triangles: &[[u32; 3]], ring_start: &[u32], ring: &[u32]) -> (Vec<u32>, Vec<u32>) {
+    let rings: Vec<Vec<u32>> = triangles
+        .par_iter()
+        .enumerate()
+        .with_min_len(256)
+        .map(|(t, tri)| {
+            let mut buf = Vec::with_capacity(24);
+            for &v in tri {
+                buf.extend_from_slice(
+                    &ring[ring_start[v as usize] as usize..ring_start[v as usize + 1] as usize],
+                );
+            }
+            buf.sort_unstable();
+            buf.dedup();
+            buf.retain(|&u| u as usize != t);
+            buf
+        })
+        .collect();
     let mut start = Vec::with_capacity(triangles.len() + 1);
-    let mut out = Vec::with_capacity(triangles.len() * 12);
     start.push(0u32);
-    let mut buf = Vec::new();
-    for (t, tri) in triangles.iter().enumerate() {
-        buf.clear();
-        for &v in tri {
-            buf.extend_from_slice(
-                &ring[ring_start[v as usize] as usize..ring_start[v as usize + 1] as usize],
-            );
-        }
-        buf.sort_unstable();
-        buf.dedup();
-        out.extend(buf.iter().copied().filter(|&u| u as usize != t));
+    let mut out = Vec::with_capacity(rings.iter().map(Vec::len).sum());
+    for r in &rings {
+        out.extend_from_slice(r);
         start.push(out.len() as u32);
     }
     (start, out)
@@ -368,9 +377,9 @@ pub(crate) struct Mapper {
     pub corners: Vec<Corners>,
     prepared: Vec<Prepared>,
     local: Vec<Local>,
-    /// Triangle boxes, grown by the barycentric slack.
+    /// Triangle boxes, grown by the barycentric slack (by at most `pad_max`).
     boxes: Vec<(DVec3, DVec3)>,
-    box_bvh: BoxBvh,
+    pad_max: f64,
     /// Normal-volume bounds for |d| <= limit, built when first needed (a point no seed solves).
     prisms: OnceLock<BoxBvh>,
     surface: TriangleBvh,
@@ -408,7 +417,13 @@ impl Mapper {
             .iter()
             .map(|c| grow(c.v[0].min(c.v[1]).min(c.v[2]), c.v[0].max(c.v[1]).max(c.v[2]), tol))
             .collect();
-        let box_bvh = BoxBvh::new(&boxes);
+        // How far the grown boxes reach past the triangles' own (twice, for rounding room).
+        let pad_max = 2.0
+            * corners.iter().zip(&boxes).fold(0.0f64, |m, (c, &(glo, ghi))| {
+                let (lo, hi) = (c.v[0].min(c.v[1]).min(c.v[2]), c.v[0].max(c.v[1]).max(c.v[2]));
+                m.max((lo - glo).max(ghi - hi).max_element())
+            });
+        let surface = TriangleBvh::from_mesh(control);
         let (ring_start, ring) = vertex_rings(&triangles, control.vertex_count());
         let (tri_ring_start, tri_ring) = triangle_rings(&triangles, &ring_start, &ring);
         let ring_of = |t: usize| &tri_ring[tri_ring_start[t] as usize..tri_ring_start[t + 1] as usize];
@@ -419,48 +434,45 @@ impl Mapper {
         let diameter = |c: &Corners| {
             (c.v[1] - c.v[0]).length().max((c.v[2] - c.v[1]).length()).max((c.v[0] - c.v[2]).length())
         };
-        let slack: Vec<f64> = corners.iter().map(|c| (8.0 * tol + 1e-10) * diameter(c) + margin).collect();
+        let slack: Vec<f64> =
+            corners.par_iter().map(|c| (8.0 * tol + 1e-10) * diameter(c) + margin).collect();
         let slack_max = slack.iter().fold(0.0f64, |m, &s| m.max(s));
-        let planes: Vec<Planes> = corners.iter().map(Planes::new).collect();
+        let planes: Vec<Planes> = corners.par_iter().map(Planes::new).collect();
 
-        // Clearances: branch and bound over the boxes, nearest first, with two lower bounds on
-        // the distance between triangles t and u: their boxes' gap, and the gap across any
-        // plane bounding one of them.
-        let clearance: Vec<f64> = (0..corners.len())
+        // Per triangle, in parallel: the clearance, by branch and bound over the tree, nearest
+        // first, with two lower bounds on the distance between triangles t and u (their boxes'
+        // gap, and the gap across any plane bounding one of them); the 1-ring bounds; the rest.
+        let per_triangle: Vec<(Local, Vec<[f32; 3]>)> = (0..corners.len())
             .into_par_iter()
             .with_min_len(64)
             .map(|t| {
-                let (c, (lo, hi), ring) = (&corners[t], boxes[t], ring_of(t));
+                let (c, p, (lo, hi), ring) = (&corners[t], &planes[t], boxes[t], ring_of(t));
                 let gap2 = |ul: DVec3, uh: DVec3| (ul - hi).max(lo - uh).max(DVec3::ZERO).length_squared();
-                let cap = diameter(c);
-                let clear2 = box_bvh.branch_and_bound(cap * cap, gap2, |u, ul, uh, clear2| {
+                let cap = 0.5 * diameter(c);
+                let clear2 = surface.branch_and_bound(cap * cap, gap2, |u, clear2| {
                     if u as usize == t || ring.binary_search(&u).is_ok() {
                         return clear2;
                     }
-                    let w = &corners[u as usize].v;
-                    let g = planes[t].gap(w).max(planes[u as usize].gap(&c.v));
-                    clear2.min(gap2(ul, uh).max(g * g))
+                    let (ul, uh) = boxes[u as usize];
+                    let g2 = gap2(ul, uh);
+                    if g2 >= clear2 {
+                        return clear2;
+                    }
+                    let g = p.gap(&corners[u as usize].v).max(planes[u as usize].gap(&c.v));
+                    clear2.min(g2.max(g * g))
                 });
-                (clear2.sqrt() - margin).max(0.0)
-            })
-            .collect();
-
-        let ring_bounds: Vec<[f32; 3]> = (0..corners.len())
-            .flat_map(|t| ring_of(t).iter().map(move |&u| (t, u as usize)))
-            .map(|(t, u)| {
-                let p = &planes[t];
-                std::array::from_fn(|e| {
-                    let h = corners[u].v.map(|w| p.m[e].dot(w) - p.om[e]);
-                    f32_down(h[0].min(h[1]).min(h[2]) - slack[u])
-                })
-            })
-            .collect();
-        let local = (0..corners.len())
-            .map(|t| {
+                let bounds: Vec<[f32; 3]> = ring
+                    .iter()
+                    .map(|&u| {
+                        std::array::from_fn(|e| {
+                            let h = corners[u as usize].v.map(|w| p.m[e].dot(w) - p.om[e]);
+                            f32_down(h[0].min(h[1]).min(h[2]) - slack[u as usize])
+                        })
+                    })
+                    .collect();
                 // Each ring entry counts on the plane it lies farthest beyond.
                 let mut ring_min = [f64::INFINITY; 3];
-                let entries = tri_ring_start[t] as usize..tri_ring_start[t + 1] as usize;
-                for h in &ring_bounds[entries] {
+                for h in &bounds {
                     let e = if h[0] >= h[1] && h[0] >= h[2] {
                         0
                     } else if h[1] >= h[2] {
@@ -470,21 +482,30 @@ impl Mapper {
                     };
                     ring_min[e] = ring_min[e].min(h[e] as f64);
                 }
-                let (c, p) = (&corners[t], planes[t]);
                 let mu_of = |a: DVec3| c.n.iter().fold(0.0f64, |m, n| m.max(a.dot(*n).abs()));
-                Local {
-                    planes: p,
+                let local = Local {
+                    planes: *p,
                     mu: p.m.map(mu_of),
                     mu_n: mu_of(p.n),
                     ring_min,
-                    clearance: clearance[t],
+                    clearance: (clear2.sqrt() - margin).max(0.0),
                     slack: slack[t],
-                }
+                };
+                (local, bounds)
+            })
+            .collect();
+        let mut ring_bounds = Vec::with_capacity(tri_ring.len());
+        let local = per_triangle
+            .into_iter()
+            .map(|(local, bounds)| {
+                ring_bounds.extend_from_slice(&bounds);
+                local
             })
             .collect();
         let adjacent = triangles
-            .iter()
+            .par_iter()
             .enumerate()
+            .with_min_len(256)
             .map(|(t, tri)| {
                 std::array::from_fn(|i| {
                     let (a, b) = (tri[(i + 1) % 3] as usize, tri[(i + 2) % 3] as usize);
@@ -502,10 +523,10 @@ impl Mapper {
             prepared: corners.iter().map(Prepared::new).collect(),
             grid: SeedGrid::new(&corners),
             local,
-            box_bvh,
             boxes,
+            pad_max,
             prisms: OnceLock::new(),
-            surface: TriangleBvh::from_mesh(control),
+            surface,
             corners,
             ring_start,
             ring,
@@ -610,8 +631,8 @@ impl Mapper {
         match best {
             Some(b) => {
                 // Any better solution lies within reach of x (see the module comment).
-                let r = DVec3::splat(self.reach(b.d) + self.slack_max);
-                self.box_bvh.overlapping_into(x - r, x + r, &mut scratch.ids);
+                let r = DVec3::splat(self.reach(b.d) + self.slack_max + self.pad_max);
+                self.surface.overlapping_into(x - r, x + r, &mut scratch.ids);
             }
             None => self.prisms().overlapping_into(x, x, &mut scratch.ids),
         }
@@ -794,8 +815,9 @@ impl Mapper {
         scratch: &mut Scratch,
     ) -> bool {
         scratch.ids.clear();
-        let r = DVec3::splat(self.reach(d));
-        self.box_bvh.overlapping_into(y - r, y + r, &mut scratch.ids);
+        // Every triangle whose grown box is within reach (and a few more, dropped below).
+        let r = DVec3::splat(self.reach(d) + self.pad_max);
+        self.surface.overlapping_into(y - r, y + r, &mut scratch.ids);
         let mut back = true;
         for &u in &scratch.ids {
             // t itself too: beyond a focal point its own normal-volume holds y twice.

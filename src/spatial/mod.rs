@@ -143,6 +143,84 @@ impl TriangleBvh {
         self.slot_ids.len()
     }
 
+    /// Ids of the triangles whose bounding box overlaps the box `[lo, hi]` (boundary
+    /// inclusive), appended to `out` in ascending order.
+    pub fn overlapping_into(&self, lo: DVec3, hi: DVec3, out: &mut Vec<u32>) {
+        let start = out.len();
+        let nodes = &self.bvh.nodes;
+        if nodes.is_empty() {
+            return;
+        }
+        let overlaps = |a: DVec3, b: DVec3| a.cmple(hi).all() && b.cmpge(lo).all();
+        let mut stack: Vec<u32> = Vec::with_capacity(64);
+        stack.push(0);
+        while let Some(n) = stack.pop() {
+            let node = &nodes[n as usize];
+            let (a, b) = box_lo_hi(node.aabb());
+            if !overlaps(a, b) {
+                continue;
+            }
+            if node.is_leaf() {
+                let first = node.first_index as usize;
+                for slot in first..first + node.prim_count as usize {
+                    let t = &self.slot_triangles[slot];
+                    if overlaps(t[0].min(t[1]).min(t[2]), t[0].max(t[1]).max(t[2])) {
+                        out.push(self.slot_ids[slot]);
+                    }
+                }
+            } else {
+                stack.push(node.first_index);
+                stack.push(node.first_index + 1);
+            }
+        }
+        out[start..].sort_unstable();
+    }
+
+    /// Branch and bound over the tree: `bound(lo, hi)` is a lower bound on what any triangle
+    /// inside the box [lo, hi] can give; subtrees whose bound is >= the current limit are
+    /// skipped, nearer children first, and `visit(id, limit)` is called for every triangle of
+    /// the leaves reached and returns the new limit. Returns the final limit.
+    pub fn branch_and_bound(
+        &self,
+        mut limit: f64,
+        bound: impl Fn(DVec3, DVec3) -> f64,
+        mut visit: impl FnMut(u32, f64) -> f64,
+    ) -> f64 {
+        let nodes = &self.bvh.nodes;
+        if nodes.is_empty() {
+            return limit;
+        }
+        let node_bound = |n: u32| {
+            let (a, b) = box_lo_hi(nodes[n as usize].aabb());
+            bound(a, b)
+        };
+        let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
+        stack.push((0, node_bound(0)));
+        while let Some((n, lb)) = stack.pop() {
+            if lb >= limit {
+                continue;
+            }
+            let node = &nodes[n as usize];
+            if node.is_leaf() {
+                let first = node.first_index as usize;
+                for slot in first..first + node.prim_count as usize {
+                    limit = visit(self.slot_ids[slot], limit);
+                }
+            } else {
+                let c = node.first_index;
+                let (l0, l1) = (node_bound(c), node_bound(c + 1));
+                let (near, far) = if l0 <= l1 { ((c, l0), (c + 1, l1)) } else { ((c + 1, l1), (c, l0)) };
+                if far.1 < limit {
+                    stack.push(far);
+                }
+                if near.1 < limit {
+                    stack.push(near);
+                }
+            }
+        }
+        limit
+    }
+
     /// The exact closest point on any triangle; None only for an empty BVH.
     pub fn closest_point(&self, p: DVec3) -> Option<ClosestPoint> {
         self.closest_point_within(p, f64::INFINITY, None)
@@ -361,54 +439,6 @@ impl BoxBvh {
         }
         out[start..].sort_unstable();
     }
-
-    /// Branch and bound over the boxes: `bound(lo, hi)` is a lower bound on what any box
-    /// inside [lo, hi] can give; subtrees whose bound is >= the current limit are skipped, nearer
-    /// children are searched first, and `visit(id, lo, hi, limit)` is called for each box whose
-    /// own bound is below the limit and returns the new limit. Returns the final limit.
-    pub fn branch_and_bound(
-        &self,
-        mut limit: f64,
-        mut bound: impl FnMut(DVec3, DVec3) -> f64,
-        mut visit: impl FnMut(u32, DVec3, DVec3, f64) -> f64,
-    ) -> f64 {
-        let nodes = &self.bvh.nodes;
-        if nodes.is_empty() {
-            return limit;
-        }
-        let node_bound = |n: u32, bound: &mut dyn FnMut(DVec3, DVec3) -> f64| {
-            let (a, b) = box_lo_hi(nodes[n as usize].aabb());
-            bound(a, b)
-        };
-        let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
-        stack.push((0, node_bound(0, &mut bound)));
-        while let Some((n, lb)) = stack.pop() {
-            if lb >= limit {
-                continue;
-            }
-            let node = &nodes[n as usize];
-            if node.is_leaf() {
-                let first = node.first_index as usize;
-                for slot in first..first + node.prim_count as usize {
-                    let (a, b) = self.slot_boxes[slot];
-                    if bound(a, b) < limit {
-                        limit = visit(self.slot_ids[slot], a, b, limit);
-                    }
-                }
-            } else {
-                let c = node.first_index;
-                let (l0, l1) = (node_bound(c, &mut bound), node_bound(c + 1, &mut bound));
-                let (near, far) = if l0 <= l1 { ((c, l0), (c + 1, l1)) } else { ((c + 1, l1), (c, l0)) };
-                if far.1 < limit {
-                    stack.push(far);
-                }
-                if near.1 < limit {
-                    stack.push(near);
-                }
-            }
-        }
-        limit
-    }
 }
 
 const _: fn() = || {
@@ -455,6 +485,38 @@ mod tests {
             }
             // Within a radius smaller than the distance: nothing.
             assert!(bvh.closest_point_within(p, best.0.sqrt() * 0.999, None).is_none());
+        }
+    }
+
+    #[test]
+    fn box_queries_and_branch_and_bound_over_triangles_equal_brute_force() {
+        let mesh = torus(24, 12);
+        let bvh = TriangleBvh::from_mesh(&mesh);
+        let tris: Vec<[DVec3; 3]> = (0..mesh.triangle_count()).map(|t| mesh.triangle_f64(t)).collect();
+        let mut rng = Lcg(13);
+        for _ in 0..300 {
+            let (p, r) = (rng.point(3.0), rng.next() * 0.6);
+            let (lo, hi) = (p - r, p + r);
+            let brute: Vec<u32> = (0..tris.len() as u32)
+                .filter(|&t| {
+                    let v = &tris[t as usize];
+                    v[0].min(v[1]).min(v[2]).cmple(hi).all() && v[0].max(v[1]).max(v[2]).cmpge(lo).all()
+                })
+                .collect();
+            let mut got = vec![7];
+            bvh.overlapping_into(lo, hi, &mut got);
+            assert_eq!(got[0], 7);
+            assert_eq!(&got[1..], &brute[..]);
+            // The nearest triangle's squared distance by branch and bound over box distances.
+            let nearest = bvh.branch_and_bound(
+                f64::INFINITY,
+                |a, b| (a - p).max(p - b).max(DVec3::ZERO).length_squared(),
+                |t, limit| {
+                    let v = &tris[t as usize];
+                    limit.min(closest_point_on_triangle(p, v[0], v[1], v[2]).0.distance_squared(p))
+                },
+            );
+            assert_eq!(nearest, bvh.closest_point(p).unwrap().distance_squared);
         }
     }
 
