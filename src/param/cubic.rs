@@ -189,7 +189,11 @@ impl Pieces {
             // Start at the end nearest d = 0: the roots that matter are the small ones.
             let mut r = 0.0f64.clamp(a, b);
             for _ in 0..100 {
-                let fr = self.f(r);
+                // At d = 0 the polynomial and its derivative are c0 and c1, exactly the values
+                // Horner's rule gives there (0 times a finite number, plus c, is c unless c is
+                // zero, and a zero is treated alike either way).
+                let at_zero = r == 0.0;
+                let fr = if at_zero { self.c[0] } else { self.f(r) };
                 if fr == 0.0 {
                     break;
                 }
@@ -199,7 +203,7 @@ impl Pieces {
                 } else {
                     b = r;
                 }
-                let d = self.df(r);
+                let d = if at_zero { self.c[1] } else { self.df(r) };
                 let newton = if d != 0.0 { r - fr / d } else { f64::NAN };
                 let next = if newton >= a && newton <= b { newton } else { 0.5 * (a + b) };
                 let step = (next - r).abs();
@@ -222,6 +226,80 @@ impl Pieces {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `Pieces::solve` as first written (the definition the faster loop must match bit for bit).
+    fn solve_reference(p: &Pieces, w0: f64, w1: f64, tol: f64, out: &mut Roots) {
+        let (mut a, mut b) = (w0, w1);
+        let (fa, fb) = (p.f(a), p.f(b));
+        if fa == 0.0 {
+            out.push(a);
+        }
+        let touch = |d: f64| p.f(d).abs() <= tol * p.df(d).abs().max(1e-12) + 1e-13;
+        if fa.signum() * fb.signum() < 0.0 {
+            let mut fa = fa;
+            let mut r = 0.0f64.clamp(a, b);
+            for _ in 0..100 {
+                let fr = p.f(r);
+                if fr == 0.0 {
+                    break;
+                }
+                if fr.signum() == fa.signum() {
+                    a = r;
+                    fa = fr;
+                } else {
+                    b = r;
+                }
+                let d = p.df(r);
+                let newton = if d != 0.0 { r - fr / d } else { f64::NAN };
+                let next = if newton >= a && newton <= b { newton } else { 0.5 * (a + b) };
+                let step = (next - r).abs();
+                r = next;
+                if step <= tol || b - a <= 1e-15 * (1.0 + r.abs()) {
+                    break;
+                }
+            }
+            out.push(r);
+        } else if fb != 0.0 && w1 < p.hi && touch(w1) {
+            out.push(w1);
+        }
+        if w1 == p.hi && fb == 0.0 {
+            out.push(w1);
+        }
+    }
+
+    #[test]
+    fn the_solve_loop_matches_its_definition_bit_for_bit() {
+        let mut s = 5u64;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut roots = 0;
+        for i in 0..200_000 {
+            let mut c = [rnd(), rnd(), rnd(), rnd()].map(|x| x * 10f64.powf(rnd() * 3.0));
+            // Exact zeros (a root at 0, a flat start, lower degrees) and signed zeros.
+            match i % 7 {
+                0 => c[0] = 0.0,
+                1 => c[1] = -0.0,
+                2 => c[3] = 0.0,
+                3 => (c[0], c[1]) = (-0.0, 0.0),
+                _ => {}
+            }
+            let lim = 10f64.powf(rnd() * 2.0);
+            let (lo, hi) = if i % 5 == 0 { (0.1 * lim, lim) } else { (-lim, lim * (0.5 + rnd().abs())) };
+            let Some(p) = Pieces::new(c, lo, hi) else { continue };
+            let tol = 1e-12 * 10f64.powf(rnd() * 3.0);
+            for w in p.cuts[..p.n].windows(2) {
+                let (mut a, mut b) = (Roots::default(), Roots::default());
+                p.solve(w[0], w[1], tol, &mut a);
+                solve_reference(&p, w[0], w[1], tol, &mut b);
+                let bits = |r: &Roots| r.as_slice().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a), bits(&b), "{c:?} on [{}, {}]", w[0], w[1]);
+                roots += a.len;
+            }
+        }
+        assert!(roots > 100_000, "{roots}");
+    }
 
     fn roots_in_vec(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Vec<f64> {
         roots_in(c, lo, hi, tol).as_slice().to_vec()
