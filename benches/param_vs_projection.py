@@ -5,7 +5,8 @@ projection of the same points with the same BVH type in the same process.
 
 SCAN (default ../shared/data/horse.ply) is welded; its control is made by pymeshlab's quadric
 edge collapse; the point set is SCAN's vertices after midpoint subdivisions (horse: 775,730
-points after 2). Prints the medians, points per second, the ratio and peak memory."""
+points after 2). Prints the medians (wall and CPU time), points per second, the ratio, peak
+memory and a checksum of all the parameters (equal checksums: bit-identical results)."""
 import argparse
 import pathlib
 import subprocess
