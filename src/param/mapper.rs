@@ -7,9 +7,10 @@
 //! x (up to the barycentric slack and rounding, see `reach` and `slack`).
 //!
 //! The common case costs one cubic solve and no tree query:
-//! 1. Seed: walk from the previous point's triangle across the edges x lies past (in-plane
-//!    signed distances), else from the seed grid's triangle for x's cell; solve there, and
-//!    when the roots fall outside, step across the edge they point past (a few times).
+//! 1. Seed: the previous point's triangle when x lies over it (in-plane signed distances to
+//!    its edges), else the seed grid's triangle for x's cell, walked across the edges x lies
+//!    past; solve there, and when the roots fall outside, step across the edge they point past
+//!    (a few times).
 //! 2. Certificate: each triangle t stores a clearance, a lower bound on its distance to every
 //!    triangle outside its vertex 1-ring. x lies within `near` of t, so when clearance > near +
 //!    reach(d0), every better solution is on a 1-ring triangle.
