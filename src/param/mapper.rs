@@ -318,7 +318,7 @@ impl SeedGrid {
 }
 
 /// Per vertex, the triangles around it (CSR: `start[v]..start[v + 1]` indexes `ids`).
-fn vertex_rings(triangles: &[[u32; 3]], vertices: usize) -> (Vec<u32>, Vec<u32>) {
+pub(crate) fn vertex_rings(triangles: &[[u32; 3]], vertices: usize) -> (Vec<u32>, Vec<u32>) {
     let mut start = vec![0u32; vertices + 1];
     for t in triangles {
         for &v in t {

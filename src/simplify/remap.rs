@@ -13,7 +13,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::param::check::triangle_flags;
-use crate::param::mapper::{Corners, Prepared, solve_prepared};
+use crate::param::mapper::{Corners, Prepared, solve_prepared, vertex_rings};
 use crate::param::{PointParam, PointStatus};
 use crate::spatial::closest_point_on_triangle;
 
@@ -163,23 +163,7 @@ impl Injectivity {
         tol: f64,
     ) -> Injectivity {
         let n = points.len();
-        let mut orig_start = vec![0u32; n + 1];
-        for t in &orig {
-            for &v in t {
-                orig_start[v as usize + 1] += 1;
-            }
-        }
-        for i in 0..n {
-            orig_start[i + 1] += orig_start[i];
-        }
-        let mut fill = orig_start.clone();
-        let mut orig_of = vec![0u32; orig_start[n] as usize];
-        for (t, tri) in orig.iter().enumerate() {
-            for &v in tri {
-                orig_of[fill[v as usize] as usize] = t as u32;
-                fill[v as usize] += 1;
-            }
-        }
+        let (orig_start, orig_of) = vertex_rings(&orig, n);
         let unmapped =
             PointParam { triangle: 0, alpha: 0.0, beta: 0.0, d: 0.0, status: PointStatus::Outside };
         let mut s = Injectivity {
