@@ -282,9 +282,10 @@ pub fn injective(
                 grid_size = k.cell_size();
             }
         }
-        // The queue ran dry (or the target is reached): another pass only if this one applied
-        // something, since rejected collapses whose neighbourhood changed may pass now.
-        if work.alive_triangles <= limits.target || applied == applied_before {
+        // The queue ran dry (or the target is reached): another pass if this one applied
+        // something (rejected collapses whose neighbourhood changed may pass now), and at
+        // least one pass with the alternative placements.
+        if work.alive_triangles <= limits.target || (applied == applied_before && pass > 0) {
             break;
         }
     }
