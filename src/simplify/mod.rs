@@ -17,7 +17,9 @@
 //! those elsewhere that a new normal-volume would now hold with a smaller |d|. The collapse is
 //! applied only if every one of them is mapped and every original triangle touching them
 //! passes eq 10 and the orientation test. The returned parameterisation is therefore
-//! injective by construction and bit-identical to `Param::build` on the returned mesh.
+//! injective by construction (but for triangles that already fail over the input itself, the
+//! scan's own folds, which are left out and counted) and bit-identical to `Param::build` on
+//! the returned mesh with the same envelope.
 
 mod collapse;
 mod quadric;
