@@ -338,7 +338,8 @@ typedef struct LmMetroOptions {
   uint64_t face_samples;
   /**
    * Samples spread over the edges per direction, by length; 0 (default) = as many as face
-   * samples. Ignored without LM_METRO_SAMPLE_EDGES.
+   * samples (face_samples, or its default when that is 0; also when LM_METRO_SAMPLE_FACES
+   * is off). Ignored without LM_METRO_SAMPLE_EDGES.
    */
   uint64_t edge_samples;
   /**

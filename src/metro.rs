@@ -42,7 +42,8 @@ pub enum DiagonalMode {
 pub struct MetroOptions {
     /// Area samples per direction; None = 10 x the larger triangle count (Metro's default).
     pub face_samples: Option<u64>,
-    /// Samples over edges per direction; None = as many as face samples, 0 = none.
+    /// Samples over edges per direction; None = as many as face samples (as Metro's default
+    /// face count when face sampling is off), 0 = none.
     pub edge_samples: Option<u64>,
     /// Sample every referenced vertex.
     pub sample_vertices: bool,
@@ -92,11 +93,11 @@ pub fn metro(
     options: &MetroOptions,
     progress: Option<&dyn Progress>,
 ) -> Result<MetroReport> {
-    let face_samples = match options.face_samples {
-        Some(n) => n,
-        None => 10 * a.triangle_count().max(b.triangle_count()) as u64,
-    };
-    let edge_samples = options.edge_samples.unwrap_or(face_samples);
+    let default_samples = 10 * a.triangle_count().max(b.triangle_count()) as u64;
+    let face_samples = options.face_samples.unwrap_or(default_samples);
+    // As many edge samples as face samples; with face sampling off, as many as it would take.
+    let edge_samples =
+        options.edge_samples.unwrap_or(if face_samples > 0 { face_samples } else { default_samples });
     if face_samples.max(edge_samples) > MAX_SAMPLES {
         return Err(Error::InvalidArgument(format!(
             "at most {MAX_SAMPLES} face and edge samples per direction, got {face_samples} and {edge_samples}"

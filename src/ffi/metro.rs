@@ -48,7 +48,8 @@ pub struct LmMetroOptions {
     /// At most LM_METRO_MAX_SAMPLES.
     pub face_samples: u64,
     /// Samples spread over the edges per direction, by length; 0 (default) = as many as face
-    /// samples. Ignored without LM_METRO_SAMPLE_EDGES.
+    /// samples (face_samples, or its default when that is 0; also when LM_METRO_SAMPLE_FACES
+    /// is off). Ignored without LM_METRO_SAMPLE_EDGES.
     pub edge_samples: u64,
     /// Seed of the sampler; the same seed gives the same result.
     pub seed: u64,
@@ -173,6 +174,9 @@ pub unsafe extern "C" fn lm_metro(
             },
             edge_samples: if o.flags & LM_METRO_SAMPLE_EDGES == 0 {
                 Some(0)
+            } else if o.edge_samples == 0 && o.face_samples != 0 {
+                // As many as face_samples asks for, even with face sampling off.
+                Some(o.face_samples)
             } else if o.edge_samples == 0 {
                 None
             } else {

@@ -140,6 +140,17 @@ static void test_parallel_planes(void) {
     CHECK_EQ_U64(rn.backward.samples, 500);
     CHECK_NEAR(rn.forward.mean, 0.25, 1e-6);
     CHECK_NEAR(rn.backward.max, 0.25, 1e-6);
+    /* Edges only with edge_samples 0: as many as face_samples asks for (faces being off), else
+       Metro's default of 10 per triangle of the larger mesh. */
+    o.edge_samples = 0;
+    CHECK_OK(lm_metro(a, b, &o, &rn));
+    CHECK_EQ_U64(rn.forward.samples, 3000);
+    o.face_samples = 0;
+    CHECK_OK(lm_metro(a, b, &o, &rn));
+    CHECK_EQ_U64(rn.forward.samples, 2000);
+    CHECK_EQ_U64(rn.backward.samples, 2000);
+    o.face_samples = 3000;
+    o.edge_samples = 500;
     o.flags = LM_METRO_SAMPLE_VERTICES | LM_METRO_SAMPLE_FACES; /* edge_samples ignored without EDGES */
     CHECK_OK(lm_metro(a, b, &o, &rn));
     CHECK_EQ_U64(rn.forward.samples, 121 + 3000);
