@@ -969,7 +969,8 @@ uint32_t lm_mesh_has_normals(const struct LmMesh *mesh);
 /**
  * Copies the positions, packed xyz, into `out` (capacity in floats, >= 3 * vertex_count).
  *
- * Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL (nothing written), _INTERNAL.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned), _BUFFER_TOO_SMALL
+ * (nothing written), _INTERNAL.
  */
 LM_NODISCARD
 LmStatus lm_mesh_copy_positions(const struct LmMesh *mesh,
@@ -980,7 +981,8 @@ LmStatus lm_mesh_copy_positions(const struct LmMesh *mesh,
  * Copies the triangles' vertex indices into `out` (capacity in uint32 values, >= 3 *
  * triangle_count).
  *
- * Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL (nothing written), _INTERNAL.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned), _BUFFER_TOO_SMALL
+ * (nothing written), _INTERNAL.
  */
 LM_NODISCARD
 LmStatus lm_mesh_copy_triangles(const struct LmMesh *mesh,
@@ -990,8 +992,8 @@ LmStatus lm_mesh_copy_triangles(const struct LmMesh *mesh,
 /**
  * Copies the UVs, packed uv, into `out` (capacity in floats, >= 2 * vertex_count).
  *
- * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (the mesh has no UVs),
- * _BUFFER_TOO_SMALL, _INTERNAL.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned, or the mesh has no
+ * UVs), _BUFFER_TOO_SMALL, _INTERNAL.
  */
 LM_NODISCARD
 LmStatus lm_mesh_copy_uvs(const struct LmMesh *mesh,
@@ -1001,7 +1003,7 @@ LmStatus lm_mesh_copy_uvs(const struct LmMesh *mesh,
 /**
  * Copies the stored normals (as given; see lm_mesh_has_normals), packed xyz.
  *
- * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (no stored normals),
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned, or no stored normals),
  * _BUFFER_TOO_SMALL, _INTERNAL.
  */
 LM_NODISCARD
@@ -1013,7 +1015,8 @@ LmStatus lm_mesh_copy_normals(const struct LmMesh *mesh,
  * Computes the library's vertex normals (unit, area-weighted average of face normals; (0,0,0)
  * for a vertex without incident area) and copies them, packed xyz.
  *
- * Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL, _INTERNAL.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned), _BUFFER_TOO_SMALL,
+ * _INTERNAL.
  */
 LM_NODISCARD
 LmStatus lm_mesh_copy_vertex_normals(const struct LmMesh *mesh,
@@ -1073,8 +1076,9 @@ LmStatus lm_mesh_topology(const struct LmMesh *mesh,
  *   input vertex's index in the welded mesh.
  * - `out_report`: may be NULL; set its `size` first.
  *
- * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (negative or non-finite tolerance),
- * _INVALID_MESH (everything collapsed), _BUFFER_TOO_SMALL, _INTERNAL. Thread-safe.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (negative or non-finite tolerance,
+ * misaligned out_remap), _INVALID_MESH (everything collapsed), _BUFFER_TOO_SMALL, _INTERNAL.
+ * Thread-safe.
  */
 LM_NODISCARD
 LmStatus lm_mesh_weld(const struct LmMesh *mesh,

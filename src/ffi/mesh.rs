@@ -5,7 +5,8 @@ use std::ffi::c_char;
 use glam::Vec3;
 
 use super::args::{
-    copy_out, read_path, read_triangles, read_vec2s, read_vec3s, require_capacity, require_out, write_out,
+    copy_out, read_path, read_triangles, read_vec2s, read_vec3s, require_aligned, require_capacity,
+    require_out, write_out,
 };
 use super::guard::{entry, infallible};
 use super::handle;
@@ -223,6 +224,7 @@ pub unsafe extern "C" fn lm_mesh_has_normals(mesh: *const LmMesh) -> u32 {
 
 unsafe fn copy_floats(out: *mut f32, capacity: usize, values: &[f32]) -> Result<(), FfiError> {
     require_out(out, "out")?;
+    require_aligned(out, "out")?;
     require_capacity(capacity, values.len(), "out", "floats")?;
     unsafe { copy_out(out, values) };
     Ok(())
@@ -237,7 +239,8 @@ fn flat3(v: &[Vec3]) -> &[f32] {
 
 /// Copies the positions, packed xyz, into `out` (capacity in floats, >= 3 * vertex_count).
 ///
-/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL (nothing written), _INTERNAL.
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned), _BUFFER_TOO_SMALL
+/// (nothing written), _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn lm_mesh_copy_positions(
@@ -254,7 +257,8 @@ pub unsafe extern "C" fn lm_mesh_copy_positions(
 /// Copies the triangles' vertex indices into `out` (capacity in uint32 values, >= 3 *
 /// triangle_count).
 ///
-/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL (nothing written), _INTERNAL.
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned), _BUFFER_TOO_SMALL
+/// (nothing written), _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn lm_mesh_copy_triangles(
@@ -265,6 +269,7 @@ pub unsafe extern "C" fn lm_mesh_copy_triangles(
     entry("lm_mesh_copy_triangles", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         require_out(out, "out")?;
+        require_aligned(out, "out")?;
         let flat = m.mesh.triangles().as_flattened();
         require_capacity(out_capacity, flat.len(), "out", "indices")?;
         unsafe { copy_out(out, flat) };
@@ -274,8 +279,8 @@ pub unsafe extern "C" fn lm_mesh_copy_triangles(
 
 /// Copies the UVs, packed uv, into `out` (capacity in floats, >= 2 * vertex_count).
 ///
-/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (the mesh has no UVs),
-/// _BUFFER_TOO_SMALL, _INTERNAL.
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned, or the mesh has no
+/// UVs), _BUFFER_TOO_SMALL, _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn lm_mesh_copy_uvs(
@@ -299,7 +304,7 @@ pub unsafe extern "C" fn lm_mesh_copy_uvs(
 
 /// Copies the stored normals (as given; see lm_mesh_has_normals), packed xyz.
 ///
-/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (no stored normals),
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned, or no stored normals),
 /// _BUFFER_TOO_SMALL, _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
@@ -319,7 +324,8 @@ pub unsafe extern "C" fn lm_mesh_copy_normals(
 /// Computes the library's vertex normals (unit, area-weighted average of face normals; (0,0,0)
 /// for a vertex without incident area) and copies them, packed xyz.
 ///
-/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _BUFFER_TOO_SMALL, _INTERNAL.
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (out misaligned), _BUFFER_TOO_SMALL,
+/// _INTERNAL.
 #[must_use]
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn lm_mesh_copy_vertex_normals(
@@ -330,6 +336,7 @@ pub unsafe extern "C" fn lm_mesh_copy_vertex_normals(
     entry("lm_mesh_copy_vertex_normals", || {
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         require_out(out, "out")?;
+        require_aligned(out, "out")?;
         require_capacity(out_capacity_floats, 3 * m.mesh.vertex_count(), "out", "floats")?;
         let n: Vec<Vec3> = m.mesh.vertex_normals().iter().map(|n| n.as_vec3()).collect();
         unsafe { copy_out(out, flat3(&n)) };
@@ -456,8 +463,9 @@ pub unsafe extern "C" fn lm_mesh_topology(
 ///   input vertex's index in the welded mesh.
 /// - `out_report`: may be NULL; set its `size` first.
 ///
-/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (negative or non-finite tolerance),
-/// _INVALID_MESH (everything collapsed), _BUFFER_TOO_SMALL, _INTERNAL. Thread-safe.
+/// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (negative or non-finite tolerance,
+/// misaligned out_remap), _INVALID_MESH (everything collapsed), _BUFFER_TOO_SMALL, _INTERNAL.
+/// Thread-safe.
 #[must_use]
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn lm_mesh_weld(
@@ -472,6 +480,7 @@ pub unsafe extern "C" fn lm_mesh_weld(
         let m = unsafe { handle::borrow(mesh, "mesh")? };
         require_out(out_mesh, "out_mesh")?;
         if !out_remap.is_null() {
+            require_aligned(out_remap, "out_remap")?;
             require_capacity(remap_capacity, m.mesh.vertex_count(), "out_remap", "indices")?;
         }
         let size = unsafe { report_size(out_report, "out_report")? };

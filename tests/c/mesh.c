@@ -126,6 +126,19 @@ static void test_last_error_message(void) {
     /* A failure in another function replaces it. */
     CHECK_STATUS(lm_mesh_copy_positions(octa, buf, 17), LM_STATUS_BUFFER_TOO_SMALL, "lm_mesh_copy_positions: ");
     CHECK_STATUS(lm_mesh_copy_positions(NULL, buf, 18), LM_STATUS_NULL_ARGUMENT, "lm_mesh_copy_positions: mesh");
+    /* Misaligned output buffers are refused, nothing written (never written through here). */
+    {
+        char raw[4 * 25];
+        memset(raw, 0xCD, sizeof raw);
+        CHECK_STATUS(lm_mesh_copy_positions(octa, (float *)(void *)(raw + 1), 18), LM_STATUS_INVALID_ARGUMENT,
+                     "lm_mesh_copy_positions: out is not 4-byte aligned");
+        CHECK_STATUS(lm_mesh_copy_triangles(octa, (uint32_t *)(void *)(raw + 2), 24), LM_STATUS_INVALID_ARGUMENT,
+                     "out is not 4-byte aligned");
+        CHECK_STATUS(lm_mesh_copy_vertex_normals(octa, (float *)(void *)(raw + 3), 18),
+                     LM_STATUS_INVALID_ARGUMENT, "out is not 4-byte aligned");
+        for (size_t i = 0; i < sizeof raw; i++)
+            CHECK((unsigned char)raw[i] == 0xCD);
+    }
     CHECK(m == LM_SENTINEL_MESH);
     lm_mesh_destroy(octa);
 }
