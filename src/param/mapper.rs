@@ -164,7 +164,7 @@ pub(crate) fn solve_probing(
 }
 
 /// Is (d, t) a better candidate than the current best? Smallest |d|, then smallest t.
-fn better(d: f64, t: u32, best: &Option<PointParam>) -> bool {
+pub(crate) fn better(d: f64, t: u32, best: &Option<PointParam>) -> bool {
     match best {
         None => true,
         Some(b) => d.abs() < b.d.abs() || (d.abs() == b.d.abs() && t < b.triangle),

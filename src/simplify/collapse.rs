@@ -264,6 +264,15 @@ pub fn injective(
                     for e in work.candidates_around(c.keep) {
                         heap.push(e);
                     }
+                    // Keep the grid's cells near the triangles' size as they grow.
+                    if let Some(k) = constraint.as_mut()
+                        && applied % 64 == 0
+                        && work.mean_triangle_size() > 2.0 * grid_size
+                    {
+                        let alive = work.alive_slots();
+                        k.rebuild_grid(&alive, &work.corners);
+                        grid_size = k.cell_size();
+                    }
                 }
                 Err(reason) => reason.count(&mut rejected),
             }
@@ -271,15 +280,6 @@ pub fn injective(
             if done - reported >= 256 {
                 tracker.advance(done - reported)?;
                 reported = done;
-            }
-            // Keep the grid's cells near the triangles' size as they grow.
-            if let Some(k) = constraint.as_mut()
-                && applied % 64 == 0
-                && work.mean_triangle_size() > 2.0 * grid_size
-            {
-                let alive = work.alive_slots();
-                k.rebuild_grid(&alive, &work.corners);
-                grid_size = k.cell_size();
             }
         }
         // The queue ran dry (or the target is reached): another pass if this one applied

@@ -13,7 +13,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::param::check::triangle_flags;
-use crate::param::mapper::{Corners, Prepared, solve_prepared, vertex_rings};
+use crate::param::mapper::{Corners, Prepared, better, solve_prepared, vertex_rings};
 use crate::param::{PointParam, PointStatus};
 use crate::spatial::closest_point_on_triangle;
 
@@ -109,14 +109,6 @@ impl Boxed {
         let c = &self.c;
         box_distance(self.lo, self.hi, x) > r
             || x.distance(closest_point_on_triangle(x, c.v[0], c.v[1], c.v[2]).0) > r
-    }
-}
-
-/// Is (d, t) a better answer than `best`? Smallest |d|, then smallest t (as `Param::build`).
-fn better(d: f64, t: u32, best: &Option<PointParam>) -> bool {
-    match best {
-        None => true,
-        Some(b) => d.abs() < b.d.abs() || (d.abs() == b.d.abs() && t < b.triangle),
     }
 }
 

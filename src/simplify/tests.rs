@@ -70,9 +70,8 @@ fn bumpy_sphere_simplifies_injectively_and_keeps_genus() {
     let t = topology(&control);
     assert_eq!((t.genus, t.boundary_edges, t.non_manifold_edges, t.components), (Some(0), 0, 0, 1));
     assert_eq!(report.collapses_applied as usize, (mesh.triangle_count() - control.triangle_count()) / 2);
-    assert!(
-        report.collapses_tried >= report.collapses_applied + report.rejected.total() - report.rejected.lock
-    );
+    // Every collapse tried is applied or rejected for exactly one reason.
+    assert_eq!(report.collapses_tried, report.collapses_applied + report.rejected.total());
 }
 
 /// A sphere with deep bumps (radius 1 +- 0.3).

@@ -101,6 +101,45 @@ fn box_line_range(b: &Aabb, origin: DVec3, inv_dir: DVec3, tmin: f64, tmax: f64)
     (enter <= exit).then_some((enter, exit))
 }
 
+/// Appends the ids of the slots whose box (`slot_box`) overlaps [lo, hi] (boundary inclusive),
+/// ascending: the box query shared by both trees.
+fn boxes_overlapping(
+    bvh: &Bvh2,
+    slot_ids: &[u32],
+    slot_box: impl Fn(usize) -> (DVec3, DVec3),
+    lo: DVec3,
+    hi: DVec3,
+    out: &mut Vec<u32>,
+) {
+    let start = out.len();
+    if bvh.nodes.is_empty() {
+        return;
+    }
+    let overlaps = |a: DVec3, b: DVec3| a.cmple(hi).all() && b.cmpge(lo).all();
+    let mut stack: Vec<u32> = Vec::with_capacity(64);
+    stack.push(0);
+    while let Some(n) = stack.pop() {
+        let node = &bvh.nodes[n as usize];
+        let (a, b) = box_lo_hi(node.aabb());
+        if !overlaps(a, b) {
+            continue;
+        }
+        if node.is_leaf() {
+            let first = node.first_index as usize;
+            for (slot, &id) in slot_ids.iter().enumerate().skip(first).take(node.prim_count as usize) {
+                let (a, b) = slot_box(slot);
+                if overlaps(a, b) {
+                    out.push(id);
+                }
+            }
+        } else {
+            stack.push(node.first_index);
+            stack.push(node.first_index + 1);
+        }
+    }
+    out[start..].sort_unstable();
+}
+
 fn build(boxes: &[Aabb]) -> Bvh2 {
     let mut params = BvhBuildParams::fast_build();
     params.max_prims_per_leaf = 4;
@@ -146,34 +185,11 @@ impl TriangleBvh {
     /// Ids of the triangles whose bounding box overlaps the box `[lo, hi]` (boundary
     /// inclusive), appended to `out` in ascending order.
     pub fn overlapping_into(&self, lo: DVec3, hi: DVec3, out: &mut Vec<u32>) {
-        let start = out.len();
-        let nodes = &self.bvh.nodes;
-        if nodes.is_empty() {
-            return;
-        }
-        let overlaps = |a: DVec3, b: DVec3| a.cmple(hi).all() && b.cmpge(lo).all();
-        let mut stack: Vec<u32> = Vec::with_capacity(64);
-        stack.push(0);
-        while let Some(n) = stack.pop() {
-            let node = &nodes[n as usize];
-            let (a, b) = box_lo_hi(node.aabb());
-            if !overlaps(a, b) {
-                continue;
-            }
-            if node.is_leaf() {
-                let first = node.first_index as usize;
-                for slot in first..first + node.prim_count as usize {
-                    let t = &self.slot_triangles[slot];
-                    if overlaps(t[0].min(t[1]).min(t[2]), t[0].max(t[1]).max(t[2])) {
-                        out.push(self.slot_ids[slot]);
-                    }
-                }
-            } else {
-                stack.push(node.first_index);
-                stack.push(node.first_index + 1);
-            }
-        }
-        out[start..].sort_unstable();
+        let slot_box = |slot: usize| {
+            let t = &self.slot_triangles[slot];
+            (t[0].min(t[1]).min(t[2]), t[0].max(t[1]).max(t[2]))
+        };
+        boxes_overlapping(&self.bvh, &self.slot_ids, slot_box, lo, hi, out);
     }
 
     /// Branch and bound over the tree: `bound(lo, hi)` is a lower bound on what any triangle
@@ -410,34 +426,7 @@ impl BoxBvh {
 
     /// As `overlapping`, appending to `out` (a buffer reused across queries).
     pub fn overlapping_into(&self, lo: DVec3, hi: DVec3, out: &mut Vec<u32>) {
-        let start = out.len();
-        let nodes = &self.bvh.nodes;
-        if nodes.is_empty() {
-            return;
-        }
-        let overlaps = |a: DVec3, b: DVec3| a.cmple(hi).all() && b.cmpge(lo).all();
-        let mut stack = Vec::with_capacity(64);
-        stack.push(0u32);
-        while let Some(n) = stack.pop() {
-            let node = &nodes[n as usize];
-            let (a, b) = box_lo_hi(node.aabb());
-            if !overlaps(a, b) {
-                continue;
-            }
-            if node.is_leaf() {
-                let first = node.first_index as usize;
-                for slot in first..first + node.prim_count as usize {
-                    let (a, b) = self.slot_boxes[slot];
-                    if overlaps(a, b) {
-                        out.push(self.slot_ids[slot]);
-                    }
-                }
-            } else {
-                stack.push(node.first_index);
-                stack.push(node.first_index + 1);
-            }
-        }
-        out[start..].sort_unstable();
+        boxes_overlapping(&self.bvh, &self.slot_ids, |slot| self.slot_boxes[slot], lo, hi, out);
     }
 }
 
