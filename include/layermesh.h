@@ -886,6 +886,12 @@ typedef struct LmSimplifyReport {
 #define LM_STATUS_PARSE 11
 
 /**
+ * A texture atlas is unusable (UVs outside [0, 1], degenerate or overlapping triangles, wrong
+ * count); the message names the triangle.
+ */
+#define LM_STATUS_INVALID_ATLAS 12
+
+/**
  * A contained panic or broken invariant: a bug in layermesh. Please report it.
  */
 #define LM_STATUS_INTERNAL 99

@@ -51,6 +51,8 @@ pub enum Error {
     OutOfMemory(String),
     /// The request is valid but not supported (format variant, newer options struct).
     Unsupported(String),
+    /// A texture atlas is unusable: wrong count, outside [0, 1]^2, degenerate or overlapping.
+    InvalidAtlas(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -85,7 +87,7 @@ impl fmt::Display for Error {
             Error::TooLarge { what, count } => {
                 write!(f, "{what} count {count} exceeds the 32-bit index limit {}", u32::MAX)
             }
-            Error::InvalidArgument(m) | Error::NotManifold(m) => f.write_str(m),
+            Error::InvalidArgument(m) | Error::NotManifold(m) | Error::InvalidAtlas(m) => f.write_str(m),
             Error::Io { path, message } => write!(f, "{path}: {message}"),
             Error::Parse { path, location, message } => write!(f, "{path}: {location}: {message}"),
             Error::Cancelled => f.write_str("cancelled by the progress callback"),

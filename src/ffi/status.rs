@@ -32,6 +32,9 @@ pub const LM_STATUS_OUT_OF_MEMORY: LmStatus = 9;
 pub const LM_STATUS_IO: LmStatus = 10;
 /// A file's contents are malformed; the message names the line or element.
 pub const LM_STATUS_PARSE: LmStatus = 11;
+/// A texture atlas is unusable (UVs outside [0, 1], degenerate or overlapping triangles, wrong
+/// count); the message names the triangle.
+pub const LM_STATUS_INVALID_ATLAS: LmStatus = 12;
 /// A contained panic or broken invariant: a bug in layermesh. Please report it.
 pub const LM_STATUS_INTERNAL: LmStatus = 99;
 
@@ -70,6 +73,7 @@ impl From<Error> for FfiError {
             Error::Cancelled => LM_STATUS_CANCELLED,
             Error::OutOfMemory(_) => LM_STATUS_OUT_OF_MEMORY,
             Error::Unsupported(_) => LM_STATUS_UNSUPPORTED,
+            Error::InvalidAtlas(_) => LM_STATUS_INVALID_ATLAS,
         };
         FfiError { status, message: e.to_string() }
     }
@@ -120,6 +124,7 @@ pub extern "C" fn lm_status_name(status: LmStatus) -> *const c_char {
         LM_STATUS_OUT_OF_MEMORY => c"LM_STATUS_OUT_OF_MEMORY",
         LM_STATUS_IO => c"LM_STATUS_IO",
         LM_STATUS_PARSE => c"LM_STATUS_PARSE",
+        LM_STATUS_INVALID_ATLAS => c"LM_STATUS_INVALID_ATLAS",
         LM_STATUS_INTERNAL => c"LM_STATUS_INTERNAL",
         _ => c"LM_STATUS_UNKNOWN",
     };
