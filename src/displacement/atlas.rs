@@ -91,11 +91,7 @@ impl Atlas {
         let Some(uv) = control.uvs() else {
             return Err(Error::InvalidAtlas("the control mesh has no UVs".into()));
         };
-        let uvs = control
-            .triangles()
-            .iter()
-            .map(|t| t.map(|v| uv[v as usize].as_dvec2()))
-            .collect();
+        let uvs = control.triangles().iter().map(|t| t.map(|v| uv[v as usize].as_dvec2())).collect();
         Self::from_corner_uvs(control, uvs)
     }
 }

@@ -14,3 +14,12 @@
 pub mod atlas;
 
 pub use atlas::{Atlas, AtlasOptions, AtlasReport};
+pub mod bake;
+pub mod rebuild;
+pub mod subdivide;
+
+pub use bake::{BakeOptions, BakeReport, BakedFaces, BakedImage, bake_faces, bake_image};
+pub use rebuild::{rebuild_faces, rebuild_image};
+pub use subdivide::{MAX_LEVEL, Subdivision, lattice_index, samples_per_face};
+#[cfg(test)]
+mod tests;

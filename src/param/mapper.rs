@@ -137,9 +137,46 @@ pub(crate) fn solve_probing(
     tol: f64,
     mut root: impl FnMut(f64, f64, f64, bool),
 ) {
+    let (k, u) = cubic_of(x, c, pre);
+    cubic::roots_nearest(k, -limit, limit, pre.root_tol, within, |d| {
+        let Some((a, b)) = barycentric_at(&u, &c.n, d) else {
+            return false;
+        };
+        let g = 1.0 - a - b;
+        let inside = a >= -tol && b >= -tol && g >= -tol;
+        root(a, b, d, inside);
+        inside
+    });
+}
+
+/// Eq 6 on one triangle without barycentric bounds (its extended normal-volume, used where a
+/// detail triangle straddles control triangles): the root with |d| <= limit nearest `near`
+/// (ties to the smaller d), with its (alpha, beta); None if no root is in the envelope.
+pub(crate) fn solve_extended(
+    x: DVec3,
+    c: &Corners,
+    pre: &Prepared,
+    limit: f64,
+    near: f64,
+) -> Option<(f64, f64, f64)> {
+    let (k, u) = cubic_of(x, c, pre);
+    let mut best: Option<(f64, f64, f64)> = None;
+    for &d in cubic::roots_in(k, -limit, limit, pre.root_tol).as_slice() {
+        if let Some((a, b)) = barycentric_at(&u, &c.n, d)
+            && best.is_none_or(|(_, _, e)| (d - near).abs() < (e - near).abs())
+        {
+            best = Some((a, b, d));
+        }
+    }
+    best
+}
+
+/// The cubic det[u_i + d n_i] = 0 of eq 6 for x (u_i = v_i - x), coefficients from d^0 up.
+#[inline]
+fn cubic_of(x: DVec3, c: &Corners, pre: &Prepared) -> ([f64; 4], [DVec3; 3]) {
     let (v, n) = (c.v, c.n);
     let u = [v[0] - x, v[1] - x, v[2] - x];
-    // det[u_i + d n_i] expanded in powers of d (det(a, b, c) = a . (b x c)).
+    // det(a, b, c) = a . (b x c), expanded in powers of d.
     let (u12, n1u2, u1n2) = (u[1].cross(u[2]), n[1].cross(u[2]), u[1].cross(n[2]));
     let k = [
         u[0].dot(u12),
@@ -147,20 +184,19 @@ pub(crate) fn solve_probing(
         n[0].dot(n1u2) + n[0].dot(u1n2) + u[0].dot(pre.n12),
         pre.k3,
     ];
-    cubic::roots_nearest(k, -limit, limit, pre.root_tol, within, |d| {
-        let p = [u[0] + n[0] * d, u[1] + n[1] * d, u[2] + n[2] * d];
-        let nn = (p[1] - p[0]).cross(p[2] - p[0]);
-        let area2 = nn.length_squared();
-        if area2 <= 0.0 || !area2.is_finite() {
-            return false;
-        }
-        let a = p[1].cross(p[2]).dot(nn) / area2;
-        let b = p[2].cross(p[0]).dot(nn) / area2;
-        let g = 1.0 - a - b;
-        let inside = a >= -tol && b >= -tol && g >= -tol;
-        root(a, b, d, inside);
-        inside
-    });
+    (k, u)
+}
+
+/// x's barycentrics (alpha, beta) in the offset triangle T(d) (None when T(d) is degenerate).
+#[inline]
+fn barycentric_at(u: &[DVec3; 3], n: &[DVec3; 3], d: f64) -> Option<(f64, f64)> {
+    let p = [u[0] + n[0] * d, u[1] + n[1] * d, u[2] + n[2] * d];
+    let nn = (p[1] - p[0]).cross(p[2] - p[0]);
+    let area2 = nn.length_squared();
+    if area2 <= 0.0 || !area2.is_finite() {
+        return None;
+    }
+    Some((p[1].cross(p[2]).dot(nn) / area2, p[2].cross(p[0]).dot(nn) / area2))
 }
 
 /// Is (d, t) a better candidate than the current best? Smallest |d|, then smallest t.

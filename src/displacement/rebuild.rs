@@ -1,0 +1,122 @@
+//! Rebuilding the detailed surface: the control mesh's level-k uniform subdivision with every
+//! vertex displaced along the interpolated normal (eq 6 convention) by d read from a baked
+//! image (bilinear) or from per-face arrays. The control mesh may be deformed (same topology):
+//! its vertex normals are recomputed from its positions, so the detail rides on it.
+
+use glam::{DVec2, Vec3};
+use rayon::prelude::*;
+
+use super::Atlas;
+use super::subdivide::{Sample, Subdivision, samples_per_face};
+use crate::error::{Error, Result};
+use crate::mesh::Mesh;
+use crate::param::mapper::control_corners;
+
+/// Bilinear sample of a row-major image at pixel coordinates p (texel centres at +0.5),
+/// clamped at the border.
+#[inline]
+pub fn sample_bilinear(values: &[f32], width: usize, height: usize, p: DVec2) -> f64 {
+    let fx = (p.x - 0.5).clamp(0.0, (width - 1) as f64);
+    let fy = (p.y - 0.5).clamp(0.0, (height - 1) as f64);
+    let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
+    let (tx, ty) = (fx - x0 as f64, fy - y0 as f64);
+    let at = |x: usize, y: usize| values[y * width + x] as f64;
+    let top = at(x0, y0) * (1.0 - tx) + at(x1, y0) * tx;
+    let bottom = at(x0, y1) * (1.0 - tx) + at(x1, y1) * tx;
+    top * (1.0 - ty) + bottom * ty
+}
+
+/// Displaces the subdivision's vertices by d(sample) over `control`.
+fn displace(control: &Mesh, sub: Subdivision, d: impl Fn(usize, &Sample) -> f64 + Sync) -> Result<Mesh> {
+    let corners = control_corners(control);
+    let positions: Vec<Vec3> = sub
+        .samples
+        .par_iter()
+        .enumerate()
+        .with_min_len(4096)
+        .map(|(v, s)| {
+            if s.triangle == u32::MAX {
+                // An unreferenced control vertex stays where it is.
+                return control.positions()[v];
+            }
+            corners[s.triangle as usize].point(s.alpha, s.beta, d(v, s)).as_vec3()
+        })
+        .collect();
+    if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "rebuilt vertex {i} is not finite (a displacement value or the control mesh overflows f32)"
+        )));
+    }
+    Mesh::new(positions, sub.triangles)
+}
+
+/// The level-k surface from a baked image over `atlas`.
+pub fn rebuild_image(
+    control: &Mesh,
+    atlas: &Atlas,
+    values: &[f32],
+    width: u32,
+    height: u32,
+    level: u32,
+) -> Result<Mesh> {
+    let (w, h) = (width as usize, height as usize);
+    if w == 0 || h == 0 || values.len() != w * h {
+        return Err(Error::InvalidArgument(format!(
+            "image of {} values does not match its size {width} x {height}",
+            values.len()
+        )));
+    }
+    if atlas.triangle_count() != control.triangle_count() {
+        return Err(Error::InvalidAtlas(format!(
+            "the atlas has {} triangles, the control mesh {}",
+            atlas.triangle_count(),
+            control.triangle_count()
+        )));
+    }
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "image value {i} (x {}, y {}) is not finite",
+            i % w,
+            i / w
+        )));
+    }
+    let sub = Subdivision::new(control, level)?;
+    let frames: Vec<[DVec2; 3]> =
+        atlas.uvs().iter().map(|uv| uv.map(|p| DVec2::new(p.x * w as f64, (1.0 - p.y) * h as f64))).collect();
+    displace(control, sub, |_, s| {
+        let f = &frames[s.triangle as usize];
+        let p = f[0] * s.alpha + f[1] * s.beta + f[2] * (1.0 - s.alpha - s.beta);
+        sample_bilinear(values, w, h, p)
+    })
+}
+
+/// The level-k surface from per-face arrays (`samples_per_face(level)` values per control
+/// triangle, lattice order). A sample shared by several faces is read from its owner, the
+/// smallest of them.
+pub fn rebuild_faces(control: &Mesh, values: &[f32], level: u32) -> Result<Mesh> {
+    super::subdivide::check_level(level)?;
+    let per_face = samples_per_face(level);
+    let expected = control.triangle_count() * per_face;
+    if values.len() != expected {
+        return Err(Error::InvalidArgument(format!(
+            "{} per-face values for {} triangles at level {level}: expected {expected} ({per_face} per face)",
+            values.len(),
+            control.triangle_count()
+        )));
+    }
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "per-face value {i} (face {}, sample {}) is not finite",
+            i / per_face,
+            i % per_face
+        )));
+    }
+    let sub = Subdivision::new(control, level)?;
+    let mut by_vertex = vec![0.0f32; sub.vertex_count()];
+    for (slot, &v) in sub.face_vertices.iter().enumerate().rev() {
+        // Reversed, so the smallest face (the owner) writes last.
+        by_vertex[v as usize] = values[slot];
+    }
+    displace(control, sub, |v, _| by_vertex[v] as f64)
+}
