@@ -12,5 +12,6 @@
 //!   n the unnormalised blend of unit vertex normals, exactly the parameterisation's convention.
 
 pub mod atlas;
+pub mod image;
 
 pub use atlas::{Atlas, AtlasOptions, AtlasReport};

@@ -1,0 +1,1043 @@
+//! Displacement image files: a baked [`DisplacementImage`] written as a 16-bit greyscale PNG or a
+//! 32-bit float OpenEXR, always with a JSON sidecar `<image path>.json` that carries what the
+//! pixels alone do not: the value mapping, the size and the control mesh's atlas. A file pair
+//! written by [`write_displacement`] is everything [`read_displacement`] (and a rebuild) needs.
+//!
+//! - **PNG** (`.png`): 16-bit greyscale; a code c stands for d = offset + scale * c, with
+//!   offset and scale from [`quantisation_for`], so the rounding error is at most scale / 2
+//!   (the paper's 0.48 mm figure is this step). Zlib level 9, with the row filter that does best
+//!   on a sample of the rows (see `best_png_filter`); a 2048 x 2048 write takes 0.4-1 s.
+//! - **EXR** (`.exr`): one 32-bit float channel named "Y" (greyscale, which DCC tools read as
+//!   such) holding d itself, PIZ-compressed (lossless; 5-15% smaller than ZIP on smooth and on
+//!   masked test images, though slower to read: 0.3 s against 0.06 s at 2048 x 2048). EXR's
+//!   first scan line is the top one, as row 0 is here.
+//! - **Sidecar**: `format` ("layermesh-displacement"), `version` (1), `encoding` ("png16" or
+//!   "exr-f32"), `image` (file name), `width`, `height`, `scale`, `offset` (d = offset + scale *
+//!   stored value for both encodings; 1 and 0 for EXR), `quantisation_step` (scale for PNG, 0 for
+//!   EXR), `uv_convention`, `triangles` (T), `uvs` (6 T numbers: u0 v0 u1 v1 u2 v2 per
+//!   triangle) and `charts` (T chart ids). Numbers are written in their shortest exact form and
+//!   parsed back exactly. On reading, `image`, `quantisation_step` and `uv_convention` are
+//!   informational (a renamed pair still reads); everything else is checked.
+//!
+//! The coverage mask is not stored: it only decides which texels count for the PNG's value
+//! range, and empty texels are written as code 0 (PNG; it reads back as `offset`) or 0.0 (EXR).
+
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+
+use exr::prelude as exrs;
+use exr::prelude::{ReadChannels as _, ReadLayers as _, WritableImage as _};
+use glam::DVec2;
+use serde_json::{Map, Value};
+
+use super::Atlas;
+use crate::error::{Error, Result};
+
+const SIDECAR_FORMAT: &str = "layermesh-displacement";
+const SIDECAR_VERSION: u64 = 1;
+const UV_CONVENTION: &str = "u right, v up; row 0 at v = 1";
+const MAX_CODE: f64 = u16::MAX as f64;
+
+/// A baked displacement image: width x height f32 values, row-major, row 0 at the top.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DisplacementImage {
+    pub width: u32,
+    pub height: u32,
+    pub values: Vec<f32>,
+}
+
+/// The file format, from the image path's extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImageFormat {
+    /// `.png`: 16-bit greyscale codes, d = offset + scale * code.
+    Png16,
+    /// `.exr`: one 32-bit float channel "Y" holding d.
+    Exr,
+}
+
+impl ImageFormat {
+    /// `.png` or `.exr`, in any case; anything else is [`Error::Unsupported`].
+    pub fn from_path(path: &Path) -> Result<ImageFormat> {
+        let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
+        match ext.as_deref() {
+            Some("png") => Ok(ImageFormat::Png16),
+            Some("exr") => Ok(ImageFormat::Exr),
+            other => {
+                let found = other.map_or("no extension".to_string(), |e| format!(".{e}"));
+                Err(Error::Unsupported(format!(
+                    "{}: unsupported displacement image ({found}); expected .png or .exr",
+                    path.display()
+                )))
+            }
+        }
+    }
+
+    /// The sidecar's `encoding` value.
+    pub fn encoding(self) -> &'static str {
+        match self {
+            ImageFormat::Png16 => "png16",
+            ImageFormat::Exr => "exr-f32",
+        }
+    }
+}
+
+/// How a PNG's 16-bit codes map to d: d = offset + scale * code.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quantisation {
+    pub scale: f64,
+    pub offset: f64,
+    /// The largest rounding error, scale / 2.
+    pub max_error: f64,
+}
+
+impl Quantisation {
+    fn new(scale: f64, offset: f64) -> Quantisation {
+        Quantisation { scale, offset, max_error: scale / 2.0 }
+    }
+
+    /// The nearest code of d, clamped to [0, 65535].
+    pub fn code(&self, d: f32) -> u16 {
+        ((f64::from(d) - self.offset) / self.scale).round().clamp(0.0, MAX_CODE) as u16
+    }
+
+    /// The value a code stands for.
+    pub fn value(&self, code: u16) -> f32 {
+        (self.offset + self.scale * f64::from(code)) as f32
+    }
+}
+
+/// What [`write_displacement`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WrittenImage {
+    pub format: ImageFormat,
+    pub sidecar_path: PathBuf,
+    /// The PNG's value mapping; `None` for EXR, which stores d exactly.
+    pub quantisation: Option<Quantisation>,
+    pub image_bytes: u64,
+    pub sidecar_bytes: u64,
+}
+
+/// What [`read_displacement`] read: the image in d units and the atlas's corner UVs and charts
+/// (an [`Atlas`] needs the control mesh too: `Atlas::from_corner_uvs(control, uvs)`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReadImage {
+    pub image: DisplacementImage,
+    pub uvs: Vec<[DVec2; 3]>,
+    pub charts: Vec<u32>,
+    pub format: ImageFormat,
+    pub quantisation: Option<Quantisation>,
+}
+
+/// The sidecar of an image file: `<image path>.json`, e.g. `disp.png` -> `disp.png.json`.
+pub fn sidecar_path(image_path: &Path) -> PathBuf {
+    let mut path = image_path.as_os_str().to_owned();
+    path.push(".json");
+    PathBuf::from(path)
+}
+
+/// The PNG mapping for these values: offset = min, scale = (max - min) / 65535 over the values
+/// that matter (all of them, or those where `mask != 0`). A constant image (or a mask with no
+/// texel set) gets scale = max(|min|, 1) * 2^-16: any positive scale codes it exactly, and this
+/// one keeps the reported step on the scale of the value rather than a meaningless 0. Panics if
+/// `mask` is not one entry per value.
+pub fn quantisation_for(values: &[f32], mask: Option<&[u8]>) -> Quantisation {
+    if let Some(m) = mask {
+        assert_eq!(m.len(), values.len(), "quantisation_for: one mask entry per value");
+    }
+    let (min, max) = values
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| mask.is_none_or(|m| m[i] != 0))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, &d)| {
+            (lo.min(f64::from(d)), hi.max(f64::from(d)))
+        });
+    if min > max {
+        return Quantisation::new(2f64.powi(-16), 0.0);
+    }
+    if max == min {
+        return Quantisation::new(min.abs().max(1.0) * 2f64.powi(-16), min);
+    }
+    Quantisation::new((max - min) / MAX_CODE, min)
+}
+
+/// Writes `image` to `path` (format from the extension) and its sidecar `<path>.json` with the
+/// atlas. `mask` (one byte per texel, 0 = empty) keeps empty texels out of the PNG's value range;
+/// their values are not written. Errors: [`Error::InvalidArgument`] for sizes that do not agree or
+/// a non-finite value in a texel that matters or in the atlas, [`Error::Io`] if a file cannot be
+/// written (no partial pair is left behind).
+pub fn write_displacement(
+    path: &Path,
+    image: &DisplacementImage,
+    atlas: &Atlas,
+    mask: Option<&[u8]>,
+) -> Result<WrittenImage> {
+    let format = ImageFormat::from_path(path)?;
+    check_for_writing(image, atlas, mask)?;
+    let quantisation = match format {
+        ImageFormat::Png16 => Some(quantisation_for(&image.values, mask)),
+        ImageFormat::Exr => None,
+    };
+    let name = path.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
+    let encoded = match quantisation {
+        Some(q) => encode_png(image, mask, q, &name)?,
+        None => encode_exr(image, mask, &name)?,
+    };
+    let sidecar = sidecar_json(format, &name, image, atlas, quantisation);
+    let sidecar_path = sidecar_path(path);
+    write_file(path, &encoded).and_then(|()| write_file(&sidecar_path, sidecar.as_bytes())).inspect_err(
+        |_| {
+            // A half-written pair would read as a mismatched one later: remove both.
+            let _ = std::fs::remove_file(path);
+            let _ = std::fs::remove_file(&sidecar_path);
+        },
+    )?;
+    Ok(WrittenImage {
+        format,
+        sidecar_path,
+        quantisation,
+        image_bytes: encoded.len() as u64,
+        sidecar_bytes: sidecar.len() as u64,
+    })
+}
+
+/// Reads an image written by [`write_displacement`] (format from the extension) with its sidecar,
+/// and returns the values in d units. Errors: [`Error::Io`] if the image or its sidecar cannot be
+/// read, [`Error::Parse`] for a malformed file or a sidecar that does not describe the image,
+/// [`Error::Unsupported`] for a valid image of another kind (e.g. 8-bit PNG, no float channel).
+pub fn read_displacement(path: &Path) -> Result<ReadImage> {
+    let format = ImageFormat::from_path(path)?;
+    let side_path = sidecar_path(path);
+    let side_name = side_path.display().to_string();
+    let side_bytes = std::fs::read(&side_path).map_err(|e| Error::Io {
+        path: side_name.clone(),
+        message: format!(
+            "cannot read the sidecar of {}: {e}; the image needs it (scale, offset and atlas)",
+            path.display()
+        ),
+    })?;
+    let side = Sidecar::parse(&side_bytes, &side_name, format)?;
+
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path)
+        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })?;
+    let (width, height, values) = match format {
+        ImageFormat::Png16 => {
+            let (w, h, codes) = decode_png(&bytes, &name)?;
+            let q = Quantisation::new(side.scale, side.offset);
+            (w, h, codes.into_iter().map(|c| q.value(c)).collect())
+        }
+        ImageFormat::Exr => {
+            let (w, h, mut values) = decode_exr(&bytes, &name)?;
+            // Skipped when it is the identity, which would turn -0.0 into 0.0.
+            if (side.scale, side.offset) != (1.0, 0.0) {
+                values.iter_mut().for_each(|v| *v = (side.offset + side.scale * f64::from(*v)) as f32);
+            }
+            (w, h, values)
+        }
+    };
+    if (width, height) != (side.width, side.height) {
+        return Err(Error::Parse {
+            path: side_name,
+            location: "keys \"width\", \"height\"".into(),
+            message: format!(
+                "the sidecar gives {} x {}, the image {name} is {width} x {height}",
+                side.width, side.height
+            ),
+        });
+    }
+    Ok(ReadImage {
+        image: DisplacementImage { width, height, values },
+        uvs: side.uvs,
+        charts: side.charts,
+        format,
+        quantisation: (format == ImageFormat::Png16).then(|| Quantisation::new(side.scale, side.offset)),
+    })
+}
+
+fn check_for_writing(image: &DisplacementImage, atlas: &Atlas, mask: Option<&[u8]>) -> Result<()> {
+    let texels = image.width as usize * image.height as usize;
+    if texels == 0 || image.values.len() != texels {
+        return Err(Error::InvalidArgument(format!(
+            "displacement image of {} x {} has {} values, expected {texels} (and a nonzero size)",
+            image.width,
+            image.height,
+            image.values.len()
+        )));
+    }
+    if let Some(m) = mask
+        && m.len() != texels
+    {
+        return Err(Error::InvalidArgument(format!(
+            "coverage mask has {} entries, expected {texels} (one per texel)",
+            m.len()
+        )));
+    }
+    // Empty texels are not written, so whatever they hold is acceptable.
+    let bad =
+        image.values.iter().enumerate().find(|&(i, d)| !d.is_finite() && mask.is_none_or(|m| m[i] != 0));
+    if let Some((i, d)) = bad {
+        let (x, y) = (i % image.width as usize, i / image.width as usize);
+        return Err(Error::InvalidArgument(format!(
+            "displacement image texel ({x}, {y}) (x, y from the top left) is {d}; values must be finite"
+        )));
+    }
+    let bad_uv = atlas.uvs().iter().position(|t| t.iter().any(|uv| !uv.is_finite()));
+    if let Some(t) = bad_uv {
+        return Err(Error::InvalidArgument(format!("atlas UVs of triangle {t} are not finite")));
+    }
+    Ok(())
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    std::fs::write(path, bytes).map_err(|e| Error::Io {
+        path: path.display().to_string(),
+        message: format!("cannot write file: {e}"),
+    })
+}
+
+fn encode_png(
+    image: &DisplacementImage,
+    mask: Option<&[u8]>,
+    q: Quantisation,
+    name: &str,
+) -> Result<Vec<u8>> {
+    let mut samples = Vec::with_capacity(image.values.len() * 2);
+    for (i, &d) in image.values.iter().enumerate() {
+        let code = if mask.is_none_or(|m| m[i] != 0) { q.code(d) } else { 0 };
+        samples.extend_from_slice(&code.to_be_bytes());
+    }
+    let text = [
+        ("Software", format!("layermesh {}", env!("CARGO_PKG_VERSION"))),
+        (
+            "Comment",
+            format!(
+                // tEXt is Latin-1: escaped, so that no file name makes the write fail.
+                "layermesh displacement: d = {} + {} * code; size and atlas in {}.json",
+                q.offset,
+                q.scale,
+                name.escape_default()
+            ),
+        ),
+    ];
+    let filter = best_png_filter(&samples, image.width, image.height);
+    png_bytes(&samples, image.width, image.height, filter, &text)
+        .map_err(|e| Error::InvalidArgument(format!("cannot encode {name} as PNG: {e}")))
+}
+
+/// The filter that compresses a sample of the rows best. PNG filters work on bytes, which
+/// suits 16-bit samples poorly: the png crate's adaptive per-row choice is often beaten by one
+/// fixed filter (on smooth images Up is up to 30% smaller), and which one wins depends on the
+/// image. The sample is bands of 16 rows every 256 rows, so the trials cost about a third of
+/// the final encoding.
+fn best_png_filter(samples: &[u8], width: u32, height: u32) -> png::Filter {
+    const BAND: usize = 16;
+    const STRIDE: usize = 256;
+    let row = width as usize * 2;
+    let sample = (0..height as usize)
+        .step_by(STRIDE)
+        .flat_map(|start| start..(start + BAND).min(height as usize))
+        .flat_map(|y| &samples[y * row..(y + 1) * row])
+        .copied()
+        .collect::<Vec<u8>>();
+    let rows = (sample.len() / row) as u32;
+    let candidates = [
+        png::Filter::Adaptive,
+        png::Filter::Up,
+        png::Filter::Sub,
+        png::Filter::Avg,
+        png::Filter::Paeth,
+        png::Filter::MinEntropy,
+    ];
+    candidates
+        .into_iter()
+        .min_by_key(|&f| png_bytes(&sample, width, rows, f, &[]).map_or(usize::MAX, |b| b.len()))
+        .unwrap_or_default()
+}
+
+/// A 16-bit greyscale PNG of big-endian samples, zlib level 9.
+fn png_bytes(
+    samples: &[u8],
+    width: u32,
+    height: u32,
+    filter: png::Filter,
+    text: &[(&str, String)],
+) -> std::result::Result<Vec<u8>, png::EncodingError> {
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width, height);
+    encoder.set_color(png::ColorType::Grayscale);
+    encoder.set_depth(png::BitDepth::Sixteen);
+    encoder.set_compression(png::Compression::High);
+    encoder.set_filter(filter);
+    for (keyword, value) in text {
+        encoder.add_text_chunk(keyword.to_string(), value.clone())?;
+    }
+    let mut writer = encoder.write_header()?;
+    writer.write_image_data(samples)?;
+    writer.finish()?;
+    Ok(out)
+}
+
+fn encode_exr(image: &DisplacementImage, mask: Option<&[u8]>, name: &str) -> Result<Vec<u8>> {
+    let values = match mask {
+        None => image.values.clone(),
+        Some(m) => image.values.iter().zip(m).map(|(&d, &c)| if c != 0 { d } else { 0.0 }).collect(),
+    };
+    let channel = exrs::AnyChannel::new("Y", exrs::FlatSamples::F32(values));
+    let comment = format!("layermesh displacement (Y = d); atlas in {}.json", name.escape_default());
+    let attributes =
+        exrs::LayerAttributes { comments: Some(exrs::Text::from(comment.as_str())), ..Default::default() };
+    let encoding = exrs::Encoding {
+        compression: exrs::Compression::PIZ,
+        blocks: exrs::Blocks::ScanLines,
+        line_order: exrs::LineOrder::Increasing,
+    };
+    let layer = exrs::Layer::new(
+        (image.width as usize, image.height as usize),
+        attributes,
+        encoding,
+        exrs::AnyChannels::sort(exrs::SmallVec::from_vec(vec![channel])),
+    );
+    let mut out = Cursor::new(Vec::new());
+    exrs::Image::from_layer(layer)
+        .write()
+        .to_buffered(&mut out)
+        .map_err(|e| Error::InvalidArgument(format!("cannot encode {name} as EXR: {e}")))?;
+    Ok(out.into_inner())
+}
+
+fn sidecar_json(
+    format: ImageFormat,
+    name: &str,
+    image: &DisplacementImage,
+    atlas: &Atlas,
+    quantisation: Option<Quantisation>,
+) -> String {
+    let (scale, offset, step) = quantisation.map_or((1.0, 0.0, 0.0), |q| (q.scale, q.offset, q.scale));
+    let number = |x: f64| Value::from(x).to_string();
+    let uv_lines = atlas
+        .uvs()
+        .iter()
+        .map(|t| {
+            let coords = t.iter().flat_map(|uv| [uv.x, uv.y]).map(number).collect::<Vec<_>>();
+            format!("    {}", coords.join(","))
+        })
+        .collect::<Vec<_>>();
+    let charts = atlas.charts().iter().map(u32::to_string).collect::<Vec<_>>();
+    // Written by hand rather than through a Map, to keep the keys in a readable order and one
+    // triangle's UVs per line.
+    format!(
+        "{{\n  \"format\": \"{SIDECAR_FORMAT}\",\n  \"version\": {SIDECAR_VERSION},\n  \
+         \"encoding\": \"{}\",\n  \"image\": {},\n  \"width\": {},\n  \"height\": {},\n  \
+         \"scale\": {},\n  \"offset\": {},\n  \"quantisation_step\": {},\n  \
+         \"uv_convention\": \"{UV_CONVENTION}\",\n  \"triangles\": {},\n  \"uvs\": [\n{}\n  ],\n  \
+         \"charts\": [{}]\n}}\n",
+        format.encoding(),
+        Value::from(name),
+        image.width,
+        image.height,
+        number(scale),
+        number(offset),
+        number(step),
+        atlas.triangle_count(),
+        uv_lines.join(",\n"),
+        charts.join(","),
+    )
+}
+
+/// The checked contents of a sidecar.
+struct Sidecar {
+    width: u32,
+    height: u32,
+    scale: f64,
+    offset: f64,
+    uvs: Vec<[DVec2; 3]>,
+    charts: Vec<u32>,
+}
+
+impl Sidecar {
+    fn parse(bytes: &[u8], name: &str, format: ImageFormat) -> Result<Sidecar> {
+        let bad = |key: &str, message: String| Error::Parse {
+            path: name.to_string(),
+            location: format!("key \"{key}\""),
+            message,
+        };
+        let root: Value = serde_json::from_slice(bytes).map_err(|e| Error::Parse {
+            path: name.to_string(),
+            location: format!("line {} column {}", e.line(), e.column()),
+            message: format!("not valid JSON: {e}"),
+        })?;
+        let Value::Object(map) = root else {
+            return Err(bad("(top level)", "expected a JSON object".into()));
+        };
+        let get = |key: &str| map.get(key).ok_or_else(|| bad(key, "missing".into()));
+        let string = |key: &str| get(key)?.as_str().ok_or_else(|| bad(key, "expected a string".into()));
+        let count = |key: &str| get(key)?.as_u64().ok_or_else(|| bad(key, "expected a whole number".into()));
+        let finite = |key: &str| {
+            get(key)?
+                .as_f64()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| bad(key, "expected a finite number".into()))
+        };
+
+        if string("format")? != SIDECAR_FORMAT {
+            return Err(bad("format", format!("expected \"{SIDECAR_FORMAT}\"")));
+        }
+        let version = count("version")?;
+        if version > SIDECAR_VERSION {
+            return Err(Error::Unsupported(format!(
+                "{name}: sidecar version {version} is newer than this layermesh reads ({SIDECAR_VERSION})"
+            )));
+        }
+        if version != SIDECAR_VERSION {
+            return Err(bad("version", format!("{version} is not a sidecar version (1)")));
+        }
+        let encoding = string("encoding")?;
+        if encoding != format.encoding() {
+            return Err(bad(
+                "encoding",
+                format!("\"{encoding}\" does not match the image's extension (\"{}\")", format.encoding()),
+            ));
+        }
+        let size = |key: &str| {
+            u32::try_from(count(key)?)
+                .ok()
+                .filter(|&n| n > 0)
+                .ok_or_else(|| bad(key, "expected a size from 1 to 2^32 - 1".into()))
+        };
+        let (width, height) = (size("width")?, size("height")?);
+        let scale = finite("scale")?;
+        if scale <= 0.0 {
+            return Err(bad("scale", format!("{scale} is not positive")));
+        }
+        let offset = finite("offset")?;
+        let triangles = count("triangles")?;
+        let uvs = numbers(&map, "uvs", &bad)?;
+        if uvs.len() as u64 != triangles.saturating_mul(6) {
+            return Err(bad(
+                "uvs",
+                format!("{} numbers for {triangles} triangles, expected 6 per triangle", uvs.len()),
+            ));
+        }
+        let uvs = uvs
+            .chunks_exact(6)
+            .map(|c| [DVec2::new(c[0], c[1]), DVec2::new(c[2], c[3]), DVec2::new(c[4], c[5])])
+            .collect();
+        let charts = numbers(&map, "charts", &bad)?;
+        if charts.len() as u64 != triangles {
+            return Err(bad("charts", format!("{} entries for {triangles} triangles", charts.len())));
+        }
+        let charts = charts
+            .into_iter()
+            .map(|c| (c.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&c)).then_some(c as u32))
+            .collect::<Option<Vec<u32>>>()
+            .ok_or_else(|| bad("charts", "expected chart ids from 0 to 2^32 - 1".into()))?;
+        Ok(Sidecar { width, height, scale, offset, uvs, charts })
+    }
+}
+
+/// The finite numbers of the array `key`.
+fn numbers(map: &Map<String, Value>, key: &str, bad: &dyn Fn(&str, String) -> Error) -> Result<Vec<f64>> {
+    let array = map.get(key).ok_or_else(|| bad(key, "missing".into()))?;
+    let array = array.as_array().ok_or_else(|| bad(key, "expected an array".into()))?;
+    array
+        .iter()
+        .enumerate()
+        .map(|(i, x)| {
+            x.as_f64()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| bad(key, format!("entry {i} is not a finite number")))
+        })
+        .collect()
+}
+
+fn decode_png(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<u16>)> {
+    let bad = |e: png::DecodingError| Error::Parse {
+        path: name.to_string(),
+        location: "PNG data".into(),
+        message: e.to_string(),
+    };
+    let mut reader = png::Decoder::new(Cursor::new(bytes)).read_info().map_err(bad)?;
+    let (color, depth) = (reader.info().color_type, reader.info().bit_depth);
+    if color != png::ColorType::Grayscale || depth != png::BitDepth::Sixteen {
+        let color = match color {
+            png::ColorType::Grayscale => "greyscale",
+            png::ColorType::Rgb => "RGB",
+            png::ColorType::Indexed => "palette",
+            png::ColorType::GrayscaleAlpha => "greyscale + alpha",
+            png::ColorType::Rgba => "RGBA",
+        };
+        return Err(Error::Unsupported(format!(
+            "{name}: the PNG is {}-bit {color}; a displacement PNG is 16-bit greyscale",
+            depth as u8
+        )));
+    }
+    let size = reader.output_buffer_size().ok_or_else(|| bad(png::DecodingError::LimitsExceeded))?;
+    let mut buffer = vec![0; size];
+    let frame = reader.next_frame(&mut buffer).map_err(bad)?;
+    let row_bytes = frame.width as usize * 2;
+    let codes = buffer
+        .chunks_exact(frame.line_size)
+        .take(frame.height as usize)
+        .flat_map(|row| row[..row_bytes].chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])))
+        .collect();
+    Ok((frame.width, frame.height, codes))
+}
+
+fn decode_exr(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<f32>)> {
+    let image = exrs::read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_buffered(Cursor::new(bytes))
+        .map_err(|e| match e {
+            exrs::Error::NotSupported(m) => {
+                Error::Unsupported(format!("{name}: EXR variant not supported: {m}"))
+            }
+            e => Error::Parse { path: name.to_string(), location: "EXR data".into(), message: e.to_string() },
+        })?;
+    let layer = image.layer_data;
+    let mut channels = layer.channel_data.list;
+    // One channel, whatever its name; else greyscale Y; else the red of RGB(A).
+    let index = if channels.len() == 1 {
+        Some(0)
+    } else {
+        let named = |n: &str| channels.iter().position(|c| c.name.eq(n));
+        named("Y").or_else(|| named("R"))
+    };
+    let Some(index) = index else {
+        let names = channels.iter().map(|c| c.name.to_string()).collect::<Vec<_>>();
+        return Err(Error::Unsupported(format!(
+            "{name}: EXR channels {names:?}; expected a single channel, Y, or R of RGB(A)"
+        )));
+    };
+    let channel = channels.swap_remove(index);
+    let unsupported = |what: &str| {
+        Error::Unsupported(format!("{name}: EXR channel \"{}\" {what}; expected float samples", channel.name))
+    };
+    if channel.sampling != exrs::Vec2(1, 1) {
+        return Err(unsupported("is subsampled"));
+    }
+    let values = match channel.sample_data {
+        exrs::FlatSamples::F32(v) => v,
+        exrs::FlatSamples::F16(v) => v.into_iter().map(exrs::f16::to_f32).collect(),
+        exrs::FlatSamples::U32(_) => return Err(unsupported("holds u32 samples")),
+    };
+    let (width, height) = (layer.size.0, layer.size.1);
+    let too_large = || Error::Unsupported(format!("{name}: EXR of {width} x {height} is too large"));
+    Ok((
+        u32::try_from(width).map_err(|_| too_large())?,
+        u32::try_from(height).map_err(|_| too_large())?,
+        values,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    use glam::Vec3;
+
+    use super::*;
+    use crate::mesh::Mesh;
+
+    /// A fresh directory under the system temp dir, removed on drop.
+    struct TempDir(PathBuf);
+
+    impl TempDir {
+        fn new() -> TempDir {
+            static NEXT: AtomicUsize = AtomicUsize::new(0);
+            let n = NEXT.fetch_add(1, Ordering::Relaxed);
+            let dir = std::env::temp_dir().join(format!("layermesh-image-test-{}-{n}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            TempDir(dir)
+        }
+
+        fn path(&self, file: &str) -> PathBuf {
+            self.0.join(file)
+        }
+    }
+
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    /// A strip of `n` triangles with pseudo-random 53-bit UVs, whose shortest decimal forms
+    /// are long: exactly the numbers a lossy JSON float parser gets wrong.
+    fn strip_atlas(n: u32) -> Atlas {
+        let positions = (0..n + 2).map(|i| Vec3::new(i as f32, (i % 2) as f32, 0.0)).collect();
+        let triangles = (0..n).map(|i| [i, i + 1, i + 2]).collect();
+        let mesh = Mesh::new(positions, triangles).unwrap();
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let uvs = (0..n).map(|_| [(); 3].map(|()| DVec2::new(next(), next()))).collect();
+        Atlas::from_corner_uvs(&mesh, uvs).unwrap()
+    }
+
+    /// Smooth values of a few millimetres (in metres), with a slope so that min and max are
+    /// single texels.
+    fn smooth(width: u32, height: u32) -> DisplacementImage {
+        let values = (0..height)
+            .flat_map(|y| {
+                (0..width).map(move |x| {
+                    let (x, y) = (x as f32, y as f32);
+                    0.003 * (x * 0.21).sin() * (y * 0.17).cos() + 1e-4 * x - 5e-4
+                })
+            })
+            .collect();
+        DisplacementImage { width, height, values }
+    }
+
+    fn min_max(values: &[f32]) -> (f64, f64) {
+        let min = values.iter().fold(f32::INFINITY, |a, &b| a.min(b));
+        let max = values.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        (f64::from(min), f64::from(max))
+    }
+
+    fn assert_within_step(read: &[f32], written: &[f32], q: Quantisation) {
+        assert_eq!(read.len(), written.len());
+        for (i, (&r, &w)) in read.iter().zip(written).enumerate() {
+            let bound =
+                q.max_error * (1.0 + 1e-9) + f64::from(w.abs().max(r.abs())) * f64::from(f32::EPSILON);
+            assert!(f64::from((r - w).abs()) <= bound, "texel {i}: read {r}, wrote {w}, bound {bound}");
+        }
+    }
+
+    fn rewrite_sidecar(image_path: &Path, edit: impl FnOnce(&mut Map<String, Value>)) {
+        let path = sidecar_path(image_path);
+        let mut root: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        edit(root.as_object_mut().unwrap());
+        std::fs::write(&path, serde_json::to_vec(&root).unwrap()).unwrap();
+    }
+
+    fn parse_location(result: Result<ReadImage>) -> String {
+        match result {
+            Err(Error::Parse { location, .. }) => location,
+            other => panic!("expected a parse error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn png_round_trip_is_within_half_a_step() {
+        let dir = TempDir::new();
+        let path = dir.path("disp.png");
+        let image = smooth(61, 37);
+        let atlas = strip_atlas(2);
+        let written = write_displacement(&path, &image, &atlas, None).unwrap();
+
+        let q = written.quantisation.unwrap();
+        let (min, max) = min_max(&image.values);
+        assert_eq!(q.offset, min);
+        assert_eq!(q.scale, (max - min) / 65535.0);
+        assert_eq!(q.max_error, q.scale / 2.0);
+        assert_eq!(written.format, ImageFormat::Png16);
+        assert_eq!(written.sidecar_path, dir.path("disp.png.json"));
+        assert_eq!(written.image_bytes, std::fs::metadata(&path).unwrap().len());
+        assert_eq!(written.sidecar_bytes, std::fs::metadata(&written.sidecar_path).unwrap().len());
+
+        let read = read_displacement(&path).unwrap();
+        assert_eq!(read.format, ImageFormat::Png16);
+        assert_eq!(read.quantisation, Some(q));
+        assert_eq!((read.image.width, read.image.height), (61, 37));
+        assert_within_step(&read.image.values, &image.values, q);
+        // The extremes are codes 0 and 65535.
+        let (read_min, read_max) = min_max(&read.image.values);
+        assert_eq!(read_min, min);
+        assert!((read_max - max).abs() <= max.abs() * 1e-7);
+    }
+
+    #[test]
+    fn exr_round_trip_is_bit_exact() {
+        let dir = TempDir::new();
+        let path = dir.path("disp.EXR");
+        let mut image = smooth(40, 23);
+        let extremes = [-0.0, 0.0, f32::MAX, f32::MIN, f32::MIN_POSITIVE, 1e-45, -3.5e-40, 1.0 / 3.0];
+        image.values[..extremes.len()].copy_from_slice(&extremes);
+        // Arbitrary finite bit patterns in the bottom rows: nothing for the codec to smooth.
+        let mut state = 12345u32;
+        for v in &mut image.values[600..] {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            *v = f32::from_bits(state & 0xBFFF_FFFF);
+        }
+        let written = write_displacement(&path, &image, &strip_atlas(3), None).unwrap();
+        assert_eq!(written.format, ImageFormat::Exr);
+        assert_eq!(written.quantisation, None);
+
+        let read = read_displacement(&path).unwrap();
+        assert_eq!(read.format, ImageFormat::Exr);
+        assert_eq!(read.quantisation, None);
+        assert_eq!((read.image.width, read.image.height), (40, 23));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&read.image.values), bits(&image.values));
+    }
+
+    #[test]
+    fn atlas_and_sidecar_round_trip_exactly() {
+        let dir = TempDir::new();
+        let atlas = strip_atlas(500);
+        let image = smooth(16, 8);
+        for (file, encoding, step_is_scale) in [("a.png", "png16", true), ("a.exr", "exr-f32", false)] {
+            let path = dir.path(file);
+            let written = write_displacement(&path, &image, &atlas, None).unwrap();
+            let read = read_displacement(&path).unwrap();
+            assert_eq!(read.uvs, atlas.uvs());
+            assert_eq!(read.charts, atlas.charts());
+
+            let side: Value = serde_json::from_slice(&std::fs::read(&written.sidecar_path).unwrap()).unwrap();
+            assert_eq!(side["format"], "layermesh-displacement");
+            assert_eq!(side["version"], 1);
+            assert_eq!(side["encoding"], encoding);
+            assert_eq!(side["image"], file);
+            assert_eq!((side["width"].as_u64(), side["height"].as_u64()), (Some(16), Some(8)));
+            assert_eq!(side["uv_convention"], UV_CONVENTION);
+            assert_eq!(side["triangles"], 500);
+            assert_eq!(side["uvs"].as_array().unwrap().len(), 3000);
+            let step = side["quantisation_step"].as_f64().unwrap();
+            assert_eq!(step, if step_is_scale { side["scale"].as_f64().unwrap() } else { 0.0 });
+        }
+    }
+
+    #[test]
+    fn mask_keeps_empty_texels_out_of_the_range() {
+        let dir = TempDir::new();
+        let mut image = smooth(20, 10);
+        let mask = (0..200).map(|i| u8::from(i % 7 != 0)).collect::<Vec<u8>>();
+        for (d, _) in image.values.iter_mut().zip(&mask).filter(|&(_, &m)| m == 0) {
+            *d = 1e6;
+        }
+        image.values[7] = f32::NAN;
+        let covered = image.values.iter().zip(&mask).filter(|&(_, &m)| m != 0).map(|(&d, _)| d);
+        let (min, max) = min_max(&covered.collect::<Vec<_>>());
+
+        let q = quantisation_for(&image.values, Some(&mask));
+        assert_eq!((q.offset, q.scale), (min, (max - min) / 65535.0));
+        let png = dir.path("m.png");
+        assert_eq!(
+            write_displacement(&png, &image, &strip_atlas(2), Some(&mask)).unwrap().quantisation,
+            Some(q)
+        );
+        let exr = dir.path("m.exr");
+        write_displacement(&exr, &image, &strip_atlas(2), Some(&mask)).unwrap();
+
+        let from_png = read_displacement(&png).unwrap().image.values;
+        let from_exr = read_displacement(&exr).unwrap().image.values;
+        for i in 0..200 {
+            if mask[i] != 0 {
+                assert_within_step(&from_png[i..=i], &image.values[i..=i], q);
+                assert_eq!(from_exr[i], image.values[i]);
+            } else {
+                assert_eq!(from_png[i], q.offset as f32);
+                assert_eq!(from_exr[i], 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn constant_images_are_exact() {
+        let dir = TempDir::new();
+        for (d, scale) in [(0.25f32, 2f64.powi(-16)), (-3.0, 3.0 * 2f64.powi(-16)), (0.0, 2f64.powi(-16))] {
+            let image = DisplacementImage { width: 5, height: 3, values: vec![d; 15] };
+            let q = quantisation_for(&image.values, None);
+            assert_eq!((q.offset, q.scale), (f64::from(d), scale));
+            for file in ["c.png", "c.exr"] {
+                let path = dir.path(file);
+                write_displacement(&path, &image, &strip_atlas(1), None).unwrap();
+                assert_eq!(read_displacement(&path).unwrap().image.values, image.values);
+            }
+        }
+        // A mask with nothing covered: nothing matters, the scale is still positive.
+        let q = quantisation_for(&[1.0, 2.0], Some(&[0, 0]));
+        assert_eq!((q.offset, q.scale), (0.0, 2f64.powi(-16)));
+    }
+
+    #[test]
+    fn format_comes_from_the_extension() {
+        assert_eq!(ImageFormat::from_path(Path::new("d.PnG")).unwrap(), ImageFormat::Png16);
+        assert_eq!(ImageFormat::from_path(Path::new("x/d.exr")).unwrap(), ImageFormat::Exr);
+        assert_eq!(sidecar_path(Path::new("x/disp.png")), PathBuf::from("x/disp.png.json"));
+        for (file, found) in [("d.tif", ".tif"), ("d", "no extension")] {
+            let image = smooth(2, 2);
+            for result in [
+                write_displacement(Path::new(file), &image, &strip_atlas(1), None).map(|_| ()),
+                read_displacement(Path::new(file)).map(|_| ()),
+            ] {
+                match result {
+                    Err(Error::Unsupported(m)) => assert!(m.contains(found), "{m}"),
+                    other => panic!("{other:?}"),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn any_file_name_can_be_written() {
+        let dir = TempDir::new();
+        let image = smooth(6, 5);
+        for file in ["d\u{e9}placement \u{4f4d}\u{79fb}.png", "\u{4f4d}\u{79fb} \"q\".exr"] {
+            let path = dir.path(file);
+            write_displacement(&path, &image, &strip_atlas(1), None).unwrap();
+            let read = read_displacement(&path).unwrap();
+            assert_eq!(read.image.width, 6);
+            let side: Value = serde_json::from_slice(&std::fs::read(sidecar_path(&path)).unwrap()).unwrap();
+            assert_eq!(side["image"], file);
+        }
+    }
+
+    #[test]
+    fn missing_sidecar_is_an_io_error_naming_it() {
+        let dir = TempDir::new();
+        let path = dir.path("d.png");
+        let written = write_displacement(&path, &smooth(4, 4), &strip_atlas(1), None).unwrap();
+        std::fs::remove_file(&written.sidecar_path).unwrap();
+        match read_displacement(&path) {
+            Err(Error::Io { path, message }) => {
+                assert_eq!(path, written.sidecar_path.display().to_string());
+                assert!(message.contains("needs it"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn malformed_sidecars_are_parse_errors_naming_the_key() {
+        let dir = TempDir::new();
+        let path = dir.path("d.png");
+        let fresh = || write_displacement(&path, &smooth(4, 3), &strip_atlas(2), None).unwrap();
+
+        let written = fresh();
+        std::fs::write(&written.sidecar_path, b"{\"format\": ").unwrap();
+        assert!(parse_location(read_displacement(&path)).starts_with("line 1"));
+
+        type Edit = fn(&mut Map<String, Value>);
+        let edits: [(&str, Edit); 9] = [
+            ("\"scale\"", |m| drop(m.remove("scale"))),
+            ("\"scale\"", |m| drop(m.insert("scale".into(), Value::from(-1.0)))),
+            ("\"offset\"", |m| drop(m.insert("offset".into(), Value::from("zero")))),
+            ("\"uvs\"", |m| drop(m["uvs"].as_array_mut().unwrap().pop())),
+            ("\"charts\"", |m| drop(m.insert("charts".into(), Value::from(vec![0, 1, 2])))),
+            ("\"width\"", |m| drop(m.insert("width".into(), Value::from(5)))),
+            ("\"height\"", |m| drop(m.insert("height".into(), Value::from(0)))),
+            ("\"encoding\"", |m| drop(m.insert("encoding".into(), Value::from("exr-f32")))),
+            ("\"format\"", |m| drop(m.insert("format".into(), Value::from("something")))),
+        ];
+        for (key, edit) in edits {
+            fresh();
+            rewrite_sidecar(&path, edit);
+            let location = parse_location(read_displacement(&path));
+            assert!(location.contains(key), "{key}: {location}");
+        }
+
+        fresh();
+        rewrite_sidecar(&path, |m| drop(m.insert("version".into(), Value::from(2))));
+        assert!(matches!(read_displacement(&path), Err(Error::Unsupported(m)) if m.contains("version 2")));
+    }
+
+    #[test]
+    fn bad_images_to_write_are_invalid_arguments() {
+        let dir = TempDir::new();
+        let path = dir.path("d.exr");
+        let atlas = strip_atlas(1);
+        let mut image = smooth(5, 4);
+        image.values[2 * 5 + 3] = f32::INFINITY;
+        match write_displacement(&path, &image, &atlas, None) {
+            Err(Error::InvalidArgument(m)) => assert!(m.contains("(3, 2)"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+        let short = DisplacementImage { width: 5, height: 4, values: vec![0.0; 19] };
+        let empty = DisplacementImage { width: 0, height: 4, values: vec![] };
+        for (image, mask) in [(&short, None), (&empty, None), (&smooth(5, 4), Some(&[1u8; 19][..]))] {
+            let result = write_displacement(&path, image, &atlas, mask);
+            assert!(matches!(result, Err(Error::InvalidArgument(_))), "{result:?}");
+        }
+        assert!(!path.exists());
+    }
+
+    #[test]
+    fn unwritable_directory_is_an_io_error() {
+        let dir = TempDir::new();
+        let path = dir.path("no/such/dir/d.png");
+        let result = write_displacement(&path, &smooth(3, 3), &strip_atlas(1), None);
+        assert!(matches!(result, Err(Error::Io { .. })), "{result:?}");
+    }
+
+    #[test]
+    fn damaged_images_are_errors_not_panics() {
+        let dir = TempDir::new();
+        for file in ["d.png", "d.exr"] {
+            let path = dir.path(file);
+            write_displacement(&path, &smooth(64, 48), &strip_atlas(1), None).unwrap();
+            let bytes = std::fs::read(&path).unwrap();
+            // PNG: everything up to the trailing IEND chunk (12 bytes) carries data.
+            for len in (0..bytes.len() - 12).step_by(97).chain([bytes.len() - 13]) {
+                std::fs::write(&path, &bytes[..len]).unwrap();
+                assert!(read_displacement(&path).is_err(), "{file} truncated to {len} bytes");
+            }
+            let mut flipped = bytes.clone();
+            flipped[bytes.len() / 2] ^= 0x5a;
+            std::fs::write(&path, &flipped).unwrap();
+            let _ = read_displacement(&path);
+        }
+        // A PNG checks its chunks' CRCs: a flipped byte is found.
+        let path = dir.path("d.png");
+        write_displacement(&path, &smooth(64, 48), &strip_atlas(1), None).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        let middle = bytes.len() / 2;
+        bytes[middle] ^= 0x5a;
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(matches!(read_displacement(&path), Err(Error::Parse { .. })));
+    }
+
+    #[test]
+    fn other_png_kinds_are_unsupported() {
+        let dir = TempDir::new();
+        let path = dir.path("d.png");
+        write_displacement(&path, &smooth(3, 2), &strip_atlas(1), None).unwrap();
+        let mut bytes = Vec::new();
+        let mut encoder = png::Encoder::new(&mut bytes, 3, 2);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header().unwrap();
+        writer.write_image_data(&[7; 18]).unwrap();
+        writer.finish().unwrap();
+        std::fs::write(&path, &bytes).unwrap();
+        match read_displacement(&path) {
+            Err(Error::Unsupported(m)) => assert!(m.contains("8-bit RGB"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn foreign_exr_channels_are_read() {
+        let dir = TempDir::new();
+        let path = dir.path("d.exr");
+        let (width, height) = (6usize, 4usize);
+        let f16s = (0..width * height).map(|i| exrs::f16::from_f32(i as f32 * 0.25)).collect::<Vec<_>>();
+        let f32s = |k: f32| (0..width * height).map(|i| i as f32 * k).collect::<Vec<f32>>();
+        let cases = [
+            vec![exrs::AnyChannel::new("height", exrs::FlatSamples::F16(f16s))],
+            vec![
+                exrs::AnyChannel::new("R", exrs::FlatSamples::F32(f32s(0.25))),
+                exrs::AnyChannel::new("G", exrs::FlatSamples::F32(f32s(2.0))),
+                exrs::AnyChannel::new("B", exrs::FlatSamples::F32(f32s(3.0))),
+                exrs::AnyChannel::new("A", exrs::FlatSamples::F32(f32s(4.0))),
+            ],
+        ];
+        for channels in cases {
+            write_displacement(&path, &smooth(width as u32, height as u32), &strip_atlas(1), None).unwrap();
+            let layer = exrs::Layer::new(
+                (width, height),
+                exrs::LayerAttributes::default(),
+                exrs::Encoding::FAST_LOSSLESS,
+                exrs::AnyChannels::sort(exrs::SmallVec::from_vec(channels)),
+            );
+            exrs::Image::from_layer(layer).write().to_file(&path).unwrap();
+            assert_eq!(read_displacement(&path).unwrap().image.values, f32s(0.25));
+        }
+    }
+}
