@@ -33,7 +33,7 @@ use crate::mesh::Mesh;
 use crate::param::mapper::{Corners, Prepared, control_corners, solve_extended, vertex_rings};
 use crate::param::{Param, PointParam};
 use crate::progress::{Progress, Tracker};
-use crate::spatial::TriangleBvh;
+use crate::spatial::{BoxBvh, TriangleBvh};
 
 /// Mask bits of a baked sample.
 pub const MASK_CHART: u8 = 1;
@@ -54,7 +54,8 @@ pub struct BakeOptions {
     pub gutter_texels: f64,
     /// Fill uncovered samples (normal line, then diffusion); false leaves them at 0.
     pub fill_holes: bool,
-    /// Largest |d| the hole-filling line searches; None = the parameterisation's envelope.
+    /// Largest |d| the hole-filling line searches; None = the fold test's reach: the
+    /// envelope or twice the largest mapped |d|, whichever is smaller.
     pub max_abs_d: Option<f64>,
     /// Diffusion iterations at most (conjugate gradients; stops earlier once converged).
     pub diffusion_iterations: u32,
@@ -133,10 +134,11 @@ trait Domain: Sync {
     fn sample(&self, t: usize, x: i64, y: i64) -> (DVec2, Option<usize>);
     /// Owner and weights (alpha, beta) of sample s.
     fn owner(&self, s: usize) -> Option<(u32, f64, f64)>;
-    /// The samples next to s for diffusion.
-    fn neighbours(&self, s: usize, out: &mut Vec<usize>);
-    /// Extra frame margin around a triangle in which it owns samples.
-    fn gutter(&self) -> f64;
+    /// For every listed sample, the samples next to it (diffusion's graph; symmetric).
+    fn neighbours(&self, samples: &[usize]) -> Vec<Vec<usize>>;
+    /// Frame distance around a triangle within which it may own samples, plus slack for the
+    /// difference between neighbouring triangles' extended frames.
+    fn margin(&self) -> f64;
 }
 
 fn barycentric2(f: &[DVec2; 3], p: DVec2) -> Option<(f64, f64)> {
@@ -268,32 +270,37 @@ impl Domain for TexelDomain<'_> {
         let (a, b) = barycentric2(&self.frames[t as usize], p)?;
         Some((t, a, b))
     }
-    fn neighbours(&self, s: usize, out: &mut Vec<usize>) {
-        out.clear();
-        let t = self.owner[s];
-        let chart = self.charts[t as usize];
-        let (x, y) = (s % self.width, s / self.width);
-        let mut push = |n: usize| {
-            let o = self.owner[n];
-            if o != u32::MAX && self.charts[o as usize] == chart {
-                out.push(n);
-            }
-        };
-        if x > 0 {
-            push(s - 1);
-        }
-        if x + 1 < self.width {
-            push(s + 1);
-        }
-        if y > 0 {
-            push(s - self.width);
-        }
-        if y + 1 < self.height {
-            push(s + self.width);
-        }
+    fn neighbours(&self, samples: &[usize]) -> Vec<Vec<usize>> {
+        samples
+            .iter()
+            .map(|&s| {
+                let chart = self.charts[self.owner[s] as usize];
+                let (x, y) = (s % self.width, s / self.width);
+                let mut out = Vec::with_capacity(4);
+                let mut push = |n: usize| {
+                    let o = self.owner[n];
+                    if o != u32::MAX && self.charts[o as usize] == chart {
+                        out.push(n);
+                    }
+                };
+                if x > 0 {
+                    push(s - 1);
+                }
+                if x + 1 < self.width {
+                    push(s + 1);
+                }
+                if y > 0 {
+                    push(s - self.width);
+                }
+                if y + 1 < self.height {
+                    push(s + self.width);
+                }
+                out
+            })
+            .collect()
     }
-    fn gutter(&self) -> f64 {
-        self.gutter
+    fn margin(&self) -> f64 {
+        self.gutter + 0.75
     }
 }
 
@@ -303,33 +310,12 @@ struct LatticeDomain {
     sub: Subdivision,
     n: usize,
     per_face: usize,
-    /// CSR vertex adjacency of the subdivided mesh.
-    adj_start: Vec<u32>,
-    adj: Vec<u32>,
 }
 
 impl LatticeDomain {
     fn new(control: &Mesh, level: u32) -> Result<LatticeDomain> {
         let sub = Subdivision::new(control, level)?;
-        let nv = sub.vertex_count();
-        let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(sub.triangles.len() * 6);
-        for t in &sub.triangles {
-            for e in 0..3 {
-                pairs.push((t[e], t[(e + 1) % 3]));
-                pairs.push((t[(e + 1) % 3], t[e]));
-            }
-        }
-        pairs.par_sort_unstable();
-        pairs.dedup();
-        let mut adj_start = vec![0u32; nv + 1];
-        for &(a, _) in &pairs {
-            adj_start[a as usize + 1] += 1;
-        }
-        for i in 0..nv {
-            adj_start[i + 1] += adj_start[i];
-        }
-        let adj = pairs.into_iter().map(|(_, b)| b).collect();
-        Ok(LatticeDomain { n: 1 << level, per_face: samples_per_face(level), sub, adj_start, adj })
+        Ok(LatticeDomain { n: 1 << level, per_face: samples_per_face(level), sub })
     }
 }
 
@@ -357,13 +343,34 @@ impl Domain for LatticeDomain {
         let smp = self.sub.samples[s];
         (smp.triangle != u32::MAX).then_some((smp.triangle, smp.alpha, smp.beta))
     }
-    fn neighbours(&self, s: usize, out: &mut Vec<usize>) {
-        out.clear();
-        let (a, b) = (self.adj_start[s] as usize, self.adj_start[s + 1] as usize);
-        out.extend(self.adj[a..b].iter().map(|&v| v as usize));
+    fn neighbours(&self, samples: &[usize]) -> Vec<Vec<usize>> {
+        // One pass over the subdivided triangles collects the edges at the listed vertices.
+        let mut slot = vec![u32::MAX; self.sub.vertex_count()];
+        for (i, &s) in samples.iter().enumerate() {
+            slot[s] = i as u32;
+        }
+        let mut out = vec![Vec::new(); samples.len()];
+        for t in &self.sub.triangles {
+            for e in 0..3 {
+                let (a, b) = (t[e] as usize, t[(e + 1) % 3] as usize);
+                if slot[a] != u32::MAX {
+                    out[slot[a] as usize].push(b);
+                }
+                if slot[b] != u32::MAX {
+                    out[slot[b] as usize].push(a);
+                }
+            }
+        }
+        for list in &mut out {
+            list.sort_unstable();
+            list.dedup();
+        }
+        out
     }
-    fn gutter(&self) -> f64 {
-        0.0
+    fn margin(&self) -> f64 {
+        // Samples lie in their owner; only a detail triangle reaching a shared edge or corner
+        // can cover a neighbour's sample there.
+        1e-6 * self.n as f64
     }
 }
 
@@ -428,7 +435,7 @@ fn bake_domain(
     let (ring_start, ring_ids) = vertex_rings(control.triangles(), control.vertex_count());
     let ring = |v: u32| &ring_ids[ring_start[v as usize] as usize..ring_start[v as usize + 1] as usize];
     let frames: Vec<[DVec2; 3]> = (0..t_count).map(|t| domain.frame(t)).collect();
-    let margin = domain.gutter() + 1.0;
+    let margin = domain.margin();
 
     // 1. (control triangle, detail triangle) pairs to draw, sorted.
     let mut pairs: Vec<u64> = ctx
@@ -511,14 +518,39 @@ fn bake_domain(
 
     // 4. Holes.
     if options.fill_holes && !uncovered.is_empty() {
-        let limit = options.max_abs_d.unwrap_or(ctx.limit);
-        let bvh = TriangleBvh::from_mesh(detail);
-        let hits: Vec<Option<f64>> = uncovered
+        let limit = options.max_abs_d.unwrap_or_else(|| hole_line_limit(param, control));
+        // The line segments |d| <= limit, and a tree over the detail triangles near them only.
+        let lines: Vec<Option<(DVec3, DVec3)>> = uncovered
             .par_iter()
             .map(|&s| {
                 let (t, a, b) = domain.owner(s)?;
                 let c = &ctx.corners[t as usize];
-                let (p, dir) = (c.base(a, b), c.normal(a, b));
+                Some((c.base(a, b), c.normal(a, b)))
+            })
+            .collect();
+        let boxes: Vec<(DVec3, DVec3)> = lines
+            .iter()
+            .flatten()
+            .map(|&(p, n)| {
+                let (a, b) = (p - n * limit, p + n * limit);
+                (a.min(b), a.max(b))
+            })
+            .collect();
+        let near = BoxBvh::new(&boxes);
+        let nearby: Vec<[DVec3; 3]> = ctx
+            .detail_triangles
+            .par_iter()
+            .filter_map(|t| {
+                let c = t.map(|v| ctx.positions[v as usize]);
+                let (lo, hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
+                (!near.overlapping(lo, hi).is_empty()).then_some(c)
+            })
+            .collect();
+        let bvh = TriangleBvh::new(nearby);
+        let hits: Vec<Option<f64>> = lines
+            .par_iter()
+            .map(|line| {
+                let (p, dir) = (*line)?;
                 let hits = bvh.line_hits(p, dir, -limit, limit);
                 hits.iter().map(|h| h.t).min_by(|x, y| x.abs().total_cmp(&y.abs()).then(x.total_cmp(y)))
             })
@@ -564,8 +596,9 @@ fn domain_position(domain: &dyn Domain, t: usize, s: usize) -> DVec2 {
 }
 
 /// The control triangles whose samples the detail triangle `tri` may cover: those its vertices
-/// map to, and around every edge (corner) of those that it comes within `margin` of in the
-/// frame, the triangles sharing that edge's ends (that corner).
+/// map to; for every edge of those that it comes within `margin` of in their frame, the
+/// triangles sharing that edge; for every corner it comes within `margin` of, the triangles
+/// around that corner.
 fn candidates<'r>(
     ctx: &Context,
     control: &Mesh,
@@ -595,13 +628,16 @@ fn candidates<'r>(
         }
         let rt = control.triangles()[r];
         for c in 0..3 {
-            let (a, b) = (f[(c + 1) % 3], f[(c + 2) % 3]);
-            let near_edge = !ok
-                || q.iter().any(|&p| point_segment_distance(p, a, b) < margin)
-                || segment_crosses(&q, a, b);
-            if near_edge {
-                out.extend_from_slice(ring(rt[(c + 1) % 3]));
-                out.extend_from_slice(ring(rt[(c + 2) % 3]));
+            if !ok || point_triangle_distance(&q, f[c]) < margin {
+                out.extend_from_slice(ring(rt[c]));
+                continue;
+            }
+            let (i, j) = ((c + 1) % 3, (c + 2) % 3);
+            if q.iter().any(|&p| point_segment_distance(p, f[i], f[j]) < margin)
+                || segment_crosses(&q, f[i], f[j])
+            {
+                let (a, b) = (rt[i], rt[j]);
+                out.extend(ring(a).iter().copied().filter(|&t| control.triangles()[t as usize].contains(&b)));
             }
         }
     }
@@ -795,15 +831,14 @@ fn diffuse<'r>(
     for (i, &s) in holes.iter().enumerate() {
         index.insert(s, i);
     }
-    let mut nb = Vec::new();
+    let graph = domain.neighbours(holes);
     let mut start = vec![0usize; holes.len() + 1];
     let mut unknown = Vec::new();
     let mut degree = vec![0.0f64; holes.len()];
     let mut rhs = vec![0.0f64; holes.len()];
-    for (i, &s) in holes.iter().enumerate() {
-        domain.neighbours(s, &mut nb);
+    for (i, nb) in graph.iter().enumerate() {
         degree[i] = nb.len() as f64;
-        for &n in &nb {
+        for &n in nb {
             match index.get(&n) {
                 Some(&j) => unknown.push(j),
                 None => rhs[i] += values[n],
@@ -848,6 +883,16 @@ fn diffuse<'r>(
     }
     for (&s, v) in holes.iter().zip(x) {
         values[s] = v;
+    }
+}
+
+/// The hole-filling line's reach: the fold test's, min(envelope, 2 x the largest mapped |d|).
+fn hole_line_limit(param: &Param, control: &Mesh) -> f64 {
+    let max_d = param.report().max_abs_d;
+    if max_d > 0.0 {
+        param.max_abs_d().min(2.0 * max_d + 1e-9 * control.bbox_diagonal())
+    } else {
+        param.max_abs_d()
     }
 }
 

@@ -48,7 +48,8 @@ fn displace(control: &Mesh, sub: Subdivision, d: impl Fn(usize, &Sample) -> f64 
             "rebuilt vertex {i} is not finite (a displacement value or the control mesh overflows f32)"
         )));
     }
-    Mesh::new(positions, sub.triangles)
+    // The lattice is valid by construction (distinct in-range indices), positions checked.
+    Ok(Mesh::from_valid_parts(positions, sub.triangles))
 }
 
 /// The level-k surface from a baked image over `atlas`.

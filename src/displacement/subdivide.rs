@@ -15,6 +15,8 @@
 //! Per-face sample arrays use the lattice order within each triangle: row j = 0..N, then
 //! i = 0..N-j, at index `lattice_index(n, i, j)`.
 
+use rayon::prelude::*;
+
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 
@@ -71,78 +73,118 @@ impl Subdivision {
         let inner_edge = n - 1;
         let inner_face = per_face - 3 - 3 * inner_edge;
 
-        // Unique edges, sorted by (smaller, larger) vertex.
-        let mut corner_edges: Vec<(u32, u32)> = Vec::with_capacity(3 * t_count);
-        for tri in tris {
-            for e in 0..3 {
-                let (a, b) = (tri[e], tri[(e + 1) % 3]);
-                corner_edges.push((a.min(b), a.max(b)));
-            }
-        }
-        corner_edges.sort_unstable();
-        corner_edges.dedup();
+        // Unique edges (smaller, larger vertex), each with its smallest triangle (its owner).
+        let mut edges: Vec<(u32, u32, u32)> = tris
+            .iter()
+            .enumerate()
+            .flat_map(|(t, tri)| (0..3).map(move |e| (tri[e], tri[(e + 1) % 3], t as u32)))
+            .map(|(a, b, t)| (a.min(b), a.max(b), t))
+            .collect();
+        edges.par_sort_unstable();
+        edges.dedup_by(|x, y| x.0 == y.0 && x.1 == y.1);
         let edge_of = |a: u32, b: u32| -> usize {
-            corner_edges.binary_search(&(a.min(b), a.max(b))).expect("every triangle edge is listed")
+            let key = (a.min(b), a.max(b));
+            edges.binary_search_by(|e| (e.0, e.1).cmp(&key)).expect("every triangle edge is listed")
         };
+        let face_edges: Vec<[usize; 3]> = tris
+            .par_iter()
+            .map(|t| [edge_of(t[0], t[1]), edge_of(t[1], t[2]), edge_of(t[2], t[0])])
+            .collect();
 
-        let total = v_count + corner_edges.len() * inner_edge + t_count * inner_face;
+        let total = v_count + edges.len() * inner_edge + t_count * inner_face;
         if total > u32::MAX as usize || t_count * n * n > u32::MAX as usize {
             return Err(Error::TooLarge { what: "subdivided vertex", count: total });
         }
         let edge_base = v_count;
-        let face_base = v_count + corner_edges.len() * inner_edge;
-
-        // Unreferenced control vertices keep no owner (u32::MAX) and are left in place.
-        let mut samples = vec![Sample { triangle: u32::MAX, alpha: 0.0, beta: 0.0 }; total];
-        let mut face_vertices = vec![0u32; t_count * per_face];
+        let face_base = v_count + edges.len() * inner_edge;
         let inv = 1.0 / n as f64;
-        // The point `s` steps from `from` towards `to` on their edge (stored from the smaller end).
-        let edge_point = |from: u32, to: u32, s: usize| -> usize {
-            let step = if from < to { s } else { n - s };
-            edge_base + edge_of(from, to) * inner_edge + step - 1
-        };
-        for (t, tri) in tris.iter().enumerate() {
-            let slots = &mut face_vertices[t * per_face..(t + 1) * per_face];
+
+        // Every face's lattice points: corners, edge points (stored from the edge's smaller
+        // vertex), then its inner points in lattice order.
+        let mut face_vertices = vec![0u32; t_count * per_face];
+        face_vertices.par_chunks_mut(per_face).enumerate().for_each(|(t, slots)| {
+            let tri = tris[t];
+            let fe = face_edges[t];
+            let edge_point = |e: usize, from: u32, to: u32, s: usize| -> usize {
+                let step = if from < to { s } else { n - s };
+                edge_base + fe[e] * inner_edge + step - 1
+            };
             let mut inner = face_base + t * inner_face;
             for j in 0..=n {
                 for i in 0..=n - j {
-                    let k = n - i - j;
                     // Corner weights (k, i, j) / N on (c0, c1, c2).
-                    let id = match (k, i, j) {
+                    let id = match (n - i - j, i, j) {
                         (_, 0, 0) => tri[0] as usize,
                         (0, _, 0) => tri[1] as usize,
                         (0, 0, _) => tri[2] as usize,
-                        (_, _, 0) => edge_point(tri[0], tri[1], i),
-                        (0, _, _) => edge_point(tri[1], tri[2], j),
-                        (_, 0, _) => edge_point(tri[2], tri[0], k),
+                        (_, _, 0) => edge_point(0, tri[0], tri[1], i),
+                        (0, _, _) => edge_point(1, tri[1], tri[2], j),
+                        (k, 0, _) => edge_point(2, tri[2], tri[0], k),
                         _ => {
                             inner += 1;
                             inner - 1
                         }
                     };
                     slots[lattice_index(n, i, j)] = id as u32;
-                    // Triangles come in order, so the first to reach a point is its owner.
-                    if samples[id].triangle == u32::MAX {
-                        samples[id] =
+                }
+            }
+        });
+
+        // Owners: a control vertex's smallest triangle, an edge's, a face's own.
+        let mut samples = vec![Sample { triangle: u32::MAX, alpha: 0.0, beta: 0.0 }; total];
+        for (t, tri) in tris.iter().enumerate().rev() {
+            for (c, &v) in tri.iter().enumerate() {
+                let w = [(c == 0) as u32 as f64, (c == 1) as u32 as f64];
+                samples[v as usize] = Sample { triangle: t as u32, alpha: w[0], beta: w[1] };
+            }
+        }
+        let (_, rest) = samples.split_at_mut(edge_base);
+        let (edge_samples, face_samples) = rest.split_at_mut(face_base - edge_base);
+        if inner_edge > 0 {
+            edge_samples.par_chunks_mut(inner_edge).zip(edges.par_iter()).for_each(|(out, &(a, b, t))| {
+                let tri = tris[t as usize];
+                let l = (0..3).find(|&l| {
+                    (tri[l] == a || tri[l] == b) && (tri[(l + 1) % 3] == a || tri[(l + 1) % 3] == b)
+                });
+                let l = l.expect("the owner holds its edge");
+                for (step, sample) in out.iter_mut().enumerate() {
+                    let s = step + 1;
+                    // s steps from a (the smaller vertex); weight on the corner it leaves.
+                    let toward = if tri[l] == a { s } else { n - s };
+                    let mut w = [0usize; 3];
+                    w[(l + 1) % 3] = toward;
+                    w[l] = n - toward;
+                    *sample = Sample { triangle: t, alpha: w[0] as f64 * inv, beta: w[1] as f64 * inv };
+                }
+            });
+        }
+        if inner_face > 0 {
+            face_samples.par_chunks_mut(inner_face).enumerate().for_each(|(t, out)| {
+                let mut next = out.iter_mut();
+                for j in 1..n {
+                    for i in 1..n - j {
+                        let k = n - i - j;
+                        *next.next().expect("inner point count") =
                             Sample { triangle: t as u32, alpha: k as f64 * inv, beta: i as f64 * inv };
                     }
                 }
-            }
+            });
         }
 
-        let mut triangles = Vec::with_capacity(t_count * n * n);
-        for t in 0..t_count {
+        let mut triangles = vec![[0u32; 3]; t_count * n * n];
+        triangles.par_chunks_mut(n * n).enumerate().for_each(|(t, out)| {
             let slots = &face_vertices[t * per_face..(t + 1) * per_face];
             let at = |i: usize, j: usize| slots[lattice_index(n, i, j)];
+            let mut next = out.iter_mut();
             for j in 0..n {
                 for i in 0..n - j {
-                    triangles.push([at(i, j), at(i + 1, j), at(i, j + 1)]);
+                    *next.next().expect("n^2 triangles") = [at(i, j), at(i + 1, j), at(i, j + 1)];
                     if i + j + 1 < n {
-                        triangles.push([at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)]);
+                        *next.next().expect("n^2 triangles") = [at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)];
                     }
                 }
             }
-        }
+        });
         Ok(Subdivision { level, samples, triangles, face_vertices })
     }
 

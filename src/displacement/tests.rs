@@ -45,12 +45,25 @@ fn subdivision_is_the_lattice_and_watertight() {
         assert_eq!((topo.boundary_edges, topo.non_manifold_edges), (0, 0), "level {level}");
         assert!(topo.consistently_oriented);
         assert_eq!(topo.genus, Some(0));
-        // Every vertex's owner weights put it on the lattice of its owner.
-        for s in &sub.samples {
-            let (i, j) = (s.beta * n as f64, (1.0 - s.alpha - s.beta) * n as f64);
-            assert_eq!(i, i.round());
-            assert!((j - j.round()).abs() < 1e-12);
+        // Every face's lattice point is the same place as its vertex's owner sample, and the
+        // owner is the smallest face holding the vertex.
+        let base = |t: usize, a: f64, b: f64| {
+            let c = control.triangle_f64(t);
+            c[0] * a + c[1] * b + c[2] * (1.0 - a - b)
+        };
+        let mut smallest = vec![usize::MAX; sub.vertex_count()];
+        for t in (0..control.triangle_count()).rev() {
+            for j in 0..=n {
+                for i in 0..=n - j {
+                    let v = sub.face_vertices[t * samples_per_face(level) + lattice_index(n, i, j)] as usize;
+                    smallest[v] = t;
+                    let s = sub.samples[v];
+                    let here = base(t, (n - i - j) as f64 / n as f64, i as f64 / n as f64);
+                    assert!(here.distance(base(s.triangle as usize, s.alpha, s.beta)) < 1e-12);
+                }
+            }
         }
+        assert!(sub.samples.iter().zip(&smallest).all(|(s, &t)| s.triangle as usize == t));
     }
     assert!(Subdivision::new(&control, MAX_LEVEL + 1).is_err());
     assert_eq!(lattice_index(4, 0, 4), samples_per_face(2) - 1);

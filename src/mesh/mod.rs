@@ -51,6 +51,13 @@ impl Mesh {
         Ok(Mesh { positions, triangles, uvs: None, normals: None })
     }
 
+    /// A mesh whose validity its builder guarantees (indices in range and distinct, positions
+    /// finite): checked in debug builds only.
+    pub(crate) fn from_valid_parts(positions: Vec<Vec3>, triangles: Vec<[u32; 3]>) -> Mesh {
+        debug_assert!(Mesh::new(positions.clone(), triangles.clone()).is_ok());
+        Mesh { positions, triangles, uvs: None, normals: None }
+    }
+
     /// Attaches per-vertex texture coordinates (one per vertex, finite).
     pub fn with_uvs(mut self, uvs: Vec<Vec2>) -> Result<Mesh> {
         if uvs.len() != self.positions.len() {

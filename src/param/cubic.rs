@@ -23,6 +23,7 @@ impl Roots {
         &self.vals[..self.len]
     }
 
+    #[cfg(test)]
     fn sort_dedup(&mut self, tol: f64) {
         let v = &mut self.vals[..self.len];
         v.sort_by(f64::total_cmp);
@@ -39,12 +40,14 @@ impl Roots {
 
 /// Roots of c[0] + c[1] d + c[2] d^2 + c[3] d^3 in [lo, hi], ascending, within `tol` of each
 /// other merged. `tol` is an absolute tolerance on d.
+#[cfg(test)]
 pub fn roots_in(c: [f64; 4], lo: f64, hi: f64, tol: f64) -> Roots {
     roots_within(c, lo, hi, tol, f64::INFINITY)
 }
 
 /// As `roots_in`, skipping the monotone pieces of [lo, hi] that hold no d with |d| <= within.
 /// A root found is bit-identical to `roots_in`'s: the pieces depend on [lo, hi] only.
+#[cfg(test)]
 pub fn roots_within(c: [f64; 4], lo: f64, hi: f64, tol: f64, within: f64) -> Roots {
     let mut out = Roots::default();
     let Some(p) = Pieces::new(c, lo, hi) else {

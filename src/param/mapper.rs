@@ -150,8 +150,9 @@ pub(crate) fn solve_probing(
 }
 
 /// Eq 6 on one triangle without barycentric bounds (its extended normal-volume, used where a
-/// detail triangle straddles control triangles): the root with |d| <= limit nearest `near`
-/// (ties to the smaller d), with its (alpha, beta); None if no root is in the envelope.
+/// detail triangle straddles control triangles): the root with |d| <= limit nearest `near`,
+/// with its (alpha, beta); None if no root is in the envelope. The cubic is re-expanded about
+/// `near`, so only the pieces of the envelope nearest it are searched.
 pub(crate) fn solve_extended(
     x: DVec3,
     c: &Corners,
@@ -160,14 +161,28 @@ pub(crate) fn solve_extended(
     near: f64,
 ) -> Option<(f64, f64, f64)> {
     let (k, u) = cubic_of(x, c, pre);
-    let mut best: Option<(f64, f64, f64)> = None;
-    for &d in cubic::roots_in(k, -limit, limit, pre.root_tol).as_slice() {
-        if let Some((a, b)) = barycentric_at(&u, &c.n, d)
-            && best.is_none_or(|(_, _, e)| (d - near).abs() < (e - near).abs())
-        {
-            best = Some((a, b, d));
+    let s = near.clamp(-limit, limit);
+    // Taylor coefficients at s: p(s), p'(s), p''(s)/2, k3.
+    let shifted = [
+        k[0] + s * (k[1] + s * (k[2] + s * k[3])),
+        k[1] + s * (2.0 * k[2] + 3.0 * s * k[3]),
+        k[2] + 3.0 * s * k[3],
+        k[3],
+    ];
+    let mut best = None;
+    cubic::roots_nearest(shifted, -limit - s, limit - s, pre.root_tol, f64::INFINITY, |e| {
+        let d = s + e;
+        match barycentric_at(&u, &c.n, d) {
+            Some((a, b)) => {
+                // A later piece may still hold a root nearer than this one: keep the nearest.
+                if best.is_none_or(|(_, _, bd): (f64, f64, f64)| (d - s).abs() < (bd - s).abs()) {
+                    best = Some((a, b, d));
+                }
+                true
+            }
+            None => false,
         }
-    }
+    });
     best
 }
 
