@@ -471,3 +471,128 @@ fn simplify_rejects_bad_lock_files_and_missing_options() {
     let help = bin().arg("--help").output().unwrap();
     assert!(String::from_utf8_lossy(&help.stdout).contains("layermesh simplify MESH --faces N"));
 }
+
+#[test]
+fn bake_and_rebuild_round_trip_through_both_image_formats() {
+    // A wavy height field over a flat 2 x 2 control: d is the height itself.
+    let (control, detail) = (tmp("disp_control.obj"), tmp("disp_detail.ply"));
+    layermesh::mesh::io::save(&grid(2, 0.0), &control).unwrap();
+    layermesh::mesh::io::save(&wavy(60), &detail).unwrap();
+    let height = |x: f32, y: f32| 0.05 * (6.0 * x).sin() * (4.0 * y).cos();
+    for (name, png) in [("disp.png", true), ("disp.exr", false)] {
+        let out = tmp(name);
+        let v = json(
+            &bin()
+                .args(["bake", s(&control), s(&detail), "--size", "256", "-o", s(&out), "--json"])
+                .output()
+                .unwrap(),
+        );
+        for key in [
+            "coverage_fraction",
+            "fold_texels",
+            "filled_texels",
+            "utilisation",
+            "quantisation_step",
+            "chart_texels",
+            "gutter_texels",
+            "empty_texels",
+        ] {
+            assert!(v.get(key).is_some(), "{name}: missing {key}: {v}");
+        }
+        assert_eq!(v["atlas"], "generated");
+        // The gutters beyond the square's open border have no detail: they are diffused.
+        assert!(v["coverage_fraction"].as_f64().unwrap() > 0.95, "{v}");
+        assert_eq!(
+            v["filled_texels"].as_u64().unwrap(),
+            v["chart_texels"].as_u64().unwrap() - v["covered_texels"].as_u64().unwrap()
+        );
+        assert_eq!(v["fold_texels"], 0);
+        assert!(v["utilisation"].as_f64().unwrap() > 0.3);
+        let step = v["quantisation_step"].as_f64();
+        assert_eq!(step.is_some(), png, "{v}");
+        if let Some(q) = step {
+            // The range over 65535 codes: about 0.1 / 65535.
+            assert!(q > 1e-6 && q < 3e-6, "{q}");
+        }
+        assert!(std::path::Path::new(&format!("{}.json", s(&out))).is_file());
+
+        let rebuilt = tmp(&format!("{name}.l3.obj"));
+        let v = json(
+            &bin()
+                .args([
+                    "rebuild",
+                    s(&control),
+                    s(&out),
+                    "--level",
+                    "3",
+                    "-o",
+                    s(&rebuilt),
+                    "--against",
+                    s(&detail),
+                ])
+                .arg("--json")
+                .output()
+                .unwrap(),
+        );
+        assert_eq!(v["triangles"], 8 * 64);
+        assert!(v["metro"]["forward"]["mean"].as_f64().unwrap() < 2e-3, "{v}");
+        let (mesh, _) = layermesh::mesh::io::load(&rebuilt).unwrap();
+        let worst = mesh.positions().iter().map(|p| (p.z - height(p.x, p.y)).abs()).fold(0.0, f32::max);
+        // Level 3 samples the texels directly; the error is the bilinear texel error.
+        assert!(worst < 2e-3, "{name}: {worst}");
+    }
+}
+
+#[test]
+fn bake_and_rebuild_refuse_bad_arguments() {
+    let (control, detail) = (tmp("bad_control.obj"), tmp("bad_detail.ply"));
+    layermesh::mesh::io::save(&grid(2, 0.0), &control).unwrap();
+    layermesh::mesh::io::save(&wavy(10), &detail).unwrap();
+    let e =
+        stderr_of(&bin().args(["bake", s(&control), s(&detail), "-o", s(&tmp("x.tga"))]).output().unwrap());
+    assert!(e.contains("tga"), "{e}");
+    let e = stderr_of(&bin().args(["bake", s(&control), s(&detail)]).output().unwrap());
+    assert!(e.contains("-o"), "{e}");
+    let e = stderr_of(
+        &bin()
+            .args(["bake", s(&control), s(&detail), "--size", "0", "-o", s(&tmp("z.exr"))])
+            .output()
+            .unwrap(),
+    );
+    assert!(e.contains("width"), "{e}");
+    // An image without its sidecar.
+    let lone = tmp("lone.png");
+    std::fs::write(&lone, b"not a png").unwrap();
+    let _ = std::fs::remove_file(format!("{}.json", s(&lone)));
+    let e = stderr_of(
+        &bin()
+            .args(["rebuild", s(&control), s(&lone), "--level", "2", "-o", s(&tmp("r.obj"))])
+            .output()
+            .unwrap(),
+    );
+    assert!(e.contains("sidecar") || e.contains(".json"), "{e}");
+    let e = stderr_of(
+        &bin()
+            .args(["rebuild", s(&control), s(&lone), "--level", "9", "-o", s(&tmp("r.obj"))])
+            .output()
+            .unwrap(),
+    );
+    assert!(!e.is_empty());
+    // A control mesh other than the one baked over.
+    let out = tmp("mismatch.exr");
+    json(
+        &bin()
+            .args(["bake", s(&control), s(&detail), "--size", "64", "-o", s(&out), "--json"])
+            .output()
+            .unwrap(),
+    );
+    let other = tmp("other_control.obj");
+    layermesh::mesh::io::save(&grid(3, 0.0), &other).unwrap();
+    let e = stderr_of(
+        &bin()
+            .args(["rebuild", s(&other), s(&out), "--level", "1", "-o", s(&tmp("r.obj"))])
+            .output()
+            .unwrap(),
+    );
+    assert!(e.contains("triangle"), "{e}");
+}

@@ -8,6 +8,8 @@ use std::process::ExitCode;
 use std::sync::Mutex;
 use std::time::Instant;
 
+use layermesh::displacement::image::{DisplacementImage, ImageFormat, read_displacement, write_displacement};
+use layermesh::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
 use layermesh::mesh::{self, Mesh};
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use layermesh::param::{CheckOptions, Param, ParamOptions};
@@ -28,6 +30,10 @@ Usage:
                       [--preserve-boundary] [--unconstrained] [--max-normal-deviation DEG]
                       [--min-quality Q] [--max-abs-d X] [--fold-samples N] [--no-metro]
                       [--weld] [--threads N] [--json]
+  layermesh bake CONTROL DETAIL -o DISP.exr|DISP.png [--size N] [--width W --height H]
+                      [--param P.lmp] [--gutter G] [--no-fill] [--max-abs-d X] [--weld]
+                      [--threads N] [--json]
+  layermesh rebuild CONTROL DISP --level K -o OUT.obj [--against SCAN] [--threads N] [--json]
   layermesh --version | --help
 
 info   topology report of an OBJ/PLY mesh (--weld: weld identical positions first)
@@ -54,6 +60,15 @@ simplify  edge-collapse (quadric error) control mesh of MESH whose normal-volume
        --min-quality (default 0.02) guard flips and slivers. The result is checked (mapped,
        eq 10, flips, --fold-samples fold test, default 100000) and measured with metro
        (--no-metro skips it). --weld merges MESH's vertices at identical positions first.
+bake   displacement map of DETAIL over CONTROL (paper eq 7-9): DETAIL's vertices are
+       parameterised over CONTROL (or --param P.lmp is loaded), the map is baked over
+       CONTROL's UVs (validated) or a generated atlas (--gutter texels, default 2) and written
+       as 32-bit float OpenEXR (.exr) or 16-bit PNG with scale/offset (.png), each with the
+       sidecar DISP.json holding scale, offset, size and the atlas. --size N (default 2048)
+       or --width/--height. Holes are filled (normal line, then diffusion) unless --no-fill.
+rebuild  the level-K (0..6) uniform subdivision of CONTROL displaced by DISP (what bake wrote,
+       either format, with its sidecar); CONTROL may be deformed (same topology). Writes OUT
+       (.obj or .ply); --against SCAN measures it with metro (SCAN as A).
 --json prints one JSON object on stdout. Errors go to stderr with a non-zero exit code.";
 
 struct Args {
@@ -79,6 +94,12 @@ const VALUED: &[&str] = &[
     "--max-normal-deviation",
     "--min-quality",
     "--param",
+    "--size",
+    "--width",
+    "--height",
+    "--gutter",
+    "--level",
+    "--against",
 ];
 
 fn parse_args(raw: &[String]) -> Result<Args, String> {
@@ -778,6 +799,196 @@ fn simplify_cmd(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
+fn bake_cmd(args: &Args) -> Result<(), String> {
+    args.only(&[
+        "--json",
+        "-o",
+        "--size",
+        "--width",
+        "--height",
+        "--param",
+        "--gutter",
+        "--no-fill",
+        "--max-abs-d",
+        "--weld",
+        "--threads",
+    ])?;
+    let [pc, pd] = args.positional.as_slice() else {
+        return Err("bake takes two meshes CONTROL DETAIL".into());
+    };
+    let out = args.value("-o").ok_or("bake needs -o DISP.exr or -o DISP.png")?;
+    ImageFormat::from_path(Path::new(out)).map_err(|e| e.to_string())?;
+    check_output_dir("-o", out)?;
+    let size = args.number::<u32>("--size")?.unwrap_or(2048);
+    let (width, height) =
+        (args.number::<u32>("--width")?.unwrap_or(size), args.number::<u32>("--height")?.unwrap_or(size));
+    let gutter = args.number::<f64>("--gutter")?.unwrap_or(2.0);
+    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let control = load(pc)?;
+    let mut detail = load(pd)?;
+    if args.has("--weld") {
+        detail = detail.weld(0.0).map_err(|e| e.to_string())?.0;
+    }
+    let start = Instant::now();
+    let param = match args.value("--param") {
+        Some(p) => Param::load(p).map_err(|e| e.to_string())?,
+        None => {
+            let options =
+                ParamOptions { max_abs_d: args.number::<f64>("--max-abs-d")?, ..Default::default() };
+            let bar = Bar::new("param");
+            let progress = |f: f32| bar.report(f);
+            layermesh::parallel::with_threads(threads, || {
+                Param::build(&control, &detail, &options, Some(&progress))
+            })
+            .and_then(|r| r)
+            .map_err(|e| e.to_string())?
+            .0
+        }
+    };
+    let param_seconds = start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    let given = control.uvs().is_some();
+    let atlas = if given {
+        Atlas::from_mesh_uvs(&control).map_err(|e| format!("{pc}: {e}"))?
+    } else {
+        let o = AtlasOptions { width, height, gutter_texels: gutter };
+        Atlas::generate(&control, &o).map_err(|e| e.to_string())?.0
+    };
+    let atlas_report = atlas.report(&control, width, height);
+    let atlas_seconds = start.elapsed().as_secs_f64();
+    let options = BakeOptions {
+        gutter_texels: gutter,
+        fill_holes: !args.has("--no-fill"),
+        max_abs_d: args.number::<f64>("--max-abs-d")?,
+        ..Default::default()
+    };
+    let bar = Bar::new("bake");
+    let progress = |f: f32| bar.report(f);
+    let start = Instant::now();
+    let baked = layermesh::parallel::with_threads(threads, || {
+        bake_image(&param, &control, &detail, &atlas, width, height, &options, Some(&progress))
+    })
+    .and_then(|r| r)
+    .map_err(|e| e.to_string())?;
+    let bake_seconds = start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    let image = DisplacementImage { width, height, values: baked.values };
+    let written =
+        write_displacement(Path::new(out), &image, &atlas, Some(&baked.mask)).map_err(|e| e.to_string())?;
+    let write_seconds = start.elapsed().as_secs_f64();
+    let r = &baked.report;
+    let step = written.quantisation.as_ref().map(|q| q.scale);
+    if args.has("--json") {
+        let v = json!({
+            "control": pc, "detail": pd, "output": out,
+            "sidecar": written.sidecar_path.display().to_string(),
+            "width": width, "height": height,
+            "atlas": if given { "given" } else { "generated" },
+            "charts": atlas_report.charts,
+            "utilisation": atlas_report.utilisation,
+            "coverage_fraction": r.coverage_fraction(),
+            "chart_texels": r.samples,
+            "gutter_texels": r.gutter,
+            "covered_texels": r.covered,
+            "fold_texels": r.fold,
+            "filled_texels": r.filled(),
+            "ray_filled_texels": r.ray_filled,
+            "diffused_texels": r.diffused,
+            "unfilled_texels": r.unfilled,
+            "empty_texels": r.empty,
+            "min_d": r.min_d, "max_d": r.max_d,
+            "quantisation_step": step,
+            "image_bytes": written.image_bytes,
+            "sidecar_bytes": written.sidecar_bytes,
+            "seconds": { "param": param_seconds, "atlas": atlas_seconds, "bake": bake_seconds, "write": write_seconds },
+        });
+        println!("{v}");
+    } else {
+        println!("bake {pd} over {pc} -> {out} ({width} x {height}, {bake_seconds:.3} s)");
+        println!(
+            "  atlas       {} ({} charts, utilisation {:.3})",
+            if given { "the control's UVs" } else { "generated" },
+            atlas_report.charts,
+            atlas_report.utilisation
+        );
+        println!(
+            "  texels      {} in charts ({} gutter), covered {:.4}, fold {}, filled {} ({} by the normal line, {} diffused), unfilled {}",
+            r.samples,
+            r.gutter,
+            r.coverage_fraction(),
+            r.fold,
+            r.filled(),
+            r.ray_filled,
+            r.diffused,
+            r.unfilled
+        );
+        println!("  d           {:.6e} .. {:.6e}", r.min_d, r.max_d);
+        match step {
+            Some(q) => println!("  png16       quantisation step {q:.4e}, {} bytes", written.image_bytes),
+            None => println!("  exr         32-bit float, {} bytes", written.image_bytes),
+        }
+        println!("  sidecar     {}", written.sidecar_path.display());
+    }
+    Ok(())
+}
+
+fn rebuild_cmd(args: &Args) -> Result<(), String> {
+    args.only(&["--json", "-o", "--level", "--against", "--threads"])?;
+    let [pc, pdisp] = args.positional.as_slice() else {
+        return Err("rebuild takes CONTROL DISP".into());
+    };
+    let out = args.value("-o").ok_or("rebuild needs -o OUT.obj")?;
+    check_mesh_output("-o", out)?;
+    let level = args.number::<u32>("--level")?.ok_or("rebuild needs --level K")?;
+    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let control = load(pc)?;
+    let read = read_displacement(Path::new(pdisp)).map_err(|e| e.to_string())?;
+    let atlas = Atlas::from_corner_uvs(&control, read.uvs).map_err(|e| format!("{pdisp}: {e}"))?;
+    let start = Instant::now();
+    let img = &read.image;
+    let mesh = layermesh::parallel::with_threads(threads, || {
+        rebuild_image(&control, &atlas, &img.values, img.width, img.height, level)
+    })
+    .and_then(|r| r)
+    .map_err(|e| e.to_string())?;
+    let seconds = start.elapsed().as_secs_f64();
+    mesh::io::save(&mesh, Path::new(out)).map_err(|e| e.to_string())?;
+    let metro = match args.value("--against") {
+        Some(scan_path) => {
+            let scan = load(scan_path)?;
+            let start = Instant::now();
+            let r = layermesh::parallel::with_threads(threads, || {
+                layermesh::metro::metro(&scan, &mesh, &MetroOptions::default(), None)
+            })
+            .and_then(|r| r)
+            .map_err(|e| e.to_string())?;
+            Some((scan_path, r, start.elapsed().as_secs_f64()))
+        }
+        None => None,
+    };
+    if args.has("--json") {
+        let v = json!({
+            "control": pc, "displacement": pdisp, "output": out, "level": level,
+            "width": img.width, "height": img.height,
+            "triangles": mesh.triangle_count(), "vertices": mesh.vertex_count(),
+            "seconds": seconds,
+            "metro": metro.as_ref().map(|(a, r, s)| metro_json(a, out, r, *s)),
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "rebuild {pc} + {pdisp} level {level} -> {out}: {} triangles, {} vertices ({seconds:.3} s)",
+            mesh.triangle_count(),
+            mesh.vertex_count()
+        );
+        if let Some((a, r, _)) = &metro {
+            println!("  metro against {a}:");
+            print_metro_lines(r, "  ");
+        }
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let raw: Vec<String> = std::env::args().skip(1).collect();
     let Some(cmd) = raw.first() else {
@@ -797,6 +1008,8 @@ fn main() -> ExitCode {
         "metro" => parse_args(&raw[1..]).and_then(|a| metro_cmd(&a)),
         "param" => parse_args(&raw[1..]).and_then(|a| param_cmd(&a)),
         "simplify" => parse_args(&raw[1..]).and_then(|a| simplify_cmd(&a)),
+        "bake" => parse_args(&raw[1..]).and_then(|a| bake_cmd(&a)),
+        "rebuild" => parse_args(&raw[1..]).and_then(|a| rebuild_cmd(&a)),
         other => Err(format!("unknown command '{other}' (try --help)")),
     };
     match result {

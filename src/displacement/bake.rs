@@ -159,6 +159,15 @@ fn point_segment_distance(p: DVec2, a: DVec2, b: DVec2) -> f64 {
     p.distance(a + ab * t)
 }
 
+/// Corner c's distance to the opposite edge's line, per corner (0 for a degenerate frame).
+fn frame_heights(f: &[DVec2; 3]) -> [f64; 3] {
+    let area2 = (f[1] - f[0]).perp_dot(f[2] - f[0]).abs();
+    std::array::from_fn(|c| {
+        let len = f[(c + 1) % 3].distance(f[(c + 2) % 3]);
+        if len > 0.0 { area2 / len } else { 0.0 }
+    })
+}
+
 /// Distance from p to the triangle f (0 inside or on it).
 fn point_triangle_distance(f: &[DVec2; 3], p: DVec2) -> f64 {
     let s = [
@@ -407,6 +416,8 @@ struct Context<'a> {
     positions: Vec<DVec3>,
     detail_triangles: &'a [[u32; 3]],
     limit: f64,
+    /// Per control triangle, its frame heights: corner c's distance to the opposite edge.
+    heights: Vec<[f64; 3]>,
     /// Covers of one sample whose d differ by no more than this are one surface (a shared
     /// detail edge or vertex), not a fold: far above the rounding of eq 9, far below detail.
     same_d: f64,
@@ -430,6 +441,7 @@ fn bake_domain(
         detail_triangles: detail.triangles(),
         limit: param.max_abs_d(),
         same_d: 1e-9 * control.bbox_diagonal(),
+        heights: (0..control.triangle_count()).map(|t| frame_heights(&domain.frame(t))).collect(),
     };
     let t_count = control.triangle_count();
     let (ring_start, ring_ids) = vertex_rings(control.triangles(), control.vertex_count());
@@ -484,36 +496,37 @@ fn bake_domain(
     }
 
     // 3. Masks, and the samples left uncovered.
-    let mut values = vec![0.0f64; n];
-    let mut mask = vec![0u8; n];
-    let mut uncovered = Vec::new();
-    for s in 0..n {
-        let Some((t, a, b)) = domain.owner(s) else {
-            report.empty += 1;
-            continue;
-        };
-        report.samples += 1;
-        mask[s] = MASK_CHART;
-        if a < 0.0 || b < 0.0 || a + b > 1.0 {
-            let (f, p) = (frames[t as usize], domain_position(domain, t as usize, s));
-            if point_triangle_distance(&f, p) > 0.0 {
-                mask[s] |= MASK_GUTTER;
-                report.gutter += 1;
+    let (mut values, mut mask): (Vec<f64>, Vec<u8>) = cover
+        .par_iter()
+        .enumerate()
+        .with_min_len(4096)
+        .map(|(s, c)| {
+            let Some((t, a, b)) = domain.owner(s) else {
+                return (0.0, 0);
+            };
+            let mut m = MASK_CHART;
+            if (a < 0.0 || b < 0.0 || a + b > 1.0)
+                && point_triangle_distance(&frames[t as usize], domain_position(domain, t as usize, s)) > 0.0
+            {
+                m |= MASK_GUTTER;
             }
-        }
-        let c = cover[s];
-        if c.covered {
-            values[s] = c.d;
-            mask[s] |= MASK_COVERED;
-            report.covered += 1;
-            if c.fold {
-                mask[s] |= MASK_FOLD;
-                report.fold += 1;
+            if c.covered {
+                m |= MASK_COVERED;
+                if c.fold {
+                    m |= MASK_FOLD;
+                }
             }
-        } else {
-            uncovered.push(s);
-        }
-    }
+            (if c.covered { c.d } else { 0.0 }, m)
+        })
+        .unzip();
+    let count = |bit: u8| mask.par_iter().filter(|&&m| m & bit != 0).count() as u64;
+    report.samples = count(MASK_CHART);
+    report.empty = n as u64 - report.samples;
+    report.gutter = count(MASK_GUTTER);
+    report.covered = count(MASK_COVERED);
+    report.fold = count(MASK_FOLD);
+    let uncovered: Vec<usize> =
+        (0..n).into_par_iter().filter(|&s| mask[s] & (MASK_CHART | MASK_COVERED) == MASK_CHART).collect();
     drop(cover);
 
     // 4. Holes.
@@ -540,11 +553,14 @@ fn bake_domain(
         let nearby: Vec<[DVec3; 3]> = ctx
             .detail_triangles
             .par_iter()
-            .filter_map(|t| {
+            .map_init(Vec::new, |hits, t| {
                 let c = t.map(|v| ctx.positions[v as usize]);
                 let (lo, hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
-                (!near.overlapping(lo, hi).is_empty()).then_some(c)
+                hits.clear();
+                near.overlapping_into(lo, hi, hits);
+                (!hits.is_empty()).then_some(c)
             })
+            .flatten()
             .collect();
         let bvh = TriangleBvh::new(nearby);
         let hits: Vec<Option<f64>> = lines
@@ -626,6 +642,18 @@ fn candidates<'r>(
                 None => ok = false,
             }
         }
+        // Fast path: every vertex mapped to r and farther than the margin from r's edge lines.
+        if ok && tri.iter().all(|&v| ctx.points[v as usize].triangle as usize == r) {
+            let far = (0..3).all(|c| {
+                tri.iter().all(|&v| {
+                    let p = &ctx.points[v as usize];
+                    [p.alpha, p.beta, 1.0 - p.alpha - p.beta][c] * ctx.heights[r][c] >= margin
+                })
+            });
+            if far {
+                continue;
+            }
+        }
         let rt = control.triangles()[r];
         for c in 0..3 {
             if !ok || point_triangle_distance(&q, f[c]) < margin {
@@ -703,9 +731,14 @@ fn draw(
         let mut d = [0.0; 3];
         let mut ok = true;
         for c in 0..3 {
-            let e = *cache.entry(tri[c]).or_insert_with(|| {
-                express(ctx, tri[c], t).map(|(a, b, d)| (f[0] * a + f[1] * b + f[2] * (1.0 - a - b), d))
-            });
+            let to_frame = |(a, b, d): (f64, f64, f64)| (f[0] * a + f[1] * b + f[2] * (1.0 - a - b), d);
+            let p = &ctx.points[tri[c] as usize];
+            // Vertices mapped to t need no solve; the others are solved once per t.
+            let e = if p.triangle as usize == t {
+                Some(to_frame((p.alpha, p.beta, p.d)))
+            } else {
+                *cache.entry(tri[c]).or_insert_with(|| express(ctx, tri[c], t).map(to_frame))
+            };
             match e {
                 Some((p, dv)) => (q[c], d[c]) = (p, dv),
                 None => ok = false,

@@ -75,13 +75,7 @@ pub fn rebuild_image(
             control.triangle_count()
         )));
     }
-    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-        return Err(Error::InvalidArgument(format!(
-            "image value {i} (x {}, y {}) is not finite",
-            i % w,
-            i / w
-        )));
-    }
+    // Non-finite texels matter only where sampled: `displace` reports a non-finite vertex.
     let sub = Subdivision::new(control, level)?;
     let frames: Vec<[DVec2; 3]> =
         atlas.uvs().iter().map(|uv| uv.map(|p| DVec2::new(p.x * w as f64, (1.0 - p.y) * h as f64))).collect();

@@ -272,5 +272,11 @@ fn bad_inputs_are_refused() {
     assert!(rebuild_faces(&control, &[0.0; 3], 1).is_err());
     assert!(rebuild_image(&control, &atlas, &[0.0; 3], 2, 2, 1).is_err());
     assert!(rebuild_image(&control, &atlas, &[f32::NAN; 4], 2, 2, 1).is_err());
+    // A NaN texel fails the rebuild only where a vertex reads it.
+    let mut values = vec![0.0f32; 64 * 64];
+    values[10 * 64 + 10] = f32::NAN;
+    rebuild_image(&control, &atlas, &values, 64, 64, 1).unwrap();
+    values[0] = f32::NAN;
+    assert!(rebuild_image(&control, &atlas, &values, 64, 64, 1).is_err());
     let _ = DVec3::ZERO;
 }

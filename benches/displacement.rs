@@ -1,0 +1,159 @@
+//! Displacement bake and rebuild throughput (issue 5, "Performance"):
+//!
+//!   cargo bench --bench displacement -- [MESH] [--faces N] [--subdivide K] [--size S]
+//!       [--level L] [--runs N]
+//!
+//! MESH (default horse.ply in $LAYERMESH_DATA or ../shared/data), welded, is the scan; its
+//! control is `simplify::injective` with `injective: false` to N triangles (default 5000); the
+//! detail is the scan after K flat midpoint subdivisions (default 2: horse 1.55M triangles).
+//! Timed, median of N runs (default 5) with (min-max), on the rayon pool (all cores):
+//! - atlas generation for S x S (default 2048);
+//! - `bake_image` of the detail's parameterisation into S x S (the parameterisation is built
+//!   once beforehand and not timed; its time is printed);
+//! - `bake_faces` at level L (default 3);
+//! - `rebuild_image` and `rebuild_faces` at level L and at level 5, in displaced vertices per
+//!   second. Goals (issue 5): bake <= 1 s, rebuild >= 20M displaced vertices/s.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use layermesh::Mesh;
+use layermesh::displacement::{
+    Atlas, AtlasOptions, BakeOptions, Subdivision, bake_faces, bake_image, rebuild_faces, rebuild_image,
+};
+use layermesh::param::{Param, ParamOptions};
+use layermesh::simplify::{SimplifyOptions, injective};
+
+fn median(runs: usize, mut f: impl FnMut()) -> (f64, f64, f64) {
+    let mut t: Vec<f64> = (0..runs)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    (t[t.len() / 2], t[0], t[t.len() - 1])
+}
+
+fn flag(raw: &[String], name: &str, default: usize) -> usize {
+    raw.iter()
+        .position(|a| a == name)
+        .map(|i| {
+            raw.get(i + 1).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{name} needs a number"))
+        })
+        .unwrap_or(default)
+}
+
+fn main() {
+    let raw: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
+    let mesh_path = raw.first().filter(|a| !a.starts_with("--")).map(PathBuf::from).unwrap_or_else(|| {
+        std::env::var_os("LAYERMESH_DATA")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"))
+            .join("horse.ply")
+    });
+    let (faces, subdivide, size) =
+        (flag(&raw, "--faces", 5000), flag(&raw, "--subdivide", 2), flag(&raw, "--size", 2048));
+    let (level, runs) = (flag(&raw, "--level", 3) as u32, flag(&raw, "--runs", 5));
+
+    let (scan, _) = layermesh::mesh::io::load(&mesh_path).expect("load the scan");
+    let (scan, _) = scan.weld(0.0).expect("weld");
+    let sub = Subdivision::new(&scan, subdivide as u32).expect("subdivide");
+    let corners: Vec<[glam::DVec3; 3]> = (0..scan.triangle_count()).map(|t| scan.triangle_f64(t)).collect();
+    let positions = sub
+        .samples
+        .iter()
+        .enumerate()
+        .map(|(v, s)| {
+            if s.triangle == u32::MAX {
+                return scan.positions()[v];
+            }
+            let c = &corners[s.triangle as usize];
+            (c[0] * s.alpha + c[1] * s.beta + c[2] * (1.0 - s.alpha - s.beta)).as_vec3()
+        })
+        .collect();
+    let detail = Mesh::new(positions, sub.triangles).expect("detail mesh");
+    let options = SimplifyOptions {
+        target_triangles: Some(faces),
+        injective: false,
+        metro: None,
+        fold_samples: 0,
+        ..Default::default()
+    };
+    let (control, _, _) = injective(&scan, &options, None).expect("control mesh");
+    println!(
+        "scan {} ({} triangles) -> detail {} triangles, {} vertices; control {} triangles; {} threads",
+        mesh_path.display(),
+        scan.triangle_count(),
+        detail.triangle_count(),
+        detail.vertex_count(),
+        control.triangle_count(),
+        rayon::current_num_threads()
+    );
+    let s = Instant::now();
+    let (param, _) = Param::build(&control, &detail, &ParamOptions::default(), None).expect("param");
+    println!("parameterisation (not timed below): {:.3} s", s.elapsed().as_secs_f64());
+
+    let ao = AtlasOptions { width: size as u32, height: size as u32, ..Default::default() };
+    let mut atlas: Option<Atlas> = None;
+    let (m, lo, hi) = median(runs, || atlas = Some(Atlas::generate(&control, &ao).expect("atlas").0));
+    let atlas = atlas.unwrap();
+    let report = atlas.report(&control, size as u32, size as u32);
+    println!(
+        "atlas {size}^2: {m:.3} s ({lo:.3}-{hi:.3}), {} charts, utilisation {:.3}",
+        report.charts, report.utilisation
+    );
+
+    let bo = BakeOptions::default();
+    let mut baked = None;
+    let (m, lo, hi) = median(runs, || {
+        baked = Some(
+            bake_image(&param, &control, &detail, &atlas, size as u32, size as u32, &bo, None).expect("bake"),
+        )
+    });
+    let baked = baked.unwrap();
+    let r = &baked.report;
+    println!(
+        "bake_image {size}^2: {m:.3} s ({lo:.3}-{hi:.3}); coverage {:.4}, fold {}, ray-filled {}, diffused {}, pairs {}  [goal <= 1 s: {}]",
+        r.coverage_fraction(),
+        r.fold,
+        r.ray_filled,
+        r.diffused,
+        r.pairs,
+        if m <= 1.0 { "met" } else { "NOT met" }
+    );
+    let mut faces_baked = None;
+    let (m, lo, hi) = median(runs, || {
+        faces_baked = Some(bake_faces(&param, &control, &detail, level, &bo, None).expect("bake faces"))
+    });
+    let faces_baked = faces_baked.unwrap();
+    println!(
+        "bake_faces level {level}: {m:.3} s ({lo:.3}-{hi:.3}); coverage {:.4}",
+        faces_baked.report.coverage_fraction()
+    );
+
+    for l in [level, 5] {
+        let mut verts = 0;
+        let (m, lo, hi) = median(runs, || {
+            verts = rebuild_image(&control, &atlas, &baked.values, size as u32, size as u32, l)
+                .expect("rebuild")
+                .vertex_count()
+        });
+        println!(
+            "rebuild_image level {l}: {verts} vertices, {m:.4} s ({lo:.4}-{hi:.4}) = {:.1}M vertices/s  [goal >= 20M/s: {}]",
+            verts as f64 / m / 1e6,
+            if verts as f64 / m >= 20e6 { "met" } else { "NOT met" }
+        );
+        if l <= 5 {
+            let fb = bake_faces(&param, &control, &detail, l, &bo, None).expect("bake faces");
+            let (m, lo, hi) = median(runs, || {
+                verts = rebuild_faces(&control, &fb.values, l).expect("rebuild").vertex_count()
+            });
+            println!(
+                "rebuild_faces level {l}: {verts} vertices, {m:.4} s ({lo:.4}-{hi:.4}) = {:.1}M vertices/s",
+                verts as f64 / m / 1e6
+            );
+        }
+    }
+}
