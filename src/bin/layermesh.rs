@@ -64,7 +64,7 @@ bake   displacement map of DETAIL over CONTROL (paper eq 7-9): DETAIL's vertices
        parameterised over CONTROL (or --param P.lmp is loaded), the map is baked over
        CONTROL's UVs (validated) or a generated atlas (--gutter texels, default 2) and written
        as 32-bit float OpenEXR (.exr) or 16-bit PNG with scale/offset (.png), each with the
-       sidecar DISP.json holding scale, offset, size and the atlas. --size N (default 2048)
+       sidecar DISP.exr.json / DISP.png.json holding scale, offset, size and the atlas. --size N (default 2048)
        or --width/--height. Holes are filled (normal line, then diffusion) unless --no-fill.
 rebuild  the level-K (0..6) uniform subdivision of CONTROL displaced by DISP (what bake wrote,
        either format, with its sidecar); CONTROL may be deformed (same topology). Writes OUT

@@ -35,6 +35,10 @@ use crate::param::{Param, PointParam};
 use crate::progress::{Progress, Tracker};
 use crate::spatial::{BoxBvh, TriangleBvh};
 
+/// How much larger than itself a detail triangle may be drawn in another control triangle's
+/// extended normal-volume (see `BakeReport::pairs_distorted`).
+pub const MAX_STRETCH: f64 = 2.0;
+
 /// Mask bits of a baked sample.
 pub const MASK_CHART: u8 = 1;
 /// Owned by a triangle it lies outside of: a chart's gutter.
@@ -90,6 +94,12 @@ pub struct BakeReport {
     /// be expressed in the control triangle's extended normal-volume within the envelope.
     pub pairs: u64,
     pub pairs_skipped: u64,
+    /// Pairs not drawn because the detail triangle, expressed in the control triangle's
+    /// extended normal-volume, would be stretched over more than `MAX_STRETCH` times its own
+    /// size: far from that triangle, where its extended normal-volume no longer describes
+    /// the surface (it would paint a sliver of made-up d over samples the detail does not
+    /// reach there; those are filled as holes instead).
+    pub pairs_distorted: u64,
 }
 
 impl BakeReport {
@@ -416,6 +426,8 @@ struct Context<'a> {
     positions: Vec<DVec3>,
     detail_triangles: &'a [[u32; 3]],
     limit: f64,
+    /// Per control triangle, frame units per unit of surface length: sqrt(frame area / area).
+    scales: Vec<f64>,
     /// Per control triangle, its frame heights: corner c's distance to the opposite edge.
     heights: Vec<[f64; 3]>,
     /// Covers of one sample whose d differ by no more than this are one surface (a shared
@@ -442,6 +454,13 @@ fn bake_domain(
         limit: param.max_abs_d(),
         same_d: 1e-9 * control.bbox_diagonal(),
         heights: (0..control.triangle_count()).map(|t| frame_heights(&domain.frame(t))).collect(),
+        scales: (0..control.triangle_count())
+            .map(|t| {
+                let f = domain.frame(t);
+                let area = control.triangle_area(t);
+                if area > 0.0 { ((f[1] - f[0]).perp_dot(f[2] - f[0]).abs() / 2.0 / area).sqrt() } else { 0.0 }
+            })
+            .collect(),
     };
     let t_count = control.triangle_count();
     let (ring_start, ring_ids) = vertex_rings(control.triangles(), control.vertex_count());
@@ -477,7 +496,7 @@ fn bake_domain(
     for t in 0..t_count {
         starts[t + 1] += starts[t];
     }
-    let tiles: Vec<(Vec<(usize, Cover)>, u64)> = (0..t_count)
+    let tiles: Vec<(Vec<(usize, Cover)>, u64, u64)> = (0..t_count)
         .into_par_iter()
         .map(|t| {
             let list = &pairs[starts[t]..starts[t + 1]];
@@ -488,8 +507,9 @@ fn bake_domain(
     let n = domain.sample_count();
     let mut cover = vec![NO_COVER; n];
     let mut report = BakeReport { pairs: pairs.len() as u64, ..BakeReport::default() };
-    for (tile, skipped) in tiles {
+    for (tile, skipped, distorted) in tiles {
         report.pairs_skipped += skipped;
+        report.pairs_distorted += distorted;
         for (s, c) in tile {
             cover[s] = c;
         }
@@ -699,17 +719,17 @@ fn express(ctx: &Context, v: u32, t: usize) -> Option<(f64, f64, f64)> {
 }
 
 /// Draws the listed detail triangles into the samples t owns: the best cover per sample, and
-/// the number of triangles skipped (a vertex not expressible in t).
+/// the numbers of triangles skipped (a vertex not expressible in t) and too distorted in t.
 fn draw(
     domain: &dyn Domain,
     ctx: &Context,
     t: usize,
     details: impl Iterator<Item = u32>,
-) -> (Vec<(usize, Cover)>, u64) {
+) -> (Vec<(usize, Cover)>, u64, u64) {
     let win = domain.window(t);
     let (wx, wy) = ((win[1] - win[0]) as usize, (win[3] - win[2]) as usize);
     if wx == 0 || wy == 0 {
-        return (Vec::new(), 0);
+        return (Vec::new(), 0, 0);
     }
     let f = domain.frame(t);
     // The samples t owns in its window.
@@ -724,7 +744,7 @@ fn draw(
     }
     let mut tile = vec![NO_COVER; wx * wy];
     let mut cache: HashMap<u32, Option<(DVec2, f64)>> = HashMap::new();
-    let mut skipped = 0;
+    let (mut skipped, mut distorted) = (0, 0);
     for fi in details {
         let tri = ctx.detail_triangles[fi as usize];
         let mut q = [DVec2::ZERO; 3];
@@ -747,6 +767,15 @@ fn draw(
         if !ok {
             skipped += 1;
             continue;
+        }
+        if !tri.iter().all(|&v| ctx.points[v as usize].triangle as usize == t) {
+            let p = tri.map(|v| ctx.positions[v as usize]);
+            let size = p[0].distance(p[1]).max(p[1].distance(p[2])).max(p[2].distance(p[0]));
+            let drawn = q[0].distance(q[1]).max(q[1].distance(q[2])).max(q[2].distance(q[0]));
+            if drawn > MAX_STRETCH * ctx.scales[t] * size + 1.0 {
+                distorted += 1;
+                continue;
+            }
         }
         let area = (q[1] - q[0]).perp_dot(q[2] - q[0]);
         if area == 0.0 || !area.is_finite() {
@@ -792,7 +821,7 @@ fn draw(
     }
     let out =
         owned.iter().zip(tile).filter_map(|(s, c)| s.map(|s| (s, c))).filter(|(_, c)| c.covered).collect();
-    (out, skipped)
+    (out, skipped, distorted)
 }
 
 /// Fills `holes` by harmonic interpolation from their known neighbours: starting values from
