@@ -58,8 +58,8 @@ pub struct BakeOptions {
     pub gutter_texels: f64,
     /// Fill uncovered samples (normal line, then diffusion); false leaves them at 0.
     pub fill_holes: bool,
-    /// Largest |d| the hole-filling line searches; None = the fold test's reach: the
-    /// envelope or twice the largest mapped |d|, whichever is smaller.
+    /// Largest |d| the hole-filling line searches; None = per control triangle, twice the
+    /// largest |d| of the detail vertices mapped around it (capped by the envelope).
     pub max_abs_d: Option<f64>,
     /// Diffusion iterations at most (conjugate gradients; stops earlier once converged).
     pub diffusion_iterations: u32,
@@ -551,20 +551,20 @@ fn bake_domain(
 
     // 4. Holes.
     if options.fill_holes && !uncovered.is_empty() {
-        let limit = options.max_abs_d.unwrap_or_else(|| hole_line_limit(param, control));
-        // The line segments |d| <= limit, and a tree over the detail triangles near them only.
-        let lines: Vec<Option<(DVec3, DVec3)>> = uncovered
+        let reach = hole_line_reach(param, control, &ring, options.max_abs_d);
+        // The line segments |d| <= reach, and a tree over the detail triangles near them only.
+        let lines: Vec<Option<(DVec3, DVec3, f64)>> = uncovered
             .par_iter()
             .map(|&s| {
                 let (t, a, b) = domain.owner(s)?;
                 let c = &ctx.corners[t as usize];
-                Some((c.base(a, b), c.normal(a, b)))
+                (reach[t as usize] > 0.0).then(|| (c.base(a, b), c.normal(a, b), reach[t as usize]))
             })
             .collect();
         let boxes: Vec<(DVec3, DVec3)> = lines
             .iter()
             .flatten()
-            .map(|&(p, n)| {
+            .map(|&(p, n, limit)| {
                 let (a, b) = (p - n * limit, p + n * limit);
                 (a.min(b), a.max(b))
             })
@@ -586,7 +586,7 @@ fn bake_domain(
         let hits: Vec<Option<f64>> = lines
             .par_iter()
             .map(|line| {
-                let (p, dir) = (*line)?;
+                let (p, dir, limit) = (*line)?;
                 let hits = bvh.line_hits(p, dir, -limit, limit);
                 hits.iter().map(|h| h.t).min_by(|x, y| x.abs().total_cmp(&y.abs()).then(x.total_cmp(y)))
             })
@@ -948,14 +948,36 @@ fn diffuse<'r>(
     }
 }
 
-/// The hole-filling line's reach: the fold test's, min(envelope, 2 x the largest mapped |d|).
-fn hole_line_limit(param: &Param, control: &Mesh) -> f64 {
-    let max_d = param.report().max_abs_d;
-    if max_d > 0.0 {
-        param.max_abs_d().min(2.0 * max_d + 1e-9 * control.bbox_diagonal())
-    } else {
-        param.max_abs_d()
+/// Per control triangle, how far the hole-filling line searches: twice the largest |d| of
+/// the detail vertices mapped to the triangles around it (its corners' rings), so a line
+/// finds the surface this part of the control carries, not another part of the scan seen
+/// across a hole; `max_abs_d` overrides it. 0 (no mapped vertex near): diffusion only.
+fn hole_line_reach<'r>(
+    param: &Param,
+    control: &Mesh,
+    ring: &impl Fn(u32) -> &'r [u32],
+    max_abs_d: Option<f64>,
+) -> Vec<f64> {
+    let t_count = control.triangle_count();
+    if let Some(limit) = max_abs_d {
+        return vec![limit; t_count];
     }
+    let mut own = vec![0.0f64; t_count];
+    for p in param.points() {
+        if p.status == crate::param::PointStatus::Mapped {
+            own[p.triangle as usize] = own[p.triangle as usize].max(p.d.abs());
+        }
+    }
+    let slack = 1e-9 * control.bbox_diagonal();
+    (0..t_count)
+        .map(|t| {
+            let around = control.triangles()[t]
+                .iter()
+                .flat_map(|&v| ring(v))
+                .fold(0.0f64, |m, &u| m.max(own[u as usize]));
+            if around > 0.0 { (2.0 * around + slack).min(param.max_abs_d()) } else { 0.0 }
+        })
+        .collect()
 }
 
 fn check_inputs(param: &Param, control: &Mesh, detail: &Mesh) -> Result<()> {

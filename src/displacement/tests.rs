@@ -280,3 +280,84 @@ fn bad_inputs_are_refused() {
     assert!(rebuild_image(&control, &atlas, &values, 64, 64, 1).is_err());
     let _ = DVec3::ZERO;
 }
+
+#[test]
+fn a_generated_atlas_bakes_a_closed_surface_that_rebuilds_watertight_and_converges() {
+    let control = icosphere(1, 1.0);
+    let detail = bumpy(5);
+    let param = param_of(&control, &detail);
+    let mut last = f64::INFINITY;
+    for size in [128u32, 512] {
+        let (atlas, ar) =
+            Atlas::generate(&control, &AtlasOptions { width: size, height: size, ..Default::default() })
+                .unwrap();
+        assert!(ar.min_chart_gap_texels >= 5.0, "{ar:?}");
+        let baked =
+            bake_image(&param, &control, &detail, &atlas, size, size, &BakeOptions::default(), None).unwrap();
+        let r = &baked.report;
+        // A closed detail over a closed control: every chart texel, gutters included, is
+        // covered by the detail (no hole to fill), and there is no fold.
+        assert_eq!(r.covered + r.filled(), r.samples, "{r:?}");
+        assert!(r.coverage_fraction() > 0.999, "{r:?}");
+        assert!(r.gutter > 0 && r.fold == 0, "{r:?}");
+        let rebuilt = rebuild_image(&control, &atlas, &baked.values, size, size, 4).unwrap();
+        let topo = topology(&rebuilt);
+        assert_eq!((topo.boundary_edges, topo.non_manifold_edges), (0, 0), "no crack at any chart seam");
+        let m = crate::metro::metro(&rebuilt, &detail, &crate::metro::MetroOptions::default(), None).unwrap();
+        let mean = m.forward.mean.max(m.backward.mean);
+        assert!(mean < last, "size {size}: {mean} !< {last}");
+        last = mean;
+    }
+    assert!(last < 2e-3, "{last}");
+}
+
+#[test]
+fn a_scan_with_holes_gets_masks_and_counts_that_agree() {
+    let Some(dir) = crate::mesh::io::test_data_dir() else { return };
+    let (scan, _) = crate::mesh::io::load(&dir.join("bun_zipper.ply")).unwrap();
+    let options = crate::simplify::SimplifyOptions {
+        target_triangles: Some(800),
+        injective: false,
+        metro: None,
+        fold_samples: 0,
+        ..Default::default()
+    };
+    let (control, _, _) = crate::simplify::injective(&scan, &options, None).unwrap();
+    let param = param_of(&control, &scan);
+    let (atlas, _) =
+        Atlas::generate(&control, &AtlasOptions { width: 512, height: 512, ..Default::default() }).unwrap();
+    let baked = bake_image(&param, &control, &scan, &atlas, 512, 512, &BakeOptions::default(), None).unwrap();
+    let r = &baked.report;
+    let count = |bit: u8| baked.mask.iter().filter(|&&m| m & bit != 0).count() as u64;
+    assert_eq!(count(bake::MASK_CHART), r.samples);
+    assert_eq!(count(bake::MASK_GUTTER), r.gutter);
+    assert_eq!(count(bake::MASK_COVERED), r.covered);
+    assert_eq!(count(bake::MASK_FOLD), r.fold);
+    assert_eq!(count(bake::MASK_RAY_FILLED), r.ray_filled);
+    assert_eq!(count(bake::MASK_DIFFUSED), r.diffused);
+    assert_eq!(r.covered + r.ray_filled + r.diffused, r.samples);
+    assert_eq!(r.samples + r.empty, 512 * 512);
+    // The bunny's open borders and holes leave gutter texels no detail covers and no normal
+    // line reaches: they are diffused.
+    assert!(r.diffused > 0 && r.ray_filled > 0, "{r:?}");
+    assert!(r.coverage_fraction() > 0.95, "{r:?}");
+    assert!(baked.values.iter().zip(&baked.mask).all(|(v, &m)| v.is_finite() && (m != 0 || *v == 0.0)));
+    // Rebuilt, the open borders stay open (2^k edges per control border edge) and close to
+    // the scan.
+    let rebuilt = rebuild_image(&control, &atlas, &baked.values, 512, 512, 2).unwrap();
+    assert_eq!(topology(&rebuilt).boundary_edges, 4 * topology(&control).boundary_edges);
+    let m = crate::metro::metro(&scan, &rebuilt, &crate::metro::MetroOptions::default(), None).unwrap();
+    assert!(m.forward.mean < 1e-3 * m.diagonal, "{:?}", m.forward);
+    let unfilled = bake_image(
+        &param,
+        &control,
+        &scan,
+        &atlas,
+        512,
+        512,
+        &BakeOptions { fill_holes: false, ..Default::default() },
+        None,
+    )
+    .unwrap();
+    assert_eq!(unfilled.report.unfilled, r.ray_filled + r.diffused);
+}
