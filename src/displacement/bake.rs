@@ -144,6 +144,8 @@ trait Domain: Sync {
     fn sample(&self, t: usize, x: i64, y: i64) -> (DVec2, Option<usize>);
     /// Owner and weights (alpha, beta) of sample s.
     fn owner(&self, s: usize) -> Option<(u32, f64, f64)>;
+    /// MASK_CHART for an owned sample, with MASK_GUTTER outside its owner; 0 if unowned.
+    fn class(&self, s: usize) -> u8;
     /// For every listed sample, the samples next to it (diffusion's graph; symmetric).
     fn neighbours(&self, samples: &[usize]) -> Vec<Vec<usize>>;
     /// Frame distance around a triangle within which it may own samples, plus slack for the
@@ -200,6 +202,8 @@ struct TexelDomain<'a> {
     height: usize,
     frames: Vec<[DVec2; 3]>,
     owner: Vec<u32>,
+    /// MASK_CHART (and MASK_GUTTER outside its owner triangle) per owned texel, else 0.
+    class: Vec<u8>,
     gutter: f64,
     charts: &'a [u32],
 }
@@ -229,8 +233,13 @@ impl<'a> TexelDomain<'a> {
             }
         }
         let mut owner = vec![u32::MAX; w * h];
-        owner.par_chunks_mut(BAND * w).zip(in_band.par_iter()).enumerate().for_each(
-            |(band, (rows, tris))| {
+        let mut class = vec![0u8; w * h];
+        owner
+            .par_chunks_mut(BAND * w)
+            .zip(class.par_chunks_mut(BAND * w))
+            .zip(in_band.par_iter())
+            .enumerate()
+            .for_each(|(band, ((rows, classes), tris))| {
                 let y0 = band * BAND;
                 let mut best = vec![f64::INFINITY; rows.len()];
                 for &t in tris {
@@ -248,9 +257,13 @@ impl<'a> TexelDomain<'a> {
                         }
                     }
                 }
-            },
-        );
-        TexelDomain { width: w, height: h, frames, owner, gutter, charts: atlas.charts() }
+                for ((c, &o), &d) in classes.iter_mut().zip(rows.iter()).zip(&best) {
+                    if o != u32::MAX {
+                        *c = if d > 0.0 { MASK_CHART | MASK_GUTTER } else { MASK_CHART };
+                    }
+                }
+            });
+        TexelDomain { width: w, height: h, frames, owner, class, gutter, charts: atlas.charts() }
     }
 }
 
@@ -279,6 +292,9 @@ impl Domain for TexelDomain<'_> {
     fn sample(&self, t: usize, x: i64, y: i64) -> (DVec2, Option<usize>) {
         let s = y as usize * self.width + x as usize;
         (DVec2::new(x as f64 + 0.5, y as f64 + 0.5), (self.owner[s] == t as u32).then_some(s))
+    }
+    fn class(&self, s: usize) -> u8 {
+        self.class[s]
     }
     fn owner(&self, s: usize) -> Option<(u32, f64, f64)> {
         let t = self.owner[s];
@@ -357,6 +373,9 @@ impl Domain for LatticeDomain {
         }
         let v = self.sub.face_vertices[t * self.per_face + lattice_index(self.n, i, j)] as usize;
         (p, (self.sub.samples[v].triangle == t as u32).then_some(v))
+    }
+    fn class(&self, s: usize) -> u8 {
+        if self.sub.samples[s].triangle == u32::MAX { 0 } else { MASK_CHART }
     }
     fn owner(&self, s: usize) -> Option<(u32, f64, f64)> {
         let smp = self.sub.samples[s];
@@ -521,14 +540,9 @@ fn bake_domain(
         .enumerate()
         .with_min_len(4096)
         .map(|(s, c)| {
-            let Some((t, a, b)) = domain.owner(s) else {
+            let mut m = domain.class(s);
+            if m == 0 {
                 return (0.0, 0);
-            };
-            let mut m = MASK_CHART;
-            if (a < 0.0 || b < 0.0 || a + b > 1.0)
-                && point_triangle_distance(&frames[t as usize], domain_position(domain, t as usize, s)) > 0.0
-            {
-                m |= MASK_GUTTER;
             }
             if c.covered {
                 m |= MASK_COVERED;
@@ -622,13 +636,6 @@ fn bake_domain(
     }
     (report.min_d, report.max_d) = if lo <= hi { (lo, hi) } else { (0.0, 0.0) };
     Ok((values.into_iter().map(|v| v as f32).collect(), mask, report))
-}
-
-/// The frame position of sample s owned by t.
-fn domain_position(domain: &dyn Domain, t: usize, s: usize) -> DVec2 {
-    let (_, a, b) = domain.owner(s).expect("owned sample");
-    let f = domain.frame(t);
-    f[0] * a + f[1] * b + f[2] * (1.0 - a - b)
 }
 
 /// The control triangles whose samples the detail triangle `tri` may cover: those its vertices
