@@ -47,6 +47,60 @@
 
 
 /**
+ * Bake mask bit (lm_displacement_bake, lm_displacement_bake_faces): the sample is owned by a
+ * control triangle, i.e. baked: every chart and gutter texel, every per-face sample. A mask of
+ * 0 is an empty texel (value 0).
+ */
+#define LM_BAKE_CHART 1
+
+/**
+ * Bake mask bit (with LM_BAKE_CHART): the texel is owned by a chart triangle it lies outside
+ * of: the chart's gutter, filled from real data the same way (so that bilinear lookups at
+ * chart borders stay correct).
+ */
+#define LM_BAKE_GUTTER 2
+
+/**
+ * Bake mask bit: d comes from a detail triangle covering the sample (eq 7-9).
+ */
+#define LM_BAKE_COVERED 4
+
+/**
+ * Bake mask bit: several detail triangles with different d cover the sample (a fold-over);
+ * the smallest |d| was kept (ties: the smaller detail triangle). Set together with
+ * LM_BAKE_COVERED.
+ */
+#define LM_BAKE_FOLD 8
+
+/**
+ * Bake mask bit: no detail triangle covers the sample; d is the crossing, nearest the control
+ * surface, of the sample's interpolated-normal line with the detail mesh.
+ */
+#define LM_BAKE_RAY_FILLED 16
+
+/**
+ * Bake mask bit: uncovered and missed by the normal line; d by diffusion (harmonic
+ * interpolation from the known neighbouring samples).
+ */
+#define LM_BAKE_DIFFUSED 32
+
+/**
+ * Largest subdivision level of lm_displacement_rebuild, _bake_faces and _rebuild_faces
+ * (N = 2^6 = 64: 4096 triangles per control triangle).
+ */
+#define LM_DISPLACEMENT_MAX_LEVEL 6
+
+/**
+ * Largest width or height of a baked or rebuilt displacement image.
+ */
+#define LM_DISPLACEMENT_MAX_IMAGE_SIDE 32768
+
+/**
+ * Largest width or height lm_atlas_generate and lm_atlas_report accept.
+ */
+#define LM_ATLAS_MAX_SIZE 32768
+
+/**
  * LmMetroOptions.flags: sample every referenced vertex.
  */
 #define LM_METRO_SAMPLE_VERTICES 1
@@ -165,6 +219,25 @@
 #define LM_VERSION_PATCH 0
 
 /**
+ * A texture atlas of a control mesh: three UVs per control triangle, in [0, 1]^2, no two
+ * triangles overlapping, grouped into charts (connected groups of triangles sharing UV edges).
+ *
+ * **Texture-space convention** (OBJ, Blender, Maya): u to the right, v up. Images are stored
+ * row-major with **row 0 at the top (v = 1)**: texel (x, y) is at index y * width + x and covers
+ * pixel coordinates [x, x+1) x [y, y+1), where px = u * width and py = (1 - v) * height; its
+ * centre is (x + 0.5, y + 0.5).
+ *
+ * The atlas remembers the control mesh it was made for (vertex count and triangle list):
+ * functions taking both require that mesh or a deformed copy of it (same vertex count and
+ * triangles, other positions), else LM_STATUS_INVALID_ATLAS.
+ *
+ * Opaque; create with lm_atlas_generate, lm_atlas_from_mesh_uvs, lm_atlas_from_corner_uvs or
+ * lm_displacement_read; free with lm_atlas_destroy. Immutable and thread-safe: may be used from
+ * many threads at once; independent of the mesh handles it was made from.
+ */
+typedef struct LmAtlas LmAtlas;
+
+/**
  * An immutable triangle mesh (f32 positions, u32 triangles, optional UVs and normals).
  * Opaque; create with lm_mesh_create / lm_mesh_load, free with lm_mesh_destroy.
  * Thread-safe: may be used from many threads at once.
@@ -183,9 +256,214 @@ typedef struct LmMesh LmMesh;
 typedef struct LmParam LmParam;
 
 /**
+ * Options for lm_atlas_generate. Initialise with lm_atlas_options_default().
+ */
+typedef struct LmAtlasOptions {
+  /**
+   * sizeof(LmAtlasOptions); set by lm_atlas_options_default().
+   */
+  uint32_t size;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved0;
+  /**
+   * The image size the atlas is laid out for (its gutters are in texels of this size), each
+   * in [1, LM_ATLAS_MAX_SIZE]; default 2048 x 2048.
+   */
+  uint32_t width;
+  uint32_t height;
+  /**
+   * Empty texels kept around every chart on every side; finite and >= 0, default 2. Charts
+   * end up at least 2 gutters + 1 texel apart, and a gutter + half a texel from the border.
+   */
+  double gutter_texels;
+} LmAtlasOptions;
+
+/**
+ * Progress callback: `fraction` is in [0, 1], monotone, and the last call on success is
+ * exactly 1.0. **Return non-zero to cancel** (the operation then returns LM_STATUS_CANCELLED
+ * with its outputs untouched). Calls are serialized but may come from any thread; the callback
+ * must not unwind (no C++ exceptions, no longjmp) and may call other lm_* functions.
+ */
+typedef int (*LmProgressFn)(void *user, float fraction);
+
+/**
+ * Options for lm_displacement_bake and lm_displacement_bake_faces. Initialise with
+ * lm_bake_options_default().
+ */
+typedef struct LmBakeOptions {
+  /**
+   * sizeof(LmBakeOptions); set by lm_bake_options_default().
+   */
+  uint32_t size;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved0;
+  /**
+   * Image bakes: texels around every chart that are baked too (the gutter, LM_BAKE_GUTTER),
+   * in [0, 64]; default 2. Match the atlas's gutter. Ignored by per-face bakes (but still
+   * range-checked).
+   */
+  double gutter_texels;
+  /**
+   * Largest |d| the hole-filling normal line searches, in mesh units; finite and > 0, or 0
+   * (default) for, per control triangle, twice the largest |d| of the detail vertices mapped
+   * around it (capped by the parameterisation's envelope).
+   */
+  double max_abs_d;
+  /**
+   * 1 (default): fill uncovered samples (normal line, then diffusion); 0: leave them at 0
+   * (counted as `unfilled`, mask without LM_BAKE_COVERED). Other values are rejected.
+   */
+  uint32_t fill_holes;
+  /**
+   * Most iterations of the diffusion fill (conjugate gradients; stops earlier once
+   * converged); default 2000.
+   */
+  uint32_t diffusion_iterations;
+  /**
+   * Worker threads; 0 (default) = all cores. Results do not depend on it.
+   */
+  uint32_t num_threads;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved1;
+  /**
+   * Optional progress callback (NULL = none); non-zero return cancels.
+   */
+  LmProgressFn progress;
+  /**
+   * Passed to `progress`.
+   */
+  void *progress_user;
+} LmBakeOptions;
+
+/**
  * Result of every fallible lm_* function. Values never change; new codes are appended.
  */
 typedef int32_t LmStatus;
+
+/**
+ * Figures of an atlas at an image size (lm_atlas_generate, lm_atlas_report).
+ */
+typedef struct LmAtlasReport {
+  /**
+   * Set to sizeof(LmAtlasReport) before the call.
+   */
+  uint32_t size;
+  /**
+   * Written as 0.
+   */
+  uint32_t reserved0;
+  /**
+   * The image size the figures are for.
+   */
+  uint32_t width;
+  uint32_t height;
+  /**
+   * Number of charts (lm_atlas_chart_count).
+   */
+  uint32_t charts;
+  /**
+   * Written as 0.
+   */
+  uint32_t reserved1;
+  /**
+   * Fraction of the image's area covered by the charts' triangles (gutters excluded).
+   */
+  double utilisation;
+  /**
+   * Texel density (texels per unit of surface area) of the sparsest and of the densest
+   * control triangle, relative to the atlas's overall density (total UV area / total surface
+   * area); 1 and 1 for an isometric atlas such as lm_atlas_generate's. Degenerate triangles
+   * (area at most 1e-10 of the surface's) are left out; NaN if every triangle is degenerate.
+   */
+  double density_min_ratio;
+  double density_max_ratio;
+  /**
+   * Smallest distance in texels between two different charts; +infinity with one chart.
+   */
+  double min_chart_gap_texels;
+} LmAtlasReport;
+
+/**
+ * What a bake did. Sample counts are texels for an image, lattice points for per-face arrays
+ * (where a point shared by several faces counts once). For every bake:
+ * samples + empty = the image's texel count (per-face: the number of distinct lattice points),
+ * covered + filled + unfilled = samples, filled = ray_filled + diffused.
+ */
+typedef struct LmBakeReport {
+  /**
+   * Set to sizeof(LmBakeReport) before the call.
+   */
+  uint32_t size;
+  /**
+   * Written as 0.
+   */
+  uint32_t reserved0;
+  /**
+   * Samples owned by a control triangle (image: chart and gutter texels).
+   */
+  uint64_t samples;
+  /**
+   * Of those, in a gutter (LM_BAKE_GUTTER; 0 for per-face arrays).
+   */
+  uint64_t gutter;
+  /**
+   * Covered by a detail triangle (LM_BAKE_COVERED).
+   */
+  uint64_t covered;
+  /**
+   * Covered more than once with different d: fold-overs (LM_BAKE_FOLD), among `covered`.
+   */
+  uint64_t fold;
+  /**
+   * Uncovered samples filled from the normal line (LM_BAKE_RAY_FILLED).
+   */
+  uint64_t ray_filled;
+  /**
+   * Uncovered samples filled by diffusion (LM_BAKE_DIFFUSED).
+   */
+  uint64_t diffused;
+  /**
+   * ray_filled + diffused.
+   */
+  uint64_t filled;
+  /**
+   * Uncovered samples left at 0 (fill_holes = 0).
+   */
+  uint64_t unfilled;
+  /**
+   * Image texels outside every chart and gutter: value 0, mask 0 (0 for per-face arrays).
+   */
+  uint64_t empty;
+  /**
+   * (detail triangle, control triangle) pairs considered for drawing; of those, the ones
+   * skipped because a vertex could not be expressed in the control triangle's extended
+   * normal-volume within the envelope.
+   */
+  uint64_t pairs;
+  uint64_t pairs_skipped;
+  /**
+   * Of `pairs`, the ones not drawn because the detail triangle, expressed in the control triangle's
+   * extended normal-volume, would be stretched over more than twice its own size (far from
+   * that triangle, where the extended volume no longer describes the surface); the samples
+   * it would have painted are filled as holes instead.
+   */
+  uint64_t pairs_distorted;
+  /**
+   * covered / samples (0 when samples is 0).
+   */
+  double coverage_fraction;
+  /**
+   * Smallest and largest d over the owned samples (0 and 0 when there are none).
+   */
+  double min_d;
+  double max_d;
+} LmBakeReport;
 
 /**
  * What a file loader did beyond building the mesh (see lm_mesh_load_with_report).
@@ -309,14 +587,6 @@ typedef struct LmWeldReport {
    */
   uint64_t dropped_triangles;
 } LmWeldReport;
-
-/**
- * Progress callback: `fraction` is in [0, 1], monotone, and the last call on success is
- * exactly 1.0. **Return non-zero to cancel** (the operation then returns LM_STATUS_CANCELLED
- * with its outputs untouched). Calls are serialized but may come from any thread; the callback
- * must not unwind (no C++ exceptions, no longjmp) and may call other lm_* functions.
- */
-typedef int (*LmProgressFn)(void *user, float fraction);
 
 /**
  * Options for lm_metro. Initialise with lm_metro_options_default().
@@ -899,6 +1169,353 @@ typedef struct LmSimplifyReport {
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
+
+/**
+ * Default atlas options: a 2048 x 2048 image, a gutter of 2 texels.
+ */
+struct LmAtlasOptions lm_atlas_options_default(void);
+
+/**
+ * Default bake options: gutter 2 texels, holes filled (normal line, then up to 2000 diffusion
+ * iterations), the default hole-filling reach (max_abs_d 0), all cores, no progress.
+ */
+struct LmBakeOptions lm_bake_options_default(void);
+
+/**
+ * Generates an isometric atlas for `control`: charts are pieces of the surface unfolded flat
+ * across shared edges (so every triangle keeps its 3D shape up to one global scale and the
+ * texel density is uniform), grown greedily while nothing overlaps, each within 65 degrees of
+ * its mean normal and half the image side, then packed into the image (options->width x
+ * options->height) with options->gutter_texels empty texels around each, at the largest scale
+ * that packs. Deterministic; single-threaded.
+ *
+ * - `control`: borrowed; may be destroyed right after the call.
+ * - `options`: NULL for defaults; else initialised by lm_atlas_options_default().
+ * - `out_atlas`: required; receives a new handle on success (free with lm_atlas_destroy).
+ * - `out_report`: may be NULL; else set its `size` first. The atlas's figures at the options'
+ *   image size (as lm_atlas_report).
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (width or height outside [1,
+ * LM_ATLAS_MAX_SIZE], gutter negative or not finite, reserved0, options/report size; the
+ * charts do not fit the image at that gutter: too many triangles for the size),
+ * _UNSUPPORTED (options from a newer header), _OUT_OF_MEMORY, _INTERNAL. Outputs are written
+ * only on success. Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_atlas_generate(const struct LmMesh *control,
+                           const struct LmAtlasOptions *options,
+                           struct LmAtlas **out_atlas,
+                           struct LmAtlasReport *out_report);
+
+/**
+ * The atlas of the control mesh's own per-vertex UVs (lm_mesh_create_with_attributes, or a
+ * loaded OBJ's), validated as lm_atlas_from_corner_uvs does. A vertex has one UV, so a chart
+ * seam needs split vertices in the mesh.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ATLAS (the mesh has no UVs, or they fail the
+ * validation; the message names the triangle), _OUT_OF_MEMORY, _INTERNAL. `*out_atlas` is
+ * written only on success. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_atlas_from_mesh_uvs(const struct LmMesh *control,
+                                struct LmAtlas **out_atlas);
+
+/**
+ * An atlas from per-corner UVs: `uvs` holds 6 floats per control triangle, u0 v0 u1 v1 u2 v2
+ * for its corners in order (as lm_mesh_copy_triangles lists them), in the texture-space
+ * convention of LmAtlas; copied.
+ *
+ * Validation: `triangle_count` equals lm_mesh_triangle_count(control); every coordinate is in
+ * [0, 1] (NaN is not); every UV triangle is non-degenerate (|signed area| > 1e-14 of the unit
+ * square); no two triangles overlap (interiors intersecting deeper than 2^-23: sharing an edge
+ * or a corner, or touching, is fine). Charts are the connected groups of triangles sharing a UV
+ * edge (the same two mesh vertices with identical UVs), numbered in the order of their smallest
+ * triangle; a chart may be mirrored, but two triangles sharing a UV edge must lie on opposite
+ * sides of it.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT (control, uvs, out_atlas), _INVALID_ARGUMENT (uvs not
+ * 4-byte aligned), _INVALID_ATLAS (wrong triangle_count, a coordinate outside [0, 1] or NaN, a
+ * degenerate, overlapping or folded triangle; the message names the triangles),
+ * _OUT_OF_MEMORY, _INTERNAL. `*out_atlas` is written only on success. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_atlas_from_corner_uvs(const struct LmMesh *control,
+                                  const float *uvs,
+                                  size_t triangle_count,
+                                  struct LmAtlas **out_atlas);
+
+/**
+ * Releases an atlas. NULL is a no-op. Must not be called twice on the same handle, nor while
+ * another thread uses it.
+ */
+void lm_atlas_destroy(struct LmAtlas *atlas);
+
+/**
+ * Number of triangles the atlas has UVs for: the control mesh's triangle count (0 for NULL).
+ * Thread-safe.
+ */
+size_t lm_atlas_triangle_count(const struct LmAtlas *atlas);
+
+/**
+ * Number of charts (0 for NULL); chart ids are 0 .. count-1. Thread-safe.
+ */
+uint32_t lm_atlas_chart_count(const struct LmAtlas *atlas);
+
+/**
+ * Fills `out_report` (required; set its `size` first) with the atlas's figures at a `width` x
+ * `height` image. `control` is the mesh the atlas was made for, or a deformed copy of it (the
+ * density ratios are measured on its positions).
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (width or height outside [1,
+ * LM_ATLAS_MAX_SIZE], report size), _INVALID_ATLAS (`control` is not the atlas's mesh),
+ * _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_atlas_report(const struct LmAtlas *atlas,
+                         const struct LmMesh *control,
+                         uint32_t width,
+                         uint32_t height,
+                         struct LmAtlasReport *out_report);
+
+/**
+ * Copies the corner UVs into `out`: 6 floats per triangle (u0 v0 u1 v1 u2 v2, triangle order),
+ * `capacity` floats >= 6 * lm_atlas_triangle_count; 4-byte aligned. The atlas stores doubles:
+ * these are rounded to float (lm_atlas_from_corner_uvs accepts the rounded layout).
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (misaligned), _BUFFER_TOO_SMALL
+ * (nothing written), _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD LmStatus lm_atlas_copy_uvs(const struct LmAtlas *atlas, float *out, size_t capacity);
+
+/**
+ * Copies every triangle's chart id (in [0, lm_atlas_chart_count)) into `out`, `capacity` >=
+ * lm_atlas_triangle_count; 4-byte aligned.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (misaligned), _BUFFER_TOO_SMALL
+ * (nothing written), _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_atlas_copy_charts(const struct LmAtlas *atlas,
+                              uint32_t *out,
+                              size_t capacity);
+
+/**
+ * Samples per control triangle of a level's lattice, (N + 1)(N + 2) / 2 with N = 2^level
+ * (3, 6, 15, 45, 153, 561, 2145 for levels 0..6); 0 for a level above
+ * LM_DISPLACEMENT_MAX_LEVEL. Per-face arrays hold this many values per control triangle.
+ */
+size_t lm_displacement_face_samples(uint32_t level);
+
+/**
+ * Bakes the displacement of `detail` over `control` (paper eq 7-9) into a `width` x `height`
+ * image over `atlas`.
+ *
+ * A texel's value is d of eq 6 at its point (alpha, beta) of the control triangle owning it:
+ * the detail surface point is p + d n, where p = alpha c0 + beta c1 + (1 - alpha - beta) c2 on
+ * the triangle's corners and n the same blend of the corners' unit area-weighted vertex normals
+ * (lm_mesh_copy_vertex_normals), **not renormalised**: exactly the parameterisation's
+ * convention. Texel layout and texture space: see LmAtlas (row-major, row 0 at the top, v = 1).
+ * Every texel of a chart belongs to its triangle; a texel within options->gutter_texels of a
+ * chart belongs to the chart's nearest triangle and is filled the same way (LM_BAKE_GUTTER);
+ * the others are empty (value 0, mask 0). Detail triangles are drawn into every control
+ * triangle's frame they reach through its extended normal-volume (unless stretched there to
+ * more than twice their size: LmBakeReport.pairs_distorted); where several cover a
+ * texel the smallest |d| wins (LM_BAKE_FOLD); uncovered texels are filled by the normal line,
+ * then diffusion (options->fill_holes).
+ *
+ * - `param`: the parameterisation of `detail`'s vertices over `control` (lm_param_build);
+ *   `control` must be the mesh it was built on (the same positions and triangles) and `atlas`
+ *   an atlas of that mesh; `detail` must have lm_param_point_count(param) vertices.
+ * - `width`, `height`: in [1, LM_DISPLACEMENT_MAX_IMAGE_SIDE]; normally the size the atlas was
+ *   generated for.
+ * - `options`: NULL for defaults; else initialised by lm_bake_options_default().
+ * - `out_image`: required; `capacity` floats >= width * height, 4-byte aligned.
+ * - `out_mask`: may be NULL; else `capacity` bytes receiving each texel's LM_BAKE_* bits.
+ * - `out_report`: may be NULL; else set its `size` first.
+ *
+ * Outputs are written only on success; on failure or cancel nothing is written.
+ * Deterministic: bit-identical outputs for any num_threads.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (image size, `control` not the
+ * parameterisation's mesh, detail vertex count, options values, num_threads, reserved fields,
+ * options/report size, a misaligned buffer), _INVALID_ATLAS (`atlas` is not an atlas of
+ * `control`), _BUFFER_TOO_SMALL (nothing written), _UNSUPPORTED (options from a newer
+ * header), _CANCELLED, _OUT_OF_MEMORY, _INTERNAL. Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_displacement_bake(const struct LmParam *param,
+                              const struct LmMesh *control,
+                              const struct LmMesh *detail,
+                              const struct LmAtlas *atlas,
+                              uint32_t width,
+                              uint32_t height,
+                              const struct LmBakeOptions *options,
+                              float *out_image,
+                              uint8_t *out_mask,
+                              size_t capacity,
+                              struct LmBakeReport *out_report);
+
+/**
+ * Bakes the displacement of `detail` over `control` at the lattice points of every control
+ * triangle's level-`level` subdivision: per-face arrays, no atlas needed.
+ *
+ * Values (d, as lm_displacement_bake defines it) are per control triangle t, at
+ * `t * lm_displacement_face_samples(level) + index`. **Lattice order** within a triangle with
+ * corners (c0, c1, c2) and N = 2^level: row j = 0..N, then i = 0..N-j; point (i, j) has
+ * barycentric weights ((N-i-j)/N, i/N, j/N) on (c0, c1, c2) and index
+ * j (N + 1) - j (j - 1) / 2 + i. A point on a control edge or vertex is shared by the faces
+ * around it and has identical values (and mask) in each of their arrays.
+ *
+ * - `param`, `control`, `detail`, `options`, `out_report`: as lm_displacement_bake
+ *   (options->gutter_texels is ignored; the report counts distinct lattice points, gutter and
+ *   empty are 0).
+ * - `level`: in [0, LM_DISPLACEMENT_MAX_LEVEL].
+ * - `out_values`: required; `capacity` floats >= lm_mesh_triangle_count(control) *
+ *   lm_displacement_face_samples(level), 4-byte aligned.
+ * - `out_mask`: may be NULL; else `capacity` bytes of LM_BAKE_* bits, in the same layout.
+ *
+ * Returns as lm_displacement_bake (a level above LM_DISPLACEMENT_MAX_LEVEL is
+ * _INVALID_ARGUMENT; no _INVALID_ATLAS). Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_displacement_bake_faces(const struct LmParam *param,
+                                    const struct LmMesh *control,
+                                    const struct LmMesh *detail,
+                                    uint32_t level,
+                                    const struct LmBakeOptions *options,
+                                    float *out_values,
+                                    uint8_t *out_mask,
+                                    size_t capacity,
+                                    struct LmBakeReport *out_report);
+
+/**
+ * Rebuilds the detailed surface from a displacement image: `control`'s level-`level` uniform
+ * subdivision (the lattice of lm_displacement_bake_faces, 4^level triangles per control
+ * triangle, watertight wherever `control` is) with every vertex moved along the control
+ * surface's interpolated normal (unnormalised, as lm_displacement_bake defines d) by d sampled
+ * bilinearly from `image` at its UV (texel centres at +0.5, clamped at the border).
+ *
+ * - `control`: the mesh `atlas` was made for, or a deformed copy (same vertex count and
+ *   triangles): its vertex normals are recomputed from its positions, so the detail rides on
+ *   the deformed surface.
+ * - `image`: `width * height` floats, row-major, row 0 at the top (v = 1); 4-byte aligned;
+ *   borrowed. width and height in [1, LM_DISPLACEMENT_MAX_IMAGE_SIDE].
+ * - `level`: in [0, LM_DISPLACEMENT_MAX_LEVEL].
+ * - `out_mesh`: required; receives a new mesh on success (free with lm_mesh_destroy).
+ *   Vertex order: the control vertices; then per control edge (in order of (smaller, larger)
+ *   vertex index) its 2^level - 1 inner points from the smaller vertex; then per control
+ *   triangle its inner points in lattice order.
+ *
+ * Runs on all cores. Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (image size,
+ * level, a misaligned image, a rebuilt vertex not finite: a NaN/Inf texel where sampled),
+ * _INVALID_ATLAS (`control` has another vertex count or triangle list than the atlas's mesh),
+ * _OUT_OF_MEMORY, _INTERNAL. `*out_mesh` is written only on success. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_displacement_rebuild(const struct LmMesh *control,
+                                 const struct LmAtlas *atlas,
+                                 const float *image,
+                                 uint32_t width,
+                                 uint32_t height,
+                                 uint32_t level,
+                                 struct LmMesh **out_mesh);
+
+/**
+ * Rebuilds the detailed surface from per-face arrays (lm_displacement_bake_faces' layout):
+ * `control`'s level-`level` subdivision with every lattice vertex moved by its d along the
+ * interpolated normal. A vertex shared by several faces takes the value of the smallest-index
+ * face containing it (identical in a bake's arrays). Mesh layout as lm_displacement_rebuild.
+ *
+ * - `control`: the mesh the values were baked over, or a deformed copy (vertex normals are
+ *   recomputed from its positions).
+ * - `values`: `count` floats, count = lm_mesh_triangle_count(control) *
+ *   lm_displacement_face_samples(level), all finite; 4-byte aligned; borrowed.
+ * - `out_mesh`: required; receives a new mesh on success (free with lm_mesh_destroy).
+ *
+ * Runs on all cores. Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (level, count,
+ * a NaN/Inf value, a misaligned array), _OUT_OF_MEMORY, _INTERNAL. `*out_mesh` is written only
+ * on success. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_displacement_rebuild_faces(const struct LmMesh *control,
+                                       const float *values,
+                                       size_t count,
+                                       uint32_t level,
+                                       struct LmMesh **out_mesh);
+
+/**
+ * Writes a displacement image to `path` and its sidecar `<path>.json` (e.g. disp.png and
+ * disp.png.json), which carries the size, the value mapping and the atlas: the pair is all
+ * lm_displacement_read needs. The format follows the extension (any case):
+ * - `.png`: 16-bit greyscale; code c stands for d = offset + scale c with offset = the smallest
+ *   and scale = (largest - smallest) / 65535 of the values that matter, so every value reads
+ *   back within scale / 2 (plus float rounding).
+ * - `.exr`: one 32-bit float channel "Y" holding d exactly (PIZ, lossless).
+ *
+ * - `image`: `width * height` floats in the LmAtlas texel layout (row 0 at the top); 4-byte
+ *   aligned; borrowed. width and height in [1, LM_DISPLACEMENT_MAX_IMAGE_SIDE].
+ * - `mask`: NULL (every texel matters), or `width * height` bytes, 0 = empty (e.g. the bake's
+ *   mask): empty texels are left out of the PNG's value range and stored as code 0 (PNG; reads
+ *   back as the offset) or 0.0 (EXR), and may hold any value, NaN included.
+ * - `atlas`: the atlas the image was baked over; stored in the sidecar.
+ * - `out_quantisation_step`: may be NULL; else receives the PNG's step `scale` (the largest
+ *   rounding error is half of it), or 0 for EXR.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (path empty or not UTF-8, image size,
+ * a NaN/Inf value in a texel that matters, a misaligned pointer), _UNSUPPORTED (an extension
+ * other than .png and .exr), _IO (a file cannot be written; no half-written pair is left
+ * behind), _OUT_OF_MEMORY, _INTERNAL. Thread-safe (concurrent writes to the same path race).
+ */
+LM_NODISCARD
+LmStatus lm_displacement_write(const char *path,
+                               const float *image,
+                               uint32_t width,
+                               uint32_t height,
+                               const uint8_t *mask,
+                               const struct LmAtlas *atlas,
+                               double *out_quantisation_step);
+
+/**
+ * The size of the displacement image at `path` (a pair written by lm_displacement_write), to
+ * allocate lm_displacement_read's buffer. The file and its sidecar are read and checked in full
+ * (as lm_displacement_read does, which costs about as much).
+ *
+ * - `out_width`, `out_height`: required; written only on success.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (path empty or not UTF-8, a
+ * misaligned pointer, a sidecar whose values are out of range), _UNSUPPORTED (an extension
+ * other than .png/.exr, or a valid image of another kind, e.g. an 8-bit PNG), _IO (the image or
+ * its sidecar cannot be read), _PARSE (a malformed file, or a sidecar that does not describe
+ * the image; the message names the key), _OUT_OF_MEMORY, _INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_displacement_read_size(const char *path,
+                                   uint32_t *out_width,
+                                   uint32_t *out_height);
+
+/**
+ * Reads a displacement image pair written by lm_displacement_write: the values in d units
+ * (PNG codes mapped back through the sidecar's scale and offset; EXR exactly), and the atlas
+ * from the sidecar, validated against `control` as lm_atlas_from_corner_uvs does (plus the
+ * stored chart ids must be those the UVs give over `control`: a mesh with the same triangle
+ * count but another topology is refused).
+ *
+ * - `control`: the mesh the image was baked for (or a deformed copy of it).
+ * - `out_image`: required; `capacity` floats >= width * height (lm_displacement_read_size);
+ *   4-byte aligned; row-major, row 0 at the top.
+ * - `out_atlas`: may be NULL (atlas not wanted; it is still validated); else receives a new
+ *   handle (free with lm_atlas_destroy).
+ *
+ * Returns as lm_displacement_read_size, and _NULL_ARGUMENT (control, out_image),
+ * _BUFFER_TOO_SMALL (nothing written), _INVALID_ATLAS (the stored atlas does not fit
+ * `control`: triangle count, UVs or charts). Outputs are written only on success.
+ * Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_displacement_read(const char *path,
+                              const struct LmMesh *control,
+                              float *out_image,
+                              size_t capacity,
+                              struct LmAtlas **out_atlas);
 
 /**
  * Creates a mesh from positions and triangles, validating it.

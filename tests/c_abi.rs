@@ -194,6 +194,12 @@ fn run(name: &str, exe: &Path) {
 }
 
 #[test]
+fn c_displacement() {
+    let exe = compile_c("displacement", &[]);
+    run("displacement", &exe);
+}
+
+#[test]
 fn c_mesh() {
     let exe = compile_c("mesh", &[]);
     run("mesh", &exe);
@@ -235,7 +241,7 @@ fn every_c_program_is_tested() {
     names.sort();
     assert_eq!(
         names,
-        ["mesh.c", "metro.c", "param.c", "simplify.c", "threads.c"],
+        ["displacement.c", "mesh.c", "metro.c", "param.c", "simplify.c", "threads.c"],
         "add a #[test] in tests/c_abi.rs for each new C program"
     );
 }
@@ -258,6 +264,10 @@ fn header_compiles_as_cpp17() {
          static_assert(std::is_standard_layout<LmParamCheckReport>::value, \"reports are C structs\");\n\
          static_assert(std::is_standard_layout<LmSimplifyOptions>::value, \"options are C structs\");\n\
          static_assert(std::is_standard_layout<LmSimplifyReport>::value, \"reports are C structs\");\n\
+         static_assert(std::is_standard_layout<LmAtlasOptions>::value, \"options are C structs\");\n\
+         static_assert(std::is_standard_layout<LmAtlasReport>::value, \"reports are C structs\");\n\
+         static_assert(std::is_standard_layout<LmBakeOptions>::value, \"options are C structs\");\n\
+         static_assert(std::is_standard_layout<LmBakeReport>::value, \"reports are C structs\");\n\
          extern \"C\" int lm_cpp_progress(void *user, float fraction) { (void)user; return fraction > 2.0f; }\n\
          LmStatus lm_cpp_probe(const LmMesh *m, LmMetroReport *r) {\n\
            LmMetroOptions o = lm_metro_options_default();\n\
@@ -269,6 +279,11 @@ fn header_compiles_as_cpp17() {
            o.target_triangles = 100;\n\
            o.flags = LM_SIMPLIFY_UNCONSTRAINED | LM_SIMPLIFY_NO_METRO;\n\
            return lm_simplify_injective(m, &o, lm_cpp_progress, nullptr, c, nullptr, r);\n\
+         }\n\
+         LmStatus lm_cpp_bake(const LmParam *p, const LmMesh *c, const LmMesh *d, const LmAtlas *a, float *img) {\n\
+           LmBakeOptions o = lm_bake_options_default();\n\
+           o.progress = lm_cpp_progress;\n\
+           return lm_displacement_bake(p, c, d, a, 16, 16, &o, img, nullptr, 256, nullptr);\n\
          }\n",
     )
     .expect("write the C++ probe");

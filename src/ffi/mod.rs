@@ -6,6 +6,7 @@
 #![deny(unsafe_op_in_unsafe_fn)]
 
 pub mod args;
+pub mod displacement;
 pub mod guard;
 pub mod handle;
 pub mod mesh;
