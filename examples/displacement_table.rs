@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use layermesh::Mesh;
 use layermesh::displacement::image::{DisplacementImage, write_displacement};
 use layermesh::displacement::{
-    Atlas, AtlasOptions, BakeOptions, bake_faces, bake_image, rebuild_faces, rebuild_image, samples_per_face,
+    Atlas, AtlasOptions, BakeOptions, bake_faces, bake_image, rebuild_faces, rebuild_image,
 };
 use layermesh::mesh::io;
 use layermesh::metro::{MetroOptions, MetroReport, metro};
@@ -70,6 +70,7 @@ fn main() {
         let (param, _) = Param::build(&control, &scan, &ParamOptions::default(), None).expect("param");
         let mo = MetroOptions::default();
         let label = format!("{name} ({} tri)", control.triangle_count());
+        // Both meshes as binary PLY (f32 positions, u32 indices), so the sizes compare.
         let scan_ply = file_bytes(&scan, &tmp, "scan.ply");
         let control_ply = file_bytes(&control, &tmp, "control.ply");
         for size in SIZES {
@@ -119,9 +120,6 @@ fn main() {
             let rebuilt = rebuild_faces(&control, &faces.values, level).expect("rebuild");
             let (mean, rms, max) = figures(&metro(&scan, &rebuilt, &mo, None).expect("metro"));
             cells.push(format!("{mean:.2e} / {rms:.2e} / {max:.2e}"));
-            // Per-face arrays stored as 16-bit codes, one per distinct sample would be smaller;
-            // the figure here is the f32 arrays as given to the C ABI.
-            let _ = samples_per_face(level);
         }
         println!("| {label} | per-face | {} | | | |", cells.join(" | "));
     }

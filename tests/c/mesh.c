@@ -98,7 +98,8 @@ static void test_versions_and_status_names(void) {
     CHECK_STREQ(lm_status_name(LM_STATUS_IO), "LM_STATUS_IO");
     CHECK_STREQ(lm_status_name(LM_STATUS_PARSE), "LM_STATUS_PARSE");
     CHECK_STREQ(lm_status_name(LM_STATUS_INTERNAL), "LM_STATUS_INTERNAL");
-    CHECK_STREQ(lm_status_name(12), "LM_STATUS_UNKNOWN");
+    CHECK_STREQ(lm_status_name(LM_STATUS_INVALID_ATLAS), "LM_STATUS_INVALID_ATLAS");
+    CHECK_STREQ(lm_status_name(13), "LM_STATUS_UNKNOWN");
     CHECK_STREQ(lm_status_name(98), "LM_STATUS_UNKNOWN");
     CHECK_STREQ(lm_status_name(100), "LM_STATUS_UNKNOWN");
     CHECK_STREQ(lm_status_name(-1), "LM_STATUS_UNKNOWN");
