@@ -421,6 +421,10 @@ struct Cover {
     fold: bool,
 }
 
+/// What drawing into one control triangle gives: the covers of the samples it owns, and the
+/// pairs skipped and found too distorted.
+type Tile = (Vec<(usize, Cover)>, u64, u64);
+
 const NO_COVER: Cover = Cover { d: 0.0, detail: u32::MAX, covered: false, fold: false };
 
 /// The edge function of segment (a, b) at p with a sign that depends only on the segment as a
@@ -515,7 +519,7 @@ fn bake_domain(
     for t in 0..t_count {
         starts[t + 1] += starts[t];
     }
-    let tiles: Vec<(Vec<(usize, Cover)>, u64, u64)> = (0..t_count)
+    let tiles: Vec<Tile> = (0..t_count)
         .into_par_iter()
         .map(|t| {
             let list = &pairs[starts[t]..starts[t + 1]];
@@ -727,12 +731,7 @@ fn express(ctx: &Context, v: u32, t: usize) -> Option<(f64, f64, f64)> {
 
 /// Draws the listed detail triangles into the samples t owns: the best cover per sample, and
 /// the numbers of triangles skipped (a vertex not expressible in t) and too distorted in t.
-fn draw(
-    domain: &dyn Domain,
-    ctx: &Context,
-    t: usize,
-    details: impl Iterator<Item = u32>,
-) -> (Vec<(usize, Cover)>, u64, u64) {
+fn draw(domain: &dyn Domain, ctx: &Context, t: usize, details: impl Iterator<Item = u32>) -> Tile {
     let win = domain.window(t);
     let (wx, wy) = ((win[1] - win[0]) as usize, (win[3] - win[2]) as usize);
     if wx == 0 || wy == 0 {
@@ -1025,6 +1024,7 @@ fn check_options(options: &BakeOptions) -> Result<()> {
 pub const MAX_IMAGE_SIDE: u32 = 32768;
 
 /// Bakes the parameterisation's d into a width x height image over `atlas`.
+#[allow(clippy::too_many_arguments)] // the C signature's arguments
 pub fn bake_image(
     param: &Param,
     control: &Mesh,

@@ -666,7 +666,8 @@ mod tests {
     }
 
     /// A strip of `n` triangles with pseudo-random 53-bit UVs, whose shortest decimal forms
-    /// are long: exactly the numbers a lossy JSON float parser gets wrong.
+    /// are long: exactly the numbers a lossy JSON float parser gets wrong. Each triangle lies
+    /// in its own cell of a grid, so the atlas is valid (no overlaps).
     fn strip_atlas(n: u32) -> Atlas {
         let positions = (0..n + 2).map(|i| Vec3::new(i as f32, (i % 2) as f32, 0.0)).collect();
         let triangles = (0..n).map(|i| [i, i + 1, i + 2]).collect();
@@ -676,7 +677,22 @@ mod tests {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
-        let uvs = (0..n).map(|_| [(); 3].map(|()| DVec2::new(next(), next()))).collect();
+        let k = (n as f64).sqrt().ceil();
+        let uvs = (0..n)
+            .map(|t| {
+                let cell = DVec2::new((t as f64 % k).floor(), (t as f64 / k).floor());
+                // Corners in three separate thirds of the cell, so no triangle is degenerate.
+                [0.0, 1.0, 2.0].map(|c| {
+                    let (x, y) = (next(), next());
+                    (cell
+                        + DVec2::new(
+                            (c + 0.1 + 0.8 * x) / 3.0,
+                            if c == 1.0 { 0.1 + 0.3 * y } else { 0.6 + 0.3 * y },
+                        ))
+                        / k
+                })
+            })
+            .collect();
         Atlas::from_corner_uvs(&mesh, uvs).unwrap()
     }
 
