@@ -6,7 +6,7 @@
 //! MESH (default horse.ply in $LAYERMESH_DATA or ../shared/data), welded, is the scan; its
 //! control is `simplify::injective` with `injective: false` to N triangles (default 5000); the
 //! detail is the scan after K flat midpoint subdivisions (default 2: horse 1.55M triangles).
-//! Timed, median of N runs (default 5) with (min-max), on the rayon pool (all cores):
+//! Timed, median of N runs (default 11) with (min-max), on the rayon pool (all cores):
 //! - atlas generation for S x S (default 2048);
 //! - `bake_image` of the detail's parameterisation into S x S (the parameterisation is built
 //!   once beforehand and not timed; its time is printed);
@@ -55,7 +55,7 @@ fn main() {
     });
     let (faces, subdivide, size) =
         (flag(&raw, "--faces", 5000), flag(&raw, "--subdivide", 2), flag(&raw, "--size", 2048));
-    let (level, runs) = (flag(&raw, "--level", 3) as u32, flag(&raw, "--runs", 5));
+    let (level, runs) = (flag(&raw, "--level", 3) as u32, flag(&raw, "--runs", 11));
 
     let (scan, _) = layermesh::mesh::io::load(&mesh_path).expect("load the scan");
     let (scan, _) = scan.weld(0.0).expect("weld");

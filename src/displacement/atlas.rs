@@ -24,7 +24,7 @@ const TOUCH_DEPTH: f64 = 1.0 / 8_388_608.0;
 /// cannot be laid out isometrically and has no density.
 const DEGENERATE_AREA: f64 = 1e-10;
 /// Largest image side [`Atlas::generate`] accepts.
-const MAX_ATLAS_SIZE: u32 = 32768;
+pub const MAX_ATLAS_SIZE: u32 = 32768;
 /// Charts are packed on a grid of this many cells on the image's longer side: cells of
 /// several texels above it (bounding the packing time), fractions of a texel below (so
 /// placements and gutters waste little).
