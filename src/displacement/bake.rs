@@ -17,10 +17,14 @@
 //!   smallest |d| wins (the surface nearest the control, as the parameterisation chooses),
 //!   ties to the smaller detail triangle; such samples are counted and flagged. (Neighbours
 //!   sharing the edge or vertex a sample lies on give it the same d: not a fold.)
+//! - **Distortion**: a detail triangle is not drawn into a control triangle whose extended
+//!   normal-volume stretches it to more than `MAX_STRETCH` times its own size (far from that
+//!   triangle the extended volume no longer describes the surface); counted.
 //! - **Holes**: a sample no detail triangle covers gets d from a line along the interpolated
 //!   normal through its base point against the detail mesh (the crossing with the smallest
-//!   |d| within the envelope); still uncovered samples are filled by diffusion (harmonic
-//!   interpolation from their known neighbours, started from per-control-vertex means).
+//!   |d|, within twice the largest |d| mapped around its control triangle); still uncovered
+//!   samples are filled by diffusion (harmonic interpolation from their known neighbours,
+//!   started from per-control-vertex means).
 
 use std::collections::HashMap;
 

@@ -1,4 +1,4 @@
-use glam::{DVec2, DVec3, Quat, Vec3};
+use glam::{DVec2, Quat, Vec3};
 
 use super::*;
 use crate::mesh::Mesh;
@@ -278,7 +278,6 @@ fn bad_inputs_are_refused() {
     rebuild_image(&control, &atlas, &values, 64, 64, 1).unwrap();
     values[0] = f32::NAN;
     assert!(rebuild_image(&control, &atlas, &values, 64, 64, 1).is_err());
-    let _ = DVec3::ZERO;
 }
 
 #[test]
