@@ -24,12 +24,16 @@ use layermesh::displacement::{
 use layermesh::param::{Param, ParamOptions};
 use layermesh::simplify::{SimplifyOptions, injective};
 
-fn median(runs: usize, mut f: impl FnMut()) -> (f64, f64, f64) {
+/// Median, min and max seconds of `runs` calls of f; what f returns is dropped after the clock
+/// stops (freeing a large result is not part of the call).
+fn median<T>(runs: usize, mut f: impl FnMut() -> T) -> (f64, f64, f64) {
     let mut t: Vec<f64> = (0..runs)
         .map(|_| {
             let s = Instant::now();
-            f();
-            s.elapsed().as_secs_f64()
+            let out = f();
+            let e = s.elapsed().as_secs_f64();
+            drop(out);
+            e
         })
         .collect();
     t.sort_by(f64::total_cmp);

@@ -86,23 +86,23 @@ fn main() {
             let png = tmp.join(format!("disp{size}.png"));
             let written = write_displacement(&png, &image, &atlas, Some(&baked.mask)).expect("png");
             let mut cells = Vec::new();
+            let mut means = Vec::new();
             for level in LEVELS {
                 let rebuilt =
                     rebuild_image(&control, &atlas, &baked.values, size, size, level).expect("rebuild");
                 let (mean, rms, max) = figures(&metro(&scan, &rebuilt, &mo, None).expect("metro"));
                 cells.push(format!("{mean:.2e} / {rms:.2e} / {max:.2e}"));
-                sizes.push((
-                    label.clone(),
-                    format!("PNG {size}"),
-                    level,
-                    scan_ply,
-                    control_ply,
-                    written.image_bytes,
-                    written.sidecar_bytes,
-                    mean,
-                    written.quantisation.as_ref().map(|q| q.scale).unwrap_or(0.0),
-                ));
+                means.push(format!("{mean:.2e}"));
             }
+            let step = written.quantisation.as_ref().map(|q| q.scale).unwrap_or(0.0);
+            sizes.push(format!(
+                "| {label} | {size}^2 | {scan_ply} | {control_ply} | {} | {} | {:.1}x | {} | {step:.3e} ({:.1e}) |",
+                written.image_bytes,
+                written.sidecar_bytes,
+                scan_ply as f64 / (control_ply + written.image_bytes) as f64,
+                means.join(" / "),
+                step / scan.bbox_diagonal()
+            ));
             let r = &baked.report;
             println!(
                 "| {label} | {size}^2 | {} | {bake_s:.2} | {:.3} | {:.4} / {} / {} |",
@@ -125,15 +125,11 @@ fn main() {
     }
     println!();
     println!(
-        "| scan (control) | map | level | scan PLY bytes | control PLY + PNG bytes (+ atlas sidecar) | ratio | Metro mean (diag) | quantisation step |"
+        "| scan (control) | PNG-16 map | scan PLY bytes | control PLY bytes | PNG bytes | atlas sidecar bytes | scan / (control + PNG) | Metro mean (diag) at levels 0 / 1 / 2 / 3 / 4 | quantisation step (of diag) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
-    for (label, map, level, scan_b, control_b, png_b, side_b, mean, step) in sizes {
-        println!(
-            "| {label} | {map} | {level} | {scan_b} | {} (+ {side_b}) | {:.1}x | {mean:.2e} | {step:.3e} |",
-            control_b + png_b,
-            scan_b as f64 / (control_b + png_b) as f64
-        );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for row in sizes {
+        println!("{row}");
     }
     let _ = std::fs::remove_dir_all(&tmp);
 }
