@@ -74,7 +74,7 @@ fn main() {
                 return scan.positions()[v];
             }
             let c = &corners[s.triangle as usize];
-            (c[0] * s.alpha + c[1] * s.beta + c[2] * (1.0 - s.alpha - s.beta)).as_vec3()
+            (c[0] * s.alpha() + c[1] * s.beta() + c[2] * (1.0 - s.alpha() - s.beta())).as_vec3()
         })
         .collect();
     let detail = Mesh::new(positions, sub.triangles).expect("detail mesh");

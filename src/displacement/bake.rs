@@ -383,7 +383,7 @@ impl Domain for LatticeDomain {
     }
     fn owner(&self, s: usize) -> Option<(u32, f64, f64)> {
         let smp = self.sub.samples[s];
-        (smp.triangle != u32::MAX).then_some((smp.triangle, smp.alpha, smp.beta))
+        (smp.triangle != u32::MAX).then_some((smp.triangle, smp.alpha(), smp.beta()))
     }
     fn neighbours(&self, samples: &[usize]) -> Vec<Vec<usize>> {
         // One pass over the subdivided triangles collects the edges at the listed vertices.

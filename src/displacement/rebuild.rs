@@ -27,22 +27,56 @@ pub fn sample_bilinear(values: &[f32], width: usize, height: usize, p: DVec2) ->
     top * (1.0 - ty) + bottom * ty
 }
 
-/// Displaces the subdivision's vertices by d(sample) over `control`.
-fn displace(control: &Mesh, sub: Subdivision, d: impl Fn(usize, &Sample) -> f64 + Sync) -> Result<Mesh> {
+/// Vertices per unit of parallel work, and how far ahead `displace` announces the samples it
+/// will read (the image path prefetches their texels: one cache miss per vertex otherwise).
+const CHUNK: usize = 4096;
+const AHEAD: usize = 16;
+
+/// Asks the CPU to fetch the two image rows `sample_bilinear` will read at p. Only a hint: no
+/// memory is accessed, any address is fine.
+#[inline]
+fn prefetch_texels(values: &[f32], width: usize, height: usize, p: DVec2) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let x = (p.x - 0.5).clamp(0.0, (width - 1) as f64) as usize;
+        let y = (p.y - 0.5).clamp(0.0, (height - 1) as f64) as usize;
+        let below = (y + 1).min(height - 1);
+        for row in [y, below] {
+            let at = values[row * width + x..].as_ptr();
+            // SAFETY: a prefetch hint never faults and reads nothing observable.
+            unsafe { std::arch::x86_64::_mm_prefetch(at as *const i8, std::arch::x86_64::_MM_HINT_T0) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (values, width, height, p);
+}
+
+/// Displaces the subdivision's vertices by d(sample) over `control`; `ahead(s)` is called for
+/// the sample AHEAD places later in the same chunk before each vertex.
+fn displace(
+    control: &Mesh,
+    sub: Subdivision,
+    d: impl Fn(usize, &Sample) -> f64 + Sync,
+    ahead: impl Fn(&Sample) + Sync,
+) -> Result<Mesh> {
     let corners = control_corners(control);
-    let positions: Vec<Vec3> = sub
-        .samples
-        .par_iter()
-        .enumerate()
-        .with_min_len(4096)
-        .map(|(v, s)| {
-            if s.triangle == u32::MAX {
-                // An unreferenced control vertex stays where it is.
-                return control.positions()[v];
+    let mut positions = vec![Vec3::ZERO; sub.samples.len()];
+    positions.par_chunks_mut(CHUNK).zip(sub.samples.par_chunks(CHUNK)).enumerate().for_each(
+        |(c, (out, chunk))| {
+            for (i, (o, s)) in out.iter_mut().zip(chunk).enumerate() {
+                if let Some(next) = chunk.get(i + AHEAD) {
+                    ahead(next);
+                }
+                let v = c * CHUNK + i;
+                *o = if s.triangle == u32::MAX {
+                    // An unreferenced control vertex stays where it is.
+                    control.positions()[v]
+                } else {
+                    corners[s.triangle as usize].point(s.alpha(), s.beta(), d(v, s)).as_vec3()
+                };
             }
-            corners[s.triangle as usize].point(s.alpha, s.beta, d(v, s)).as_vec3()
-        })
-        .collect();
+        },
+    );
     if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
         return Err(Error::InvalidArgument(format!(
             "rebuilt vertex {i} is not finite (a displacement value or the control mesh overflows f32)"
@@ -79,11 +113,20 @@ pub fn rebuild_image(
     let sub = Subdivision::new(control, level)?;
     let frames: Vec<[DVec2; 3]> =
         atlas.uvs().iter().map(|uv| uv.map(|p| DVec2::new(p.x * w as f64, (1.0 - p.y) * h as f64))).collect();
-    displace(control, sub, |_, s| {
+    let pixel = |s: &Sample| {
         let f = &frames[s.triangle as usize];
-        let p = f[0] * s.alpha + f[1] * s.beta + f[2] * (1.0 - s.alpha - s.beta);
-        sample_bilinear(values, w, h, p)
-    })
+        f[0] * s.alpha() + f[1] * s.beta() + f[2] * (1.0 - s.alpha() - s.beta())
+    };
+    displace(
+        control,
+        sub,
+        |_, s| sample_bilinear(values, w, h, pixel(s)),
+        |s| {
+            if s.triangle != u32::MAX {
+                prefetch_texels(values, w, h, pixel(s))
+            }
+        },
+    )
 }
 
 /// The level-k surface from per-face arrays (`samples_per_face(level)` values per control
@@ -113,5 +156,5 @@ pub fn rebuild_faces(control: &Mesh, values: &[f32], level: u32) -> Result<Mesh>
         // Reversed, so the smallest face (the owner) writes last.
         by_vertex[v as usize] = values[slot];
     }
-    displace(control, sub, |v, _| by_vertex[v] as f64)
+    displace(control, sub, |v, _| by_vertex[v] as f64, |_| ())
 }

@@ -35,12 +35,25 @@ pub fn lattice_index(n: usize, i: usize, j: usize) -> usize {
     j * (n + 1) - j * j.saturating_sub(1) / 2 + i
 }
 
-/// Where a subdivision vertex lies: its owner control triangle and its weights there.
+/// Where a subdivision vertex lies: its owner control triangle and its weights there. The
+/// weights are multiples of 1/N with N <= 64, exact in f32 (kept small: rebuilds read one per
+/// vertex).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sample {
     pub triangle: u32,
-    pub alpha: f64,
-    pub beta: f64,
+    alpha: f32,
+    beta: f32,
+}
+
+impl Sample {
+    /// The weight of the owner's corner 0.
+    pub fn alpha(&self) -> f64 {
+        self.alpha as f64
+    }
+    /// The weight of the owner's corner 1.
+    pub fn beta(&self) -> f64 {
+        self.beta as f64
+    }
 }
 
 /// A control mesh's level-k subdivision: the topology, every vertex's owner sample, and per
@@ -135,7 +148,7 @@ impl Subdivision {
         for (t, tri) in tris.iter().enumerate().rev() {
             for (c, &v) in tri.iter().enumerate() {
                 let w = [(c == 0) as u32 as f64, (c == 1) as u32 as f64];
-                samples[v as usize] = Sample { triangle: t as u32, alpha: w[0], beta: w[1] };
+                samples[v as usize] = Sample { triangle: t as u32, alpha: w[0] as f32, beta: w[1] as f32 };
             }
         }
         let (_, rest) = samples.split_at_mut(edge_base);
@@ -154,7 +167,11 @@ impl Subdivision {
                     let mut w = [0usize; 3];
                     w[(l + 1) % 3] = toward;
                     w[l] = n - toward;
-                    *sample = Sample { triangle: t, alpha: w[0] as f64 * inv, beta: w[1] as f64 * inv };
+                    *sample = Sample {
+                        triangle: t,
+                        alpha: (w[0] as f64 * inv) as f32,
+                        beta: (w[1] as f64 * inv) as f32,
+                    };
                 }
             });
         }
@@ -164,8 +181,11 @@ impl Subdivision {
                 for j in 1..n {
                     for i in 1..n - j {
                         let k = n - i - j;
-                        *next.next().expect("inner point count") =
-                            Sample { triangle: t as u32, alpha: k as f64 * inv, beta: i as f64 * inv };
+                        *next.next().expect("inner point count") = Sample {
+                            triangle: t as u32,
+                            alpha: (k as f64 * inv) as f32,
+                            beta: (i as f64 * inv) as f32,
+                        };
                     }
                 }
             });

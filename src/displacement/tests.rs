@@ -59,7 +59,7 @@ fn subdivision_is_the_lattice_and_watertight() {
                     smallest[v] = t;
                     let s = sub.samples[v];
                     let here = base(t, (n - i - j) as f64 / n as f64, i as f64 / n as f64);
-                    assert!(here.distance(base(s.triangle as usize, s.alpha, s.beta)) < 1e-12);
+                    assert!(here.distance(base(s.triangle as usize, s.alpha(), s.beta())) < 1e-12);
                 }
             }
         }
@@ -160,10 +160,10 @@ fn a_deformed_control_carries_the_detail() {
     let sub = Subdivision::new(&control, 3).unwrap();
     for (v, s) in sub.samples.iter().enumerate() {
         let c = &corners[s.triangle as usize];
-        let base = c.base(s.alpha, s.beta);
+        let base = c.base(s.alpha(), s.beta());
         // d travels unchanged: the rebuilt point lies on the bent control's normal line.
         let off = posed.positions()[v].as_dvec3() - base;
-        assert!(off.cross(c.normal(s.alpha, s.beta)).length() < 1e-5 * (1.0 + off.length()));
+        assert!(off.cross(c.normal(s.alpha(), s.beta())).length() < 1e-5 * (1.0 + off.length()));
     }
 }
 
