@@ -174,7 +174,8 @@ pub(crate) fn solve_extended(
         let d = s + e;
         match barycentric_at(&u, &c.n, d) {
             Some((a, b)) => {
-                // A later piece may still hold a root nearer than this one: keep the nearest.
+                // Later roots come only as near or nearer (roots_nearest narrows its bound);
+                // on a tie the first stays.
                 if best.is_none_or(|(_, _, bd): (f64, f64, f64)| (d - s).abs() < (bd - s).abs()) {
                     best = Some((a, b, d));
                 }

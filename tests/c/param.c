@@ -9,97 +9,12 @@
  * onto a sphere (optionally bumpy). The control is the n = 2 unit sphere (18 vertices, 32
  * triangles); details are finer, with vertices at radius 1 + a small bump.
  */
-#include "common.h"
+#include "shapes.h"
 
 #define MAX_CALLS 4096
 
 /* ---------------------------------------------------------------------------------------- */
 /* Meshes                                                                                   */
-
-static const int AXES[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
-/* Outward-facing octahedron faces (corners into AXES). */
-static const unsigned FACES[8][3] = {{0, 2, 4}, {2, 1, 4}, {1, 3, 4}, {3, 0, 4},
-                                     {2, 0, 5}, {1, 2, 5}, {3, 1, 5}, {0, 3, 5}};
-
-typedef double (*radius_fn)(double x, double y, double z);
-
-static double bumpy(double x, double y, double z) {
-    return 1.0 + 0.03 * sin(3.0 * x + 1.0) * cos(2.0 * y) + 0.02 * sin(4.0 * z);
-}
-
-/* Index of grid vertex (i, j) (weights n-i-j, i, j on the face corners) within its face. */
-static size_t grid_index(unsigned n, unsigned i, unsigned j) {
-    return (size_t)j * (n + 1) - (size_t)j * ((size_t)j - 1) / 2 + i; /* rows 0..j-1 have n+1, n, ... */
-}
-
-/* An octahedron with every face split into n^2 triangles, on the sphere of radius r(direction)
- * (NULL = 1): 4 n^2 + 2 vertices, 8 n^2 triangles, outward-facing. NULL on failure. */
-static LmMesh *sphere(unsigned n, radius_fn radius) {
-    size_t per = (size_t)(n + 1) * (n + 2) / 2, nv = 8 * per, nt = (size_t)8 * n * n, v = 0, k = 0, f;
-    float *p = (float *)malloc(nv * 3 * sizeof(float));
-    uint32_t *t = (uint32_t *)malloc(nt * 3 * sizeof(uint32_t));
-    LmMesh *raw = NULL, *welded = NULL;
-    if (p == NULL || t == NULL) goto done;
-    for (f = 0; f < 8; f++) {
-        const int *A = AXES[FACES[f][0]], *B = AXES[FACES[f][1]], *C = AXES[FACES[f][2]];
-        uint32_t base = (uint32_t)v;
-        unsigned i, j;
-        for (j = 0; j <= n; j++) {
-            for (i = 0; i + j <= n; i++) {
-                double q[3], len, r;
-                int c;
-                /* One non-zero term per component: exact, so shared vertices are bit-identical
-                 * across faces (+ 0.0 turns -0.0 into 0.0) and weld with tolerance 0. */
-                for (c = 0; c < 3; c++) q[c] = ((double)(n - i - j) * A[c] + (double)i * B[c] + (double)j * C[c]) / n + 0.0;
-                len = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
-                for (c = 0; c < 3; c++) q[c] /= len;
-                r = radius ? radius(q[0], q[1], q[2]) : 1.0;
-                for (c = 0; c < 3; c++) p[3 * v + c] = (float)(q[c] * r);
-                v++;
-            }
-        }
-        for (j = 0; j < n; j++) {
-            for (i = 0; i + j < n; i++) {
-                uint32_t a = base + (uint32_t)grid_index(n, i, j), b = base + (uint32_t)grid_index(n, i + 1, j),
-                         c = base + (uint32_t)grid_index(n, i, j + 1);
-                t[k++] = a; t[k++] = b; t[k++] = c;
-                if (i + j + 2 <= n) {
-                    uint32_t d = base + (uint32_t)grid_index(n, i + 1, j + 1);
-                    t[k++] = b; t[k++] = d; t[k++] = c;
-                }
-            }
-        }
-    }
-    if (v != nv || k != nt * 3) goto done;
-    if (lm_mesh_create(p, nv, 0, t, nt, &raw) != LM_STATUS_OK) goto done;
-    if (lm_mesh_weld(raw, 0.0, &welded, NULL, 0, NULL) != LM_STATUS_OK) welded = NULL;
-done:
-    lm_mesh_destroy(raw);
-    free(p);
-    free(t);
-    return welded;
-}
-
-/* Packed positions / triangles of a mesh (malloc'ed; free them). */
-static float *positions_of(const LmMesh *m) {
-    size_t n = 3 * lm_mesh_vertex_count(m);
-    float *p = (float *)malloc(n * sizeof(float));
-    if (p != NULL && lm_mesh_copy_positions(m, p, n) != LM_STATUS_OK) {
-        free(p);
-        p = NULL;
-    }
-    return p;
-}
-
-static uint32_t *triangles_of(const LmMesh *m) {
-    size_t n = 3 * lm_mesh_triangle_count(m);
-    uint32_t *t = (uint32_t *)malloc(n * sizeof(uint32_t));
-    if (t != NULL && lm_mesh_copy_triangles(m, t, n) != LM_STATUS_OK) {
-        free(t);
-        t = NULL;
-    }
-    return t;
-}
 
 /* A copy of `m` with positions mapped by (x, y, z) -> (sx x, sy y, sz z) and, if `flip` is a
  * triangle index, that triangle's corners 1 and 2 swapped. */

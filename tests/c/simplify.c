@@ -9,92 +9,15 @@
  * Meshes: an octahedron whose faces are subdivided into n^2 triangles each, welded, pushed
  * onto a bumpy sphere (n = 12: 578 vertices, 1152 triangles); bumpy (n+1)^2 grids.
  */
-#include "common.h"
+#include "shapes.h"
 
 #define MAX_CALLS 4096
 
 /* ---------------------------------------------------------------------------------------- */
 /* Meshes                                                                                   */
 
-static const int AXES[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
-static const unsigned FACES[8][3] = {{0, 2, 4}, {2, 1, 4}, {1, 3, 4}, {3, 0, 4},
-                                     {2, 0, 5}, {1, 2, 5}, {3, 1, 5}, {0, 3, 5}};
-
-static double bumpy(double x, double y, double z) {
-    return 1.0 + 0.03 * sin(3.0 * x + 1.0) * cos(2.0 * y) + 0.02 * sin(4.0 * z);
-}
-
 static double grid_bump(double x, double y) {
     return 0.05 * sin(3.0 * x) * cos(2.0 * y + 0.5);
-}
-
-static size_t grid_index(unsigned n, unsigned i, unsigned j) {
-    return (size_t)j * (n + 1) - (size_t)j * ((size_t)j - 1) / 2 + i;
-}
-
-/* A subdivided octahedron on the bumpy sphere: 4 n^2 + 2 vertices, 8 n^2 triangles. */
-static LmMesh *sphere(unsigned n) {
-    size_t per = (size_t)(n + 1) * (n + 2) / 2, nv = 8 * per, nt = (size_t)8 * n * n, v = 0, k = 0, f;
-    float *p = (float *)malloc(nv * 3 * sizeof(float));
-    uint32_t *t = (uint32_t *)malloc(nt * 3 * sizeof(uint32_t));
-    LmMesh *raw = NULL, *welded = NULL;
-    if (p == NULL || t == NULL) goto done;
-    for (f = 0; f < 8; f++) {
-        const int *A = AXES[FACES[f][0]], *B = AXES[FACES[f][1]], *C = AXES[FACES[f][2]];
-        uint32_t base = (uint32_t)v;
-        unsigned i, j;
-        for (j = 0; j <= n; j++) {
-            for (i = 0; i + j <= n; i++) {
-                double q[3], len, r;
-                int c;
-                for (c = 0; c < 3; c++) q[c] = ((double)(n - i - j) * A[c] + (double)i * B[c] + (double)j * C[c]) / n + 0.0;
-                len = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
-                for (c = 0; c < 3; c++) q[c] /= len;
-                r = bumpy(q[0], q[1], q[2]);
-                for (c = 0; c < 3; c++) p[3 * v + c] = (float)(q[c] * r);
-                v++;
-            }
-        }
-        for (j = 0; j < n; j++) {
-            for (i = 0; i + j < n; i++) {
-                uint32_t a = base + (uint32_t)grid_index(n, i, j), b = base + (uint32_t)grid_index(n, i + 1, j),
-                         c = base + (uint32_t)grid_index(n, i, j + 1);
-                t[k++] = a; t[k++] = b; t[k++] = c;
-                if (i + j + 2 <= n) {
-                    uint32_t d = base + (uint32_t)grid_index(n, i + 1, j + 1);
-                    t[k++] = b; t[k++] = d; t[k++] = c;
-                }
-            }
-        }
-    }
-    if (v != nv || k != nt * 3) goto done;
-    if (lm_mesh_create(p, nv, 0, t, nt, &raw) != LM_STATUS_OK) goto done;
-    if (lm_mesh_weld(raw, 0.0, &welded, NULL, 0, NULL) != LM_STATUS_OK) welded = NULL;
-done:
-    lm_mesh_destroy(raw);
-    free(p);
-    free(t);
-    return welded;
-}
-
-static float *positions_of(const LmMesh *m) {
-    size_t n = 3 * lm_mesh_vertex_count(m);
-    float *p = (float *)malloc((n ? n : 1) * sizeof(float));
-    if (p != NULL && lm_mesh_copy_positions(m, p, n) != LM_STATUS_OK) {
-        free(p);
-        p = NULL;
-    }
-    return p;
-}
-
-static uint32_t *triangles_of(const LmMesh *m) {
-    size_t n = 3 * lm_mesh_triangle_count(m);
-    uint32_t *t = (uint32_t *)malloc((n ? n : 1) * sizeof(uint32_t));
-    if (t != NULL && lm_mesh_copy_triangles(m, t, n) != LM_STATUS_OK) {
-        free(t);
-        t = NULL;
-    }
-    return t;
 }
 
 /* 1 if two meshes have bit-identical positions and triangles. */
@@ -292,7 +215,7 @@ static void test_defaults_and_layout(void) {
 
 static void test_fixtures(void) {
     LmTopologyReport t;
-    input = sphere(SPHERE_N);
+    input = sphere(SPHERE_N, bumpy);
     CHECK(input != NULL);
     if (input == NULL) return;
     CHECK_EQ_U64(lm_mesh_vertex_count(input), NV);
