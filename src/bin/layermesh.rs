@@ -36,7 +36,7 @@ Usage:
   layermesh rebuild CONTROL DISP --level K -o OUT.obj [--against SCAN] [--threads N] [--json]
   layermesh --version | --help
 
-info   topology report of an OBJ/PLY mesh (--weld: weld identical positions first)
+info   topology report of a mesh (--weld: weld identical positions first)
 metro  Metro-style surface distance between A and B, both ways (forward = samples on A
        measured against B). --samples: face samples per direction (default 10 x the larger
        triangle count); --edge-samples: samples over the edges (default: as many as
@@ -69,6 +69,8 @@ bake   displacement map of DETAIL over CONTROL (paper eq 7-9): DETAIL's vertices
 rebuild  the level-K (0..6) uniform subdivision of CONTROL displaced by DISP (what bake wrote,
        either format, with its sidecar); CONTROL may be deformed (same topology). Writes OUT
        (.obj or .ply); --against SCAN measures it with metro (SCAN as A).
+Input meshes are .obj, .ply, .gltf or .glb files (glTF: the default scene's triangle
+primitives, skinned meshes in their bind pose); output meshes are .obj or .ply.
 --json prints one JSON object on stdout. Errors go to stderr with a non-zero exit code.";
 
 struct Args {

@@ -1,8 +1,16 @@
-//! Mesh file formats: Wavefront OBJ and PLY (ASCII, binary little- and big-endian).
+//! Mesh file formats: Wavefront OBJ, PLY (ASCII, binary little- and big-endian) and glTF 2.0
+//! (`.gltf` JSON and `.glb` binary; read only).
 //!
-//! [`load`] and [`save`] pick the format from the file extension (`.obj`, `.ply`, any case);
-//! [`save_as`] takes the format explicitly. [`read_obj`], [`read_ply`], [`write_obj`] and
-//! [`write_ply`] work in memory.
+//! [`load`] picks the format from the file extension (`.obj`, `.ply`, `.gltf`, `.glb`, any
+//! case), [`save`] likewise (`.obj`, `.ply`; glTF files cannot be written yet and give
+//! [`Error::Unsupported`]); [`save_as`] takes the format explicitly. [`read_obj`], [`read_ply`],
+//! [`read_gltf`], [`write_obj`] and [`write_ply`] work in memory. `load` reads a `.gltf` file's
+//! external buffers from the file's directory.
+//!
+//! glTF files give one mesh: the triangle primitives of the default scene, placed by the node
+//! hierarchy (skinned meshes in their bind pose, the skin not applied), with TEXCOORD_0 as the
+//! uvs, v flipped to layermesh's v-up convention (v' = 1 - v), and NORMAL as the normals
+//! (transformed by the inverse transpose); see [`read_gltf`].
 //!
 //! Readers never panic and never allocate more than the input could hold. Problems in the file
 //! are reported as [`Error::Parse`] with a `location`:
@@ -10,7 +18,14 @@
 //! - the PLY header: `"header line N"` (or `"header"` for something missing altogether);
 //! - binary PLY data: `"element NAME I"` (the element instance, counting from 0; truncation
 //!   messages also give the byte offset);
+//! - the GLB container: `"byte N"` (the offset of the header field or chunk at fault);
+//! - glTF JSON: `"JSON"` (syntax), or the element at fault, as glTF names it: `"asset"`,
+//!   `"scene"`, `"scenes[0]"`, `"nodes[4]"`, `"meshes[0].primitives[1]"`, `"accessors[3]"`,
+//!   `"bufferViews[2]"`, `"buffers[0]"`;
 //! - whole-file problems (no usable triangle): `"end of file"`.
+//!
+//! Valid glTF that this reader cannot use (sparse accessors, compressed geometry, external
+//! buffers without a directory, ...) is reported as [`Error::Unsupported`].
 //!
 //! Faces and face corners in messages are numbered from 0. Polygons are fan-triangulated
 //! (corner 0 with each following pair). A triangle that repeats a vertex is dropped and counted
@@ -18,6 +33,7 @@
 //! counted in [`LoadReport::dropped_faces`]. Writers use Rust's shortest round-trip float
 //! formatting (text formats) or raw IEEE bits (binary), so write-then-read is bit-exact.
 
+mod gltf;
 mod obj;
 mod ply;
 
@@ -30,6 +46,7 @@ use std::path::PathBuf;
 use super::Mesh;
 use crate::error::{Error, Result};
 
+pub use gltf::read_gltf;
 pub use obj::{read_obj, write_obj};
 pub use ply::{read_ply, write_ply};
 
@@ -45,6 +62,10 @@ pub enum Format {
     PlyBinaryLittleEndian,
     /// PLY, `format binary_big_endian 1.0`.
     PlyBinaryBigEndian,
+    /// glTF 2.0 JSON (`.gltf`); read only: [`save_as`] gives [`Error::Unsupported`].
+    Gltf,
+    /// glTF 2.0 binary container (`.glb`); read only: [`save_as`] gives [`Error::Unsupported`].
+    Glb,
 }
 
 /// What a loader did beyond producing the mesh.
@@ -53,16 +74,22 @@ pub struct LoadReport {
     /// Triangles dropped because they repeat a vertex (degenerate faces, fan triangles of a
     /// polygon with a repeated corner, degenerate joins in PLY triangle strips).
     pub dropped_triangles: usize,
-    /// Polygons with more than three corners, fan-triangulated.
+    /// Polygons with more than three corners (and glTF TRIANGLE_FAN primitives with more than
+    /// three vertices), fan-triangulated.
     pub triangulated_polygons: usize,
-    /// Faces with fewer than three corners (dropped; not counted in `dropped_triangles`).
+    /// Faces with fewer than three corners (dropped; not counted in `dropped_triangles`),
+    /// including glTF triangle fans of fewer than three vertices.
     pub dropped_faces: usize,
-    /// PLY triangle strips read (runs between `-1` restarts, in element `tristrips`).
+    /// Triangle strips read: PLY runs between `-1` restarts in element `tristrips`, and glTF
+    /// TRIANGLE_STRIP primitives (one per primitive instance).
     pub strips_read: usize,
-    /// Attributes present on some but not all face corners (OBJ `vt`/`vn`) or only partly
-    /// declared (a PLY vertex with `nx` but no `nz`), and therefore not attached: `"uvs"`,
-    /// `"normals"`.
+    /// Attributes present on some but not all face corners (OBJ `vt`/`vn`), only partly
+    /// declared (a PLY vertex with `nx` but no `nz`) or on some but not all glTF triangle
+    /// primitives (TEXCOORD_0, NORMAL), and therefore not attached: `"uvs"`, `"normals"`.
     pub dropped_attributes: Vec<&'static str>,
+    /// glTF primitives not read because they are points or lines (modes 0-3), counted once
+    /// per node that draws them.
+    pub skipped_primitives: usize,
     /// The format the data was read as (the default, `Obj`, only in a hand-made report).
     pub format: Format,
 }
@@ -71,6 +98,8 @@ pub struct LoadReport {
 enum Kind {
     Obj,
     Ply,
+    /// `.gltf` or `.glb` (the reader tells them apart by content).
+    Gltf,
 }
 
 fn kind_of(path: &Path) -> Option<Kind> {
@@ -79,45 +108,61 @@ fn kind_of(path: &Path) -> Option<Kind> {
         Some(Kind::Obj)
     } else if ext.eq_ignore_ascii_case("ply") {
         Some(Kind::Ply)
+    } else if ext.eq_ignore_ascii_case("gltf") || ext.eq_ignore_ascii_case("glb") {
+        Some(Kind::Gltf)
     } else {
         None
     }
 }
 
-fn unsupported_extension(path: &Path) -> Error {
+fn unsupported_extension(path: &Path, expected: &str) -> Error {
     let ext = match path.extension() {
         Some(e) => format!("extension '.{}'", e.to_string_lossy()),
         None => "no extension".to_string(),
     };
-    Error::Unsupported(format!("{}: unsupported mesh file ({ext}); expected .obj or .ply", path.display()))
+    Error::Unsupported(format!("{}: unsupported mesh file ({ext}); expected {expected}", path.display()))
 }
 
-/// Reads a mesh file; the format comes from the extension (`.obj` or `.ply`, any case).
+fn gltf_not_writable(path: &Path) -> Error {
+    Error::Unsupported(format!(
+        "{}: writing glTF (.gltf, .glb) is not supported yet; save as .obj or .ply",
+        path.display()
+    ))
+}
+
+/// Reads a mesh file; the format comes from the extension (`.obj`, `.ply`, `.gltf` or `.glb`,
+/// any case). A `.gltf` file's external buffers are read relative to its directory.
 pub fn load(path: &Path) -> Result<(Mesh, LoadReport)> {
-    let kind = kind_of(path).ok_or_else(|| unsupported_extension(path))?;
+    let kind = kind_of(path).ok_or_else(|| unsupported_extension(path, ".obj, .ply, .gltf or .glb"))?;
     let name = path.display().to_string();
     let bytes = std::fs::read(path)
         .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })?;
     match kind {
         Kind::Obj => read_obj(&bytes, &name),
         Kind::Ply => read_ply(&bytes, &name),
+        Kind::Gltf => read_gltf(&bytes, &name, Some(path.parent().unwrap_or(Path::new("")))),
     }
 }
 
 /// Writes a mesh file; the format comes from the extension: `.obj` writes OBJ, `.ply` writes
-/// binary little-endian PLY.
+/// binary little-endian PLY. `.gltf` and `.glb` give [`Error::Unsupported`] (not written yet).
 pub fn save(mesh: &Mesh, path: &Path) -> Result<()> {
     let format = match kind_of(path) {
         Some(Kind::Obj) => Format::Obj,
         Some(Kind::Ply) => Format::PlyBinaryLittleEndian,
-        None => return Err(unsupported_extension(path)),
+        Some(Kind::Gltf) => return Err(gltf_not_writable(path)),
+        None => return Err(unsupported_extension(path, ".obj or .ply")),
     };
     save_as(mesh, path, format)
 }
 
 /// Writes a mesh file in the given format, whatever the extension. On a write error the
-/// partial file is removed.
+/// partial file is removed. [`Format::Gltf`] and [`Format::Glb`] give [`Error::Unsupported`]
+/// (nothing is created).
 pub fn save_as(mesh: &Mesh, path: &Path, format: Format) -> Result<()> {
+    if matches!(format, Format::Gltf | Format::Glb) {
+        return Err(gltf_not_writable(path));
+    }
     let name = path.display().to_string();
     let file = File::create(path)
         .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot create file: {e}") })?;

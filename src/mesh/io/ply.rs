@@ -773,7 +773,7 @@ pub fn read_ply(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
 }
 
 /// Writes `mesh` as PLY in `format` (`PlyAscii`, `PlyBinaryLittleEndian` or
-/// `PlyBinaryBigEndian`; `Obj` is an `InvalidInput` error): `float` x y z, then nx ny nz and
+/// `PlyBinaryBigEndian`; other formats are an `InvalidInput` error): `float` x y z, then nx ny nz and
 /// u v when present, and `face` as `list uchar int vertex_indices` (`uint` above 2^31 - 1
 /// vertices). ASCII floats use Rust's shortest round-trip formatting.
 pub fn write_ply(mesh: &Mesh, format: Format, out: &mut impl Write) -> std::io::Result<()> {
@@ -781,10 +781,10 @@ pub fn write_ply(mesh: &Mesh, format: Format, out: &mut impl Write) -> std::io::
         Format::PlyAscii => ("ascii", false),
         Format::PlyBinaryLittleEndian => ("binary_little_endian", false),
         Format::PlyBinaryBigEndian => ("binary_big_endian", true),
-        Format::Obj => {
+        Format::Obj | Format::Gltf | Format::Glb => {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::InvalidInput,
-                "write_ply needs a PLY format, got Format::Obj",
+                format!("write_ply needs a PLY format, got Format::{format:?}"),
             ));
         }
     };
