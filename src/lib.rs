@@ -5,6 +5,7 @@
 
 pub mod displacement;
 pub mod error;
+pub mod fit;
 pub mod mesh;
 
 pub use error::{Error, Result};

@@ -26,7 +26,7 @@ use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 use crate::progress::{Progress, Tracker};
 use crate::sampling::{FaceSamples, allocate, splitmix, unit};
-use crate::spatial::TriangleBvh;
+use crate::spatial::{PointTree, TriangleBvh};
 
 /// Which length the relative figures are divided by.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -128,6 +128,90 @@ pub fn metro(
     Ok(MetroReport { forward, backward, hausdorff: forward.max.max(backward.max), diagonal })
 }
 
+/// Metro between a mesh (a) and a point set (b, with its k-d tree): forward distances go from
+/// the mesh's samples (as in [`metro`]) to the nearest point, backward ones from every point to
+/// the mesh's surface. Forward figures include the point set's own spacing. The diagonal is
+/// the mesh's (`FirstMesh`) or the union box as in [`metro`].
+pub fn metro_points(
+    a: &Mesh,
+    points: &[DVec3],
+    tree: &PointTree,
+    options: &MetroOptions,
+    progress: Option<&dyn Progress>,
+) -> Result<MetroReport> {
+    if points.is_empty() || tree.len() != points.len() {
+        return Err(Error::InvalidArgument("metro_points needs a non-empty point set and its tree".into()));
+    }
+    let default_samples = 10 * a.triangle_count() as u64;
+    let face_samples = options.face_samples.unwrap_or(default_samples);
+    let edge_samples =
+        options.edge_samples.unwrap_or(if face_samples > 0 { face_samples } else { default_samples });
+    if face_samples.max(edge_samples) > MAX_SAMPLES {
+        return Err(Error::InvalidArgument(format!(
+            "at most {MAX_SAMPLES} face and edge samples per direction, got {face_samples} and {edge_samples}"
+        )));
+    }
+    let plan = SamplePlan::new(a, face_samples, edge_samples, options);
+    if plan.total() == 0 {
+        return Err(Error::InvalidArgument("no samples: enable vertex, edge or face sampling".into()));
+    }
+    let tracker = Tracker::new(progress, plan.total() + points.len() as u64);
+    let forward =
+        plan.measure_with(a, &tracker, |p, _| tree.nearest(p).map_or(f64::INFINITY, |(_, d2)| d2.sqrt()))?;
+    let bvh = TriangleBvh::from_mesh(a);
+    let chunks: Vec<Result<(f64, DVec3, f64, f64)>> = points
+        .par_chunks(CHUNK as usize)
+        .map(|chunk| {
+            tracker.check()?;
+            let mut hint = None;
+            let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
+            for &p in chunk {
+                let q = bvh.closest_point_within(p, f64::INFINITY, hint).expect("mesh has triangles");
+                hint = Some(q.triangle);
+                let d = q.distance();
+                if d > max {
+                    max = d;
+                    at = p;
+                }
+                sum += d;
+                sum2 += d * d;
+            }
+            tracker.advance(chunk.len() as u64)?;
+            Ok((max, at, sum, sum2))
+        })
+        .collect();
+    let (mut max, mut at, mut sum, mut sum2) = (0.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
+    for c in chunks {
+        let (m, p, s, s2) = c?;
+        if m > max {
+            max = m;
+            at = p;
+        }
+        sum += s;
+        sum2 += s2;
+    }
+    let count = points.len() as f64;
+    let backward = DistanceStats {
+        max,
+        mean: sum / count,
+        rms: (sum2 / count).sqrt(),
+        samples: points.len() as u64,
+        max_at: at,
+    };
+    tracker.finish()?;
+    let diagonal = match options.diagonal {
+        DiagonalMode::FirstMesh => a.bbox_diagonal(),
+        DiagonalMode::MetroUnionBox => {
+            let (la, ha) = a.bbox();
+            let lo = points.iter().fold(la, |m, &p| m.min(p));
+            let hi = points.iter().fold(ha, |m, &p| m.max(p));
+            let pad = DVec3::splat(0.02 * (hi - lo).length());
+            ((hi + pad) - (lo - pad)).length()
+        }
+    };
+    Ok(MetroReport { forward, backward, hausdorff: forward.max.max(backward.max), diagonal })
+}
+
 /// Distances from the samples of `sampled` to the surface in `target` (one direction).
 pub fn one_sided(
     sampled: &Mesh,
@@ -215,6 +299,21 @@ impl SamplePlan {
     }
 
     fn measure(&self, mesh: &Mesh, target: &TriangleBvh, tracker: &Tracker) -> Result<DistanceStats> {
+        self.measure_with(mesh, tracker, |p, hint| {
+            let q = target.closest_point_within(p, f64::INFINITY, *hint).expect("target has triangles");
+            *hint = Some(q.triangle);
+            q.distance()
+        })
+    }
+
+    /// Statistics of `distance(sample, hint)` over every sample (`hint` carries state from one
+    /// sample to the next within a chunk).
+    fn measure_with(
+        &self,
+        mesh: &Mesh,
+        tracker: &Tracker,
+        distance: impl Fn(DVec3, &mut Option<u32>) -> f64 + Sync,
+    ) -> Result<DistanceStats> {
         let total = self.total();
         let chunks = total.div_ceil(CHUNK);
         let partials: Vec<Result<(f64, DVec3, f64, f64)>> = (0..chunks)
@@ -226,10 +325,7 @@ impl SamplePlan {
                 let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
                 for i in lo..hi {
                     let p = self.sample(mesh, i);
-                    let q =
-                        target.closest_point_within(p, f64::INFINITY, hint).expect("target has triangles");
-                    hint = Some(q.triangle);
-                    let d = q.distance();
+                    let d = distance(p, &mut hint);
                     if d > max {
                         max = d;
                         at = p;

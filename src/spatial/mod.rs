@@ -8,6 +8,7 @@
 //! depend on traversal order.
 
 mod geometry;
+mod points;
 
 use std::time::Duration;
 
@@ -22,6 +23,7 @@ use crate::mesh::Mesh;
 pub use geometry::{
     closest_point_on_triangle, ray_triangle, segment_segment_distance_squared, triangle_triangle_distance,
 };
+pub use points::{PointTree, voxel_subsample};
 
 /// Result of a closest-point query.
 #[derive(Clone, Copy, Debug, PartialEq)]

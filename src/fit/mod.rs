@@ -1,0 +1,799 @@
+//! Shape-constrained fitting of a generic control model to captured data (paper section 2.2,
+//! eq 1-4).
+//!
+//! The template (fixed topology, UVs, vertex order) is deformed to minimise E = P + S (eq 1):
+//! the internal energy S (eq 2, [`ShapeParam`]) keeps every vertex where the face frames around
+//! it put it on the template, which preserves the local shape and parameterisation and is
+//! invariant to rigid motion and uniform scale; the external energy P (eq 3) pulls the vertices
+//! to the data through an assignment m_ij found by robust point matching (softassign with an
+//! outlier slack, coarse-to-fine deterministic annealing) or plain closest points. The fit
+//! alternates assignment and vertex updates (eq 4's gradient descent, or a linear solve of the
+//! same energy), see [`fit`] for the schedule.
+//!
+//! Units: every length option is in data units; the defaults are derived from the data's
+//! bounding-box diagonal and the template's mean edge length, so any consistent unit works.
+
+mod align;
+mod frames;
+mod matching;
+mod solve;
+#[cfg(test)]
+mod tests;
+
+use std::time::Instant;
+
+use glam::{DVec3, Vec3};
+
+use crate::error::{Element, Error, Result};
+use crate::mesh::Mesh;
+use crate::metro::{MetroOptions, MetroReport};
+use crate::progress::{Progress, Tracker};
+use crate::spatial::{PointTree, TriangleBvh};
+
+pub use align::Similarity;
+pub use frames::{Drift, FrameTerm, ShapeParam};
+
+use matching::{Assignment, DataSet, Level, MatchParams};
+use solve::{LinearSolver, Springs};
+
+/// How template vertices are matched to data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Matching {
+    /// Robust point matching: softassign with outlier slack and deterministic annealing.
+    #[default]
+    Rpm,
+    /// Nearest data point (closest surface point for mesh data), rejected beyond the support.
+    ClosestPoint,
+}
+
+/// How the vertices are moved for a fixed assignment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Solver {
+    /// Sparse linear solve of the energy with the frames' normals frozen (fast).
+    #[default]
+    Linear,
+    /// Explicit gradient descent, eq 4.
+    GradientDescent,
+}
+
+/// How the template is placed before fitting.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum PreAlign {
+    /// As given.
+    None,
+    /// A similarity: from the landmarks when there are at least 3 (least squares), otherwise
+    /// matching centroids and RMS radii (translation and scale, no rotation).
+    #[default]
+    Similarity,
+}
+
+/// A user correspondence: template vertex `vertex` should land on `target` (a data position).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Landmark {
+    pub vertex: u32,
+    pub target: DVec3,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitOptions {
+    pub matching: Matching,
+    pub solver: Solver,
+    pub prealign: PreAlign,
+    /// Before every vertex update, move the whole template by the similarity that best maps it
+    /// onto its current matches (S is invariant to it). Ignored when vertices are fixed.
+    pub similarity_steps: bool,
+    /// Weight of S (eq 2) at the last level. The paper's E = P + S is 1.
+    pub shape_weight: f64,
+    /// Anneal the shape weight with the temperature: shape_weight x (sigma / final_sigma)^2.
+    pub anneal_shape_weight: bool,
+    /// Weight of P (eq 3).
+    pub data_weight: f64,
+    /// Weight of each landmark spring, relative to one vertex's data weight.
+    pub landmark_weight: f64,
+    pub landmarks: Vec<Landmark>,
+    /// Template vertices not attracted by the data ("free" regions: mouth, eye sockets); the
+    /// shape term still carries them.
+    pub excluded: Vec<u32>,
+    /// Template vertices that keep their (pre-aligned) positions.
+    pub fixed: Vec<u32>,
+    /// Annealing start, as a Gaussian width in data units; None = 0.1 x the data's diagonal.
+    pub initial_sigma: Option<f64>,
+    /// Annealing end; None = 0.1 x the template's mean edge length after pre-alignment (small
+    /// enough that the Gaussian means sit on the surface: their bias is about sigma^2 / R), or
+    /// the data's point spacing (median nearest-neighbour distance) if that is larger, so that
+    /// every vertex keeps points within reach.
+    pub final_sigma: Option<f64>,
+    /// sigma is multiplied by this at each level (0 < rate < 1).
+    pub anneal_rate: f64,
+    /// Assignment/update iterations at each level before the last.
+    pub iterations_per_level: u32,
+    /// Iteration cap at the last level; the fit converges when an iteration moves the vertices
+    /// by at most `tolerance` x the data's diagonal (RMS over the vertices).
+    pub final_iterations: u32,
+    pub tolerance: f64,
+    /// Gaussian truncation and outlier slack, in sigmas.
+    pub support: f64,
+    /// Give template vertices an outlier slack too, so vertices over holes in the data are not
+    /// forced onto far points (see `matching`); false = the paper's constraints exactly.
+    pub vertex_slack: bool,
+    /// Column/row normalisation passes per assignment. Few passes balance softly: with a
+    /// template whose surface differs from the data's, tight balancing forces far matches (on
+    /// the horse fit, 30 passes end with 20x the Metro error of 3).
+    pub sinkhorn_iterations: u32,
+    /// With data normals: pairs whose normals' dot product is below this are not matched.
+    /// -1 disables the test.
+    pub normal_agreement: f64,
+    /// Gradient descent: steps per assignment and step length (1 = to the targets' mean).
+    pub gradient_steps: u32,
+    pub gradient_step: f64,
+    /// Metro sampling for the report; None skips it. The default takes 50,000 face and 50,000
+    /// edge samples per direction plus the vertices (a mesh's own default, 10 samples per
+    /// triangle of the larger mesh, would cost more than the fit on a large scan).
+    pub metro: Option<MetroOptions>,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            matching: Matching::Rpm,
+            solver: Solver::Linear,
+            prealign: PreAlign::Similarity,
+            similarity_steps: true,
+            shape_weight: 1.0,
+            anneal_shape_weight: true,
+            data_weight: 1.0,
+            landmark_weight: 10.0,
+            landmarks: Vec::new(),
+            excluded: Vec::new(),
+            fixed: Vec::new(),
+            initial_sigma: None,
+            final_sigma: None,
+            anneal_rate: 0.7,
+            iterations_per_level: 6,
+            final_iterations: 40,
+            tolerance: 1e-4,
+            support: 3.0,
+            vertex_slack: true,
+            sinkhorn_iterations: 3,
+            normal_agreement: 0.0,
+            gradient_steps: 10,
+            gradient_step: 0.5,
+            metro: Some(MetroOptions {
+                face_samples: Some(50_000),
+                edge_samples: Some(50_000),
+                ..MetroOptions::default()
+            }),
+        }
+    }
+}
+
+/// The data a template is fitted to.
+#[derive(Clone, Debug)]
+pub struct FitData<'a> {
+    points: Vec<DVec3>,
+    normals: Option<Vec<DVec3>>,
+    mesh: Option<&'a Mesh>,
+}
+
+impl<'a> FitData<'a> {
+    /// Points (x, y, z); every coordinate must be finite.
+    pub fn from_points(points: &[Vec3]) -> Result<FitData<'static>> {
+        Ok(FitData { points: finite_points(points, Element::Point)?, normals: None, mesh: None })
+    }
+
+    /// Points with normals (used to keep front and back apart; zero normals are ignored).
+    pub fn from_points_with_normals(points: &[Vec3], normals: &[Vec3]) -> Result<FitData<'static>> {
+        if normals.len() != points.len() {
+            return Err(Error::AttributeLength {
+                element: Element::Normal,
+                len: normals.len(),
+                expected: points.len(),
+            });
+        }
+        let normals =
+            finite_points(normals, Element::Normal)?.into_iter().map(|n| n.normalize_or_zero()).collect();
+        Ok(FitData { points: finite_points(points, Element::Point)?, normals: Some(normals), mesh: None })
+    }
+
+    /// A mesh: its referenced vertices with their normals are the points, and distances
+    /// (closest-point matching, Metro) are measured to its surface.
+    pub fn from_mesh(mesh: &'a Mesh) -> FitData<'a> {
+        let mut used = vec![false; mesh.vertex_count()];
+        for t in mesh.triangles() {
+            for &v in t {
+                used[v as usize] = true;
+            }
+        }
+        let normals = mesh.vertex_normals();
+        let (points, normals) = (0..mesh.vertex_count())
+            .filter(|&v| used[v])
+            .map(|v| (mesh.position_f64(v as u32), normals[v]))
+            .unzip();
+        FitData { points, normals: Some(normals), mesh: Some(mesh) }
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    fn bbox_diagonal(&self) -> f64 {
+        let lo = self.points.iter().fold(DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
+        let hi = self.points.iter().fold(DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
+        (hi - lo).length()
+    }
+}
+
+fn finite_points(points: &[Vec3], element: Element) -> Result<Vec<DVec3>> {
+    for (i, p) in points.iter().enumerate() {
+        for c in 0..3 {
+            if !p[c].is_finite() {
+                return Err(Error::NonFinite { element, index: i, component: c });
+            }
+        }
+    }
+    Ok(points.iter().map(|p| p.as_dvec3()).collect())
+}
+
+/// What [`fit`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitReport {
+    /// Assignment/update iterations in all levels.
+    pub iterations: u32,
+    /// Annealing levels run (1 for closest-point matching with equal sigmas).
+    pub levels: u32,
+    /// The last level ended with an RMS vertex move within the tolerance. When false the
+    /// fitted mesh is the last iterate.
+    pub converged: bool,
+    /// RMS vertex move of the last iteration, in data units.
+    pub last_move: f64,
+    pub initial_sigma: f64,
+    pub final_sigma: f64,
+    /// The pre-alignment applied to the template.
+    pub prealign: Similarity,
+    /// The similarity of the pre-alignment and all similarity steps together.
+    pub similarity: Similarity,
+    /// P (eq 3) with the last assignment, S (eq 2) and the landmark term, at the result.
+    pub data_energy: f64,
+    pub shape_energy: f64,
+    pub landmark_energy: f64,
+    /// RMS distance of the landmark vertices from their targets.
+    pub landmark_rms: f64,
+    /// Vertices with a data match in the last assignment.
+    pub matched_vertices: usize,
+    /// Data points used at the last level (after subsampling).
+    pub points_used: usize,
+    /// Matched pairs at the last level.
+    pub pairs: usize,
+    pub drift: Drift,
+    /// Metro between the fitted mesh (a) and the data (b): for point data, forward distances go
+    /// from the fitted surface's samples to the nearest data point and backward ones from every
+    /// data point to the fitted surface.
+    pub metro: Option<MetroReport>,
+    pub fallback_corners: usize,
+    pub degenerate_frames: usize,
+    pub cg_iterations: u64,
+    pub seconds: f64,
+    pub seconds_matching: f64,
+    pub seconds_solving: f64,
+    pub seconds_metro: f64,
+}
+
+/// Fits `template` to `data`. The result has the template's topology, vertex order and UVs;
+/// normals, if the template had them, are recomputed.
+///
+/// Schedule: sigma goes from `initial_sigma` to `final_sigma` geometrically (`anneal_rate`);
+/// at each level the data are subsampled for it and `iterations_per_level` iterations run
+/// (`final_iterations` at the last), each one: match, similarity step, vertex update. Closest-
+/// point matching follows the same schedule (sigma then only sets the rejection distance).
+/// Not converging is reported in [`FitReport::converged`], not as an error.
+pub fn fit(
+    template: &Mesh,
+    data: &FitData,
+    options: &FitOptions,
+    progress: Option<&dyn Progress>,
+) -> Result<(Mesh, FitReport)> {
+    let start = Instant::now();
+    let n = template.vertex_count();
+    check_options(options, n)?;
+    if data.is_empty() {
+        return Err(Error::InvalidArgument("no data points".into()));
+    }
+    if options.matching == Matching::Rpm && data.len() < n {
+        return Err(Error::InvalidArgument(format!(
+            "robust point matching needs at least as many data points as template vertices ({} < {n}); use closest-point matching",
+            data.len()
+        )));
+    }
+    let diag = data.bbox_diagonal();
+    if diag.is_nan() || diag <= 0.0 {
+        return Err(Error::InvalidArgument("the data points all coincide".into()));
+    }
+    let flags = |list: &[u32]| {
+        let mut f = vec![false; n];
+        for &v in list {
+            f[v as usize] = true;
+        }
+        f
+    };
+    let (excluded, fixed) = (flags(&options.excluded), flags(&options.fixed));
+    let any_fixed = fixed.iter().any(|&f| f);
+
+    let param = ShapeParam::new(template);
+    let linear = (options.solver == Solver::Linear).then(|| LinearSolver::new(&param));
+    let moments = data_moments(data, diag);
+    let vertex_mass = vertex_masses(template);
+    let total_mass: f64 = vertex_mass.iter().sum();
+
+    let prealign = match options.prealign {
+        PreAlign::None => Similarity::IDENTITY,
+        PreAlign::Similarity => prealignment(template, moments, &options.landmarks),
+    };
+    let mut x: Vec<DVec3> = template.positions().iter().map(|p| prealign.apply(p.as_dvec3())).collect();
+    let mut similarity = prealign;
+
+    let mean_edge = mean_edge_length(template.triangles(), &x);
+    let final_sigma =
+        options.final_sigma.unwrap_or((FINAL_SIGMA_EDGES * mean_edge).max(data_spacing(&data.points)));
+    let initial_sigma = options.initial_sigma.unwrap_or(0.1 * diag).max(final_sigma);
+    let mut sigmas = vec![initial_sigma];
+    while *sigmas.last().unwrap() * options.anneal_rate > final_sigma {
+        let s = *sigmas.last().unwrap() * options.anneal_rate;
+        sigmas.push(s);
+    }
+    if *sigmas.last().unwrap() > final_sigma {
+        sigmas.push(final_sigma);
+    }
+    let planned: u64 =
+        (sigmas.len() as u64 - 1) * options.iterations_per_level as u64 + options.final_iterations as u64 + 1;
+    let tracker = Tracker::new(progress, planned);
+
+    let dataset = DataSet {
+        points: &data.points,
+        normals: data.normals.as_deref(),
+        tree: PointTree::new(&data.points),
+        surface: data.mesh.map(TriangleBvh::from_mesh),
+    };
+    let normal_agreement = (options.normal_agreement > -1.0).then_some(options.normal_agreement);
+    let (mut seconds_matching, mut seconds_solving) = (0.0, 0.0);
+    let mut iterations = 0u32;
+    let mut converged = false;
+    let mut last_move = f64::INFINITY;
+    let mut assignments: Vec<Assignment> = Vec::new();
+    let mut last_stats = (0usize, 0usize);
+    let mut cg_iterations = 0u64;
+    let proximal = linear.as_ref().map_or(0.0, |l| 1e-3 * l.mean_diagonal());
+
+    for (level_index, &sigma) in sigmas.iter().enumerate() {
+        let last_level = level_index + 1 == sigmas.len();
+        let t0 = Instant::now();
+        let level = (options.matching == Matching::Rpm).then(|| Level::new(&dataset, sigma, total_mass));
+        seconds_matching += t0.elapsed().as_secs_f64();
+        let budget = if last_level { options.final_iterations } else { options.iterations_per_level };
+        let params = MatchParams {
+            sigma,
+            support: options.support,
+            sinkhorn_iterations: options.sinkhorn_iterations as usize,
+            normal_agreement,
+            excluded: &excluded,
+            vertex_mass: &vertex_mass,
+            vertex_slack: options.vertex_slack,
+        };
+        // Stiffness annealed with the temperature (as TPS-RPM anneals its regulariser): nearly
+        // rigid while the assignment is blurred, the paper's E = P + S at the end.
+        let shape_weight = if options.anneal_shape_weight {
+            options.shape_weight * (sigma / final_sigma).powi(2)
+        } else {
+            options.shape_weight
+        };
+        // A wide Gaussian's weighted means lie inside the surface (by about sigma^2 / R), which
+        // would shrink the template: scale is fitted only once sigma is small against the data.
+        let with_scale = sigma <= SCALE_SIGMA * moments.1;
+        for _ in 0..budget {
+            tracker.advance(1)?;
+            let t0 = Instant::now();
+            let normals = vertex_normals(template.triangles(), &x);
+            assignments = match &level {
+                Some(level) => {
+                    let (a, stats) = matching::softassign(&dataset, level, &x, &normals, &params);
+                    last_stats = (level.indices.len(), stats.pairs);
+                    a
+                }
+                None => {
+                    last_stats = (data.len(), 0);
+                    matching::closest_points(&dataset, &x, &normals, &params)
+                }
+            };
+            seconds_matching += t0.elapsed().as_secs_f64();
+            let t0 = Instant::now();
+            let before = x.clone();
+            if options.similarity_steps && !any_fixed {
+                let step = similarity_step(&x, &assignments, options, with_scale);
+                if let Some(step) = step {
+                    for p in &mut x {
+                        *p = step.apply(*p);
+                    }
+                    similarity = step.compose(&similarity);
+                }
+            }
+            let springs = springs(&assignments, options, n);
+            x = match &linear {
+                Some(solver) => {
+                    let (next, used_iterations) =
+                        solver.solve(&param, shape_weight, &springs, proximal * shape_weight, &fixed, &x);
+                    cg_iterations += used_iterations as u64;
+                    next
+                }
+                None => {
+                    let mut y = x.clone();
+                    for _ in 0..options.gradient_steps.max(1) {
+                        y = solve::gradient_step(
+                            &param,
+                            shape_weight,
+                            &springs,
+                            &fixed,
+                            options.gradient_step,
+                            &y,
+                        );
+                    }
+                    y
+                }
+            };
+            seconds_solving += t0.elapsed().as_secs_f64();
+            iterations += 1;
+            last_move =
+                (x.iter().zip(&before).map(|(a, b)| a.distance_squared(*b)).sum::<f64>() / n as f64).sqrt();
+            if !last_move.is_finite() {
+                return Err(Error::InvalidArgument(
+                    "the fit diverged (non-finite positions); lower the weights or the step".into(),
+                ));
+            }
+            if last_move <= options.tolerance * diag {
+                if last_level {
+                    converged = true;
+                }
+                break;
+            }
+        }
+    }
+
+    let data_energy: f64 =
+        assignments.iter().zip(&x).map(|(a, &xi)| a.weight * xi.distance_squared(a.target) + a.spread).sum();
+    let landmark_sq: Vec<f64> =
+        options.landmarks.iter().map(|l| x[l.vertex as usize].distance_squared(l.target)).collect();
+    let landmark_energy = options.landmark_weight * landmark_sq.iter().sum::<f64>();
+    let landmark_rms = if landmark_sq.is_empty() {
+        0.0
+    } else {
+        (landmark_sq.iter().sum::<f64>() / landmark_sq.len() as f64).sqrt()
+    };
+    let shape_energy = param.energy(&x);
+    let drift = param.drift(&x);
+    let fitted = fitted_mesh(template, &x)?;
+    let t0 = Instant::now();
+    let metro = match &options.metro {
+        Some(metro_options) => Some(match data.mesh {
+            Some(mesh) => crate::metro::metro(&fitted, mesh, metro_options, None)?,
+            None => crate::metro::metro_points(&fitted, &data.points, &dataset.tree, metro_options, None)?,
+        }),
+        None => None,
+    };
+    let seconds_metro = t0.elapsed().as_secs_f64();
+    tracker.finish()?;
+    let report = FitReport {
+        iterations,
+        levels: sigmas.len() as u32,
+        converged,
+        last_move,
+        initial_sigma,
+        final_sigma,
+        prealign,
+        similarity,
+        data_energy,
+        shape_energy,
+        landmark_energy,
+        landmark_rms,
+        matched_vertices: assignments.iter().filter(|a| a.weight > 0.0).count(),
+        points_used: last_stats.0,
+        pairs: last_stats.1,
+        drift,
+        metro,
+        fallback_corners: param.fallback_corners,
+        degenerate_frames: param.degenerate_frames,
+        cg_iterations,
+        seconds: start.elapsed().as_secs_f64(),
+        seconds_matching,
+        seconds_solving,
+        seconds_metro,
+    };
+    Ok((fitted, report))
+}
+
+/// Default final sigma, in template mean edge lengths.
+const FINAL_SIGMA_EDGES: f64 = 0.1;
+
+/// Scale enters the similarity steps once sigma is below this fraction of the data's RMS radius.
+const SCALE_SIGMA: f64 = 0.1;
+
+/// What [`relax`] did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RelaxReport {
+    pub iterations: u32,
+    /// The last iteration moved no vertex by more than the tolerance.
+    pub converged: bool,
+    /// S (eq 2) at the start and at the end.
+    pub initial_energy: f64,
+    pub final_energy: f64,
+}
+
+/// Minimises the internal energy S alone (Figure 4): from `start` (positions of `template`'s
+/// vertices, e.g. a distorted copy), the template's local shape is restored up to a
+/// similarity. Stops when an iteration moves no vertex by more than `tolerance` x the bounding
+/// diagonal of `start`, or after `max_iterations`.
+pub fn relax(
+    template: &Mesh,
+    start: &[DVec3],
+    solver: Solver,
+    max_iterations: u32,
+    tolerance: f64,
+) -> Result<(Vec<DVec3>, RelaxReport)> {
+    let n = template.vertex_count();
+    if start.len() != n {
+        return Err(Error::AttributeLength { element: Element::Position, len: start.len(), expected: n });
+    }
+    if let Some(i) = start.iter().position(|p| !p.is_finite()) {
+        return Err(Error::NonFinite { element: Element::Position, index: i, component: 0 });
+    }
+    if !(tolerance.is_finite() && tolerance >= 0.0) {
+        return Err(Error::InvalidArgument(format!("tolerance must be finite and >= 0, got {tolerance}")));
+    }
+    let param = ShapeParam::new(template);
+    let lo = start.iter().fold(DVec3::splat(f64::INFINITY), |a, &p| a.min(p));
+    let hi = start.iter().fold(DVec3::splat(f64::NEG_INFINITY), |a, &p| a.max(p));
+    let limit = tolerance * (hi - lo).length();
+    let springs = Springs::new(n);
+    let fixed = vec![false; n];
+    let linear = (solver == Solver::Linear).then(|| LinearSolver::new(&param));
+    let mu = linear.as_ref().map_or(0.0, |l| RELAX_PROXIMAL * l.mean_diagonal());
+    let mut x = start.to_vec();
+    let initial_energy = param.energy(&x);
+    let (mut iterations, mut converged) = (0, false);
+    while iterations < max_iterations {
+        let next = match &linear {
+            Some(l) => l.solve(&param, 1.0, &springs, mu, &fixed, &x).0,
+            None => solve::gradient_step(&param, 1.0, &springs, &fixed, 1.0, &x),
+        };
+        let moved = next.iter().zip(&x).map(|(a, b)| a.distance(*b)).fold(0.0, f64::max);
+        x = next;
+        iterations += 1;
+        if moved <= limit {
+            converged = true;
+            break;
+        }
+    }
+    let final_energy = param.energy(&x);
+    Ok((x, RelaxReport { iterations, converged, initial_energy, final_energy }))
+}
+
+/// Proximal weight of a relaxation step, relative to the shape matrix's mean diagonal.
+const RELAX_PROXIMAL: f64 = 1e-3;
+
+fn check_options(o: &FitOptions, n: usize) -> Result<()> {
+    let bad = |what: &str, value: f64| {
+        Error::InvalidArgument(format!("{what} must be finite and >= 0, got {value}"))
+    };
+    for (what, value) in [
+        ("shape_weight", o.shape_weight),
+        ("data_weight", o.data_weight),
+        ("landmark_weight", o.landmark_weight),
+        ("tolerance", o.tolerance),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(bad(what, value));
+        }
+    }
+    for (what, value) in [("initial_sigma", o.initial_sigma), ("final_sigma", o.final_sigma)] {
+        if let Some(v) = value
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(Error::InvalidArgument(format!("{what} must be finite and > 0, got {v}")));
+        }
+    }
+    if !(o.anneal_rate > 0.0 && o.anneal_rate < 1.0) {
+        return Err(Error::InvalidArgument(format!("anneal_rate must be in (0, 1), got {}", o.anneal_rate)));
+    }
+    if !(o.support.is_finite() && o.support > 0.0) {
+        return Err(Error::InvalidArgument(format!("support must be finite and > 0, got {}", o.support)));
+    }
+    if !(o.normal_agreement.is_finite() && (-1.0..=1.0).contains(&o.normal_agreement)) {
+        return Err(Error::InvalidArgument(format!(
+            "normal_agreement must be in [-1, 1], got {}",
+            o.normal_agreement
+        )));
+    }
+    if !(o.gradient_step.is_finite() && o.gradient_step > 0.0 && o.gradient_step <= 1.0) {
+        return Err(Error::InvalidArgument(format!(
+            "gradient_step must be in (0, 1], got {}",
+            o.gradient_step
+        )));
+    }
+    if o.final_iterations == 0 {
+        return Err(Error::InvalidArgument("final_iterations must be at least 1".into()));
+    }
+    for (what, list) in [("excluded", &o.excluded), ("fixed", &o.fixed)] {
+        if let Some(&v) = list.iter().find(|&&v| v as usize >= n) {
+            return Err(Error::InvalidArgument(format!(
+                "{what} vertex {v} is out of range (template has {n} vertices)"
+            )));
+        }
+    }
+    for (k, l) in o.landmarks.iter().enumerate() {
+        if l.vertex as usize >= n {
+            return Err(Error::InvalidArgument(format!(
+                "landmark {k}: vertex {} is out of range (template has {n} vertices)",
+                l.vertex
+            )));
+        }
+        if !l.target.is_finite() {
+            return Err(Error::InvalidArgument(format!("landmark {k}: target is not finite")));
+        }
+    }
+    Ok(())
+}
+
+/// Landmarks (>= 3, not collinear) give a least-squares similarity; otherwise the centroids
+/// and RMS radii of the two surfaces are matched (area-weighted on meshes, voxel-uniform on
+/// points, so vertex density does not bias them).
+fn prealignment(template: &Mesh, data_moments: (DVec3, f64), landmarks: &[Landmark]) -> Similarity {
+    if landmarks.len() >= 3
+        && let Some(s) =
+            Similarity::fit(landmarks.iter().map(|l| (template.position_f64(l.vertex), l.target, 1.0)), true)
+    {
+        return s;
+    }
+    let (ct, rt) = surface_moments(template);
+    let (cd, rd) = data_moments;
+    let scale = if rt > 0.0 && rd > 0.0 { rd / rt } else { 1.0 };
+    Similarity { scale, rotation: glam::DQuat::IDENTITY, translation: cd - scale * ct }
+}
+
+/// Area-weighted centroid and RMS distance from it of a mesh's surface.
+fn surface_moments(mesh: &Mesh) -> (DVec3, f64) {
+    let (mut area, mut first) = (0.0, DVec3::ZERO);
+    for t in 0..mesh.triangle_count() {
+        let [a, b, c] = mesh.triangle_f64(t);
+        let w = mesh.triangle_area(t);
+        area += w;
+        first += w * (a + b + c) / 3.0;
+    }
+    if area.is_nan() || area <= 0.0 {
+        return (DVec3::ZERO, 0.0);
+    }
+    let centre = first / area;
+    let mut second = 0.0;
+    for t in 0..mesh.triangle_count() {
+        let [a, b, c] = mesh.triangle_f64(t);
+        let g = (a + b + c) / 3.0;
+        // A triangle's own second moment about its centroid is the sum of its corners' / 12.
+        let own = (a.distance_squared(g) + b.distance_squared(g) + c.distance_squared(g)) / 12.0;
+        second += mesh.triangle_area(t) * (g.distance_squared(centre) + own);
+    }
+    (centre, (second / area).sqrt())
+}
+
+/// Centroid and RMS radius of the data: the mesh's surface, or the points voxel-subsampled at
+/// 1 % of their diagonal (uniform in space, whatever the scanner's density).
+fn data_moments(data: &FitData, diag: f64) -> (DVec3, f64) {
+    if let Some(mesh) = data.mesh {
+        return surface_moments(mesh);
+    }
+    let kept = crate::spatial::voxel_subsample(&data.points, 0.01 * diag);
+    let pts: Vec<DVec3> = kept.iter().map(|&j| data.points[j as usize]).collect();
+    let c = pts.iter().sum::<DVec3>() / pts.len().max(1) as f64;
+    let r = (pts.iter().map(|p| p.distance_squared(c)).sum::<f64>() / pts.len().max(1) as f64).sqrt();
+    (c, r)
+}
+
+fn similarity_step(
+    x: &[DVec3],
+    assignments: &[Assignment],
+    options: &FitOptions,
+    with_scale: bool,
+) -> Option<Similarity> {
+    let data = x.iter().zip(assignments).map(|(&xi, a)| (xi, a.target, options.data_weight * a.weight));
+    let marks = options.landmarks.iter().map(|l| (x[l.vertex as usize], l.target, options.landmark_weight));
+    Similarity::fit(data.chain(marks), with_scale)
+}
+
+fn springs(assignments: &[Assignment], options: &FitOptions, n: usize) -> Springs {
+    let mut s = Springs::new(n);
+    for (i, a) in assignments.iter().enumerate() {
+        if a.weight > 0.0 {
+            s.add(i, options.data_weight * a.weight, a.target);
+        }
+    }
+    for l in &options.landmarks {
+        s.add(l.vertex as usize, options.landmark_weight, l.target);
+    }
+    s
+}
+
+/// The median distance from a data point to its nearest neighbour (over at most 1,000 points
+/// taken at an even stride).
+fn data_spacing(points: &[DVec3]) -> f64 {
+    if points.len() < 2 {
+        return 0.0;
+    }
+    let stride = points.len().div_ceil(1000);
+    let sample: Vec<DVec3> = points.iter().step_by(stride).copied().collect();
+    let tree = PointTree::new(points);
+    let mut found = Vec::new();
+    let mut d: Vec<f64> = sample
+        .iter()
+        .map(|&p| {
+            tree.k_nearest(p, 2, &mut found);
+            found.get(1).map_or(0.0, |&(_, d2)| d2.sqrt())
+        })
+        .collect();
+    d.sort_by(f64::total_cmp);
+    d[d.len() / 2]
+}
+
+/// Each vertex's share of the surface (a third of its triangles' areas) over the mean share:
+/// P sums the data error across the model surface, so a vertex weighs what it covers.
+fn vertex_masses(mesh: &Mesh) -> Vec<f64> {
+    let mut area = vec![0.0; mesh.vertex_count()];
+    for (t, tri) in mesh.triangles().iter().enumerate() {
+        let a = mesh.triangle_area(t) / 3.0;
+        for &v in tri {
+            area[v as usize] += a;
+        }
+    }
+    let used = area.iter().filter(|&&a| a > 0.0).count().max(1);
+    let mean = area.iter().sum::<f64>() / used as f64;
+    if mean > 0.0 {
+        area.iter_mut().for_each(|a| *a /= mean);
+    }
+    area
+}
+
+fn mean_edge_length(triangles: &[[u32; 3]], x: &[DVec3]) -> f64 {
+    let mut sum = 0.0;
+    for t in triangles {
+        for k in 0..3 {
+            sum += x[t[k] as usize].distance(x[t[(k + 1) % 3] as usize]);
+        }
+    }
+    sum / (3 * triangles.len()).max(1) as f64
+}
+
+fn vertex_normals(triangles: &[[u32; 3]], x: &[DVec3]) -> Vec<DVec3> {
+    let mut acc = vec![DVec3::ZERO; x.len()];
+    for t in triangles {
+        let [a, b, c] = t.map(|v| x[v as usize]);
+        let n = (b - a).cross(c - a);
+        for &v in t {
+            acc[v as usize] += n;
+        }
+    }
+    acc.into_iter().map(|n| n.normalize_or_zero()).collect()
+}
+
+fn fitted_mesh(template: &Mesh, x: &[DVec3]) -> Result<Mesh> {
+    let positions: Vec<Vec3> = x.iter().map(|p| p.as_vec3()).collect();
+    if positions.iter().any(|p| !p.is_finite()) {
+        return Err(Error::InvalidArgument("the fit produced positions outside the f32 range".into()));
+    }
+    let mut mesh = Mesh::new(positions, template.triangles().to_vec())?;
+    if let Some(uvs) = template.uvs() {
+        mesh = mesh.with_uvs(uvs.to_vec())?;
+    }
+    if template.normals().is_some() {
+        let normals = mesh.vertex_normals().into_iter().map(|n| n.as_vec3()).collect();
+        mesh = mesh.with_normals(normals)?;
+    }
+    Ok(mesh)
+}

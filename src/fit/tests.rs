@@ -1,0 +1,403 @@
+use super::*;
+use crate::mesh::topology::tests::torus;
+use crate::param::tests::{bumpy, icosphere};
+use glam::DQuat;
+
+/// A closed shape with features large enough to pin correspondence (a lumpy ellipsoid).
+fn lumpy(levels: u32) -> Mesh {
+    let s = icosphere(levels, 1.0);
+    let p = s
+        .positions()
+        .iter()
+        .map(|v| {
+            let r = 1.0 + 0.25 * (3.0 * v.x).sin() * (2.0 * v.y).cos() + 0.15 * (4.0 * v.z + 1.0).sin();
+            *v * r * Vec3::new(1.5, 1.0, 0.8)
+        })
+        .collect();
+    Mesh::new(p, s.triangles().to_vec()).unwrap()
+}
+
+fn positions(mesh: &Mesh) -> Vec<DVec3> {
+    mesh.positions().iter().map(|p| p.as_dvec3()).collect()
+}
+
+/// A small deterministic generator in [-1, 1).
+struct Noise(u64);
+
+impl Noise {
+    fn next(&mut self) -> f64 {
+        self.0 = crate::sampling::splitmix(self.0);
+        crate::sampling::unit(self.0) * 2.0 - 1.0
+    }
+
+    fn vec(&mut self) -> DVec3 {
+        DVec3::new(self.next(), self.next(), self.next())
+    }
+}
+
+/// Largest distance between `a` mapped by its best similarity onto `b`, and `b`.
+fn residual_after_similarity(a: &[DVec3], b: &[DVec3]) -> f64 {
+    let s = Similarity::fit(a.iter().zip(b).map(|(&x, &y)| (x, y, 1.0)), true).unwrap();
+    a.iter().zip(b).map(|(&x, &y)| s.apply(x).distance(y)).fold(0.0, f64::max)
+}
+
+#[test]
+fn coordinates_are_invariant_to_similarity_and_energy_is_zero_at_rest() {
+    let mesh = bumpy(2);
+    let param = ShapeParam::new(&mesh);
+    let x = positions(&mesh);
+    assert!(param.energy(&x) < 1e-20);
+    let s = Similarity {
+        scale: 3.7,
+        rotation: DQuat::from_axis_angle(DVec3::new(1.0, 2.0, -0.5).normalize(), 1.1),
+        translation: DVec3::new(10.0, -4.0, 2.0),
+    };
+    let moved: Vec<DVec3> = x.iter().map(|&p| s.apply(p)).collect();
+    assert!(param.energy(&moved) < 1e-18, "S after a similarity: {}", param.energy(&moved));
+    let drift = param.drift(&moved);
+    assert!(drift.max < 1e-9, "drift {drift:?}");
+    // Every vertex of a closed mesh with valence >= 5 has one term per incident face.
+    for i in 0..mesh.vertex_count() {
+        assert!(param.vertex_terms(i).len() >= 5);
+    }
+    assert_eq!(param.degenerate_frames, 0);
+    // A non-uniform stretch changes the local shape.
+    let stretched: Vec<DVec3> = x.iter().map(|p| *p * DVec3::new(1.5, 1.0, 1.0)).collect();
+    let d = param.drift(&stretched);
+    assert!(d.alpha_rms > 1e-3 && d.h_rms > 1e-3, "{d:?}");
+    assert!(param.energy(&stretched) > 1e-4);
+}
+
+#[test]
+fn frames_reconstruct_the_vertex_and_use_the_opposite_vertices() {
+    let mesh = icosphere(1, 1.0);
+    let param = ShapeParam::new(&mesh);
+    let x = positions(&mesh);
+    for t in param.terms() {
+        assert!(param.reconstruct(t, &x).distance(x[t.vertex as usize]) < 1e-12);
+        let tri = mesh.triangles()[t.face as usize];
+        let corners = param.frame_corners(t.face as usize);
+        // On a closed mesh of valence >= 5 no corner falls back to the face's own vertices.
+        assert!(corners.iter().all(|c| !tri.contains(c)));
+    }
+    assert_eq!(param.fallback_corners, 0);
+}
+
+#[test]
+fn boundaries_and_valence_three_fall_back_to_the_faces_own_vertices() {
+    // A tetrahedron: every opposite vertex is the fourth vertex, so two corners per frame fall
+    // back; each face then constrains only its one vertex that is not a corner.
+    let tet = Mesh::new(
+        vec![Vec3::new(0.0, 0.0, 0.0), Vec3::X, Vec3::Y, Vec3::Z],
+        vec![[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]],
+    )
+    .unwrap();
+    let param = ShapeParam::new(&tet);
+    assert_eq!(param.fallback_corners, 8);
+    assert_eq!(param.terms().len(), 4);
+    assert!(param.energy(&positions(&tet)) < 1e-24);
+    // An open grid: boundary edges have no neighbour.
+    let grid = crate::metro::tests::grid(4, |x, y| 0.1 * (x * 3.0).sin() * y);
+    let param = ShapeParam::new(&grid);
+    assert!(param.fallback_corners > 0);
+    assert!(param.energy(&positions(&grid)) < 1e-20);
+    let corner_vertex_terms = param.vertex_terms(0).len();
+    assert!(corner_vertex_terms <= 2);
+    // A degenerate frame on the template gives no terms: a flat fan whose opposite vertices
+    // are collinear.
+    let flat = Mesh::new(
+        vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(2.0, 0.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.0),
+        ],
+        vec![[0, 1, 3], [1, 2, 3], [0, 4, 1], [1, 4, 2]],
+    )
+    .unwrap();
+    let param = ShapeParam::new(&flat);
+    assert!(param.degenerate_frames + param.fallback_corners > 0);
+    assert!(param.energy(&positions(&flat)) < 1e-24);
+}
+
+/// Figure 4: a closed mesh with large random noise and a non-uniform stretch relaxes back to
+/// its shape up to a similarity.
+fn distorted(mesh: &Mesh, noise: f64, seed: u64) -> Vec<DVec3> {
+    let diag = mesh.bbox_diagonal();
+    let mut rng = Noise(seed);
+    positions(mesh).iter().map(|&p| p * DVec3::new(1.6, 1.0, 0.7) + noise * diag * rng.vec()).collect()
+}
+
+#[test]
+fn figure4_relaxation_restores_closed_meshes_up_to_a_similarity() {
+    for (name, mesh) in [("bumpy sphere", bumpy(3)), ("torus", torus(24, 12))] {
+        let start = distorted(&mesh, 0.03, 7);
+        let rest = positions(&mesh);
+        let diag = mesh.bbox_diagonal();
+        let before = residual_after_similarity(&start, &rest) / diag;
+        let (x, report) = relax(&mesh, &start, Solver::Linear, 500, 1e-7).unwrap();
+        let after = residual_after_similarity(&x, &rest) / diag;
+        eprintln!(
+            "{name}: residual {before:.3e} -> {after:.3e} in {} iterations, S {:.3e} -> {:.3e}",
+            report.iterations, report.initial_energy, report.final_energy
+        );
+        assert!(before > 0.05, "{name}: the distortion is severe ({before})");
+        assert!(after <= 1e-3, "{name}: residual {after} of the diagonal");
+        assert!(report.converged && report.final_energy < 1e-6 * report.initial_energy);
+    }
+}
+
+#[test]
+fn gradient_descent_eq4_lowers_the_energy_monotonically_from_noise() {
+    let mesh = bumpy(2);
+    let start = distorted(&mesh, 0.01, 3);
+    let param = ShapeParam::new(&mesh);
+    let mut x = start.clone();
+    let mut last = param.energy(&x);
+    for _ in 0..20 {
+        x = relax(&mesh, &x, Solver::GradientDescent, 5, 0.0).unwrap().0;
+        let e = param.energy(&x);
+        assert!(e < last, "S rose from {last} to {e}");
+        last = e;
+    }
+    assert!(last < 0.05 * param.energy(&start));
+}
+
+/// A misaligned, non-rigidly perturbed copy of `mesh`: rotation `degrees` about a tilted axis,
+/// translation `shift` x the diagonal, scale `scale`, plus a smooth wave of `wave` x the diagonal.
+fn misaligned(mesh: &Mesh, degrees: f64, shift: f64, scale: f64, wave: f64) -> Mesh {
+    let diag = mesh.bbox_diagonal();
+    let x = positions(mesh);
+    let c = x.iter().sum::<DVec3>() / x.len() as f64;
+    let rot = DQuat::from_axis_angle(DVec3::new(0.3, 1.0, 0.2).normalize(), degrees.to_radians());
+    let moved = x
+        .iter()
+        .map(|&p| {
+            let q = (p - c) / diag * 6.0;
+            let p = p + wave
+                * diag
+                * DVec3::new((q.y * 1.3 + 0.4).sin(), (q.z * 1.7).sin(), (q.x * 1.1 + 1.0).cos());
+            (c + scale * (rot * (p - c)) + shift * diag * DVec3::new(0.6, 0.5, -0.6)).as_vec3()
+        })
+        .collect();
+    Mesh::new(moved, mesh.triangles().to_vec()).unwrap()
+}
+
+fn vertex_rms(a: &Mesh, b: &[DVec3]) -> f64 {
+    (a.positions().iter().zip(b).map(|(p, q)| p.as_dvec3().distance_squared(*q)).sum::<f64>()
+        / b.len() as f64)
+        .sqrt()
+}
+
+#[test]
+fn fits_a_perturbed_template_back_onto_its_surface() {
+    let truth = lumpy(3);
+    let data_mesh = lumpy(5);
+    let diag = data_mesh.bbox_diagonal();
+    let template = misaligned(&truth, 25.0, 0.2, 1.15, 0.01);
+    for solver in [Solver::Linear, Solver::GradientDescent] {
+        let options = FitOptions { solver, ..Default::default() };
+        let (fitted, report) = fit(&template, &FitData::from_mesh(&data_mesh), &options, None).unwrap();
+        let m = report.metro.unwrap();
+        let err = vertex_rms(&fitted, &positions(&truth)) / diag;
+        eprintln!(
+            "{solver:?}: vertex rms {err:.2e}, metro {:.2e}/{:.2e}, drift {:.2e}, {} iterations, converged {} (last move {:.2e})",
+            m.forward.mean / diag,
+            m.backward.mean / diag,
+            report.drift.rms,
+            report.iterations,
+            report.converged,
+            report.last_move / diag
+        );
+        // On a closed smooth shape the vertices may slide along the surface (a few degrees of
+        // rotation cost little): the surface distance and the drift are the measure here; the
+        // horse test below checks vertex positions.
+        assert!(m.forward.mean < 2e-3 * diag && m.backward.mean < 2e-3 * diag, "{solver:?}: {m:?}");
+        assert!(
+            report.drift.rms < 0.05 && err < 0.06,
+            "{solver:?}: drift {:?}, vertex rms {err}",
+            report.drift
+        );
+        assert_eq!(fitted.triangles(), template.triangles());
+        assert_eq!(report.matched_vertices, template.vertex_count());
+    }
+}
+
+#[test]
+fn rpm_converges_from_misalignment_where_closest_point_does_not() {
+    // The paper's formulation (alternating assignment and vertex updates, no similarity steps)
+    // on a real scan: a 2,500-triangle control mesh rotated 30 degrees, moved 20 % of the
+    // diagonal, scaled 15 % and bent, fitted back without any pre-alignment.
+    let Some(dir) = crate::mesh::io::test_data_dir() else { return };
+    let (scan, _) = crate::mesh::io::load(&dir.join("horse.ply")).unwrap();
+    let qem = crate::simplify::SimplifyOptions {
+        target_triangles: Some(2500),
+        injective: false,
+        metro: None,
+        fold_samples: 0,
+        ..Default::default()
+    };
+    let (control, _, _) = crate::simplify::injective(&scan, &qem, None).unwrap();
+    let diag = scan.bbox_diagonal();
+    let template = misaligned(&control, 30.0, 0.2, 1.15, 0.02);
+    let data = FitData::from_mesh(&scan);
+    let mut errors = Vec::new();
+    for matching in [Matching::Rpm, Matching::ClosestPoint] {
+        let options =
+            FitOptions { matching, prealign: PreAlign::None, similarity_steps: false, ..Default::default() };
+        let (fitted, report) = fit(&template, &data, &options, None).unwrap();
+        let m = report.metro.unwrap();
+        let err = vertex_rms(&fitted, &positions(&control)) / diag;
+        eprintln!(
+            "{matching:?}: vertex rms {err:.3e}, metro mean {:.3e}/{:.3e}, hausdorff {:.3e}, drift {:.3e}",
+            m.forward.mean / diag,
+            m.backward.mean / diag,
+            m.hausdorff / diag,
+            report.drift.rms
+        );
+        errors.push((err, m.backward.mean / diag, m.hausdorff / diag));
+    }
+    let (rpm, closest) = (errors[0], errors[1]);
+    assert!(rpm.0 < 1e-2 && rpm.1 < 1.5e-3 && rpm.2 < 3e-2, "RPM did not converge: {rpm:?}");
+    assert!(closest.0 > 3e-2 && closest.2 > 0.1, "closest point converged after all: {closest:?}");
+}
+
+fn mesh_points(mesh: &Mesh) -> Vec<Vec3> {
+    mesh.positions().to_vec()
+}
+
+#[test]
+fn fixed_excluded_and_landmarked_vertices_do_what_they_say() {
+    let template = misaligned(&lumpy(2), 10.0, 0.05, 1.0, 0.01);
+    let data_mesh = lumpy(4);
+    let data = FitData::from_points(&mesh_points(&data_mesh)).unwrap();
+    let fixed = vec![0u32, 5, 17];
+    let excluded = vec![1u32, 2, 3, 4];
+    // Landmark vertex 10 onto a point well off the surface: the spring must win over the data.
+    let target = positions(&data_mesh)[10] * 1.05;
+    let options = FitOptions {
+        prealign: PreAlign::None,
+        fixed: fixed.clone(),
+        excluded: excluded.clone(),
+        landmarks: vec![Landmark { vertex: 10, target }],
+        landmark_weight: 100.0,
+        ..Default::default()
+    };
+    let (fitted, report) = fit(&template, &data, &options, None).unwrap();
+    for &v in &fixed {
+        assert_eq!(fitted.positions()[v as usize], template.positions()[v as usize]);
+    }
+    assert_eq!(report.matched_vertices, template.vertex_count() - excluded.len());
+    assert!(report.landmark_rms < 0.02 * data_mesh.bbox_diagonal(), "landmark rms {}", report.landmark_rms);
+    assert!(fitted.positions()[10].as_dvec3().distance(target) < 0.02 * data_mesh.bbox_diagonal());
+    // The excluded vertices still follow through the shape term.
+    let diag = data_mesh.bbox_diagonal();
+    for &v in &excluded {
+        let p = fitted.positions()[v as usize].as_dvec3();
+        let d = p.distance(positions(&lumpy(2))[v as usize]);
+        assert!(d < 0.05 * diag, "excluded vertex {v} is {d} from its true place");
+    }
+}
+
+#[test]
+fn outliers_and_holes_in_the_data_do_not_break_the_fit() {
+    let truth = lumpy(3);
+    let data_mesh = lumpy(5);
+    let diag = data_mesh.bbox_diagonal();
+    let surface = crate::spatial::TriangleBvh::from_mesh(&data_mesh);
+    let mut rng = Noise(99);
+    // A hole (no data above z = 0.5), and separately 10 % outliers scattered through a box twice
+    // the shape's size (voxel subsampling keeps isolated outliers, so at fine levels they are
+    // far more than 10 % of the subsample).
+    let all = mesh_points(&data_mesh);
+    let holed: Vec<Vec3> = all.iter().copied().filter(|p| p.z < 0.5).collect();
+    let mut noisy = all.clone();
+    for _ in 0..all.len() / 10 {
+        noisy.push((2.0 * rng.vec()).as_vec3());
+    }
+    let template = misaligned(&truth, 20.0, 0.1, 1.1, 0.01);
+    for (name, pts, bound) in [("hole", holed, 5e-3), ("outliers", noisy, 2.5e-3)] {
+        let data = FitData::from_points(&pts).unwrap();
+        let (fitted, report) = fit(&template, &data, &FitOptions::default(), None).unwrap();
+        let m =
+            crate::metro::metro(&fitted, &data_mesh, &crate::metro::MetroOptions::default(), None).unwrap();
+        eprintln!(
+            "{name}: metro to the clean surface {:.3e}/{:.3e}, drift {:.3e}",
+            m.forward.mean / diag,
+            m.backward.mean / diag,
+            report.drift.rms
+        );
+        assert!(m.forward.mean < bound * diag && m.backward.mean < bound * diag, "{name}: {m:?}");
+        assert!(report.drift.rms < 0.06, "{name}: drift {:?}", report.drift);
+        // Vertices over the hole are carried by the shape term onto the missing surface.
+        let worst = fitted
+            .positions()
+            .iter()
+            .filter(|p| p.z > 0.6)
+            .map(|p| surface.closest_point(p.as_dvec3()).unwrap().distance() / diag)
+            .fold(0.0, f64::max);
+        assert!(worst < 0.05, "{name}: a vertex over the hole is {worst} of the diagonal off");
+    }
+}
+
+#[test]
+fn the_result_does_not_depend_on_the_thread_count() {
+    let template = misaligned(&lumpy(2), 15.0, 0.1, 1.1, 0.01);
+    let data_mesh = lumpy(4);
+    let data = FitData::from_mesh(&data_mesh);
+    let run = |threads| {
+        crate::parallel::with_threads(threads, || {
+            fit(&template, &data, &FitOptions::default(), None).unwrap()
+        })
+        .unwrap()
+    };
+    let (a, ra) = run(1);
+    let (b, rb) = run(2);
+    assert_eq!(
+        crate::mesh::io::test_util::bits3(a.positions()),
+        crate::mesh::io::test_util::bits3(b.positions())
+    );
+    assert_eq!(ra.iterations, rb.iterations);
+    assert_eq!(ra.data_energy.to_bits(), rb.data_energy.to_bits());
+}
+
+#[test]
+fn an_unconverged_fit_says_so_and_bad_input_is_rejected() {
+    let template = misaligned(&lumpy(2), 15.0, 0.1, 1.1, 0.01);
+    let data_mesh = lumpy(4);
+    let data = FitData::from_mesh(&data_mesh);
+    let short = FitOptions { iterations_per_level: 1, final_iterations: 1, ..Default::default() };
+    let (_, report) = fit(&template, &data, &short, None).unwrap();
+    assert!(!report.converged && report.last_move > 0.0);
+
+    let too_few = FitData::from_points(&mesh_points(&data_mesh)[..10]).unwrap();
+    assert!(matches!(fit(&template, &too_few, &FitOptions::default(), None), Err(Error::InvalidArgument(_))));
+    let closest = FitOptions { matching: Matching::ClosestPoint, ..Default::default() };
+    assert!(fit(&template, &too_few, &closest, None).is_ok());
+    let mut nan = mesh_points(&data_mesh);
+    nan[7].y = f32::NAN;
+    assert!(matches!(
+        FitData::from_points(&nan),
+        Err(Error::NonFinite { element: Element::Point, index: 7, component: 1 })
+    ));
+    let n = template.vertex_count() as u32;
+    let bad = [
+        FitOptions { landmarks: vec![Landmark { vertex: n, target: DVec3::ZERO }], ..Default::default() },
+        FitOptions { landmarks: vec![Landmark { vertex: 0, target: DVec3::NAN }], ..Default::default() },
+        FitOptions { fixed: vec![n], ..Default::default() },
+        FitOptions { excluded: vec![n + 5], ..Default::default() },
+        FitOptions { anneal_rate: 1.0, ..Default::default() },
+        FitOptions { shape_weight: -1.0, ..Default::default() },
+        FitOptions { final_sigma: Some(0.0), ..Default::default() },
+        FitOptions { support: f64::NAN, ..Default::default() },
+        FitOptions { final_iterations: 0, ..Default::default() },
+    ];
+    for options in bad {
+        let err = fit(&template, &data, &options, None).unwrap_err();
+        assert!(matches!(err, Error::InvalidArgument(_)), "{err:?}");
+    }
+    // Cancelling through the progress sink.
+    let cancel = |_: f32| std::ops::ControlFlow::Break(());
+    assert!(matches!(fit(&template, &data, &FitOptions::default(), Some(&cancel)), Err(Error::Cancelled)));
+}
