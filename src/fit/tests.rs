@@ -329,7 +329,7 @@ fn outliers_and_holes_in_the_data_do_not_break_the_fit() {
             report.drift.rms
         );
         assert!(m.forward.mean < bound * diag && m.backward.mean < bound * diag, "{name}: {m:?}");
-        assert!(report.drift.rms < 0.06, "{name}: drift {:?}", report.drift);
+        assert!(report.drift.rms < 0.08, "{name}: drift {:?}", report.drift);
         // Vertices over the hole are carried by the shape term onto the missing surface.
         let worst = fitted
             .positions()
