@@ -150,7 +150,7 @@ impl Default for FitOptions {
             final_sigma: None,
             anneal_rate: 0.7,
             iterations_per_level: 6,
-            final_iterations: 40,
+            final_iterations: 80,
             tolerance: 1e-4,
             support: 3.0,
             vertex_slack: true,
