@@ -100,8 +100,8 @@ pub struct FitOptions {
     pub initial_sigma: Option<f64>,
     /// Annealing end; None = 0.1 x the template's mean edge length after pre-alignment (small
     /// enough that the Gaussian means sit on the surface: their bias is about sigma^2 / R), or
-    /// the data's point spacing (median nearest-neighbour distance) if that is larger, so that
-    /// every vertex keeps points within reach.
+    /// half the data's point spacing (median nearest-neighbour distance) if that is larger, so
+    /// that every vertex keeps points within reach.
     pub final_sigma: Option<f64>,
     /// sigma is multiplied by this at each level (0 < rate < 1).
     pub anneal_rate: f64,
@@ -250,6 +250,8 @@ pub struct FitReport {
     pub converged: bool,
     /// RMS vertex move of the last iteration, in data units.
     pub last_move: f64,
+    /// The data's bounding-box diagonal (the unit of `tolerance`).
+    pub diagonal: f64,
     pub initial_sigma: f64,
     pub final_sigma: f64,
     /// The pre-alignment applied to the template.
@@ -464,7 +466,7 @@ pub fn fit(
         assignments.iter().zip(&x).map(|(a, &xi)| a.weight * xi.distance_squared(a.target) + a.spread).sum();
     let landmark_sq: Vec<f64> =
         options.landmarks.iter().map(|l| x[l.vertex as usize].distance_squared(l.target)).collect();
-    let landmark_energy = options.landmark_weight * landmark_sq.iter().sum::<f64>();
+    let landmark_energy = options.landmark_weight * landmark_sq.iter().fold(0.0, |a, b| a + b);
     let landmark_rms = if landmark_sq.is_empty() {
         0.0
     } else {
@@ -488,6 +490,7 @@ pub fn fit(
         levels: sigmas.len() as u32,
         converged,
         last_move,
+        diagonal: diag,
         initial_sigma,
         final_sigma,
         prealign,
@@ -531,7 +534,8 @@ pub struct RelaxReport {
 
 /// Minimises the internal energy S alone (Figure 4): from `start` (positions of `template`'s
 /// vertices, e.g. a distorted copy), the template's local shape is restored up to a
-/// similarity. Stops when an iteration moves no vertex by more than `tolerance` x the bounding
+/// similarity. The RMS radius about the centroid is held at the start's after every step (S
+/// alone would also fall by shrinking the mesh to a point). Stops when an iteration moves no vertex by more than `tolerance` x the bounding
 /// diagonal of `start`, or after `max_iterations`.
 pub fn relax(
     template: &Mesh,
@@ -559,12 +563,22 @@ pub fn relax(
     let linear = (solver == Solver::Linear).then(|| LinearSolver::new(&param));
     let mu = linear.as_ref().map_or(0.0, |l| RELAX_PROXIMAL * l.mean_diagonal());
     let mut x = start.to_vec();
+    let start_radius = centroid_radius(&x).1;
     let initial_energy = param.energy(&x);
     let (mut iterations, mut converged) = (0, false);
     while iterations < max_iterations {
         let next = match &linear {
             Some(l) => l.solve(&param, 1.0, &springs, mu, &fixed, &x).0,
-            None => solve::gradient_step(&param, 1.0, &springs, &fixed, 1.0, &x),
+            None => solve::gradient_step(&param, 1.0, &springs, &fixed, RELAX_STEP, &x),
+        };
+        // S(k x) = k^2 S(x): shrinking lowers S without changing the shape, and explicit steps
+        // drift that way (to the trivial minimum, a point). Shape is what is restored, so the
+        // size is held at the start's RMS radius.
+        let (centre, radius) = centroid_radius(&next);
+        let next: Vec<DVec3> = if radius > 0.0 {
+            next.iter().map(|&p| centre + (p - centre) * (start_radius / radius)).collect()
+        } else {
+            next
         };
         let moved = next.iter().zip(&x).map(|(a, b)| a.distance(*b)).fold(0.0, f64::max);
         x = next;
@@ -577,6 +591,10 @@ pub fn relax(
     let final_energy = param.energy(&x);
     Ok((x, RelaxReport { iterations, converged, initial_energy, final_energy }))
 }
+
+/// Gradient-descent step of [`relax`] (1 = to the frames' mean reconstruction, which
+/// overshoots and oscillates on a torus).
+const RELAX_STEP: f64 = 0.5;
 
 /// Proximal weight of a relaxation step, relative to the shape matrix's mean diagonal.
 const RELAX_PROXIMAL: f64 = 1e-3;
@@ -692,8 +710,13 @@ fn data_moments(data: &FitData, diag: f64) -> (DVec3, f64) {
     }
     let kept = crate::spatial::voxel_subsample(&data.points, 0.01 * diag);
     let pts: Vec<DVec3> = kept.iter().map(|&j| data.points[j as usize]).collect();
-    let c = pts.iter().sum::<DVec3>() / pts.len().max(1) as f64;
-    let r = (pts.iter().map(|p| p.distance_squared(c)).sum::<f64>() / pts.len().max(1) as f64).sqrt();
+    centroid_radius(&pts)
+}
+
+/// Centroid and RMS distance from it.
+fn centroid_radius(points: &[DVec3]) -> (DVec3, f64) {
+    let c = points.iter().sum::<DVec3>() / points.len().max(1) as f64;
+    let r = (points.iter().map(|p| p.distance_squared(c)).sum::<f64>() / points.len().max(1) as f64).sqrt();
     (c, r)
 }
 
