@@ -8,8 +8,10 @@ use std::process::ExitCode;
 use std::sync::Mutex;
 use std::time::Instant;
 
+use glam::{DVec3, Vec3};
 use layermesh::displacement::image::{DisplacementImage, ImageFormat, read_displacement, write_displacement};
 use layermesh::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
+use layermesh::fit::{FitData, FitOptions, FitReport, Landmark, Matching, PreAlign, Similarity, Solver};
 use layermesh::mesh::{self, Mesh};
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use layermesh::param::{CheckOptions, Param, ParamOptions};
@@ -34,6 +36,12 @@ Usage:
                       [--param P.lmp] [--gutter G] [--no-fill] [--max-abs-d X] [--weld]
                       [--threads N] [--json]
   layermesh rebuild CONTROL DISP --level K -o OUT.obj [--against SCAN] [--threads N] [--json]
+  layermesh fit TEMPLATE DATA -o FITTED.obj [--landmarks FILE] [--exclude FILE] [--fix FILE]
+                      [--closest-point] [--gradient-descent] [--no-prealign]
+                      [--no-similarity-steps] [--no-vertex-slack] [--shape-weight W]
+                      [--data-weight W] [--landmark-weight W] [--initial-sigma S]
+                      [--final-sigma S] [--anneal-rate R] [--iterations N] [--tolerance T]
+                      [--weld-template] [--as-points] [--no-metro] [--threads N] [--json]
   layermesh --version | --help
 
 info   topology report of a mesh (--weld: weld identical positions first)
@@ -69,9 +77,59 @@ bake   displacement map of DETAIL over CONTROL (paper eq 7-9): DETAIL's vertices
 rebuild  the level-K (0..6) uniform subdivision of CONTROL displaced by DISP (what bake wrote,
        either format, with its sidecar); CONTROL may be deformed (same topology). Writes OUT
        (.obj or .ply); --against SCAN measures it with metro (SCAN as A).
+@FIT_HELP@
 Input meshes are .obj, .ply, .gltf or .glb files (glTF: the default scene's triangle
 primitives, skinned meshes in their bind pose); output meshes are .obj or .ply.
---json prints one JSON object on stdout. Errors go to stderr with a non-zero exit code.";
+--json prints one JSON object on stdout. Errors go to stderr with exit status 1; fit exits
+with status 3 when the fit did not converge (its result is written all the same).";
+
+/// The `fit` paragraph of the usage text; `@NAME@` are `FitOptions::default()` values.
+const FIT_HELP: &str = "\
+    shape-constrained fit of TEMPLATE (its topology, vertex order and UVs are kept) to DATA \
+    (paper eq 1-4): robust point matching with an outlier slack and annealing (--closest-point: \
+    nearest points instead), vertices moved by a linear solve of E = P + S (--gradient-descent: \
+    eq 4's descent). DATA is a mesh and distances go to its surface; --as-points uses only its \
+    vertices as points (with the file's normals, if any). TEMPLATE is first placed by a \
+    similarity (least squares on >= 3 landmarks, otherwise centroids and sizes; --no-prealign: \
+    as given), and similarity steps move it as a whole during the fit (--no-similarity-steps: \
+    not). --landmarks FILE: one 'VERTEX X Y Z' per line (a TEMPLATE vertex and its target in \
+    DATA's units); --exclude FILE: vertices the data do not attract (holes, free regions); --fix \
+    FILE: vertices that keep their pre-aligned place (whitespace-separated indices); all 0-based \
+    indices of TEMPLATE as read, '#' comments and blank lines allowed. Weights: --shape-weight \
+    (S, default @SHAPE_WEIGHT@), --data-weight (P, default @DATA_WEIGHT@), --landmark-weight \
+    (each landmark, default @LANDMARK_WEIGHT@). Annealing: the Gaussian width sigma goes from \
+    --initial-sigma (default 0.1 x DATA's diagonal) to --final-sigma (default from the \
+    template's edge length and DATA's point spacing), times --anneal-rate (default \
+    @ANNEAL_RATE@) per level; the last level runs up to --iterations (default @ITERATIONS@) and \
+    converges when the RMS vertex move is at most --tolerance (default @TOLERANCE@) x DATA's \
+    diagonal. --no-vertex-slack: template vertices must match. --weld-template merges coincident \
+    template vertices for the fit (glTF models come split at UV seams); FITTED still has \
+    TEMPLATE's vertices as read. FITTED (.obj or .ply) is measured with metro against DATA \
+    (--no-metro skips it). If the fit does not converge, FITTED is written all the same, a \
+    warning goes to stderr and the exit status is 3.";
+
+/// The usage text, with fit's paragraph filled in from `FitOptions::default()` and wrapped.
+fn usage() -> String {
+    let d = FitOptions::default();
+    let fit = FIT_HELP
+        .replace("@SHAPE_WEIGHT@", &d.shape_weight.to_string())
+        .replace("@DATA_WEIGHT@", &d.data_weight.to_string())
+        .replace("@LANDMARK_WEIGHT@", &d.landmark_weight.to_string())
+        .replace("@ANNEAL_RATE@", &d.anneal_rate.to_string())
+        .replace("@ITERATIONS@", &d.final_iterations.to_string())
+        .replace("@TOLERANCE@", &format!("{:e}", d.tolerance));
+    let mut lines = vec![String::from("fit   ")];
+    for word in fit.split_whitespace() {
+        let line = lines.last_mut().expect("one line");
+        if line.len() + 1 + word.len() > 95 {
+            lines.push(format!("       {word}"));
+        } else {
+            line.push(' ');
+            line.push_str(word);
+        }
+    }
+    USAGE.replace("@FIT_HELP@", &lines.join("\n"))
+}
 
 struct Args {
     positional: Vec<String>,
@@ -102,6 +160,17 @@ const VALUED: &[&str] = &[
     "--gutter",
     "--level",
     "--against",
+    "--landmarks",
+    "--exclude",
+    "--fix",
+    "--shape-weight",
+    "--data-weight",
+    "--landmark-weight",
+    "--initial-sigma",
+    "--final-sigma",
+    "--anneal-rate",
+    "--iterations",
+    "--tolerance",
 ];
 
 fn parse_args(raw: &[String]) -> Result<Args, String> {
@@ -244,18 +313,31 @@ fn info(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-/// A one-line progress bar on stderr when it is a terminal; nothing otherwise.
+/// A one-line progress bar on stderr when it is a terminal; otherwise nothing, or with
+/// [`Bar::with_lines`] a plain line every 10 %.
 struct Bar {
     label: &'static str,
     tty: bool,
+    lines: bool,
     last: Mutex<i32>,
 }
 
 impl Bar {
     fn new(label: &'static str) -> Bar {
-        Bar { label, tty: std::io::stderr().is_terminal(), last: Mutex::new(-1) }
+        Bar { label, tty: std::io::stderr().is_terminal(), lines: false, last: Mutex::new(-1) }
+    }
+    fn with_lines(label: &'static str) -> Bar {
+        Bar { lines: true, ..Bar::new(label) }
     }
     fn report(&self, f: f32) -> ControlFlow<()> {
+        if !self.tty && self.lines {
+            let tenth = (f * 10.0) as i32;
+            let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
+            if tenth > *last {
+                *last = tenth;
+                eprintln!("{}: {:3}%", self.label, 10 * tenth);
+            }
+        }
         if self.tty {
             let pct = (f * 100.0) as i32;
             let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
@@ -475,16 +557,38 @@ fn param_cmd(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-/// Reads a lock file: after removing `#` comments, every non-blank line holds exactly
-/// `per_line` whitespace-separated 0-based vertex indices below `vertex_count`. Returns each
-/// line's indices with its 1-based line number.
+/// Reads a vertex index file: after removing `#` comments, every non-blank line holds exactly
+/// `per_line` (None: any number of) whitespace-separated 0-based vertex indices below
+/// `vertex_count`. Returns each line's indices with its 1-based line number.
 fn read_index_file(
     path: &str,
-    per_line: usize,
+    per_line: Option<usize>,
     vertex_count: usize,
 ) -> Result<Vec<(usize, Vec<u32>)>, String> {
+    let what = match per_line {
+        Some(1) => "one vertex index",
+        _ => "two vertex indices",
+    };
+    read_fields_file(path, |bad, fields| {
+        if per_line.is_some_and(|k| fields.len() != k) {
+            return Err(bad(format!(
+                "expected {what}, found {} fields '{}'",
+                fields.len(),
+                fields.join(" ")
+            )));
+        }
+        fields.iter().map(|f| parse_vertex(f, vertex_count).map_err(bad)).collect()
+    })
+}
+
+/// Reads a text file line by line: `#` starts a comment, blank lines are skipped, and every
+/// other line's whitespace-separated fields go to `parse` with a function that turns a message
+/// into the `PATH: line N: message` error. Returns each parsed line with its 1-based number.
+fn read_fields_file<T>(
+    path: &str,
+    mut parse: impl FnMut(&dyn Fn(String) -> String, &[&str]) -> Result<T, String>,
+) -> Result<Vec<(usize, T)>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: cannot read file: {e}"))?;
-    let what = if per_line == 1 { "one vertex index" } else { "two vertex indices" };
     let mut lines = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let bad = |message: String| format!("{path}: line {}: {message}", n + 1);
@@ -492,28 +596,21 @@ fn read_index_file(
         if fields.is_empty() {
             continue;
         }
-        if fields.len() != per_line {
-            return Err(bad(format!(
-                "expected {what}, found {} fields '{}'",
-                fields.len(),
-                fields.join(" ")
-            )));
-        }
-        let mut indices = Vec::with_capacity(per_line);
-        for f in fields {
-            let i: u64 = f
-                .parse()
-                .map_err(|_| bad(format!("'{f}' is not a vertex index (a non-negative integer)")))?;
-            if i >= vertex_count as u64 {
-                return Err(bad(format!(
-                    "vertex {i} is out of range: the mesh has {vertex_count} vertices (indices are 0-based)"
-                )));
-            }
-            indices.push(i as u32);
-        }
-        lines.push((n + 1, indices));
+        lines.push((n + 1, parse(&bad, &fields)?));
     }
     Ok(lines)
+}
+
+/// A 0-based vertex index below `vertex_count`; the error is the message for `read_fields_file`.
+fn parse_vertex(field: &str, vertex_count: usize) -> Result<u32, String> {
+    let i: u64 =
+        field.parse().map_err(|_| format!("'{field}' is not a vertex index (a non-negative integer)"))?;
+    if i >= vertex_count as u64 {
+        return Err(format!(
+            "vertex {i} is out of range: the mesh has {vertex_count} vertices (indices are 0-based)"
+        ));
+    }
+    Ok(i as u32)
 }
 
 /// Fails unless `path`'s directory exists (checked before a long run, not after it).
@@ -599,7 +696,7 @@ fn simplify_cmd(args: &Args) -> Result<(), String> {
     let renumber = |i: u32| remap.as_ref().map_or(i, |r| r[i as usize]);
     let mut locked_vertices = Vec::new();
     if let Some(path) = args.value("--lock-vertices") {
-        for (_, v) in read_index_file(path, 1, file_vertices)? {
+        for (_, v) in read_index_file(path, Some(1), file_vertices)? {
             locked_vertices.push(renumber(v[0]));
         }
         locked_vertices.sort_unstable();
@@ -613,7 +710,7 @@ fn simplify_cmd(args: &Args) -> Result<(), String> {
             .flat_map(|t| [[t[0], t[1]], [t[1], t[2]], [t[2], t[0]]])
             .map(|[a, b]| [a.min(b), a.max(b)])
             .collect();
-        for (line, v) in read_index_file(path, 2, file_vertices)? {
+        for (line, v) in read_index_file(path, Some(2), file_vertices)? {
             let (a, b) = (renumber(v[0]), renumber(v[1]));
             let e = [a.min(b), a.max(b)];
             if a == b {
@@ -991,31 +1088,361 @@ fn rebuild_cmd(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
+/// Reads a landmark file: after removing `#` comments, every non-blank line is
+/// `VERTEX X Y Z`, a 0-based vertex index below `vertex_count` and its target position.
+fn read_landmarks(path: &str, vertex_count: usize) -> Result<Vec<(usize, Landmark)>, String> {
+    read_fields_file(path, |bad, fields| {
+        if fields.len() != 4 {
+            return Err(bad(format!(
+                "expected a landmark 'VERTEX X Y Z', found {} fields '{}'",
+                fields.len(),
+                fields.join(" ")
+            )));
+        }
+        let vertex = parse_vertex(fields[0], vertex_count).map_err(bad)?;
+        let mut target = [0.0; 3];
+        for (c, f) in target.iter_mut().zip(&fields[1..]) {
+            *c = f
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| bad(format!("'{f}' is not a coordinate (a finite number)")))?;
+        }
+        Ok(Landmark { vertex, target: DVec3::from_array(target) })
+    })
+}
+
+/// `fitted`, the fit of `template` welded with `remap`, on `template`'s own vertices: each takes
+/// its welded vertex's position (and normal); the triangles and UVs are `template`'s.
+fn unweld(template: &Mesh, fitted: &Mesh, remap: &[u32]) -> layermesh::Result<Mesh> {
+    let take = |v: &[Vec3]| remap.iter().map(|&r| v[r as usize]).collect::<Vec<_>>();
+    let mut mesh = Mesh::new(take(fitted.positions()), template.triangles().to_vec())?;
+    if let Some(uvs) = template.uvs() {
+        mesh = mesh.with_uvs(uvs.to_vec())?;
+    }
+    if let Some(normals) = fitted.normals() {
+        mesh = mesh.with_normals(take(normals))?;
+    }
+    Ok(mesh)
+}
+
+fn similarity_json(s: &Similarity) -> Value {
+    json!({
+        "scale": s.scale,
+        "rotation": s.rotation.to_array(),
+        "translation": s.translation.to_array(),
+        "angle_degrees": s.angle_degrees(),
+    })
+}
+
+/// Bounding-box diagonal of the points the fit sees (what its tolerance is relative to).
+fn points_diagonal(points: impl Iterator<Item = Vec3>) -> f64 {
+    let (lo, hi) = points
+        .fold((DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(lo, hi), p| {
+            (lo.min(p.as_dvec3()), hi.max(p.as_dvec3()))
+        });
+    (hi - lo).length()
+}
+
+/// Exit status of a fit that ran but did not converge (the result is still written).
+const EXIT_UNCONVERGED: u8 = 3;
+
+fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
+    args.only(&[
+        "--json",
+        "-o",
+        "--landmarks",
+        "--exclude",
+        "--fix",
+        "--closest-point",
+        "--gradient-descent",
+        "--no-prealign",
+        "--no-similarity-steps",
+        "--no-vertex-slack",
+        "--shape-weight",
+        "--data-weight",
+        "--landmark-weight",
+        "--initial-sigma",
+        "--final-sigma",
+        "--anneal-rate",
+        "--iterations",
+        "--tolerance",
+        "--weld-template",
+        "--as-points",
+        "--no-metro",
+        "--threads",
+    ])?;
+    let [pt, pd] = args.positional.as_slice() else {
+        return Err("fit takes two meshes TEMPLATE DATA".into());
+    };
+    let out = args.value("-o").ok_or("fit needs -o FITTED.obj (or .ply)")?;
+    check_mesh_output("-o", out)?;
+    let d = FitOptions::default();
+    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let final_iterations = args.number::<u32>("--iterations")?.unwrap_or(d.final_iterations);
+    if final_iterations == 0 {
+        return Err("--iterations must be at least 1".into());
+    }
+    let (shape_weight, data_weight, landmark_weight) = (
+        args.number::<f64>("--shape-weight")?.unwrap_or(d.shape_weight),
+        args.number::<f64>("--data-weight")?.unwrap_or(d.data_weight),
+        args.number::<f64>("--landmark-weight")?.unwrap_or(d.landmark_weight),
+    );
+    let (initial_sigma, final_sigma) =
+        (args.number::<f64>("--initial-sigma")?, args.number::<f64>("--final-sigma")?);
+    let anneal_rate = args.number::<f64>("--anneal-rate")?.unwrap_or(d.anneal_rate);
+    let tolerance = args.number::<f64>("--tolerance")?.unwrap_or(d.tolerance);
+    let as_points = args.has("--as-points");
+
+    let template_read = load(pt)?;
+    let file_vertices = template_read.vertex_count();
+    // Index files number TEMPLATE as read; --weld-template renumbers, so they go through the
+    // weld's remap.
+    let welded = match args.has("--weld-template") {
+        true => Some(template_read.weld(0.0).map_err(|e| format!("{pt}: {e}"))?),
+        false => None,
+    };
+    let template = welded.as_ref().map_or(&template_read, |(m, _)| m);
+    let renumber = |i: u32| welded.as_ref().map_or(i, |(_, r)| r.remap[i as usize]);
+    let landmarks: Vec<Landmark> = match args.value("--landmarks") {
+        Some(path) => read_landmarks(path, file_vertices)?
+            .into_iter()
+            .map(|(_, l)| Landmark { vertex: renumber(l.vertex), ..l })
+            .collect(),
+        None => Vec::new(),
+    };
+    let vertex_list = |option: &str| -> Result<Vec<u32>, String> {
+        let Some(path) = args.value(option) else { return Ok(Vec::new()) };
+        let mut list: Vec<u32> = read_index_file(path, None, file_vertices)?
+            .into_iter()
+            .flat_map(|(_, v)| v)
+            .map(renumber)
+            .collect();
+        list.sort_unstable();
+        list.dedup();
+        Ok(list)
+    };
+    let (excluded, fixed) = (vertex_list("--exclude")?, vertex_list("--fix")?);
+
+    let data_mesh = load(pd)?;
+    let (data, data_diagonal) = if as_points {
+        let data = match data_mesh.normals() {
+            Some(normals) => FitData::from_points_with_normals(data_mesh.positions(), normals),
+            None => FitData::from_points(data_mesh.positions()),
+        }
+        .map_err(|e| format!("{pd}: {e}"))?;
+        (data, data_mesh.bbox_diagonal())
+    } else {
+        let mut used = vec![false; data_mesh.vertex_count()];
+        data_mesh.triangles().iter().flatten().for_each(|&v| used[v as usize] = true);
+        let referenced = data_mesh.positions().iter().zip(&used).filter(|(_, u)| **u).map(|(p, _)| *p);
+        (FitData::from_mesh(&data_mesh), points_diagonal(referenced))
+    };
+    let options = FitOptions {
+        matching: if args.has("--closest-point") { Matching::ClosestPoint } else { Matching::Rpm },
+        solver: if args.has("--gradient-descent") { Solver::GradientDescent } else { Solver::Linear },
+        prealign: if args.has("--no-prealign") { PreAlign::None } else { PreAlign::Similarity },
+        similarity_steps: !args.has("--no-similarity-steps"),
+        vertex_slack: !args.has("--no-vertex-slack"),
+        shape_weight,
+        data_weight,
+        landmark_weight,
+        landmarks,
+        excluded,
+        fixed,
+        initial_sigma,
+        final_sigma,
+        anneal_rate,
+        final_iterations,
+        tolerance,
+        metro: if args.has("--no-metro") { None } else { d.metro.clone() },
+        ..d
+    };
+    let bar = Bar::with_lines("fit");
+    let progress = |f: f32| bar.report(f);
+    let (fitted, report): (Mesh, FitReport) = layermesh::parallel::with_threads(threads, || {
+        layermesh::fit::fit(template, &data, &options, Some(&progress))
+    })
+    .and_then(|r| r)
+    .map_err(|e| e.to_string())?;
+    let output = match &welded {
+        Some((_, w)) => unweld(&template_read, &fitted, &w.remap).map_err(|e| e.to_string())?,
+        None => fitted,
+    };
+    mesh::io::save(&output, Path::new(out)).map_err(|e| e.to_string())?;
+
+    let r = &report;
+    // An empty f64 sum is -0.0: no landmarks print as 0.
+    let landmark_energy = r.landmark_energy + 0.0;
+    let welded_vertices = welded.as_ref().map_or(0, |(_, w)| w.merged_vertices);
+    let matching = match options.matching {
+        Matching::Rpm => "rpm",
+        Matching::ClosestPoint => "closest_point",
+    };
+    let solver = match options.solver {
+        Solver::Linear => "linear",
+        Solver::GradientDescent => "gradient_descent",
+    };
+    if args.has("--json") {
+        let v = json!({
+            "template": pt, "data": pd, "output": out,
+            "template_vertices": file_vertices,
+            "template_triangles": template_read.triangle_count(),
+            "welded_vertices": welded_vertices,
+            "fitted_vertices": template.vertex_count(),
+            "output_vertices": output.vertex_count(),
+            "output_triangles": output.triangle_count(),
+            "data_points": data.len(),
+            "data_as": if as_points { "points" } else { "mesh" },
+            "data_diagonal": data_diagonal,
+            "matching": matching,
+            "solver": solver,
+            "landmarks": options.landmarks.len(),
+            "excluded_vertices": options.excluded.len(),
+            "fixed_vertices": options.fixed.len(),
+            "iterations": r.iterations,
+            "levels": r.levels,
+            "converged": r.converged,
+            "last_move": r.last_move,
+            "last_move_relative": r.last_move / data_diagonal,
+            "tolerance": options.tolerance,
+            "initial_sigma": r.initial_sigma,
+            "final_sigma": r.final_sigma,
+        });
+        // Two literals: one would exceed serde_json's macro recursion limit.
+        let result = json!({
+            "data_energy": r.data_energy,
+            "shape_energy": r.shape_energy,
+            "landmark_energy": landmark_energy,
+            "landmark_rms": r.landmark_rms,
+            "matched_vertices": r.matched_vertices,
+            "points_used": r.points_used,
+            "pairs": r.pairs,
+            "drift_rms": r.drift.rms,
+            "drift": {
+                "rms": r.drift.rms, "alpha_rms": r.drift.alpha_rms, "beta_rms": r.drift.beta_rms,
+                "h_rms": r.drift.h_rms, "max": r.drift.max,
+            },
+            "prealign": similarity_json(&r.prealign),
+            "similarity": similarity_json(&r.similarity),
+            "fallback_corners": r.fallback_corners,
+            "degenerate_frames": r.degenerate_frames,
+            "cg_iterations": r.cg_iterations,
+            "metro": r.metro.as_ref().map(|m| metro_json(out, pd, m, r.seconds_metro)),
+            "seconds": r.seconds,
+            "seconds_by_phase": {
+                "matching": r.seconds_matching, "solving": r.seconds_solving, "metro": r.seconds_metro,
+                "total": r.seconds,
+            },
+        });
+        let (Value::Object(mut v), Value::Object(result)) = (v, result) else { unreachable!() };
+        v.extend(result);
+        println!("{}", Value::Object(v));
+    } else {
+        println!("fit {pt} to {pd} -> {out}  ({:.3} s)", r.seconds);
+        let outcome = if r.converged { "converged" } else { "NOT converged" };
+        println!(
+            "  result      {outcome} after {} iterations in {} levels (last move {:.3e}, {:.2e} of the diagonal)",
+            r.iterations,
+            r.levels,
+            r.last_move,
+            r.last_move / data_diagonal
+        );
+        let weld_note = match welded_vertices {
+            0 => String::new(),
+            w => format!(", {w} coincident vertices welded for the fit"),
+        };
+        println!(
+            "  template    {} vertices, {} triangles{weld_note}",
+            file_vertices,
+            template_read.triangle_count()
+        );
+        let kind = match (as_points, data_mesh.normals().is_some()) {
+            (false, _) => "mesh surface",
+            (true, true) => "points with normals",
+            (true, false) => "points",
+        };
+        println!("  data        {} points ({kind}), {} used at the last level", data.len(), r.points_used);
+        println!(
+            "  matching    {}, {} solve; sigma {:.4e} -> {:.4e}",
+            if options.matching == Matching::Rpm { "robust point matching" } else { "closest point" },
+            if options.solver == Solver::Linear { "linear" } else { "gradient-descent" },
+            r.initial_sigma,
+            r.final_sigma
+        );
+        let marks = match options.landmarks.len() {
+            0 => "no landmarks".to_string(),
+            k => format!("{k} landmarks (rms {:.4e})", r.landmark_rms),
+        };
+        println!(
+            "  vertices    {} of {} matched; {marks}, {} excluded, {} fixed",
+            r.matched_vertices,
+            template.vertex_count(),
+            options.excluded.len(),
+            options.fixed.len()
+        );
+        let t = r.similarity.translation;
+        println!(
+            "  similarity  scale {:.6}, rotation {:.3} degrees, translation ({:.6e}, {:.6e}, {:.6e})",
+            r.similarity.scale,
+            r.similarity.angle_degrees(),
+            t.x,
+            t.y,
+            t.z
+        );
+        println!(
+            "  energy      data {:.6e}, shape {:.6e}, landmarks {:.6e}",
+            r.data_energy, r.shape_energy, landmark_energy
+        );
+        println!(
+            "  drift       rms {:.4e} (alpha {:.4e}, beta {:.4e}, h {:.4e}), max {:.4e}",
+            r.drift.rms, r.drift.alpha_rms, r.drift.beta_rms, r.drift.h_rms, r.drift.max
+        );
+        if let Some(m) = &r.metro {
+            println!("  metro       {out} -> {pd}  (diagonal {:.6})", m.diagonal);
+            print_metro_lines(m, "  ");
+        }
+        println!("  saved       {out}");
+    }
+    if r.converged {
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!(
+        "layermesh fit: warning: the fit did not converge: the last of {} iterations moved the vertices by {:.3e} (RMS), more than the tolerance {:.3e} ({:e} x the data's diagonal); {out} holds the last iterate (raise --iterations or --tolerance)",
+        r.iterations,
+        r.last_move,
+        options.tolerance * data_diagonal,
+        options.tolerance
+    );
+    Ok(ExitCode::from(EXIT_UNCONVERGED))
+}
+
 fn main() -> ExitCode {
     let raw: Vec<String> = std::env::args().skip(1).collect();
     let Some(cmd) = raw.first() else {
-        eprintln!("{USAGE}");
+        eprintln!("{}", usage());
         return ExitCode::from(2);
     };
     let result = match cmd.as_str() {
         "--help" | "-h" | "help" => {
-            println!("{USAGE}");
+            println!("{}", usage());
             return ExitCode::SUCCESS;
         }
         "--version" | "-V" => {
             println!("layermesh {}", env!("CARGO_PKG_VERSION"));
             return ExitCode::SUCCESS;
         }
-        "info" => parse_args(&raw[1..]).and_then(|a| info(&a)),
-        "metro" => parse_args(&raw[1..]).and_then(|a| metro_cmd(&a)),
-        "param" => parse_args(&raw[1..]).and_then(|a| param_cmd(&a)),
-        "simplify" => parse_args(&raw[1..]).and_then(|a| simplify_cmd(&a)),
-        "bake" => parse_args(&raw[1..]).and_then(|a| bake_cmd(&a)),
-        "rebuild" => parse_args(&raw[1..]).and_then(|a| rebuild_cmd(&a)),
+        "info" => parse_args(&raw[1..]).and_then(|a| info(&a)).map(|()| ExitCode::SUCCESS),
+        "metro" => parse_args(&raw[1..]).and_then(|a| metro_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "param" => parse_args(&raw[1..]).and_then(|a| param_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "simplify" => parse_args(&raw[1..]).and_then(|a| simplify_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "bake" => parse_args(&raw[1..]).and_then(|a| bake_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "rebuild" => parse_args(&raw[1..]).and_then(|a| rebuild_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "fit" => parse_args(&raw[1..]).and_then(|a| fit_cmd(&a)),
         other => Err(format!("unknown command '{other}' (try --help)")),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("layermesh {cmd}: error: {e}");
             ExitCode::FAILURE
