@@ -100,7 +100,7 @@ pub struct FitOptions {
     pub initial_sigma: Option<f64>,
     /// Annealing end; None = 0.1 x the template's mean edge length after pre-alignment (small
     /// enough that the Gaussian means sit on the surface: their bias is about sigma^2 / R), or
-    /// half the data's point spacing (median nearest-neighbour distance) if that is larger, so
+    /// the data's point spacing (median nearest-neighbour distance) if that is larger, so
     /// that every vertex keeps points within reach.
     pub final_sigma: Option<f64>,
     /// sigma is multiplied by this at each level (0 < rate < 1).
