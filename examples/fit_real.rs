@@ -154,11 +154,12 @@ fn print_report(r: &FitReport, diag: f64) {
         m.hausdorff / diag
     );
     println!(
-        "    drift RMS {:.3e} (alpha {:.3e}, beta {:.3e}, h {:.3e}), landmark RMS {:.3e}, matched {}",
+        "    drift RMS {:.3e} (alpha {:.3e}, beta {:.3e}, h {:.3e}), median {:.3e}, landmark RMS {:.3e}, matched {}",
         r.drift.rms,
         r.drift.alpha_rms,
         r.drift.beta_rms,
         r.drift.h_rms,
+        r.drift.median,
         r.landmark_rms / diag,
         r.matched_vertices
     );

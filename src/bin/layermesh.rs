@@ -1321,7 +1321,7 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
             "drift_rms": r.drift.rms,
             "drift": {
                 "rms": r.drift.rms, "alpha_rms": r.drift.alpha_rms, "beta_rms": r.drift.beta_rms,
-                "h_rms": r.drift.h_rms, "max": r.drift.max,
+                "h_rms": r.drift.h_rms, "median": r.drift.median, "max": r.drift.max,
             },
             "prealign": similarity_json(&r.prealign),
             "similarity": similarity_json(&r.similarity),
@@ -1395,8 +1395,8 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
             r.data_energy, r.shape_energy, landmark_energy
         );
         println!(
-            "  drift       rms {:.4e} (alpha {:.4e}, beta {:.4e}, h {:.4e}), max {:.4e}",
-            r.drift.rms, r.drift.alpha_rms, r.drift.beta_rms, r.drift.h_rms, r.drift.max
+            "  drift       rms {:.4e} (alpha {:.4e}, beta {:.4e}, h {:.4e}), median {:.4e}, max {:.4e}",
+            r.drift.rms, r.drift.alpha_rms, r.drift.beta_rms, r.drift.h_rms, r.drift.median, r.drift.max
         );
         if let Some(m) = &r.metro {
             println!("  metro       {out} -> {pd}  (diagonal {:.6})", m.diagonal);

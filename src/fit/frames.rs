@@ -211,6 +211,7 @@ impl ShapeParam {
     /// How far the coordinates at `positions` have moved from the defaults.
     pub fn drift(&self, positions: &[DVec3]) -> Drift {
         let (mut sa, mut sb, mut sh, mut max) = (0.0, 0.0, 0.0, 0.0f64);
+        let mut norms = Vec::with_capacity(self.terms.len());
         for t in &self.terms {
             let frame = self.frame(t.face as usize, positions);
             let (a, b, h) = frame.coordinates(positions[t.vertex as usize]);
@@ -218,14 +219,23 @@ impl ShapeParam {
             sa += da * da;
             sb += db * db;
             sh += dh * dh;
-            max = max.max((da * da + db * db + dh * dh).sqrt());
+            let norm = (da * da + db * db + dh * dh).sqrt();
+            max = max.max(norm);
+            norms.push(norm);
         }
+        let median = if norms.is_empty() {
+            0.0
+        } else {
+            let mid = norms.len() / 2;
+            *norms.select_nth_unstable_by(mid, f64::total_cmp).1
+        };
         let n = self.terms.len().max(1) as f64;
         Drift {
             rms: ((sa + sb + sh) / n).sqrt(),
             alpha_rms: (sa / n).sqrt(),
             beta_rms: (sb / n).sqrt(),
             h_rms: (sh / n).sqrt(),
+            median,
             max,
         }
     }
@@ -239,7 +249,9 @@ pub struct Drift {
     pub alpha_rms: f64,
     pub beta_rms: f64,
     pub h_rms: f64,
-    /// The largest |(d_alpha, d_beta, d_h)| of one term.
+    /// The median and the largest |(d_alpha, d_beta, d_h)| of one term (a few near-degenerate
+    /// frames, whose affine coordinates are ill-conditioned, can dominate the RMS).
+    pub median: f64,
     pub max: f64,
 }
 
