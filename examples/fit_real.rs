@@ -4,7 +4,8 @@
 //!     the diagonal, scaled 15 % and bent, is fitted back onto the scan.
 //! (b) CesiumMan.glb (welded; its mesh in the bind pose) is fitted onto smpl_human_man.obj with
 //!     the similarity pre-alignment from five landmarks (head top, hand tips, toe tips, found
-//!     as extreme points of each mesh; written to `cesium_smpl_landmarks.txt` for the CLI).
+//!     as extreme points of each mesh; written to `cesium_smpl_landmarks.txt` for the CLI, in
+//!     the vertex numbering of the file as read).
 //!
 //! Usage: cargo run --release --example fit_real [DATA_DIR [OUT_DIR]]
 //! (defaults: ../shared/data or $LAYERMESH_DATA, and target/fit-real).
@@ -84,9 +85,13 @@ fn cesium_to_smpl(data: &Path, out: &Path) -> Result<(), Box<dyn std::error::Err
     let (scan, _) = load(&data.join("smpl_human_man.obj"))?;
     let diag = scan.bbox_diagonal();
     let landmarks = landmarks(&model, &scan);
-    let mut text = String::from("# CesiumMan.glb (welded) vertex -> smpl_human_man.obj position\n");
+    // For the CLI (`--weld-template` numbers TEMPLATE as read): each welded vertex's first
+    // vertex in the file.
+    let mut text = String::from("# CesiumMan.glb vertex (as read) -> smpl_human_man.obj position\n");
     for l in &landmarks {
-        text += &format!("{} {} {} {}\n", l.vertex, l.target.x, l.target.y, l.target.z);
+        let as_read =
+            weld.remap.iter().position(|&w| w == l.vertex).expect("every welded vertex has a source");
+        text += &format!("{as_read} {} {} {}\n", l.target.x, l.target.y, l.target.z);
     }
     std::fs::write(out.join("cesium_smpl_landmarks.txt"), text)?;
     let options = FitOptions { landmarks, ..Default::default() };

@@ -272,6 +272,24 @@ fn rpm_converges_from_misalignment_where_closest_point_does_not() {
     let (rpm, closest) = (errors[0], errors[1]);
     assert!(rpm.0 < 1e-2 && rpm.1 < 1.5e-3 && rpm.2 < 3e-2, "RPM did not converge: {rpm:?}");
     assert!(closest.0 > 3e-2 && closest.2 > 0.1, "closest point converged after all: {closest:?}");
+
+    // The default pipeline (pre-alignment and similarity steps) takes 30 degrees either way;
+    // at 60 degrees closest points lock onto the wrong parts and RPM does not.
+    let template = misaligned(&control, 60.0, 0.2, 1.15, 0.02);
+    let mut errors = Vec::new();
+    for matching in [Matching::Rpm, Matching::ClosestPoint] {
+        let (fitted, report) =
+            fit(&template, &data, &FitOptions { matching, ..Default::default() }, None).unwrap();
+        let m = report.metro.unwrap();
+        let err = vertex_rms(&fitted, &positions(&control)) / diag;
+        eprintln!(
+            "{matching:?}, defaults, 60 degrees: vertex rms {err:.3e}, hausdorff {:.3e}",
+            m.hausdorff / diag
+        );
+        errors.push((err, m.hausdorff / diag));
+    }
+    assert!(errors[0].0 < 1e-2 && errors[0].1 < 3e-2, "RPM at 60 degrees: {:?}", errors[0]);
+    assert!(errors[1].0 > 3e-2 && errors[1].1 > 0.1, "closest point at 60 degrees: {:?}", errors[1]);
 }
 
 fn mesh_points(mesh: &Mesh) -> Vec<Vec3> {
