@@ -101,6 +101,66 @@
 #define LM_ATLAS_MAX_SIZE 32768
 
 /**
+ * LmFitOptions.matching: robust point matching (softassign with outlier slack and
+ * deterministic annealing; the default).
+ */
+#define LM_FIT_MATCHING_RPM 0
+
+/**
+ * LmFitOptions.matching: the nearest data point (the closest surface point for lm_fit_mesh),
+ * rejected beyond the support.
+ */
+#define LM_FIT_MATCHING_CLOSEST_POINT 1
+
+/**
+ * LmFitOptions.solver: a sparse linear solve of the energy with the frames' normals frozen
+ * (fast; the default).
+ */
+#define LM_FIT_SOLVER_LINEAR 0
+
+/**
+ * LmFitOptions.solver: explicit gradient descent (eq 4).
+ */
+#define LM_FIT_SOLVER_GRADIENT_DESCENT 1
+
+/**
+ * LmFitOptions.prealign: the template as given.
+ */
+#define LM_FIT_PREALIGN_NONE 0
+
+/**
+ * LmFitOptions.prealign: a similarity first (the default): least squares from the landmarks
+ * when there are at least 3, otherwise matching centroids and RMS radii (translation and
+ * scale, no rotation).
+ */
+#define LM_FIT_PREALIGN_SIMILARITY 1
+
+/**
+ * LmFitOptions.flags: no similarity steps (by default, before every vertex update the whole
+ * template moves by the similarity that best maps it onto its current matches; the steps are
+ * skipped anyway when vertices are fixed).
+ */
+#define LM_FIT_NO_SIMILARITY_STEPS 1
+
+/**
+ * LmFitOptions.flags: a constant shape weight (by default it is annealed with the
+ * temperature: shape_weight x (sigma / final_sigma)^2).
+ */
+#define LM_FIT_NO_SHAPE_ANNEALING 2
+
+/**
+ * LmFitOptions.flags: no outlier slack for template vertices (the paper's constraints
+ * exactly; by default vertices over holes in the data are not forced onto far points).
+ */
+#define LM_FIT_NO_VERTEX_SLACK 4
+
+/**
+ * LmFitOptions.flags: skip the Metro error of the result (the report's has_metro is then 0
+ * and its metro fields 0).
+ */
+#define LM_FIT_NO_METRO 8
+
+/**
  * LmMetroOptions.flags: sample every referenced vertex.
  */
 #define LM_METRO_SAMPLE_VERTICES 1
@@ -466,6 +526,313 @@ typedef struct LmBakeReport {
 } LmBakeReport;
 
 /**
+ * Options for lm_fit and lm_fit_mesh. Initialise with lm_fit_options_default(). Every length
+ * is in data units.
+ */
+typedef struct LmFitOptions {
+  /**
+   * sizeof(LmFitOptions); set by lm_fit_options_default().
+   */
+  uint32_t size;
+  /**
+   * LM_FIT_* flag bits; default 0 (similarity steps, shape annealing, vertex slack, Metro).
+   * Unknown bits are rejected.
+   */
+  uint32_t flags;
+  /**
+   * LM_FIT_MATCHING_*; default LM_FIT_MATCHING_RPM. Robust point matching needs at least
+   * as many data points as template vertices.
+   */
+  uint32_t matching;
+  /**
+   * LM_FIT_SOLVER_*; default LM_FIT_SOLVER_LINEAR.
+   */
+  uint32_t solver;
+  /**
+   * LM_FIT_PREALIGN_*; default LM_FIT_PREALIGN_SIMILARITY.
+   */
+  uint32_t prealign;
+  /**
+   * Assignment/update iterations at each annealing level before the last; default 6.
+   */
+  uint32_t iterations_per_level;
+  /**
+   * Iteration cap at the last level, at least 1; default 40. The fit converges when an
+   * iteration moves the vertices by at most tolerance x the data's bounding-box diagonal
+   * (RMS over the vertices).
+   */
+  uint32_t final_iterations;
+  /**
+   * Row/column normalisation passes per assignment (robust point matching); default 3.
+   */
+  uint32_t sinkhorn_iterations;
+  /**
+   * Gradient descent: steps per assignment; default 10 (0 counts as 1).
+   */
+  uint32_t gradient_steps;
+  /**
+   * Worker threads; 0 (default) = all cores. Results do not depend on it.
+   */
+  uint32_t num_threads;
+  /**
+   * Weight of the internal (shape) energy S (eq 2) at the last level; finite and >= 0;
+   * default 1 (the paper's E = P + S).
+   */
+  double shape_weight;
+  /**
+   * Weight of the data energy P (eq 3); finite and >= 0; default 1.
+   */
+  double data_weight;
+  /**
+   * Weight of each landmark spring, relative to one vertex's data weight; finite and >= 0;
+   * default 10.
+   */
+  double landmark_weight;
+  /**
+   * Annealing start, a Gaussian width; finite and > 0, or 0 (default) for 0.1 x the data's
+   * bounding-box diagonal.
+   */
+  double initial_sigma;
+  /**
+   * Annealing end; finite and > 0, or 0 (default) for 0.1 x the template's mean edge length
+   * after pre-alignment or the data's point spacing (median nearest-neighbour distance),
+   * whichever is larger.
+   */
+  double final_sigma;
+  /**
+   * sigma is multiplied by this at each level; in (0, 1); default 0.7.
+   */
+  double anneal_rate;
+  /**
+   * Convergence tolerance, relative to the data's diagonal (see final_iterations); finite
+   * and >= 0; default 1e-4.
+   */
+  double tolerance;
+  /**
+   * Gaussian truncation and outlier slack, in sigmas; finite and > 0; default 3.
+   */
+  double support;
+  /**
+   * With data normals (point_normals, or lm_fit_mesh): pairs whose unit normals' dot
+   * product is below this are not matched; in [-1, 1], -1 disables the test; default 0.
+   */
+  double normal_agreement;
+  /**
+   * Gradient descent: step length, in (0, 1] (1 = to the targets' mean); default 0.5.
+   */
+  double gradient_step;
+  /**
+   * Face samples per direction of the report's Metro error; default 50000; 0 = Metro's
+   * default (10 x the larger triangle count). At most LM_METRO_MAX_SAMPLES. The vertices
+   * are sampled too. Ignored with LM_FIT_NO_METRO.
+   */
+  uint64_t metro_face_samples;
+  /**
+   * Edge samples per direction of the report's Metro error; default 50000; 0 = as many as
+   * face samples. At most LM_METRO_MAX_SAMPLES. Ignored with LM_FIT_NO_METRO.
+   */
+  uint64_t metro_edge_samples;
+  /**
+   * Landmarks (user correspondences): template vertex landmark_vertices[k] (< the
+   * template's vertex count) should land on data position (landmark_points[3k],
+   * [3k + 1], [3k + 2]), finite. With at least 3 (not collinear) landmarks the
+   * pre-alignment is fitted to them. Borrowed for the call, not modified. Both may be NULL
+   * when landmark_count is 0.
+   */
+  const uint32_t *landmark_vertices;
+  const float *landmark_points;
+  size_t landmark_count;
+  /**
+   * Template vertices not attracted by the data ("free" regions: mouth, eye sockets); the
+   * shape term still carries them. Indices < the template's vertex count; duplicates are
+   * allowed. May be NULL when excluded_count is 0.
+   */
+  const uint32_t *excluded_vertices;
+  size_t excluded_count;
+  /**
+   * Template vertices that keep their (pre-aligned) positions: with LM_FIT_PREALIGN_NONE
+   * they are bit-identical to the template's in the result. Indices < the template's
+   * vertex count; duplicates are allowed. May be NULL when fixed_count is 0.
+   */
+  const uint32_t *fixed_vertices;
+  size_t fixed_count;
+  /**
+   * lm_fit only: one normal per data point (x, y, z; zero normals are ignored, the others
+   * normalised), records point_normal_stride_bytes apart (0 = packed), used to keep front
+   * and back apart; NULL (default) = no normals. Must be NULL for lm_fit_mesh, which uses
+   * the data mesh's vertex normals.
+   */
+  const float *point_normals;
+  size_t point_normal_stride_bytes;
+} LmFitOptions;
+
+/**
+ * A similarity transform x -> scale * R x + translation, R the rotation by the unit
+ * quaternion `rotation` = (x, y, z, w).
+ */
+typedef struct LmSimilarity {
+  double scale;
+  /**
+   * Unit quaternion (x, y, z, w); the identity is (0, 0, 0, 1).
+   */
+  double rotation[4];
+  double translation[3];
+} LmSimilarity;
+
+/**
+ * How far the fitted mesh's local shape coordinates (alpha, beta, h of every face-frame term
+ * of the internal energy S) moved from the template's, in the coordinates' own units
+ * (edge-length relative, so 0.01 is 1 %).
+ */
+typedef struct LmFitDrift {
+  /**
+   * sqrt(mean(d_alpha^2 + d_beta^2 + d_h^2)).
+   */
+  double rms;
+  double alpha_rms;
+  double beta_rms;
+  double h_rms;
+  /**
+   * The largest |(d_alpha, d_beta, d_h)| of one term.
+   */
+  double max;
+} LmFitDrift;
+
+/**
+ * Distances from one mesh's samples to the other surface.
+ */
+typedef struct LmDistanceStats {
+  double max;
+  double mean;
+  double rms;
+  uint64_t samples;
+} LmDistanceStats;
+
+/**
+ * Result of lm_metro. Absolute distances in mesh units; divide by `diagonal` for relative ones.
+ */
+typedef struct LmMetroReport {
+  /**
+   * Set to sizeof(LmMetroReport) before the call.
+   */
+  uint32_t size;
+  uint32_t reserved0;
+  /**
+   * Samples on `a` measured against `b`.
+   */
+  struct LmDistanceStats forward;
+  /**
+   * Samples on `b` measured against `a`.
+   */
+  struct LmDistanceStats backward;
+  /**
+   * Symmetric Hausdorff distance: max(forward.max, backward.max).
+   */
+  double hausdorff;
+  /**
+   * The diagonal selected by LmMetroOptions.diagonal.
+   */
+  double diagonal;
+} LmMetroReport;
+
+/**
+ * Result of lm_fit and lm_fit_mesh (written on LM_STATUS_OK and on LM_STATUS_NOT_CONVERGED).
+ * The seconds_* fields are measured times: the only fields that vary between runs.
+ */
+typedef struct LmFitReport {
+  /**
+   * Set to sizeof(LmFitReport) before the call.
+   */
+  uint32_t size;
+  /**
+   * 1 if the last level ended with an RMS vertex move within the tolerance, else 0 (then
+   * the call returned LM_STATUS_NOT_CONVERGED and the fitted mesh is the last iterate).
+   */
+  uint32_t converged;
+  /**
+   * Assignment/update iterations in all levels.
+   */
+  uint32_t iterations;
+  /**
+   * Annealing levels run.
+   */
+  uint32_t levels;
+  /**
+   * 1 if `metro` was computed (LM_FIT_NO_METRO not set), else 0.
+   */
+  uint32_t has_metro;
+  uint32_t reserved0;
+  /**
+   * RMS vertex move of the last iteration, in data units.
+   */
+  double last_move;
+  /**
+   * The annealing schedule's first and last sigma (the defaults resolved).
+   */
+  double initial_sigma;
+  double final_sigma;
+  /**
+   * The pre-alignment applied to the template (the identity with LM_FIT_PREALIGN_NONE).
+   */
+  struct LmSimilarity prealign;
+  /**
+   * The pre-alignment and all similarity steps together.
+   */
+  struct LmSimilarity similarity;
+  /**
+   * At the result: the data energy P (eq 3) with the last assignment, the shape energy S
+   * (eq 2) and the landmark term.
+   */
+  double data_energy;
+  double shape_energy;
+  double landmark_energy;
+  /**
+   * RMS distance of the landmark vertices from their targets (0 without landmarks).
+   */
+  double landmark_rms;
+  /**
+   * Template vertices with a data match in the last assignment.
+   */
+  uint64_t matched_vertices;
+  /**
+   * Data points used at the last level (after subsampling).
+   */
+  uint64_t points_used;
+  /**
+   * Matched pairs at the last level (robust point matching; 0 for closest points).
+   */
+  uint64_t pairs;
+  /**
+   * Change of the local shape coordinates from the template's.
+   */
+  struct LmFitDrift drift;
+  /**
+   * Metro between the fitted mesh (`a`) and the data (`b`), when has_metro is 1 (else all
+   * 0 but `size`). For point data, forward distances go from the fitted surface's samples
+   * to the nearest data point and backward ones from every data point to the fitted
+   * surface. metro.size is sizeof(LmMetroReport).
+   */
+  struct LmMetroReport metro;
+  /**
+   * Frame corners of the shape parameterisation that fell back to the face's own vertices
+   * (boundaries, valence 3), and degenerate frames.
+   */
+  uint64_t fallback_corners;
+  uint64_t degenerate_frames;
+  /**
+   * Conjugate-gradient iterations of the linear solver, in total.
+   */
+  uint64_t cg_iterations;
+  /**
+   * Seconds: the whole call, matching, solving, Metro.
+   */
+  double seconds;
+  double seconds_matching;
+  double seconds_solving;
+  double seconds_metro;
+} LmFitReport;
+
+/**
  * What a file loader did beyond building the mesh (see lm_mesh_load_with_report).
  */
 typedef struct LmLoadReport {
@@ -633,43 +1000,6 @@ typedef struct LmMetroOptions {
    */
   void *progress_user;
 } LmMetroOptions;
-
-/**
- * Distances from one mesh's samples to the other surface.
- */
-typedef struct LmDistanceStats {
-  double max;
-  double mean;
-  double rms;
-  uint64_t samples;
-} LmDistanceStats;
-
-/**
- * Result of lm_metro. Absolute distances in mesh units; divide by `diagonal` for relative ones.
- */
-typedef struct LmMetroReport {
-  /**
-   * Set to sizeof(LmMetroReport) before the call.
-   */
-  uint32_t size;
-  uint32_t reserved0;
-  /**
-   * Samples on `a` measured against `b`.
-   */
-  struct LmDistanceStats forward;
-  /**
-   * Samples on `b` measured against `a`.
-   */
-  struct LmDistanceStats backward;
-  /**
-   * Symmetric Hausdorff distance: max(forward.max, backward.max).
-   */
-  double hausdorff;
-  /**
-   * The diagonal selected by LmMetroOptions.diagonal.
-   */
-  double diagonal;
-} LmMetroReport;
 
 /**
  * Options for lm_param_build and lm_param_build_points. Initialise with
@@ -1516,6 +1846,82 @@ LmStatus lm_displacement_read(const char *path,
                               float *out_image,
                               size_t capacity,
                               struct LmAtlas **out_atlas);
+
+/**
+ * Default options (those of the Rust API): robust point matching, linear solver, similarity
+ * pre-alignment and steps, shape weight 1 annealed, data weight 1, landmark weight 10, sigmas
+ * from the data, anneal rate 0.7, 6 iterations per level, at most 40 at the last, tolerance
+ * 1e-4, support 3, vertex slack, 3 Sinkhorn passes, normal agreement 0, gradient descent 10
+ * steps of 0.5, Metro with 50000 face and 50000 edge samples, no landmarks, excluded or fixed
+ * vertices, no point normals, all cores.
+ */
+struct LmFitOptions lm_fit_options_default(void);
+
+/**
+ * Fits `template_mesh` to the data points (paper section 2.2): the template is deformed to
+ * minimise E = P + S (eq 1), the internal energy S (eq 2) preserving its local shape (up to a
+ * similarity) while the data energy P (eq 3) pulls its vertices to the points through an
+ * assignment found by robust point matching with deterministic annealing (or closest
+ * points). The result has the template's topology, vertex order and UVs; normals, if the
+ * template has them, are recomputed.
+ *
+ * - `template_mesh`: borrowed, not modified.
+ * - `points`, `point_count`, `point_stride_bytes`: the data, `point_count` (> 0) records of 3
+ *   floats (x, y, z; finite) placed `point_stride_bytes` apart (0 = packed; else a multiple
+ *   of 4 that is at least 12). Borrowed for the call. Robust point matching needs at least
+ *   as many points as template vertices. Optional per-point normals go in
+ *   options->point_normals.
+ * - `options`: NULL for defaults; else initialised by lm_fit_options_default().
+ * - `progress`, `user`: optional progress callback (NULL = none) and its argument; a non-zero
+ *   return cancels.
+ * - `out_fitted`: required; receives the fitted mesh (free with lm_mesh_destroy).
+ * - `out_report`: may be NULL; else set its `size` first.
+ *
+ * **Not converging is not a failure of the outputs**: when the last level's iteration cap
+ * (options->final_iterations) is reached without the vertices settling within the
+ * tolerance, the call returns LM_STATUS_NOT_CONVERGED *and still writes* *out_fitted (the
+ * last iterate, which the caller must free with lm_mesh_destroy) and *out_report (with
+ * converged = 0); lm_last_error_message() says so. On every other failure, and on cancel,
+ * *out_fitted and *out_report are untouched. Deterministic: bit-identical outputs for any
+ * num_threads (the report's seconds_* aside).
+ *
+ * Returns LM_STATUS_OK, _NOT_CONVERGED (outputs written, see above), _NULL_ARGUMENT
+ * (template_mesh, points, out_fitted, an options array NULL with a non-zero count),
+ * _INVALID_ARGUMENT (point_count 0, a stride, a non-finite point, normal or landmark point,
+ * an index out of range, unknown flags or enum values, the ranges documented in
+ * LmFitOptions, fewer points than template vertices with robust point matching, all points
+ * at one place, a diverging fit, misaligned arrays, options/report size), _UNSUPPORTED
+ * (options from a newer header), _CANCELLED, _OUT_OF_MEMORY, _INTERNAL. Thread-safe;
+ * reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_fit(const struct LmMesh *template_mesh,
+                const float *points,
+                size_t point_count,
+                size_t point_stride_bytes,
+                const struct LmFitOptions *options,
+                LmProgressFn progress,
+                void *user,
+                struct LmMesh **out_fitted,
+                struct LmFitReport *out_report);
+
+/**
+ * Fits `template_mesh` to `data_mesh`: as lm_fit, with the data mesh's referenced vertices
+ * and their normals as the points, and distances (closest-point matching, the report's Metro)
+ * measured to its surface. options->point_normals must be NULL.
+ *
+ * Outputs, LM_STATUS_NOT_CONVERGED (outputs still written: *out_fitted is the last iterate,
+ * free it; the report has converged = 0) and the other statuses as lm_fit (with data_mesh
+ * NULL giving LM_STATUS_NULL_ARGUMENT). Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_fit_mesh(const struct LmMesh *template_mesh,
+                     const struct LmMesh *data_mesh,
+                     const struct LmFitOptions *options,
+                     LmProgressFn progress,
+                     void *user,
+                     struct LmMesh **out_fitted,
+                     struct LmFitReport *out_report);
 
 /**
  * Creates a mesh from positions and triangles, validating it.

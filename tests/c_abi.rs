@@ -200,6 +200,12 @@ fn c_displacement() {
 }
 
 #[test]
+fn c_fit() {
+    let exe = compile_c("fit", &[]);
+    run("fit", &exe);
+}
+
+#[test]
 fn c_mesh() {
     let exe = compile_c("mesh", &[]);
     run("mesh", &exe);
@@ -241,7 +247,7 @@ fn every_c_program_is_tested() {
     names.sort();
     assert_eq!(
         names,
-        ["displacement.c", "mesh.c", "metro.c", "param.c", "simplify.c", "threads.c"],
+        ["displacement.c", "fit.c", "mesh.c", "metro.c", "param.c", "simplify.c", "threads.c"],
         "add a #[test] in tests/c_abi.rs for each new C program"
     );
 }
@@ -268,6 +274,8 @@ fn header_compiles_as_cpp17() {
          static_assert(std::is_standard_layout<LmAtlasReport>::value, \"reports are C structs\");\n\
          static_assert(std::is_standard_layout<LmBakeOptions>::value, \"options are C structs\");\n\
          static_assert(std::is_standard_layout<LmBakeReport>::value, \"reports are C structs\");\n\
+         static_assert(std::is_standard_layout<LmFitOptions>::value, \"options are C structs\");\n\
+         static_assert(std::is_standard_layout<LmFitReport>::value, \"reports are C structs\");\n\
          extern \"C\" int lm_cpp_progress(void *user, float fraction) { (void)user; return fraction > 2.0f; }\n\
          LmStatus lm_cpp_probe(const LmMesh *m, LmMetroReport *r) {\n\
            LmMetroOptions o = lm_metro_options_default();\n\
@@ -284,6 +292,12 @@ fn header_compiles_as_cpp17() {
            LmBakeOptions o = lm_bake_options_default();\n\
            o.progress = lm_cpp_progress;\n\
            return lm_displacement_bake(p, c, d, a, 16, 16, &o, img, nullptr, 256, nullptr);\n\
+         }\n\
+         LmStatus lm_cpp_fit(const LmMesh *t, const float *pts, size_t n, LmMesh **f, LmFitReport *r) {\n\
+           LmFitOptions o = lm_fit_options_default();\n\
+           o.flags = LM_FIT_NO_METRO;\n\
+           o.matching = LM_FIT_MATCHING_CLOSEST_POINT;\n\
+           return lm_fit(t, pts, n, 0, &o, lm_cpp_progress, nullptr, f, r);\n\
          }\n",
     )
     .expect("write the C++ probe");

@@ -7,6 +7,7 @@
 
 pub mod args;
 pub mod displacement;
+pub mod fit;
 pub mod guard;
 pub mod handle;
 pub mod mesh;
