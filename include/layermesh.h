@@ -693,8 +693,10 @@ typedef struct LmFitDrift {
   double beta_rms;
   double h_rms;
   /**
-   * The largest |(d_alpha, d_beta, d_h)| of one term.
+   * The median and the largest |(d_alpha, d_beta, d_h)| of one term (a few near-degenerate
+   * frames, whose affine coordinates are ill-conditioned, can dominate the RMS).
    */
+  double median;
   double max;
 } LmFitDrift;
 
@@ -766,6 +768,10 @@ typedef struct LmFitReport {
    * RMS vertex move of the last iteration, in data units.
    */
   double last_move;
+  /**
+   * The data's bounding-box diagonal (the unit of `tolerance`).
+   */
+  double diagonal;
   /**
    * The annealing schedule's first and last sigma (the defaults resolved).
    */

@@ -169,7 +169,9 @@ pub struct LmFitDrift {
     pub alpha_rms: f64,
     pub beta_rms: f64,
     pub h_rms: f64,
-    /// The largest |(d_alpha, d_beta, d_h)| of one term.
+    /// The median and the largest |(d_alpha, d_beta, d_h)| of one term (a few near-degenerate
+    /// frames, whose affine coordinates are ill-conditioned, can dominate the RMS).
+    pub median: f64,
     pub max: f64,
 }
 
@@ -192,6 +194,8 @@ pub struct LmFitReport {
     pub reserved0: u32,
     /// RMS vertex move of the last iteration, in data units.
     pub last_move: f64,
+    /// The data's bounding-box diagonal (the unit of `tolerance`).
+    pub diagonal: f64,
     /// The annealing schedule's first and last sigma (the defaults resolved).
     pub initial_sigma: f64,
     pub final_sigma: f64,
@@ -540,6 +544,7 @@ fn c_report(r: &FitReport) -> LmFitReport {
         has_metro: r.metro.is_some() as u32,
         reserved0: 0,
         last_move: r.last_move,
+        diagonal: r.diagonal,
         initial_sigma: r.initial_sigma,
         final_sigma: r.final_sigma,
         prealign: c_similarity(&r.prealign),
@@ -556,6 +561,7 @@ fn c_report(r: &FitReport) -> LmFitReport {
             alpha_rms: r.drift.alpha_rms,
             beta_rms: r.drift.beta_rms,
             h_rms: r.drift.h_rms,
+            median: r.drift.median,
             max: r.drift.max,
         },
         metro: LmMetroReport { size: std::mem::size_of::<LmMetroReport>() as u32, ..metro },

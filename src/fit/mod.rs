@@ -638,6 +638,14 @@ fn check_options(o: &FitOptions, n: usize) -> Result<()> {
             o.gradient_step
         )));
     }
+    if let Some(m) = &o.metro {
+        let limit = crate::metro::MAX_SAMPLES;
+        if m.face_samples.unwrap_or(0).max(m.edge_samples.unwrap_or(0)) > limit {
+            return Err(Error::InvalidArgument(format!(
+                "at most {limit} Metro face and edge samples per direction"
+            )));
+        }
+    }
     if o.final_iterations == 0 {
         return Err(Error::InvalidArgument("final_iterations must be at least 1".into()));
     }

@@ -229,7 +229,7 @@ static void test_defaults_and_layout(void) {
     CHECK_EQ_U64(o.solver, LM_FIT_SOLVER_LINEAR);
     CHECK_EQ_U64(o.prealign, LM_FIT_PREALIGN_SIMILARITY);
     CHECK_EQ_U64(o.iterations_per_level, 6);
-    CHECK_EQ_U64(o.final_iterations, 40);
+    CHECK_EQ_U64(o.final_iterations, 80);
     CHECK_EQ_U64(o.sinkhorn_iterations, 3);
     CHECK_EQ_U64(o.gradient_steps, 10);
     CHECK_EQ_U64(o.num_threads, 0);
@@ -320,6 +320,8 @@ static void test_fit_points(void) {
     CHECK(r.landmark_energy == 0.0 && r.landmark_rms == 0.0);
     CHECK(r.drift.rms >= 0.0 && r.drift.rms < 0.05);
     CHECK(r.drift.max >= r.drift.alpha_rms && r.drift.max >= r.drift.beta_rms && r.drift.max >= r.drift.h_rms);
+    CHECK(r.drift.median > 0.0 && r.drift.median <= r.drift.max);
+    CHECK(fabs(r.diagonal - diag) <= 1e-6 * diag);
     CHECK_EQ_U64(r.fallback_corners, 0);
     CHECK_EQ_U64(r.degenerate_frames, 0);
     CHECK(r.cg_iterations > 0);
