@@ -105,7 +105,8 @@ pub struct FitOptions {
     pub final_sigma: Option<f64>,
     /// sigma is multiplied by this at each level (0 < rate < 1).
     pub anneal_rate: f64,
-    /// Assignment/update iterations at each level before the last.
+    /// Most assignment/update iterations at each level before the last (a level also ends
+    /// early once an iteration moves the vertices by at most `tolerance`).
     pub iterations_per_level: u32,
     /// Iteration cap at the last level; the fit converges when an iteration moves the vertices
     /// by at most `tolerance` x the data's diagonal (RMS over the vertices).
@@ -431,7 +432,7 @@ pub fn fit(
                 }
                 None => {
                     let mut y = x.clone();
-                    for _ in 0..options.gradient_steps.max(1) {
+                    for _ in 0..options.gradient_steps {
                         y = solve::gradient_step(
                             &param,
                             shape_weight,
@@ -645,6 +646,9 @@ fn check_options(o: &FitOptions, n: usize) -> Result<()> {
                 "at most {limit} Metro face and edge samples per direction"
             )));
         }
+    }
+    if o.gradient_steps == 0 {
+        return Err(Error::InvalidArgument("gradient_steps must be at least 1".into()));
     }
     if o.final_iterations == 0 {
         return Err(Error::InvalidArgument("final_iterations must be at least 1".into()));
