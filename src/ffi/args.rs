@@ -185,3 +185,45 @@ pub(crate) fn require_aligned<T>(ptr: *mut T, name: &str) -> Result<(), FfiError
     }
     Ok(())
 }
+
+/// An optional positive value coded as 0: None, Some(finite > 0), or an error naming `name`;
+/// `zero_means` says what 0 stands for in the message ("none", "the default").
+pub(crate) fn optional_positive(value: f64, name: &str, zero_means: &str) -> Result<Option<f64>, FfiError> {
+    if value == 0.0 {
+        Ok(None)
+    } else if value.is_finite() && value > 0.0 {
+        Ok(Some(value))
+    } else {
+        Err(FfiError::invalid(format!(
+            "options->{name} is {value}: must be finite and > 0, or 0 for {zero_means}"
+        )))
+    }
+}
+
+/// Reads a caller's u32 array of `count * width` values named `name` (count named `count_name`).
+///
+/// # Safety
+/// When `count > 0`, `ptr` must point to `count * width` readable u32 values.
+pub(crate) unsafe fn read_u32s(
+    ptr: *const u32,
+    count: usize,
+    width: usize,
+    name: &str,
+    count_name: &str,
+) -> Result<Vec<u32>, FfiError> {
+    if count > u32::MAX as usize {
+        return Err(FfiError::invalid(format!("{count_name} {count} exceeds the limit {}", u32::MAX)));
+    }
+    if count == 0 {
+        return Ok(Vec::new());
+    }
+    if ptr.is_null() {
+        return Err(FfiError::null(&format!("{name} (with {count_name} {count})")));
+    }
+    require_aligned(ptr as *mut u32, name)?;
+    let n = count * width; // count <= u32::MAX and width <= 2: no overflow on 64-bit
+    let mut out = alloc(n, name)?;
+    // SAFETY: the caller's array of n u32 (contract above), aligned (checked).
+    out.extend_from_slice(unsafe { std::slice::from_raw_parts(ptr, n) });
+    Ok(out)
+}

@@ -6,7 +6,7 @@ use std::ffi::c_void;
 
 use glam::Vec3;
 
-use super::args::{alloc, read_vec3s, require_aligned, require_out, write_out};
+use super::args::{alloc, optional_positive, read_u32s, read_vec3s, require_aligned, require_out, write_out};
 use super::guard::entry;
 use super::handle;
 use super::mesh::LmMesh;
@@ -303,19 +303,6 @@ pub extern "C" fn lm_fit_options_default() -> LmFitOptions {
     }
 }
 
-/// A sigma coded as "0 = default": None, Some(finite > 0), or an error naming `name`.
-fn optional_sigma(value: f64, name: &str) -> Result<Option<f64>, FfiError> {
-    if value == 0.0 {
-        Ok(None)
-    } else if value.is_finite() && value > 0.0 {
-        Ok(Some(value))
-    } else {
-        Err(FfiError::invalid(format!(
-            "options->{name} is {value}: must be finite and > 0, or 0 for the default"
-        )))
-    }
-}
-
 /// Reads a caller's array of `count` vertex indices named `name`, each < `n`.
 ///
 /// # Safety
@@ -327,19 +314,8 @@ unsafe fn read_vertices(
     name: &str,
     count_name: &str,
 ) -> Result<Vec<u32>, FfiError> {
-    if count > u32::MAX as usize {
-        return Err(FfiError::invalid(format!("{count_name} {count} exceeds the limit {}", u32::MAX)));
-    }
-    if count == 0 {
-        return Ok(Vec::new());
-    }
-    if ptr.is_null() {
-        return Err(FfiError::null(&format!("{name} (with {count_name} {count})")));
-    }
-    require_aligned(ptr as *mut u32, name)?;
-    let mut out = alloc(count, name)?;
-    // SAFETY: the caller's array of `count` u32 (contract above), aligned (checked).
-    out.extend_from_slice(unsafe { std::slice::from_raw_parts(ptr, count) });
+    // SAFETY: the caller's array of `count` u32 (contract above).
+    let out = unsafe { read_u32s(ptr, count, 1, name, count_name)? };
     if let Some(i) = out.iter().position(|&v| v as usize >= n) {
         return Err(FfiError::invalid(format!(
             "{name}[{i}] is {}, out of range: the template has {n} vertices",
@@ -432,8 +408,8 @@ unsafe fn read_fit_options(
             return Err(FfiError::invalid(format!("options->{name} is {value}: must be finite and >= 0")));
         }
     }
-    let initial_sigma = optional_sigma(o.initial_sigma, "initial_sigma")?;
-    let final_sigma = optional_sigma(o.final_sigma, "final_sigma")?;
+    let initial_sigma = optional_positive(o.initial_sigma, "initial_sigma", "the default")?;
+    let final_sigma = optional_positive(o.final_sigma, "final_sigma", "the default")?;
     if !(o.anneal_rate > 0.0 && o.anneal_rate < 1.0) {
         return Err(FfiError::invalid(format!(
             "options->anneal_rate is {}: must be in (0, 1)",

@@ -4,7 +4,7 @@
 
 use std::ffi::c_void;
 
-use super::args::{alloc, require_aligned, require_out, write_out};
+use super::args::{alloc, optional_positive, read_u32s, require_aligned, require_out, write_out};
 use super::guard::entry;
 use super::handle;
 use super::mesh::LmMesh;
@@ -223,45 +223,6 @@ pub extern "C" fn lm_simplify_options_default() -> LmSimplifyOptions {
     }
 }
 
-/// An optional limit coded as "0 = none": None, Some(finite > 0), or an error naming `name`.
-fn optional_limit(value: f64, name: &str) -> Result<Option<f64>, FfiError> {
-    if value == 0.0 {
-        Ok(None)
-    } else if value.is_finite() && value > 0.0 {
-        Ok(Some(value))
-    } else {
-        Err(FfiError::invalid(format!("options->{name} is {value}: must be finite and > 0, or 0 for none")))
-    }
-}
-
-/// Reads a caller's u32 array of `count * width` values named `name` (count named `count_name`).
-///
-/// # Safety
-/// When `count > 0`, `ptr` must point to `count * width` readable u32 values.
-unsafe fn read_u32s(
-    ptr: *const u32,
-    count: usize,
-    width: usize,
-    name: &str,
-    count_name: &str,
-) -> Result<Vec<u32>, FfiError> {
-    if count > u32::MAX as usize {
-        return Err(FfiError::invalid(format!("{count_name} {count} exceeds the limit {}", u32::MAX)));
-    }
-    if count == 0 {
-        return Ok(Vec::new());
-    }
-    if ptr.is_null() {
-        return Err(FfiError::null(&format!("{name} (with {count_name} {count})")));
-    }
-    require_aligned(ptr as *mut u32, name)?;
-    let n = count * width; // count <= u32::MAX and width <= 2: no overflow on 64-bit
-    let mut out = alloc(n, name)?;
-    // SAFETY: the caller's array of n u32 (contract above), aligned (checked).
-    out.extend_from_slice(unsafe { std::slice::from_raw_parts(ptr, n) });
-    Ok(out)
-}
-
 /// The locks from C, validated against `mesh`: every vertex index in range, every edge pair an
 /// edge of some triangle.
 ///
@@ -356,8 +317,8 @@ unsafe fn read_simplify_options(
             FfiError::invalid(format!("options->target_triangles {n} exceeds this platform's size_t"))
         })?),
     };
-    let max_error = optional_limit(o.max_error, "max_error")?;
-    let max_error_relative = optional_limit(o.max_error_relative, "max_error_relative")?;
+    let max_error = optional_positive(o.max_error, "max_error", "none")?;
+    let max_error_relative = optional_positive(o.max_error_relative, "max_error_relative", "none")?;
     if target_triangles.is_none() && max_error.is_none() && max_error_relative.is_none() {
         return Err(FfiError::invalid(if ptr.is_null() {
             "options is NULL, and the defaults set no stopping criterion: pass options with \
@@ -367,7 +328,7 @@ unsafe fn read_simplify_options(
              options->max_error_relative (0 means none for each)"
         }));
     }
-    let max_abs_d = optional_limit(o.max_abs_d, "max_abs_d")?;
+    let max_abs_d = optional_positive(o.max_abs_d, "max_abs_d", "none")?;
     let (locked_vertices, locked_edges) = unsafe { read_locks(&o, mesh)? };
     let metro = (o.flags & LM_SIMPLIFY_NO_METRO == 0).then(|| MetroOptions {
         face_samples: (o.metro_face_samples != 0).then_some(o.metro_face_samples),
