@@ -93,16 +93,8 @@ pub fn metro(
     options: &MetroOptions,
     progress: Option<&dyn Progress>,
 ) -> Result<MetroReport> {
-    let default_samples = 10 * a.triangle_count().max(b.triangle_count()) as u64;
-    let face_samples = options.face_samples.unwrap_or(default_samples);
-    // As many edge samples as face samples; with face sampling off, as many as it would take.
-    let edge_samples =
-        options.edge_samples.unwrap_or(if face_samples > 0 { face_samples } else { default_samples });
-    if face_samples.max(edge_samples) > MAX_SAMPLES {
-        return Err(Error::InvalidArgument(format!(
-            "at most {MAX_SAMPLES} face and edge samples per direction, got {face_samples} and {edge_samples}"
-        )));
-    }
+    let (face_samples, edge_samples) =
+        sample_counts(options, 10 * a.triangle_count().max(b.triangle_count()) as u64)?;
     let plan_a = SamplePlan::new(a, face_samples, edge_samples, options);
     let plan_b = SamplePlan::new(b, face_samples, edge_samples, options);
     let total = plan_a.total() + plan_b.total();
@@ -128,6 +120,20 @@ pub fn metro(
     Ok(MetroReport { forward, backward, hausdorff: forward.max.max(backward.max), diagonal })
 }
 
+/// Face and edge samples per direction: the options' counts, else `default_samples` faces and
+/// as many edge samples (with face sampling off, as many as face sampling would take).
+fn sample_counts(options: &MetroOptions, default_samples: u64) -> Result<(u64, u64)> {
+    let face_samples = options.face_samples.unwrap_or(default_samples);
+    let edge_samples =
+        options.edge_samples.unwrap_or(if face_samples > 0 { face_samples } else { default_samples });
+    if face_samples.max(edge_samples) > MAX_SAMPLES {
+        return Err(Error::InvalidArgument(format!(
+            "at most {MAX_SAMPLES} face and edge samples per direction, got {face_samples} and {edge_samples}"
+        )));
+    }
+    Ok((face_samples, edge_samples))
+}
+
 /// Metro between a mesh (a) and a point set (b, with its k-d tree): forward distances go from
 /// the mesh's samples (as in [`metro`]) to the nearest point, backward ones from every point to
 /// the mesh's surface. Forward figures include the point set's own spacing. The diagonal is
@@ -142,15 +148,7 @@ pub fn metro_points(
     if points.is_empty() || tree.len() != points.len() {
         return Err(Error::InvalidArgument("metro_points needs a non-empty point set and its tree".into()));
     }
-    let default_samples = 10 * a.triangle_count() as u64;
-    let face_samples = options.face_samples.unwrap_or(default_samples);
-    let edge_samples =
-        options.edge_samples.unwrap_or(if face_samples > 0 { face_samples } else { default_samples });
-    if face_samples.max(edge_samples) > MAX_SAMPLES {
-        return Err(Error::InvalidArgument(format!(
-            "at most {MAX_SAMPLES} face and edge samples per direction, got {face_samples} and {edge_samples}"
-        )));
-    }
+    let (face_samples, edge_samples) = sample_counts(options, 10 * a.triangle_count() as u64)?;
     let plan = SamplePlan::new(a, face_samples, edge_samples, options);
     if plan.total() == 0 {
         return Err(Error::InvalidArgument("no samples: enable vertex, edge or face sampling".into()));
@@ -159,45 +157,16 @@ pub fn metro_points(
     let forward =
         plan.measure_with(a, &tracker, |p, _| tree.nearest(p).map_or(f64::INFINITY, |(_, d2)| d2.sqrt()))?;
     let bvh = TriangleBvh::from_mesh(a);
-    let chunks: Vec<Result<(f64, DVec3, f64, f64)>> = points
-        .par_chunks(CHUNK as usize)
-        .map(|chunk| {
-            tracker.check()?;
-            let mut hint = None;
-            let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
-            for &p in chunk {
-                let q = bvh.closest_point_within(p, f64::INFINITY, hint).expect("mesh has triangles");
-                hint = Some(q.triangle);
-                let d = q.distance();
-                if d > max {
-                    max = d;
-                    at = p;
-                }
-                sum += d;
-                sum2 += d * d;
-            }
-            tracker.advance(chunk.len() as u64)?;
-            Ok((max, at, sum, sum2))
-        })
-        .collect();
-    let (mut max, mut at, mut sum, mut sum2) = (0.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
-    for c in chunks {
-        let (m, p, s, s2) = c?;
-        if m > max {
-            max = m;
-            at = p;
-        }
-        sum += s;
-        sum2 += s2;
-    }
-    let count = points.len() as f64;
-    let backward = DistanceStats {
-        max,
-        mean: sum / count,
-        rms: (sum2 / count).sqrt(),
-        samples: points.len() as u64,
-        max_at: at,
-    };
+    let backward = distance_stats(
+        points.len() as u64,
+        &tracker,
+        |i| points[i as usize],
+        |p, hint| {
+            let q = bvh.closest_point_within(p, f64::INFINITY, *hint).expect("mesh has triangles");
+            *hint = Some(q.triangle);
+            q.distance()
+        },
+    )?;
     tracker.finish()?;
     let diagonal = match options.diagonal {
         DiagonalMode::FirstMesh => a.bbox_diagonal(),
@@ -306,50 +275,60 @@ impl SamplePlan {
         })
     }
 
-    /// Statistics of `distance(sample, hint)` over every sample (`hint` carries state from one
-    /// sample to the next within a chunk).
+    /// Statistics of `distance(sample, hint)` over every sample of this plan.
     fn measure_with(
         &self,
         mesh: &Mesh,
         tracker: &Tracker,
         distance: impl Fn(DVec3, &mut Option<u32>) -> f64 + Sync,
     ) -> Result<DistanceStats> {
-        let total = self.total();
-        let chunks = total.div_ceil(CHUNK);
-        let partials: Vec<Result<(f64, DVec3, f64, f64)>> = (0..chunks)
-            .into_par_iter()
-            .map(|c| {
-                tracker.check()?;
-                let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(total));
-                let mut hint = None;
-                let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
-                for i in lo..hi {
-                    let p = self.sample(mesh, i);
-                    let d = distance(p, &mut hint);
-                    if d > max {
-                        max = d;
-                        at = p;
-                    }
-                    sum += d;
-                    sum2 += d * d;
-                }
-                tracker.advance(hi - lo)?;
-                Ok((max, at, sum, sum2))
-            })
-            .collect();
-        let (mut max, mut at, mut sum, mut sum2) = (0.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
-        for p in partials {
-            let (m, a, s, s2) = p?;
-            if m > max {
-                max = m;
-                at = a;
-            }
-            sum += s;
-            sum2 += s2;
-        }
-        let n = total.max(1) as f64;
-        Ok(DistanceStats { max, mean: sum / n, rms: (sum2 / n).sqrt(), samples: total, max_at: at })
+        distance_stats(self.total(), tracker, |i| self.sample(mesh, i), distance)
     }
+}
+
+/// Max (and where), mean and RMS of `distance(point(i), hint)` for i in 0..total, in chunks
+/// of CHUNK reduced in order (deterministic for any thread count); `hint` carries state from
+/// one point to the next within a chunk.
+fn distance_stats(
+    total: u64,
+    tracker: &Tracker,
+    point: impl Fn(u64) -> DVec3 + Sync,
+    distance: impl Fn(DVec3, &mut Option<u32>) -> f64 + Sync,
+) -> Result<DistanceStats> {
+    let chunks = total.div_ceil(CHUNK);
+    let partials: Vec<Result<(f64, DVec3, f64, f64)>> = (0..chunks)
+        .into_par_iter()
+        .map(|c| {
+            tracker.check()?;
+            let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(total));
+            let mut hint = None;
+            let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
+            for i in lo..hi {
+                let p = point(i);
+                let d = distance(p, &mut hint);
+                if d > max {
+                    max = d;
+                    at = p;
+                }
+                sum += d;
+                sum2 += d * d;
+            }
+            tracker.advance(hi - lo)?;
+            Ok((max, at, sum, sum2))
+        })
+        .collect();
+    let (mut max, mut at, mut sum, mut sum2) = (0.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
+    for p in partials {
+        let (m, a, s, s2) = p?;
+        if m > max {
+            max = m;
+            at = a;
+        }
+        sum += s;
+        sum2 += s2;
+    }
+    let n = total.max(1) as f64;
+    Ok(DistanceStats { max, mean: sum / n, rms: (sum2 / n).sqrt(), samples: total, max_at: at })
 }
 
 #[cfg(test)]
@@ -376,6 +355,25 @@ pub(crate) mod tests {
             }
         }
         Mesh::new(p, t).unwrap()
+    }
+
+    #[test]
+    fn metro_points_measures_to_the_points_and_back_to_the_surface() {
+        let a = grid(10, |_, _| 0.0);
+        // A dense lattice of points 0.25 above the square: every point is 0.25 from the surface;
+        // a surface sample is 0.25 from the points plus at most half the lattice's diagonal step.
+        let step = 0.01;
+        let points: Vec<DVec3> = (0..=100)
+            .flat_map(|j| (0..=100).map(move |i| DVec3::new(i as f64 * step, j as f64 * step, 0.25)))
+            .collect();
+        let tree = PointTree::new(&points);
+        let options = MetroOptions { face_samples: Some(20_000), ..Default::default() };
+        let r = metro_points(&a, &points, &tree, &options, None).unwrap();
+        assert_eq!(r.backward.samples, points.len() as u64);
+        assert!((r.backward.max - 0.25).abs() < 1e-7 && (r.backward.mean - 0.25).abs() < 1e-7);
+        let bound = (0.25f64 * 0.25 + 2.0 * (0.5 * step) * (0.5 * step)).sqrt();
+        assert!(r.forward.mean >= 0.25 - 1e-7 && r.forward.max <= bound + 1e-7, "{:?}", r.forward);
+        assert!(metro_points(&a, &[], &PointTree::new(&[]), &options, None).is_err());
     }
 
     #[test]
