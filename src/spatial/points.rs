@@ -137,6 +137,13 @@ fn box_distance_squared(node: &Node, p: DVec3) -> f64 {
     (node.lo - p).max(p - node.hi).max(DVec3::ZERO).length_squared()
 }
 
+/// Squared distance from `p` to the farthest corner of the box [lo, hi]: an upper bound on
+/// `p.distance_squared(q)` for every q in the box, in floating point too.
+#[inline]
+fn box_max_distance_squared(node: &Node, p: DVec3) -> f64 {
+    (p - node.lo).abs().max((p - node.hi).abs()).length_squared()
+}
+
 /// Whether `(d2, id)` orders after `(bound_d2, bound_id)` (distance, then index).
 #[inline]
 fn after(d2: f64, id: u32, bound_d2: f64, bound_id: u32) -> bool {
@@ -310,8 +317,12 @@ impl PointTree {
             top -= 1;
             let n = stack[top];
             let node = &nodes[n as usize];
-            if node.right == 0 {
-                let range = node.start as usize..node.end as usize;
+            let range = node.start as usize..node.end as usize;
+            if box_max_distance_squared(node, p) <= radius2 {
+                // The whole subtree is inside the ball.
+                let (points, ids) = (&self.points[range.clone()], &self.ids[range]);
+                out.extend(points.iter().zip(ids).map(|(&q, &id)| (id, p.distance_squared(q))));
+            } else if node.right == 0 {
                 for (&q, &id) in self.points[range.clone()].iter().zip(&self.ids[range]) {
                     let d2 = p.distance_squared(q);
                     if d2 <= radius2 {
