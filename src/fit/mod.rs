@@ -425,8 +425,15 @@ pub fn fit(
             let springs = springs(&assignments, options, n);
             x = match &linear {
                 Some(solver) => {
-                    let (next, used_iterations) =
-                        solver.solve(&param, shape_weight, &springs, proximal * shape_weight, &fixed, &x);
+                    let (next, used_iterations) = solver.solve(
+                        &param,
+                        shape_weight,
+                        &springs,
+                        proximal * shape_weight,
+                        &fixed,
+                        &x,
+                        FIT_CG_TOLERANCE,
+                    );
                     cg_iterations += used_iterations as u64;
                     next
                 }
@@ -569,7 +576,7 @@ pub fn relax(
     let (mut iterations, mut converged) = (0, false);
     while iterations < max_iterations {
         let next = match &linear {
-            Some(l) => l.solve(&param, 1.0, &springs, mu, &fixed, &x).0,
+            Some(l) => l.solve(&param, 1.0, &springs, mu, &fixed, &x, RELAX_CG_TOLERANCE).0,
             None => solve::gradient_step(&param, 1.0, &springs, &fixed, RELAX_STEP, &x),
         };
         // S(k x) = k^2 S(x): shrinking lowers S without changing the shape, and explicit steps
@@ -592,6 +599,10 @@ pub fn relax(
     let final_energy = param.energy(&x);
     Ok((x, RelaxReport { iterations, converged, initial_energy, final_energy }))
 }
+
+/// Relative CG residual of a fitting iteration's solve and of a relaxation step's.
+const FIT_CG_TOLERANCE: f64 = 1e-4;
+const RELAX_CG_TOLERANCE: f64 = 1e-7;
 
 /// Gradient-descent step of [`relax`] (1 = to the frames' mean reconstruction, which
 /// overshoots and oscillates on a torus).

@@ -18,7 +18,6 @@
 //! Fixed vertices keep their positions in both.
 
 use glam::DVec3;
-use rayon::prelude::*;
 
 use super::frames::ShapeParam;
 
@@ -84,8 +83,8 @@ pub(crate) struct LinearSolver {
     term_coeffs: Vec<[f64; 4]>,
 }
 
-/// Conjugate-gradient stopping rule: relative residual and iteration cap.
-const CG_TOLERANCE: f64 = 1e-5;
+/// Conjugate-gradient iteration cap (the relative-residual tolerance is the caller's: fitting
+/// iterates the solve anyway and needs little, relaxation wants the exact minimiser).
 const CG_MAX_ITERATIONS: usize = 1000;
 
 impl LinearSolver {
@@ -147,18 +146,16 @@ impl LinearSolver {
         self.diag.iter().sum::<f64>() / self.n.max(1) as f64
     }
 
-    /// out = M x, rows in parallel (each row's sum in a fixed order: deterministic).
+    /// out = M x. Serial: a row has a few dozen entries and templates a few thousand rows,
+    /// too little work per product to pay for a parallel split (measured slower).
     fn multiply(&self, x: &[DVec3], out: &mut [DVec3]) {
-        out.par_chunks_mut(512).enumerate().for_each(|(c, chunk)| {
-            for (k, o) in chunk.iter_mut().enumerate() {
-                let i = c * 512 + k;
-                let mut acc = DVec3::ZERO;
-                for e in self.row_start[i] as usize..self.row_start[i + 1] as usize {
-                    acc += self.vals[e] * x[self.cols[e] as usize];
-                }
-                *o = acc;
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut acc = DVec3::ZERO;
+            for e in self.row_start[i] as usize..self.row_start[i + 1] as usize {
+                acc += self.vals[e] * x[self.cols[e] as usize];
             }
-        });
+            *o = acc;
+        }
     }
 
     /// Minimises shape_weight * S(x) (offsets frozen at `x`) + springs + mu |x - x_k|^2 from
@@ -171,6 +168,7 @@ impl LinearSolver {
         mu: f64,
         fixed: &[bool],
         x: &[DVec3],
+        tolerance: f64,
     ) -> (Vec<DVec3>, usize) {
         let n = self.n;
         // Right-hand side: shape_weight * sum_t a_t d_t / N_i + springs + mu x_k, with d_t the
@@ -207,7 +205,7 @@ impl LinearSolver {
         let mut iterations = 0;
         while iterations < CG_MAX_ITERATIONS {
             let rn = norms(r.iter().copied());
-            if (0..3).all(|c| rn[c] <= CG_TOLERANCE * b_norm[c].max(f64::MIN_POSITIVE)) {
+            if (0..3).all(|c| rn[c] <= tolerance * b_norm[c].max(f64::MIN_POSITIVE)) {
                 break;
             }
             apply(&p, &mut ap);
