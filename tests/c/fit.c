@@ -95,25 +95,6 @@ static double diagonal_of(const LmMesh *m) {
     return lm_mesh_topology(m, &r) == LM_STATUS_OK ? r.diagonal : -1.0;
 }
 
-/* 1 if two meshes have bit-identical positions and triangles. */
-static int same_geometry(const LmMesh *a, const LmMesh *b) {
-    size_t nv = lm_mesh_vertex_count(a), nt = lm_mesh_triangle_count(a);
-    float *pa, *pb;
-    uint32_t *ta, *tb;
-    int same;
-    if (a == NULL || b == NULL || nv != lm_mesh_vertex_count(b) || nt != lm_mesh_triangle_count(b) || nv == 0) return 0;
-    pa = positions_of(a);
-    pb = positions_of(b);
-    ta = triangles_of(a);
-    tb = triangles_of(b);
-    same = pa && pb && ta && tb && memcmp(pa, pb, nv * 3 * sizeof(float)) == 0 &&
-           memcmp(ta, tb, nt * 3 * sizeof(uint32_t)) == 0;
-    free(pa);
-    free(pb);
-    free(ta);
-    free(tb);
-    return same;
-}
 
 /* 1 if two meshes have the same triangles (bit for bit). */
 static int same_triangles(const LmMesh *a, const LmMesh *b) {

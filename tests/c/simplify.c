@@ -20,25 +20,6 @@ static double grid_bump(double x, double y) {
     return 0.05 * sin(3.0 * x) * cos(2.0 * y + 0.5);
 }
 
-/* 1 if two meshes have bit-identical positions and triangles. */
-static int same_geometry(const LmMesh *a, const LmMesh *b) {
-    size_t nv = lm_mesh_vertex_count(a), nt = lm_mesh_triangle_count(a);
-    float *pa, *pb;
-    uint32_t *ta, *tb;
-    int same;
-    if (a == NULL || b == NULL || nv != lm_mesh_vertex_count(b) || nt != lm_mesh_triangle_count(b) || nv == 0) return 0;
-    pa = positions_of(a);
-    pb = positions_of(b);
-    ta = triangles_of(a);
-    tb = triangles_of(b);
-    same = pa && pb && ta && tb && memcmp(pa, pb, nv * 3 * sizeof(float)) == 0 &&
-           memcmp(ta, tb, nt * 3 * sizeof(uint32_t)) == 0;
-    free(pa);
-    free(pb);
-    free(ta);
-    free(tb);
-    return same;
-}
 
 /* The index of the vertex of `m` (positions `p`) at exactly `x`, or -1. */
 static long find_vertex(const float *p, size_t nv, const float *x) {
