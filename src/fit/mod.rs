@@ -34,7 +34,7 @@ pub use align::Similarity;
 pub use frames::{Drift, FrameTerm, ShapeParam};
 
 use matching::{Assignment, DataSet, Level, MatchParams};
-use solve::{LinearSolver, Springs};
+use solve::{LinearSolver, SolveWeights, Springs};
 
 /// How template vertices are matched to data.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -425,15 +425,12 @@ pub fn fit(
             let springs = springs(&assignments, options, n);
             x = match &linear {
                 Some(solver) => {
-                    let (next, used_iterations) = solver.solve(
-                        &param,
+                    let weights = SolveWeights {
                         shape_weight,
-                        &springs,
-                        proximal * shape_weight,
-                        &fixed,
-                        &x,
-                        FIT_CG_TOLERANCE,
-                    );
+                        proximal: proximal * shape_weight,
+                        tolerance: FIT_CG_TOLERANCE,
+                    };
+                    let (next, used_iterations) = solver.solve(&param, &springs, &fixed, &x, &weights);
                     cg_iterations += used_iterations as u64;
                     next
                 }
@@ -576,7 +573,10 @@ pub fn relax(
     let (mut iterations, mut converged) = (0, false);
     while iterations < max_iterations {
         let next = match &linear {
-            Some(l) => l.solve(&param, 1.0, &springs, mu, &fixed, &x, RELAX_CG_TOLERANCE).0,
+            Some(l) => {
+                let weights = SolveWeights { shape_weight: 1.0, proximal: mu, tolerance: RELAX_CG_TOLERANCE };
+                l.solve(&param, &springs, &fixed, &x, &weights).0
+            }
             None => solve::gradient_step(&param, 1.0, &springs, &fixed, RELAX_STEP, &x),
         };
         // S(k x) = k^2 S(x): shrinking lowers S without changing the shape, and explicit steps

@@ -69,6 +69,15 @@ pub(crate) fn gradient_step(
         .collect()
 }
 
+/// The scalars of one linear solve: the shape weight, the proximal weight mu and the relative
+/// CG residual to stop at.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SolveWeights {
+    pub shape_weight: f64,
+    pub proximal: f64,
+    pub tolerance: f64,
+}
+
 /// The shape term's normal matrix, assembled once per template (its pattern and values depend
 /// on the default coordinates only).
 pub(crate) struct LinearSolver {
@@ -163,13 +172,12 @@ impl LinearSolver {
     pub fn solve(
         &self,
         param: &ShapeParam,
-        shape_weight: f64,
         springs: &Springs,
-        mu: f64,
         fixed: &[bool],
         x: &[DVec3],
-        tolerance: f64,
+        weights: &SolveWeights,
     ) -> (Vec<DVec3>, usize) {
+        let SolveWeights { shape_weight, proximal: mu, tolerance } = *weights;
         let n = self.n;
         // Right-hand side: shape_weight * sum_t a_t d_t / N_i + springs + mu x_k, with d_t the
         // frozen offset h0 s n of term t.
