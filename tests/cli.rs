@@ -54,6 +54,22 @@ fn info_json_has_the_documented_keys() {
     assert!((v["diagonal"].as_f64().unwrap() - 2f64.sqrt()).abs() < 1e-6);
 }
 
+/// Output into a closed pipe (`layermesh info X | head -0`) ends the process by SIGPIPE, as
+/// for other Unix filters, not with a panic message.
+#[cfg(unix)]
+#[test]
+fn a_closed_output_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let path = tmp("pipe.ply");
+    layermesh::mesh::io::save(&grid(4, 0.0), &path).unwrap();
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = bin().args(["info", path.to_str().unwrap(), "--json"]).stdout(writer).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}: {stderr}", out.status);
+}
+
 #[test]
 fn metro_json_has_the_documented_keys_and_values() {
     let (a, b) = (tmp("a.obj"), tmp("b.obj"));

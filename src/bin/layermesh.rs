@@ -1417,7 +1417,21 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
     Ok(ExitCode::from(EXIT_UNCONVERGED))
 }
 
+/// Rust ignores SIGPIPE, so printing to a closed pipe (`layermesh info X | head -1`) would
+/// panic in println!; restore the default so the tool ends quietly like other Unix filters.
+#[cfg(unix)]
+fn default_sigpipe() {
+    // SAFETY: setting a signal's disposition to the default at start-up, before any thread.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+#[cfg(not(unix))]
+fn default_sigpipe() {}
+
 fn main() -> ExitCode {
+    default_sigpipe();
     let raw: Vec<String> = std::env::args().skip(1).collect();
     let Some(cmd) = raw.first() else {
         eprintln!("{}", usage());
