@@ -127,7 +127,14 @@ pub(crate) fn softassign(
             level.tree.within(xi, radius2, found);
             found
                 .iter()
-                .filter(|&&(k, _)| compatible(data, level, k, vertex_normals[i], params.normal_agreement))
+                .filter(|&&(k, _)| {
+                    compatible(
+                        data,
+                        level.indices[k as usize] as usize,
+                        vertex_normals[i],
+                        params.normal_agreement,
+                    )
+                })
                 .map(|&(k, d2)| (k, (-0.5 * d2 / sigma2).exp()))
                 .filter(|&(_, g)| g > 0.0)
                 .collect()
@@ -231,10 +238,12 @@ pub(crate) fn softassign(
     (assignments, SoftassignStats { pairs })
 }
 
-fn compatible(data: &DataSet, level: &Level, k: u32, vertex_normal: DVec3, agreement: Option<f64>) -> bool {
+/// Whether data point `j` (an index into all points) may match a vertex with `vertex_normal`:
+/// always without data normals or with the test off; zero normals never veto.
+fn compatible(data: &DataSet, j: usize, vertex_normal: DVec3, agreement: Option<f64>) -> bool {
     match (agreement, data.normals) {
         (Some(min_dot), Some(normals)) => {
-            let n = normals[level.indices[k as usize] as usize];
+            let n = normals[j];
             n == DVec3::ZERO || vertex_normal == DVec3::ZERO || n.dot(vertex_normal) >= min_dot
         }
         _ => true,
@@ -259,16 +268,8 @@ pub(crate) fn closest_points(
             let target = match &data.surface {
                 Some(bvh) => bvh.closest_point_within(xi, reach2.sqrt(), None).map(|c| c.point),
                 None => data.tree.nearest_within(xi, reach2).and_then(|(j, _)| {
-                    let ok = match (params.normal_agreement, data.normals) {
-                        (Some(min_dot), Some(normals)) => {
-                            let n = normals[j as usize];
-                            n == DVec3::ZERO
-                                || vertex_normals[i] == DVec3::ZERO
-                                || n.dot(vertex_normals[i]) >= min_dot
-                        }
-                        _ => true,
-                    };
-                    ok.then(|| data.points[j as usize])
+                    compatible(data, j as usize, vertex_normals[i], params.normal_agreement)
+                        .then(|| data.points[j as usize])
                 }),
             };
             match target {

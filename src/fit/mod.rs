@@ -119,7 +119,8 @@ pub struct FitOptions {
     pub vertex_slack: bool,
     /// Column/row normalisation passes per assignment. Few passes balance softly: with a
     /// template whose surface differs from the data's, tight balancing forces far matches (on
-    /// the horse fit, 30 passes end with 20x the Metro error of 3).
+    /// the horse fit at 30 degrees, 30 passes end with a Hausdorff distance of 0.12 of the
+    /// diagonal against 0.010 for 3 passes).
     pub sinkhorn_iterations: u32,
     /// With data normals: pairs whose normals' dot product is below this are not matched.
     /// -1 disables the test.
@@ -338,9 +339,16 @@ pub fn fit(
     let mut x: Vec<DVec3> = template.positions().iter().map(|p| prealign.apply(p.as_dvec3())).collect();
     let mut similarity = prealign;
 
+    let dataset = DataSet {
+        points: &data.points,
+        normals: data.normals.as_deref(),
+        tree: PointTree::new(&data.points),
+        surface: data.mesh.map(TriangleBvh::from_mesh),
+    };
     let mean_edge = mean_edge_length(template.triangles(), &x);
-    let final_sigma =
-        options.final_sigma.unwrap_or((FINAL_SIGMA_EDGES * mean_edge).max(data_spacing(&data.points)));
+    let final_sigma = options
+        .final_sigma
+        .unwrap_or((FINAL_SIGMA_EDGES * mean_edge).max(data_spacing(&data.points, &dataset.tree)));
     let initial_sigma = options.initial_sigma.unwrap_or(0.1 * diag).max(final_sigma);
     let mut sigmas = vec![initial_sigma];
     while *sigmas.last().unwrap() * options.anneal_rate > final_sigma {
@@ -354,12 +362,6 @@ pub fn fit(
         (sigmas.len() as u64 - 1) * options.iterations_per_level as u64 + options.final_iterations as u64 + 1;
     let tracker = Tracker::new(progress, planned);
 
-    let dataset = DataSet {
-        points: &data.points,
-        normals: data.normals.as_deref(),
-        tree: PointTree::new(&data.points),
-        surface: data.mesh.map(TriangleBvh::from_mesh),
-    };
     let normal_agreement = (options.normal_agreement > -1.0).then_some(options.normal_agreement);
     let (mut seconds_matching, mut seconds_solving) = (0.0, 0.0);
     let mut iterations = 0u32;
@@ -769,13 +771,12 @@ fn springs(assignments: &[Assignment], options: &FitOptions, n: usize) -> Spring
 
 /// The median distance from a data point to its nearest neighbour (over at most 1,000 points
 /// taken at an even stride).
-fn data_spacing(points: &[DVec3]) -> f64 {
+fn data_spacing(points: &[DVec3], tree: &PointTree) -> f64 {
     if points.len() < 2 {
         return 0.0;
     }
     let stride = points.len().div_ceil(1000);
     let sample: Vec<DVec3> = points.iter().step_by(stride).copied().collect();
-    let tree = PointTree::new(points);
     let mut found = Vec::new();
     let mut d: Vec<f64> = sample
         .iter()
