@@ -20,3 +20,4 @@ pub mod spatial;
 pub mod ffi;
 pub mod param;
 pub mod simplify;
+pub mod skin;
