@@ -9,3 +9,11 @@ pub mod weights;
 pub use motion::Clip;
 pub use skeleton::{Joint, Pose, Rigid, Skeleton};
 pub use weights::{Influences, MAX_INFLUENCES, SkinWeights, WeightRepairs};
+pub mod deform;
+pub mod gltf;
+
+pub use deform::{Skinning, skin_positions};
+pub use gltf::{GltfModel, read_gltf_model};
+
+#[cfg(test)]
+pub(crate) mod tests;

@@ -1,6 +1,6 @@
 //! Skin weights: at most four (joint, weight) influences per vertex, non-negative, summing to 1.
 //!
-//! Input from files and callers is messy (CesiumMan's weights sum to 0.57-1.0); building weights
+//! Input from files and callers is messy (210 of CesiumMan's vertices have weight sums from 0.18 to 0.99); building weights
 //! repairs what has one right answer and counts it in [`WeightRepairs`]: influences beyond four
 //! keep the four largest, zero influences are dropped, sums are renormalised to 1. What cannot be
 //! repaired is an error: a negative or non-finite weight, a joint out of range, a vertex with no

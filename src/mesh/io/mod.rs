@@ -33,7 +33,7 @@
 //! counted in [`LoadReport::dropped_faces`]. Writers use Rust's shortest round-trip float
 //! formatting (text formats) or raw IEEE bits (binary), so write-then-read is bit-exact.
 
-mod gltf;
+pub(crate) mod gltf;
 mod obj;
 mod ply;
 

@@ -1,0 +1,128 @@
+//! Skinning: the control mesh carried from the bind pose to a pose by its joints.
+//!
+//! - **Linear blend** (LBS): `v' = sum_i w_i T_i v`, the classic method; it loses volume where
+//!   the joints twist or bend far (the "candy wrapper").
+//! - **Dual quaternion** (DQS, Kavan et al. 2008): the joints' rigid transforms as unit dual
+//!   quaternions, blended linearly (each taken on the hemisphere of the vertex's largest
+//!   influence) and normalised, so each vertex moves rigidly and twists keep their volume.
+//!
+//! Both are computed in the displacement form `v' = v + sum_i w_i (T_i v - v)` with joints at
+//! their bind pose (exactly the identity transform, see [`Skeleton::skinning_transforms`])
+//! contributing exactly 0, so the bind pose gives back the rest positions bit for bit.
+
+use glam::{DMat3, DQuat, DVec3, Vec3};
+use rayon::prelude::*;
+
+use super::skeleton::{Pose, Rigid, Skeleton};
+use super::weights::SkinWeights;
+use crate::error::{Error, Result};
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Skinning {
+    #[default]
+    LinearBlend = 0,
+    DualQuaternion = 1,
+}
+
+/// A joint transform in the forms the two methods use.
+#[derive(Clone, Copy)]
+struct JointTransform {
+    identity: bool,
+    matrix: DMat3,
+    translation: DVec3,
+    /// Unit dual quaternion: real part, dual part.
+    real: DQuat,
+    dual: DQuat,
+}
+
+impl JointTransform {
+    fn new(r: &Rigid) -> JointTransform {
+        let t = r.translation;
+        let dual = DQuat::from_xyzw(t.x, t.y, t.z, 0.0) * r.rotation * 0.5;
+        JointTransform {
+            identity: *r == Rigid::IDENTITY,
+            matrix: DMat3::from_quat(r.rotation),
+            translation: t,
+            real: r.rotation,
+            dual,
+        }
+    }
+}
+
+const CHUNK: usize = 1024;
+
+/// Positions of `rest` skinned into `pose`.
+pub fn skin_positions(
+    skeleton: &Skeleton,
+    weights: &SkinWeights,
+    rest: &[Vec3],
+    pose: &Pose,
+    method: Skinning,
+) -> Result<Vec<DVec3>> {
+    if weights.len() != rest.len() {
+        return Err(Error::InvalidArgument(format!(
+            "{} skin weights for {} vertices",
+            weights.len(),
+            rest.len()
+        )));
+    }
+    if let Some((v, _)) =
+        weights.influences().iter().enumerate().find(|(_, inf)| inf.iter().any(|(j, _)| j >= skeleton.len()))
+    {
+        return Err(Error::InvalidArgument(format!(
+            "vertex {v} is weighted to a joint the skeleton ({} joints) does not have",
+            skeleton.len()
+        )));
+    }
+    let transforms: Vec<JointTransform> =
+        skeleton.skinning_transforms(pose)?.iter().map(JointTransform::new).collect();
+    let mut out = vec![DVec3::ZERO; rest.len()];
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, chunk)| {
+        for (k, o) in chunk.iter_mut().enumerate() {
+            let v = c * CHUNK + k;
+            let p = rest[v].as_dvec3();
+            let inf = &weights.influences()[v];
+            *o = p + match method {
+                Skinning::LinearBlend => linear_offset(&transforms, inf, p),
+                Skinning::DualQuaternion => dual_quaternion_offset(&transforms, inf, p),
+            };
+        }
+    });
+    Ok(out)
+}
+
+fn linear_offset(transforms: &[JointTransform], inf: &super::Influences, p: DVec3) -> DVec3 {
+    let mut offset = DVec3::ZERO;
+    for (j, w) in inf.iter() {
+        let t = &transforms[j];
+        if !t.identity {
+            offset += (t.matrix * p + t.translation - p) * w;
+        }
+    }
+    offset
+}
+
+fn dual_quaternion_offset(transforms: &[JointTransform], inf: &super::Influences, p: DVec3) -> DVec3 {
+    if inf.iter().all(|(j, _)| transforms[j].identity) {
+        return DVec3::ZERO;
+    }
+    let pivot = transforms[inf.joints[0] as usize].real;
+    let (mut real, mut dual) = (DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0), DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0));
+    for (j, w) in inf.iter() {
+        let t = &transforms[j];
+        let w = if t.real.dot(pivot) < 0.0 { -w } else { w };
+        real = real + t.real * w;
+        dual = dual + t.dual * w;
+    }
+    let len = real.length();
+    if !(len > 1e-12) {
+        // Antipodal rotations cancelled: fall back to linear blending.
+        return linear_offset(transforms, inf, p);
+    }
+    let (real, dual) = (real / len, dual / len);
+    // The translation of a unit dual quaternion is the vector part of 2 dual conj(real); the
+    // part of the blended dual parallel to real only reaches the scalar part.
+    let t = dual * real.conjugate() * 2.0;
+    real * p + DVec3::new(t.x, t.y, t.z) - p
+}

@@ -1,0 +1,267 @@
+use glam::{DMat4, DQuat, DVec3, Vec3};
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use super::*;
+use crate::mesh::Mesh;
+use crate::mesh::io::test_data_dir;
+
+pub(crate) fn joint(name: &str, parent: Option<usize>, rotation: DQuat, translation: DVec3) -> Joint {
+    Joint { name: name.into(), parent, bind: Rigid::new(rotation, translation) }
+}
+
+pub(crate) fn cesium_man() -> Option<GltfModel> {
+    let dir = test_data_dir()?;
+    let path = dir.join("CesiumMan.glb");
+    let bytes = std::fs::read(&path).unwrap();
+    Some(read_gltf_model(&bytes, "CesiumMan.glb", None).unwrap())
+}
+
+fn close(a: DVec3, b: DVec3, tol: f64) -> bool {
+    (a - b).length() <= tol
+}
+
+#[test]
+fn forward_kinematics_matches_hand_computed_chain() {
+    // Root at (1,0,0) turned 90° about z; child 1 unit along the root's x, turned 90° more;
+    // grandchild 1 unit along the child's x. Root x axis = +y, child's = -x, so the child sits at
+    // (1,0,0) + (0,1,0) = (1,1,0) and the grandchild at (1,1,0) + (-1,0,0) = (0,1,0).
+    let rz = DQuat::from_rotation_z(FRAC_PI_2);
+    let skeleton = Skeleton::new(vec![
+        joint("root", None, rz, DVec3::X),
+        joint("child", Some(0), rz, DVec3::X),
+        joint("tip", Some(1), DQuat::IDENTITY, DVec3::X),
+    ])
+    .unwrap();
+    let world = skeleton.world(&skeleton.bind_pose()).unwrap();
+    assert!(close(world[0].translation, DVec3::new(1.0, 0.0, 0.0), 1e-12));
+    assert!(close(world[1].translation, DVec3::new(1.0, 1.0, 0.0), 1e-12));
+    assert!(close(world[2].translation, DVec3::new(0.0, 1.0, 0.0), 1e-12));
+    // Pose: straighten the child (identity local rotation) and move the root up by 2. The root
+    // still turns x to +y: child at (1,3,0), tip at (1,3,0) + (0,1,0) = (1,4,0).
+    let mut pose = skeleton.bind_pose();
+    pose.rotations[1] = DQuat::IDENTITY;
+    pose.translations[0] = DVec3::new(1.0, 2.0, 0.0);
+    let world = skeleton.world(&pose).unwrap();
+    assert!(close(world[1].translation, DVec3::new(1.0, 3.0, 0.0), 1e-12));
+    assert!(close(world[2].translation, DVec3::new(1.0, 4.0, 0.0), 1e-12));
+    // The skinning transform of the tip maps its bind position to its posed one.
+    let skinning = skeleton.skinning_transforms(&pose).unwrap();
+    assert!(close(skinning[2].apply(DVec3::new(0.0, 1.0, 0.0)), DVec3::new(1.0, 4.0, 0.0), 1e-12));
+    // Joints given children first work the same (order is computed).
+    let reordered = Skeleton::new(vec![
+        joint("tip", Some(2), DQuat::IDENTITY, DVec3::X),
+        joint("child", Some(2), rz, DVec3::X),
+        joint("root", None, rz, DVec3::X),
+    ])
+    .unwrap();
+    assert_eq!(reordered.order()[0], 2);
+}
+
+#[test]
+fn skeleton_errors_are_specific() {
+    let id = DQuat::IDENTITY;
+    let err = |joints: Vec<Joint>| Skeleton::new(joints).unwrap_err().to_string();
+    assert!(err(vec![]).contains("at least one joint"));
+    assert!(err(vec![joint("a", Some(3), id, DVec3::ZERO)]).contains("has parent 3"));
+    assert!(err(vec![joint("a", Some(0), id, DVec3::ZERO)]).contains("its own parent"));
+    assert!(
+        err(vec![
+            joint("r", None, id, DVec3::ZERO),
+            joint("a", Some(2), id, DVec3::ZERO),
+            joint("b", Some(1), id, DVec3::ZERO)
+        ])
+        .contains("cycle")
+    );
+    assert!(
+        err(vec![joint("a", None, id, DVec3::ZERO), joint("a", Some(0), id, DVec3::ZERO)])
+            .contains("both named 'a'")
+    );
+    assert!(err(vec![joint("a", None, id, DVec3::NAN)]).contains("non-finite"));
+    let s = Skeleton::new(vec![joint("a", None, id, DVec3::ZERO)]).unwrap();
+    let bad = Pose { rotations: vec![DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0)], translations: vec![DVec3::ZERO] };
+    assert!(s.world(&bad).unwrap_err().to_string().contains("not a finite non-zero quaternion"));
+    let short = Pose { rotations: vec![], translations: vec![] };
+    assert!(s.world(&short).unwrap_err().to_string().contains("0 rotations"));
+}
+
+#[test]
+fn weights_are_repaired_and_counted() {
+    let lists = vec![
+        vec![(0usize, 0.2), (1, 0.2)],                            // sum 0.4: renormalised
+        vec![(0, 0.1), (1, 0.2), (2, 0.3), (3, 0.25), (4, 0.15)], // five: truncated
+        vec![(2, 0.5), (2, 0.5), (1, 0.0)],                       // duplicate merged, zero dropped
+    ];
+    let (w, r) = SkinWeights::from_lists(&lists, 5).unwrap();
+    assert_eq!((r.renormalized, r.truncated, r.merged_duplicates, r.zero_influences), (2, 1, 1, 1));
+    assert!((r.min_sum - 0.4).abs() < 1e-12 && (r.max_sum - 1.0).abs() < 1e-12);
+    for inf in w.influences() {
+        let sum: f64 = inf.weights.iter().sum();
+        assert!((sum - 1.0).abs() < 1e-12);
+        assert!(inf.weights.windows(2).all(|p| p[0] >= p[1]));
+    }
+    assert_eq!(w.influences()[1].joints, [2, 3, 1, 4]);
+    assert_eq!(w.influences()[2].joints[0], 2);
+    assert_eq!(w.influences()[2].weights[0], 1.0);
+    let e = |l: Vec<Vec<(usize, f64)>>| SkinWeights::from_lists(&l, 3).unwrap_err().to_string();
+    assert!(e(vec![vec![(5, 1.0)]]).contains("joint 5 is out of range"));
+    assert!(e(vec![vec![(0, -0.5)]]).contains("negative or not finite"));
+    assert!(e(vec![vec![(0, 0.0)]]).contains("no positive skin weight"));
+    // A barycentric blend keeps four, renormalised.
+    let b = w.blend(&[(0, 0.5), (1, 0.25), (2, 0.25)]);
+    assert!((b.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    assert_eq!(b.iter().count(), 4);
+}
+
+/// A closed cylinder along x from 0 to 2 (radius 0.25), rings every 0.05, with two joints (at
+/// x = 0 and x = 1) blended linearly over 0.5 <= x <= 1.5.
+fn twist_cylinder() -> (Mesh, Skeleton, SkinWeights) {
+    let (around, rings) = (32usize, 41usize);
+    let mut positions = Vec::new();
+    for r in 0..rings {
+        let x = 2.0 * r as f64 / (rings - 1) as f64;
+        for a in 0..around {
+            let t = 2.0 * PI * a as f64 / around as f64;
+            positions.push(Vec3::new(x as f32, (0.25 * t.cos()) as f32, (0.25 * t.sin()) as f32));
+        }
+    }
+    let caps = [positions.len() as u32, positions.len() as u32 + 1];
+    positions.push(Vec3::new(0.0, 0.0, 0.0));
+    positions.push(Vec3::new(2.0, 0.0, 0.0));
+    let mut triangles = Vec::new();
+    let at = |r: usize, a: usize| (r * around + a % around) as u32;
+    for r in 0..rings - 1 {
+        for a in 0..around {
+            triangles.push([at(r, a), at(r + 1, a + 1), at(r + 1, a)]);
+            triangles.push([at(r, a), at(r, a + 1), at(r + 1, a + 1)]);
+        }
+    }
+    for a in 0..around {
+        triangles.push([caps[0], at(0, a + 1), at(0, a)]);
+        triangles.push([caps[1], at(rings - 1, a), at(rings - 1, a + 1)]);
+    }
+    let mesh = Mesh::new(positions, triangles).unwrap();
+    let skeleton = Skeleton::new(vec![
+        joint("a", None, DQuat::IDENTITY, DVec3::ZERO),
+        joint("b", Some(0), DQuat::IDENTITY, DVec3::X),
+    ])
+    .unwrap();
+    let lists: Vec<Vec<(usize, f64)>> = mesh
+        .positions()
+        .iter()
+        .map(|p| {
+            let s = ((p.x as f64 - 0.5) / 1.0).clamp(0.0, 1.0);
+            vec![(0, 1.0 - s), (1, s)]
+        })
+        .collect();
+    let (weights, _) = SkinWeights::from_lists(&lists, 2).unwrap();
+    (mesh, skeleton, weights)
+}
+
+fn volume(triangles: &[[u32; 3]], p: &[DVec3]) -> f64 {
+    triangles.iter().map(|t| p[t[0] as usize].dot(p[t[1] as usize].cross(p[t[2] as usize])) / 6.0).sum()
+}
+
+#[test]
+fn dual_quaternions_keep_the_volume_of_a_twist_that_linear_blending_collapses() {
+    let (mesh, skeleton, weights) = twist_cylinder();
+    let rest: Vec<DVec3> = mesh.positions().iter().map(|p| p.as_dvec3()).collect();
+    let v0 = volume(mesh.triangles(), &rest);
+    let mut pose = skeleton.bind_pose();
+    pose.rotations[1] = DQuat::from_rotation_x(0.9 * PI);
+    let lbs = skin_positions(&skeleton, &weights, mesh.positions(), &pose, Skinning::LinearBlend).unwrap();
+    let dqs = skin_positions(&skeleton, &weights, mesh.positions(), &pose, Skinning::DualQuaternion).unwrap();
+    let (vl, vd) = (volume(mesh.triangles(), &lbs), volume(mesh.triangles(), &dqs));
+    eprintln!(
+        "twist 162°: rest volume {v0:.5}, LBS {vl:.5} ({:.1}%), DQS {vd:.5} ({:.1}%)",
+        100.0 * vl / v0,
+        100.0 * vd / v0
+    );
+    assert!(vl < 0.75 * v0, "linear blending should lose volume: {vl} of {v0}");
+    assert!((vd / v0 - 1.0).abs() < 0.02, "dual quaternions should keep it: {vd} of {v0}");
+    // Both keep rigid parts rigid: the far end turns exactly with joint b.
+    let tip = mesh.vertex_count() - 1;
+    assert!(close(lbs[tip], dqs[tip], 1e-9));
+    assert!(close(dqs[tip], DVec3::new(2.0, 0.0, 0.0), 1e-9));
+    // DQS moves every vertex rigidly: distances to the axis are kept.
+    for (p, q) in rest.iter().zip(&dqs) {
+        let (r0, r1) = (p.y.hypot(p.z), q.y.hypot(q.z));
+        assert!((r0 - r1).abs() < 1e-9, "radius {r0} became {r1}");
+    }
+}
+
+#[test]
+fn the_bind_pose_gives_the_rest_mesh_exactly() {
+    let (mesh, skeleton, weights) = twist_cylinder();
+    for method in [Skinning::LinearBlend, Skinning::DualQuaternion] {
+        let out =
+            skin_positions(&skeleton, &weights, mesh.positions(), &skeleton.bind_pose(), method).unwrap();
+        assert!(out.iter().zip(mesh.positions()).all(|(a, b)| *a == b.as_dvec3()));
+    }
+    let Some(model) = cesium_man() else { return };
+    for method in [Skinning::LinearBlend, Skinning::DualQuaternion] {
+        let pose = model.skeleton.bind_pose();
+        let out =
+            skin_positions(&model.skeleton, &model.weights, model.mesh.positions(), &pose, method).unwrap();
+        assert!(out.iter().zip(model.mesh.positions()).all(|(a, b)| *a == b.as_dvec3()), "{method:?}");
+    }
+}
+
+#[test]
+fn cesium_man_skin_and_walk_cycle() {
+    let Some(model) = cesium_man() else { return };
+    assert_eq!(model.skeleton.len(), 19);
+    assert_eq!(model.weights.len(), 3273);
+    assert_eq!(model.skeleton.roots().collect::<Vec<_>>(), vec![0]);
+    // The file's weight sums run from 0.18 to 1 (the validator reports the same 210 vertices):
+    // renormalised and said so.
+    assert_eq!(model.repairs.renormalized, 210, "{:?}", model.repairs);
+    assert!((model.repairs.min_sum - 0.1847).abs() < 1e-3, "{:?}", model.repairs);
+    assert!(model.notes.iter().any(|n| n.contains("renormalised")), "{:?}", model.notes);
+    assert!(model.notes.iter().any(|n| n.contains("not a scene root")), "{:?}", model.notes);
+    for inf in model.weights.influences() {
+        assert!((inf.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(inf.weights.iter().all(|&w| w >= 0.0));
+    }
+    assert_eq!(model.clips.len(), 1);
+    let clip = &model.clips[0];
+    assert_eq!(clip.frames.len(), 49);
+    assert!((clip.frame_time - 2.0 / 48.0).abs() < 1e-6 && (clip.duration() - 2.0).abs() < 1e-6);
+    clip.check(&model.skeleton).unwrap();
+
+    // Our skinning against the spec's formula, sum w_j W_j IBM_j v_mesh, with v_mesh = N^-1 v
+    // and N the mesh node's world (the root node's matrix), computed with matrices.
+    let bytes = std::fs::read(test_data_dir().unwrap().join("CesiumMan.glb")).unwrap();
+    let doc = crate::mesh::io::gltf::Document::parse(&bytes, "CesiumMan.glb", None).unwrap();
+    let ibm = crate::mesh::io::gltf::read_accessor_f32(&doc, 82).unwrap();
+    let ibm: Vec<DMat4> =
+        (0..19).map(|j| DMat4::from_cols_array(&std::array::from_fn(|k| ibm[16 * j + k] as f64))).collect();
+    let n = DMat4::from_cols_array(&[
+        1.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+    ]);
+    let mut worst = 0.0f64;
+    for f in [0, 12, 30] {
+        let pose = &clip.frames[f];
+        let ours = skin_positions(
+            &model.skeleton,
+            &model.weights,
+            model.mesh.positions(),
+            pose,
+            Skinning::LinearBlend,
+        )
+        .unwrap();
+        let world = model.skeleton.world(pose).unwrap();
+        for (v, p) in model.mesh.positions().iter().enumerate() {
+            let vm = n.inverse().transform_point3(p.as_dvec3());
+            let spec: DVec3 = model.weights.influences()[v]
+                .iter()
+                .map(|(j, w)| (world[j].to_mat4() * ibm[j]).transform_point3(vm) * w)
+                .sum();
+            worst = worst.max((spec - ours[v]).length());
+        }
+        // Feet on the ground, head up: the walk is upright.
+        let (lo, hi) =
+            ours.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
+        assert!(lo > -0.05 && lo < 0.12 && hi > 1.35 && hi < 1.6, "frame {f}: y from {lo} to {hi}");
+    }
+    assert!(worst < 1e-5, "skinning differs from the spec formula by {worst}");
+}
