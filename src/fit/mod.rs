@@ -13,7 +13,7 @@
 //! Units: every length option is in data units; the defaults are derived from the data's
 //! bounding-box diagonal and the template's mean edge length, so any consistent unit works.
 
-mod align;
+pub(crate) mod align;
 mod frames;
 mod matching;
 mod solve;

@@ -15,5 +15,7 @@ pub mod gltf;
 pub use deform::{Skinning, skin_positions};
 pub use gltf::{GltfModel, read_gltf_model};
 
+pub mod retarget;
 #[cfg(test)]
 pub(crate) mod tests;
+pub use retarget::{RetargetOptions, RetargetReport, retarget};

@@ -265,3 +265,94 @@ fn cesium_man_skin_and_walk_cycle() {
     }
     assert!(worst < 1e-5, "skinning differs from the spec formula by {worst}");
 }
+
+/// A copy of `s` with joints renamed, bones scaled by `scale` and the given joints' bind
+/// rotations turned by `turn` (local), as another rig of the same character would be.
+fn other_rig(s: &Skeleton, scale: f64, turned: &[usize], turn: DQuat) -> Skeleton {
+    Skeleton::new(
+        s.joints()
+            .iter()
+            .enumerate()
+            .map(|(j, jt)| Joint {
+                name: format!("rig_{j}"),
+                parent: jt.parent,
+                bind: Rigid::new(
+                    if turned.contains(&j) { jt.bind.rotation * turn } else { jt.bind.rotation },
+                    jt.bind.translation * scale,
+                ),
+            })
+            .collect(),
+    )
+    .unwrap()
+}
+
+/// CesiumMan's walk with the non-root joints at their bind translations (the file keys them
+/// too, up to 4 mm off), so that only rotations and the root move.
+fn rotations_only(model: &GltfModel) -> Clip {
+    let mut clip = model.clips[0].clone();
+    for pose in &mut clip.frames {
+        for (j, joint) in model.skeleton.joints().iter().enumerate() {
+            if joint.parent.is_some() {
+                pose.translations[j] = joint.bind.translation;
+            }
+        }
+    }
+    clip
+}
+
+#[test]
+fn retargeting_onto_itself_reproduces_the_clip() {
+    let Some(model) = cesium_man() else { return };
+    let clip = &rotations_only(&model);
+    let (out, report) =
+        retarget(&model.skeleton, clip, &model.skeleton, &RetargetOptions::default()).unwrap();
+    assert_eq!(report.method, "structure");
+    assert_eq!(report.pairs.len(), 19, "{report:?}");
+    assert!(report.pairs.iter().all(|(s, t)| s == t), "{report:?}");
+    assert!(report.frame_rotation_degrees < 1e-6 && (report.scale - 1.0).abs() < 1e-12, "{report:?}");
+    let mut moved = 0.0f64;
+    for (a, b) in clip.frames.iter().zip(&out.frames) {
+        let (wa, wb) = (model.skeleton.world(a).unwrap(), model.skeleton.world(b).unwrap());
+        for (x, y) in wa.iter().zip(&wb) {
+            assert!(x.rotation.dot(y.rotation).abs() > 1.0 - 1e-12);
+            moved = moved.max((x.translation - y.translation).length());
+        }
+    }
+    assert!(moved < 1e-9, "joint positions differ by {moved}");
+}
+
+#[test]
+fn retargeting_handles_other_rest_poses_and_proportions() {
+    let Some(model) = cesium_man() else { return };
+    let src = &model.skeleton;
+    let clip = &rotations_only(&model);
+    // The chest's children (the neck and both upper arms) turned by 70 degrees in the target's
+    // rest pose, every bone twice as long, new names.
+    let upper_arms: Vec<usize> = (0..src.len())
+        .filter(|&j| {
+            src.children(j).count() == 1
+                && src.joints()[j].parent.is_some_and(|p| src.children(p).count() == 3)
+                && src.joints()[j].parent != Some(0)
+        })
+        .collect();
+    let target = other_rig(src, 2.0, &upper_arms, DQuat::from_rotation_x(70f64.to_radians()));
+    let (out, report) = retarget(src, clip, &target, &RetargetOptions::default()).unwrap();
+    assert_eq!(report.pairs.len(), 19, "{report:?}");
+    assert!((report.scale - 2.0).abs() < 1e-9, "{report:?}");
+    // Every bone of the target points where the source's does, at every frame.
+    let bones: Vec<(usize, usize)> =
+        (0..src.len()).filter_map(|j| src.joints()[j].parent.map(|p| (p, j))).collect();
+    let mut worst = 0.0f64;
+    for (a, b) in clip.frames.iter().zip(&out.frames) {
+        let (ws, wt) = (src.world(a).unwrap(), target.world(b).unwrap());
+        for &(p, c) in &bones {
+            let ds = (ws[c].translation - ws[p].translation).normalize();
+            let dt = (wt[c].translation - wt[p].translation).normalize();
+            worst = worst.max(ds.angle_between(dt));
+        }
+        let root_s = ws[0].translation - src.bind_world()[0].translation;
+        let root_t = wt[0].translation - target.bind_world()[0].translation;
+        assert!(close(root_t, root_s * 2.0, 1e-9));
+    }
+    assert!(worst < 1e-6, "a bone direction differs by {worst} rad");
+}
