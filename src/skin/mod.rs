@@ -19,3 +19,5 @@ pub mod retarget;
 #[cfg(test)]
 pub(crate) mod tests;
 pub use retarget::{RetargetOptions, RetargetReport, retarget};
+pub mod animate;
+pub use animate::{Detail, Frame, LayeredModel};

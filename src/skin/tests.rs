@@ -356,3 +356,83 @@ fn retargeting_handles_other_rest_poses_and_proportions() {
     }
     assert!(worst < 1e-6, "a bone direction differs by {worst} rad");
 }
+
+/// CesiumMan welded (the control mesh: 2,338 vertices), its weights following the weld.
+pub(crate) fn cesium_control(model: &GltfModel) -> (Mesh, SkinWeights) {
+    let (welded, report) = model.mesh.weld(0.0).unwrap();
+    let mut first = vec![u32::MAX; welded.vertex_count()];
+    for (v, &w) in report.remap.iter().enumerate().rev() {
+        first[w as usize] = v as u32;
+    }
+    (welded, model.weights.select(&first))
+}
+
+#[test]
+fn the_layered_model_rebuilds_its_detail_on_the_posed_control_mesh() {
+    let Some(model) = cesium_man() else { return };
+    let (control, weights) = cesium_control(&model);
+    let level = 2;
+    let per_face = crate::displacement::samples_per_face(level);
+    // A ripple of +-5 mm as the "captured detail", per face.
+    let values: Vec<f32> =
+        (0..control.triangle_count() * per_face).map(|i| 0.005 * ((i % 7) as f32 - 3.0) / 3.0).collect();
+    let detail = Detail::from_faces(&control, &values, level).unwrap();
+    let layered =
+        LayeredModel::new(model.skeleton.clone(), control.clone(), weights.clone(), Skinning::DualQuaternion)
+            .unwrap()
+            .with_detail(detail.clone())
+            .unwrap();
+    // Bind pose: control exactly the rest, detail exactly the static rebuild.
+    let rest = layered.frame(&model.skeleton.bind_pose()).unwrap();
+    assert_eq!(rest.control, control.positions());
+    let static_rebuild = crate::displacement::rebuild_faces(&control, &values, level).unwrap();
+    assert_eq!(rest.detail.as_deref().unwrap(), static_rebuild.positions());
+    // A walk frame: the same as rebuilding from the skinned control mesh, and the detail keeps
+    // its offsets from the control surface.
+    let pose = &model.clips[0].frames[20];
+    let frame = layered.frame(pose).unwrap();
+    let posed = layered.pose_control(pose).unwrap();
+    let expected = crate::displacement::rebuild_faces(&posed, &values, level).unwrap();
+    assert_eq!(frame.detail.as_deref().unwrap(), expected.positions());
+    assert!(frame.control != rest.control);
+
+    // The exact path: a parameterisation of those detail vertices over the control mesh,
+    // rebuilt on the posed control equals Param::rebuild there.
+    let (param, _) =
+        crate::param::Param::build(&control, &static_rebuild, &Default::default(), None).unwrap();
+    let exact = Detail::from_param(&param, static_rebuild.triangles().to_vec()).unwrap();
+    let at_rest = exact.positions(&control).unwrap();
+    let roundtrip = at_rest
+        .iter()
+        .zip(static_rebuild.positions())
+        .map(|(a, b)| (*a - *b).length())
+        .fold(0.0f32, f32::max);
+    assert!(roundtrip < 1e-5, "exact rebuild at rest is off by {roundtrip}");
+    let moved = exact.positions(&posed).unwrap();
+    let reference = param.rebuild(&posed).unwrap();
+    assert!(moved.iter().zip(&reference).all(|(a, b)| *a == b.as_vec3()));
+
+    // Detail weights: at most four, non-negative, summing to 1; a detail vertex on a control
+    // vertex takes that vertex's weights.
+    let dw = detail.weights(&weights).unwrap();
+    assert_eq!(dw.len(), detail.vertex_count());
+    for inf in dw.influences() {
+        assert!(
+            (inf.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12 && inf.weights.iter().all(|&w| w >= 0.0)
+        );
+    }
+    for v in [0usize, 100, 2000] {
+        let mut a: Vec<(usize, f64)> = dw.influences()[v].iter().collect();
+        let mut b: Vec<(usize, f64)> = weights.influences()[v].iter().collect();
+        a.sort_by_key(|x| x.0);
+        b.sort_by_key(|x| x.0);
+        assert_eq!(a.len(), b.len());
+        assert!(a.iter().zip(&b).all(|(x, y)| x.0 == y.0 && (x.1 - y.1).abs() < 1e-12));
+    }
+    // Wrong topology is refused.
+    let (other, _) = model.mesh.weld(0.0).unwrap();
+    let shifted = Mesh::new(other.positions().to_vec(), other.triangles()[1..].to_vec()).unwrap();
+    assert!(
+        detail.positions(&shifted).unwrap_err().to_string().contains("not the one the detail was built over")
+    );
+}

@@ -1,0 +1,306 @@
+//! Animating the layered model (paper section 3): per frame, the skeleton's pose skins the
+//! control mesh, and the captured detail is rebuilt on the deformed control mesh, either
+//! (a) exactly, from the parameterisation's (r, alpha, beta, d) of every detail vertex, or
+//! (b) at subdivision level k, from the displacement map. Both are eq 6 on the deformed
+//! control mesh with its vertex normals recomputed, so the detail rides on the surface.
+//!
+//! The work that does not depend on the pose (subdividing, reading the map, the detail
+//! vertices' parameters) is done once in [`Detail`]; a frame costs the skinning of the control
+//! mesh, its vertex normals and one eq 6 evaluation per detail vertex.
+
+use glam::{DVec2, Vec3};
+use rayon::prelude::*;
+
+use super::deform::{Skinning, skin_positions};
+use super::skeleton::{Pose, Skeleton};
+use super::weights::SkinWeights;
+use crate::displacement::rebuild::sample_bilinear;
+use crate::displacement::{Atlas, Subdivision, samples_per_face};
+use crate::error::{Error, Result};
+use crate::mesh::Mesh;
+use crate::param::Param;
+use crate::param::mapper::control_corners;
+
+/// One detail vertex over the control mesh: eq 6's (r, alpha, beta, d), or a control vertex
+/// carried as it is (`triangle == u32::MAX`, `alpha` holding its index: an unreferenced
+/// control vertex of a subdivision).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct DetailPoint {
+    triangle: u32,
+    alpha: f64,
+    beta: f64,
+    d: f64,
+}
+
+/// The detail layer, ready to be rebuilt on any deformation of its control mesh.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Detail {
+    points: Vec<DetailPoint>,
+    triangles: Vec<[u32; 3]>,
+    control_vertices: usize,
+    control_triangles: Vec<[u32; 3]>,
+}
+
+impl Detail {
+    /// The exact detail: every point of `param` (its mesh's vertices, in order) with the detail
+    /// mesh's `triangles`.
+    pub fn from_param(param: &Param, triangles: Vec<[u32; 3]>) -> Result<Detail> {
+        let n = param.points().len();
+        if let Some((t, tri)) = triangles.iter().enumerate().find(|(_, t)| t.iter().any(|&v| v as usize >= n))
+        {
+            return Err(Error::InvalidArgument(format!(
+                "detail triangle {t} {tri:?} references a vertex beyond the parameterisation's {n} points"
+            )));
+        }
+        let points = param
+            .points()
+            .iter()
+            .map(|p| DetailPoint { triangle: p.triangle, alpha: p.alpha, beta: p.beta, d: p.d })
+            .collect();
+        Ok(Detail {
+            points,
+            triangles,
+            control_vertices: param.control().vertex_count(),
+            control_triangles: param.control().triangles().to_vec(),
+        })
+    }
+
+    /// Level-k detail from a displacement image over `atlas` (bilinear, as
+    /// [`crate::displacement::rebuild_image`] reads it).
+    pub fn from_image(
+        control: &Mesh,
+        atlas: &Atlas,
+        values: &[f32],
+        width: u32,
+        height: u32,
+        level: u32,
+    ) -> Result<Detail> {
+        let (w, h) = (width as usize, height as usize);
+        if w == 0 || h == 0 || values.len() != w * h {
+            return Err(Error::InvalidArgument(format!(
+                "image of {} values does not match its size {width} x {height}",
+                values.len()
+            )));
+        }
+        if atlas.triangle_count() != control.triangle_count() {
+            return Err(Error::InvalidAtlas(format!(
+                "the atlas has {} triangles, the control mesh {}",
+                atlas.triangle_count(),
+                control.triangle_count()
+            )));
+        }
+        let sub = Subdivision::new(control, level)?;
+        let frames: Vec<[DVec2; 3]> = atlas
+            .uvs()
+            .iter()
+            .map(|uv| uv.map(|p| DVec2::new(p.x * w as f64, (1.0 - p.y) * h as f64)))
+            .collect();
+        let points = sub
+            .samples
+            .par_iter()
+            .enumerate()
+            .map(|(v, s)| {
+                if s.triangle == u32::MAX {
+                    return DetailPoint { triangle: u32::MAX, alpha: v as f64, beta: 0.0, d: 0.0 };
+                }
+                let f = &frames[s.triangle as usize];
+                let px = f[0] * s.alpha() + f[1] * s.beta() + f[2] * (1.0 - s.alpha() - s.beta());
+                DetailPoint {
+                    triangle: s.triangle,
+                    alpha: s.alpha(),
+                    beta: s.beta(),
+                    d: sample_bilinear(values, w, h, px),
+                }
+            })
+            .collect::<Vec<_>>();
+        if let Some(v) = points.iter().position(|p| !p.d.is_finite()) {
+            return Err(Error::InvalidArgument(format!(
+                "displacement at subdivision vertex {v} is not finite"
+            )));
+        }
+        Ok(Detail::from_subdivision(control, sub, points))
+    }
+
+    /// Level-k detail from per-face arrays (`samples_per_face(level)` values per control
+    /// triangle, lattice order), as [`crate::displacement::rebuild_faces`] reads them.
+    pub fn from_faces(control: &Mesh, values: &[f32], level: u32) -> Result<Detail> {
+        let sub = Subdivision::new(control, level)?;
+        let per_face = samples_per_face(level);
+        if values.len() != control.triangle_count() * per_face {
+            return Err(Error::InvalidArgument(format!(
+                "{} per-face values for {} triangles at level {level}: expected {}",
+                values.len(),
+                control.triangle_count(),
+                control.triangle_count() * per_face
+            )));
+        }
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(Error::InvalidArgument(format!("per-face value {i} is not finite")));
+        }
+        let mut by_vertex = vec![0.0f32; sub.vertex_count()];
+        for (slot, &v) in sub.face_vertices.iter().enumerate().rev() {
+            by_vertex[v as usize] = values[slot];
+        }
+        let points = sub
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(v, s)| match s.triangle {
+                u32::MAX => DetailPoint { triangle: u32::MAX, alpha: v as f64, beta: 0.0, d: 0.0 },
+                t => DetailPoint { triangle: t, alpha: s.alpha(), beta: s.beta(), d: by_vertex[v] as f64 },
+            })
+            .collect();
+        Ok(Detail::from_subdivision(control, sub, points))
+    }
+
+    fn from_subdivision(control: &Mesh, sub: Subdivision, points: Vec<DetailPoint>) -> Detail {
+        Detail {
+            points,
+            triangles: sub.triangles,
+            control_vertices: control.vertex_count(),
+            control_triangles: control.triangles().to_vec(),
+        }
+    }
+
+    pub fn vertex_count(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+
+    /// Checks that `control` has the topology this detail was built over.
+    pub fn check_control(&self, control: &Mesh) -> Result<()> {
+        if control.vertex_count() != self.control_vertices
+            || control.triangles() != self.control_triangles.as_slice()
+        {
+            return Err(Error::InvalidArgument(format!(
+                "the control mesh ({} vertices, {} triangles) is not the one the detail was built over ({} vertices, {} \
+                 triangles, same triangle list)",
+                control.vertex_count(),
+                control.triangle_count(),
+                self.control_vertices,
+                self.control_triangles.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// The detail vertices over a control mesh of the right topology (its normals recomputed).
+    pub fn positions(&self, control: &Mesh) -> Result<Vec<Vec3>> {
+        self.check_control(control)?;
+        Ok(self.positions_unchecked(control))
+    }
+
+    fn positions_unchecked(&self, control: &Mesh) -> Vec<Vec3> {
+        let corners = control_corners(control);
+        let mut out = vec![Vec3::ZERO; self.points.len()];
+        out.par_chunks_mut(4096).zip(self.points.par_chunks(4096)).for_each(|(out, points)| {
+            for (o, p) in out.iter_mut().zip(points) {
+                *o = if p.triangle == u32::MAX {
+                    control.positions()[p.alpha as usize]
+                } else {
+                    corners[p.triangle as usize].point(p.alpha, p.beta, p.d).as_vec3()
+                };
+            }
+        });
+        out
+    }
+
+    /// Skin weights for the detail vertices: the control weights of each one's triangle,
+    /// blended barycentrically (weights clamped at 0), the four largest kept and renormalised.
+    pub fn weights(&self, control_weights: &SkinWeights) -> Result<SkinWeights> {
+        if control_weights.len() != self.control_vertices {
+            return Err(Error::InvalidArgument(format!(
+                "{} control weights for a control mesh of {} vertices",
+                control_weights.len(),
+                self.control_vertices
+            )));
+        }
+        let influences = self
+            .points
+            .par_iter()
+            .map(|p| {
+                if p.triangle == u32::MAX {
+                    return control_weights.influences()[p.alpha as usize];
+                }
+                let [a, b, c] = self.control_triangles[p.triangle as usize];
+                let g = 1.0 - p.alpha - p.beta;
+                control_weights.blend(&[(a, p.alpha.max(0.0)), (b, p.beta.max(0.0)), (c, g.max(0.0))])
+            })
+            .collect();
+        Ok(SkinWeights::from_influences(influences))
+    }
+}
+
+/// The layered model: skeleton, skinned control mesh, and optionally the detail over it.
+#[derive(Clone, Debug)]
+pub struct LayeredModel {
+    pub skeleton: Skeleton,
+    /// The control mesh at the bind pose.
+    pub control: Mesh,
+    pub weights: SkinWeights,
+    pub skinning: Skinning,
+    pub detail: Option<Detail>,
+}
+
+/// One animated frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub control: Vec<Vec3>,
+    pub detail: Option<Vec<Vec3>>,
+}
+
+impl LayeredModel {
+    pub fn new(
+        skeleton: Skeleton,
+        control: Mesh,
+        weights: SkinWeights,
+        skinning: Skinning,
+    ) -> Result<LayeredModel> {
+        if weights.len() != control.vertex_count() {
+            return Err(Error::InvalidArgument(format!(
+                "{} skin weights for a control mesh of {} vertices",
+                weights.len(),
+                control.vertex_count()
+            )));
+        }
+        if let Some(v) = weights.influences().iter().position(|i| i.iter().any(|(j, _)| j >= skeleton.len()))
+        {
+            return Err(Error::InvalidArgument(format!(
+                "control vertex {v} is weighted to a joint the skeleton ({} joints) does not have",
+                skeleton.len()
+            )));
+        }
+        Ok(LayeredModel { skeleton, control, weights, skinning, detail: None })
+    }
+
+    pub fn with_detail(mut self, detail: Detail) -> Result<LayeredModel> {
+        detail.check_control(&self.control)?;
+        self.detail = Some(detail);
+        Ok(self)
+    }
+
+    /// The control mesh skinned into `pose`.
+    pub fn pose_control(&self, pose: &Pose) -> Result<Mesh> {
+        let p = skin_positions(&self.skeleton, &self.weights, self.control.positions(), pose, self.skinning)?;
+        let positions: Vec<Vec3> = p.iter().map(|v| v.as_vec3()).collect();
+        if let Some(i) = positions.iter().position(|v| !v.is_finite()) {
+            return Err(Error::InvalidArgument(format!(
+                "skinned control vertex {i} is not finite (f32 overflow)"
+            )));
+        }
+        Ok(Mesh::from_valid_parts(positions, self.control.triangles().to_vec()))
+    }
+
+    /// Skins the control mesh, then rebuilds the detail on it.
+    pub fn frame(&self, pose: &Pose) -> Result<Frame> {
+        let control = self.pose_control(pose)?;
+        let detail = self.detail.as_ref().map(|d| d.positions_unchecked(&control));
+        if let Some(i) = detail.as_ref().and_then(|d| d.iter().position(|v| !v.is_finite())) {
+            return Err(Error::InvalidArgument(format!("rebuilt detail vertex {i} is not finite")));
+        }
+        Ok(Frame { control: control.positions().to_vec(), detail })
+    }
+}
