@@ -570,3 +570,347 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
     let clip_name = Path::new(name).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     Ok((skeleton, Clip { name: clip_name, frame_time, frames }, report))
 }
+
+#[cfg(test)]
+mod tests {
+    use std::time::Instant;
+
+    use super::*;
+
+    fn read(text: &str) -> Result<(Skeleton, Clip, BvhReport)> {
+        read_bvh(text.as_bytes(), "dir/t.bvh")
+    }
+
+    fn parse_err(text: &str) -> (String, String) {
+        match read(text) {
+            Err(Error::Parse { path, location, message }) => {
+                assert_eq!(path, "dir/t.bvh");
+                (location, message)
+            }
+            other => panic!("expected a parse error, got {other:?}"),
+        }
+    }
+
+    fn close(a: DVec3, b: DVec3) -> bool {
+        (a - b).abs().max_element() < 1e-12
+    }
+
+    fn close_q(a: DQuat, b: DQuat) -> bool {
+        (a - b).length() < 1e-12
+    }
+
+    const TINY: &str = "HIERARCHY
+ROOT Root
+{
+\tOFFSET 1 2 3
+\tCHANNELS 6 Yrotation Xposition Zrotation Yposition Xrotation Zposition
+\tJOINT Child
+\t{
+\t\tOFFSET 0 2 0
+\t\tCHANNELS 4 Xrotation Zrotation Yrotation Yposition
+\t\tJOINT Tip
+\t\t{
+\t\t\tOFFSET 1 0 0
+\t\t\tCHANNELS 0
+\t\t\tEnd Site
+\t\t\t{
+\t\t\t\tOFFSET 0 0 0.5
+\t\t\t}
+\t\t}
+\t}
+}
+ROOT Prop
+{
+\tOFFSET 0 0 -4
+\tCHANNELS 1 Yrotation
+}
+MOTION
+Frames: 2
+Frame Time: 0.04
+0 0 0 0 0 0  0 0 0 0  0
+0 10 90 0 0 -1  90 90 0 3  45
+";
+
+    #[test]
+    fn tiny_file_channels_in_any_order() {
+        let (skel, clip, report) = read(TINY).unwrap();
+        let names: Vec<&str> = skel.joints().iter().map(|j| j.name.as_str()).collect();
+        assert_eq!(names, ["Root", "Child", "Tip", "Prop"]);
+        let parents: Vec<Option<usize>> = skel.joints().iter().map(|j| j.parent).collect();
+        assert_eq!(parents, [None, Some(0), Some(1), None]);
+        let offsets =
+            [DVec3::new(1.0, 2.0, 3.0), DVec3::new(0.0, 2.0, 0.0), DVec3::X, DVec3::new(0.0, 0.0, -4.0)];
+        for (j, o) in skel.joints().iter().zip(offsets) {
+            assert_eq!(j.bind, Rigid::new(DQuat::IDENTITY, o), "{}", j.name);
+        }
+        assert_eq!(
+            report,
+            BvhReport {
+                joints: 4,
+                end_sites: 1,
+                channels: 11,
+                frames: 2,
+                frame_time: 0.04,
+                joints_with_position_channels: 1,
+                end_site_offsets: vec![(2, DVec3::new(0.0, 0.0, 0.5))],
+            }
+        );
+        assert_eq!(clip.name, "t");
+        assert_eq!(clip.frame_time, 0.04);
+        assert_eq!(clip.frames.len(), 2);
+        // All channels zero: bitwise the bind pose.
+        assert_eq!(clip.frames[0], skel.bind_pose());
+
+        let pose = &clip.frames[1];
+        let s = std::f64::consts::FRAC_1_SQRT_2;
+        // Root: Ry(0)·Rz(90)·Rx(0) = Rz(90) = (0, 0, sin 45°, cos 45°); translation
+        // OFFSET + (Xposition, Yposition, Zposition) = (1, 2, 3) + (10, 0, -1).
+        assert!(close_q(pose.rotations[0], DQuat::from_xyzw(0.0, 0.0, s, s)), "{:?}", pose.rotations[0]);
+        assert_eq!(pose.translations[0], DVec3::new(11.0, 2.0, 2.0));
+        // Child: Rx(90)·Rz(90)·Ry(0). qx = (s,0,0,s), qz = (0,0,s,s):
+        // w = s·s − 0 = 1/2; v = s·(0,0,s) + s·(s,0,0) + (s,0,0)×(0,0,s) = (1/2, 0, 1/2) + (0, −1/2, 0)
+        // → (x, y, z, w) = (1/2, −1/2, 1/2, 1/2). (The other order Rz·Rx would give y = +1/2.)
+        assert!(close_q(pose.rotations[1], DQuat::from_xyzw(0.5, -0.5, 0.5, 0.5)), "{:?}", pose.rotations[1]);
+        // Yposition 3 on a non-root joint: (0, 2, 0) + (0, 3, 0).
+        assert_eq!(pose.translations[1], DVec3::new(0.0, 5.0, 0.0));
+        assert_eq!(pose.rotations[2], DQuat::IDENTITY);
+        assert_eq!(pose.translations[2], DVec3::X);
+        // Prop: Ry(45) = (0, sin 22.5°, 0, cos 22.5°); no position channels: translation = OFFSET.
+        let (s8, c8) = 22.5f64.to_radians().sin_cos();
+        assert!(close_q(pose.rotations[3], DQuat::from_xyzw(0.0, s8, 0.0, c8)), "{:?}", pose.rotations[3]);
+        assert_eq!(pose.translations[3], DVec3::new(0.0, 0.0, -4.0));
+
+        // Forward kinematics. Rz(90) maps (x,y,z) → (−y,x,z); Rx(90) maps (x,y,z) → (x,−z,y).
+        // Child = (11,2,2) + Rz(90)·(0,5,0) = (11,2,2) + (−5,0,0) = (6,2,2).
+        // Tip = Child + Rz(90)·Rx(90)·Rz(90)·(1,0,0) = (6,2,2) + Rz(90)·Rx(90)·(0,1,0)
+        //     = (6,2,2) + Rz(90)·(0,0,1) = (6,2,3).
+        // End site = Tip + Rz(90)·Rx(90)·Rz(90)·(0,0,0.5) = (6,2,3) + Rz(90)·Rx(90)·(0,0,0.5)
+        //          = (6,2,3) + Rz(90)·(0,−0.5,0) = (6,2,3) + (0.5,0,0) = (6.5,2,3).
+        let world = skel.world(pose).unwrap();
+        assert!(close(world[1].translation, DVec3::new(6.0, 2.0, 2.0)), "{:?}", world[1].translation);
+        assert!(close(world[2].translation, DVec3::new(6.0, 2.0, 3.0)), "{:?}", world[2].translation);
+        let (j, o) = report.end_site_offsets[0];
+        assert!(close(world[j].apply(o), DVec3::new(6.5, 2.0, 3.0)), "{:?}", world[j].apply(o));
+        clip.check(&skel).unwrap();
+    }
+
+    #[test]
+    fn whitespace_variants_read_the_same() {
+        let reference = read(TINY).unwrap();
+        let frames_at = TINY.find("0 0 0 0").unwrap();
+        let (head, tail) = TINY.split_at(frames_at);
+        let tail = tail.replace("  ", "\t \t").replace('\n', " \n\n");
+        let crlf =
+            format!("\u{feff}{}{tail}\t\n \n\n", head.replace('\n', "\r\n").replace("{\r\n", "{ \t\r\n"));
+        assert_eq!(read(&crlf).unwrap(), reference);
+        // Lower-case keywords, `{` at the end of the JOINT line, `Frames:N` without a blank.
+        let loose = TINY
+            .replace("JOINT Child\n\t{", "joint Child {")
+            .replace("End Site", "end site")
+            .replace("Frames: 2", "Frames:2")
+            .replace("Xrotation", "XROTATION");
+        assert_eq!(read(&loose).unwrap(), reference);
+    }
+
+    #[test]
+    fn no_frames_and_no_channels() {
+        let empty = TINY.replace("Frames: 2", "Frames: 0");
+        let cut = &empty[..empty.find("0 0 0 0").unwrap()];
+        let (_, clip, report) = read(cut).unwrap();
+        assert!(clip.frames.is_empty());
+        assert_eq!(report.frames, 0);
+        let (location, message) = parse_err(&empty);
+        assert_eq!(location, "line 29");
+        assert!(message.contains("unexpected '0' after the last frame (0 frames)"), "{message}");
+
+        let text = "HIERARCHY\nROOT A\n{\nOFFSET 1 2 3\n}\nMOTION\nFrames: 3\nFrame Time: 1\n\n";
+        let (skel, clip, report) = read(text).unwrap();
+        assert_eq!(report.channels, 0);
+        assert_eq!(clip.frames, vec![skel.bind_pose(); 3]);
+    }
+
+    /// A small valid file; the error cases edit it.
+    const BASE: &str = "HIERARCHY
+ROOT A
+{
+\tOFFSET 0 0 0
+\tCHANNELS 3 Xposition Yposition Zposition
+\tJOINT B
+\t{
+\t\tOFFSET 0 1 0
+\t\tCHANNELS 1 Zrotation
+\t\tEnd Site
+\t\t{
+\t\t\tOFFSET 0 1 0
+\t\t}
+\t}
+}
+MOTION
+Frames: 2
+Frame Time: 0.5
+1 2 3 4
+5 6 7 8
+";
+
+    /// BASE with line `n` (1-based) replaced by `new` (several lines allowed, or none).
+    fn with_line(n: usize, new: &str) -> String {
+        let mut lines: Vec<&str> = BASE.lines().collect();
+        if new.is_empty() {
+            lines.remove(n - 1);
+        } else {
+            lines[n - 1] = new;
+        }
+        lines.join("\n") + "\n"
+    }
+
+    #[test]
+    fn malformed_files_name_the_line() {
+        read(BASE).unwrap();
+        let cases: Vec<(String, &str, &str)> = vec![
+            (String::new(), "end of file", "the file is empty"),
+            (with_line(1, "HIERARCH"), "line 1", "expected 'HIERARCHY', found 'HIERARCH'"),
+            (with_line(3, ""), "line 3", "expected '{' to open joint 'A' (line 2), found 'OFFSET'"),
+            (with_line(4, "\tOFFSET 0 0"), "line 4", "OFFSET of joint 'A' (line 2) needs 3 numbers, found 2"),
+            (with_line(8, "\t\tOFFSET 0 1 0 7"), "line 8", "needs 3 numbers, found 4"),
+            (with_line(8, "\t\tOFFSET 0 x 0"), "line 8", "invalid number 'x'"),
+            (with_line(12, "\t\t\tOFFSET 0 inf 0"), "line 12", "number 'inf' is not finite"),
+            (with_line(5, "\tCHANNELS 3 Xposition Yposition"), "line 5", "says 3 channels but lists 2"),
+            (with_line(5, "\tCHANNELS 7 Xposition"), "line 5", "CHANNELS count '7' of joint 'A' (line 2)"),
+            (with_line(9, "\t\tCHANNELS 1 Wrotation"), "line 9", "unknown channel 'Wrotation'"),
+            (
+                with_line(9, "\t\tCHANNELS 2 Zrotation zrotation"),
+                "line 9",
+                "channel Zrotation is listed twice",
+            ),
+            (with_line(8, ""), "line 9", "joint 'B' (line 6) has no OFFSET before its children"),
+            (with_line(4, "\tBOGUS 1"), "line 4", "unexpected 'BOGUS' in joint 'A' (line 2)"),
+            (with_line(10, "\t\tEnd Sight"), "line 10", "expected 'End Site', found 'End Sight'"),
+            (
+                with_line(11, "\t\t{ CHANNELS 0"),
+                "line 11",
+                "unexpected 'CHANNELS' in the End Site at line 10",
+            ),
+            (with_line(6, "\tJOINT A"), "line 6", "joint name 'A' is used twice (first at line 2)"),
+            (with_line(6, "\tROOT B"), "line 6", "ROOT inside joint 'A' (line 2)"),
+            (with_line(15, ""), "line 15", "MOTION inside joint 'A' (line 2): missing '}'"),
+            (with_line(15, "}\n}"), "line 16", "unmatched '}'"),
+            (BASE[..BASE.find("MOTION").unwrap()].to_string(), "end of file", "missing MOTION section"),
+            (
+                BASE[..BASE.find("\n\t}\n}").unwrap()].to_string(),
+                "end of file",
+                "joint 'B' (line 6) is not closed",
+            ),
+            (with_line(17, "Frames: 20000000"), "line 17", "20000000 frames exceed the limit of 10000000"),
+            (with_line(17, "Frames: -1"), "line 17", "frame count '-1' is not a whole number"),
+            (with_line(17, "Frame: 2"), "line 17", "expected 'Frames:', found 'Frame:'"),
+            (with_line(18, "Frame Time: 0"), "line 18", "frame time '0' is not a positive number"),
+            (with_line(18, "Frame Time: NaN"), "line 18", "frame time 'NaN' is not a positive number"),
+            (with_line(18, ""), "line 18", "expected 'Frame Time:', found '1'"),
+            (with_line(19, "1 2 3"), "line 19", "frame 0 has 3 numbers, expected 4 (one per channel)"),
+            (with_line(20, "5 6 7 8 9"), "line 20", "frame 1 has 5 numbers, expected 4"),
+            (with_line(20, "5 6 seven 8"), "line 20", "frame 1: invalid number 'seven'"),
+            (with_line(19, "1 2 NaN 4"), "line 19", "frame 0: number 'NaN' is not finite"),
+            (with_line(20, ""), "end of file", "the file declares 2 frames but holds only 1"),
+            (
+                with_line(20, "5 6 7 8\n\n9 10 11 12"),
+                "line 22",
+                "unexpected '9' after the last frame (2 frames)",
+            ),
+            (with_line(20, "5 6 7 8\n}"), "line 21", "unexpected '}' after the last frame"),
+        ];
+        for (text, location, fragment) in &cases {
+            let (loc, message) = parse_err(text);
+            assert_eq!((loc.as_str(), message.contains(fragment)), (*location, true), "{message}\n{text}");
+        }
+        // Non-UTF-8 bytes, on line 6.
+        let mut bytes = BASE.as_bytes().to_vec();
+        let at = BASE.find("JOINT B").unwrap() + 6;
+        bytes[at] = 0xFF;
+        match read_bvh(&bytes, "x.bvh") {
+            Err(Error::Parse { location, message, .. }) => {
+                assert_eq!(location, "line 6");
+                assert!(message.contains("not valid UTF-8"), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    fn real_file() -> Option<Vec<u8>> {
+        let dir = crate::mesh::io::test_data_dir()?;
+        let path = dir.join("cmu_01_01.bvh");
+        Some(std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())))
+    }
+
+    #[test]
+    fn real_cmu_file() {
+        let Some(bytes) = real_file() else { return };
+        let mut times = Vec::new();
+        let mut result = None;
+        for _ in 0..5 {
+            let start = Instant::now();
+            result = Some(read_bvh(&bytes, "cmu_01_01.bvh").unwrap());
+            times.push(start.elapsed());
+        }
+        times.sort();
+        eprintln!("cmu_01_01.bvh: parse times {times:.2?}, median {:.2?}", times[2]);
+        let (skel, clip, report) = result.unwrap();
+        assert_eq!(report.joints, 31);
+        assert_eq!(skel.len(), 31);
+        assert_eq!(report.end_sites, 7);
+        assert_eq!(report.channels, 96);
+        assert_eq!(report.frames, 2752);
+        assert_eq!(clip.frames.len(), 2752);
+        assert_eq!(report.frame_time, 0.0083333);
+        assert_eq!(report.joints_with_position_channels, 0);
+        assert_eq!(clip.name, "cmu_01_01");
+        assert_eq!(skel.joints()[0].name, "Hips");
+        assert_eq!(skel.roots().collect::<Vec<_>>(), [0]);
+        assert!(close(clip.frames[0].translations[0], DVec3::new(9.3722, 17.8693, -17.3198)));
+        clip.check(&skel).unwrap();
+
+        let ys: Vec<f64> = skel.bind_world().iter().map(|w| w.translation.y).collect();
+        let height =
+            ys.iter().copied().fold(f64::MIN, f64::max) - ys.iter().copied().fold(f64::MAX, f64::min);
+        let with_ends = report.end_site_offsets.iter().map(|&(j, o)| skel.bind_world()[j].apply(o).y);
+        let ys_all: Vec<f64> = ys.iter().copied().chain(with_ends).collect();
+        let height_all =
+            ys_all.iter().copied().fold(f64::MIN, f64::max) - ys_all.iter().copied().fold(f64::MAX, f64::min);
+        let xs: Vec<f64> = skel.bind_world().iter().map(|w| w.translation.x).collect();
+        let span = xs.iter().copied().fold(f64::MIN, f64::max) - xs.iter().copied().fold(f64::MAX, f64::min);
+        eprintln!(
+            "cmu_01_01.bvh: bind height {height:.4} (joints), {height_all:.4} (with end sites); joint x span {span:.4}"
+        );
+        // The README's 25.7-unit height counts the end sites (the top one is above the head
+        // joint); the joints alone span 23.881.
+        assert!((height_all - 25.7).abs() < 0.1, "bind height with end sites {height_all}");
+        assert!((height - 23.881).abs() < 1e-3, "bind height of the joints {height}");
+    }
+
+    /// Truncating the real file anywhere fails cleanly, except inside the last number of the
+    /// last frame (the frame is then complete, with a shorter last number).
+    #[test]
+    fn truncations_fail_without_panicking() {
+        let Some(bytes) = real_file() else { return };
+        let text = std::str::from_utf8(&bytes).unwrap();
+        let body = text.trim_end();
+        let last_token = body.rfind(is_blank).unwrap() + 1;
+        let header_end = text.find("Frame Time").unwrap() + 40;
+        let mut cuts: Vec<usize> = (0..header_end).step_by(7).collect();
+        cuts.extend((0..200).map(|k| k * bytes.len() / 200));
+        cuts.extend(last_token - 30..bytes.len());
+        let mut ok = 0;
+        for &cut in &cuts {
+            let result = std::panic::catch_unwind(|| read_bvh(&bytes[..cut], "cut.bvh"));
+            match result {
+                Err(_) => panic!("panic when truncated at byte {cut}"),
+                Ok(Ok(_)) => {
+                    assert!(cut > last_token, "truncated at byte {cut} of {} parsed", bytes.len());
+                    ok += 1;
+                }
+                Ok(Err(Error::Parse { .. })) => {}
+                Ok(Err(e)) => panic!("truncated at byte {cut}: not a parse error: {e}"),
+            }
+        }
+        assert!(ok >= 2, "the whole file and the file less its newline parse");
+    }
+}
