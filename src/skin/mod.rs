@@ -20,6 +20,6 @@ pub use gltf::{GltfModel, read_gltf_model};
 pub mod retarget;
 #[cfg(test)]
 pub(crate) mod tests;
-pub use retarget::{RetargetOptions, RetargetReport, retarget};
+pub use retarget::{RetargetOptions, RetargetReport, RootMotion, retarget};
 pub mod animate;
 pub use animate::{Detail, Frame, LayeredModel};

@@ -24,9 +24,9 @@
 //! `world_rot_j = G S_s S0_s^-1 G^-1 A_j T0_j`: at the source's rest pose every mapped target
 //! bone points as the source's does, and from there it turns as the source turns. Unmapped
 //! joints keep their rest local rotation; joints without a mapped descendant use the A of their
-//! nearest mapped ancestor. Only rotations transfer, plus the root's displacement, rotated by G
-//! and scaled by the ratio of leg lengths (thigh + shin; or the given scale); bone lengths stay
-//! the target's.
+//! nearest mapped ancestor. Only rotations transfer, plus the root's motion (see
+//! [`RootMotion`]), rotated by G and scaled by the ratio of leg lengths (thigh + shin; or the
+//! given scale); bone lengths stay the target's.
 //!
 //! **Limits.** No foot-contact or self-contact fixing (feet can slide or sink when proportions
 //! differ), no finger mapping beyond the hand, twist about a bone is taken from the source as
@@ -36,7 +36,7 @@
 use glam::{DMat3, DQuat, DVec3};
 
 use super::motion::Clip;
-use super::skeleton::Skeleton;
+use super::skeleton::{Rigid, Skeleton};
 use crate::error::{Error, Result};
 use crate::fit::align::Similarity;
 
@@ -47,6 +47,22 @@ pub struct RetargetOptions {
     /// Factor on the root's displacement; None: the ratio of leg lengths (or of the mapped
     /// joints' spread without a humanoid structure).
     pub scale: Option<f64>,
+    /// Keep the target's feet on the ground (the default): see [`RootMotion`].
+    pub root_motion: RootMotion,
+}
+
+/// How the root's motion transfers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RootMotion {
+    /// Across the up axis, the source hips' displacement from their rest position (rotated by
+    /// G, scaled); along it, the hips' height above the clip's floor (its lowest joint over
+    /// all frames), scaled, set above the target's lowest rest joint. Clips whose rest pose
+    /// floats (CMU BVH rest hips at y = 0) then stand on the ground.
+    #[default]
+    Grounded,
+    /// The source hips' displacement from their rest position, rotated by G and scaled, in all
+    /// three axes.
+    Relative,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -361,9 +377,14 @@ pub fn retarget(
     }
     let s_root = pairs.first().map(|&(s, _)| s).unwrap_or(0);
     let s_root = src_h.as_ref().map(|h| h.hips).unwrap_or(s_root);
+    let source_worlds: Vec<Vec<Rigid>> =
+        clip.frames.iter().map(|p| source.world(p)).collect::<Result<_>>()?;
+    let s_up = g.conjugate() * up;
+    let floor = source_worlds.iter().flatten().map(|r| r.translation.dot(s_up)).fold(f64::INFINITY, f64::min);
+    let t_lowest = t_pos.iter().map(|p| p.dot(up)).fold(f64::INFINITY, f64::min);
+    let t_hips = tgt_h.as_ref().map(|h| h.hips).unwrap_or_else(|| target.roots().next().unwrap_or(0));
     let mut frames = Vec::with_capacity(clip.frames.len());
-    for pose in &clip.frames {
-        let sw = source.world(pose)?;
+    for sw in &source_worlds {
         let mut world_rot = vec![DQuat::IDENTITY; target.len()];
         let mut out = target.bind_pose();
         for &j in target.order() {
@@ -381,7 +402,11 @@ pub fn retarget(
             };
             out.rotations[j] = (parent_rot.conjugate() * world_rot[j]).normalize();
         }
-        let delta = g * (sw[s_root].translation - s_rest[s_root].translation) * scale;
+        let mut delta = g * (sw[s_root].translation - s_rest[s_root].translation) * scale;
+        if options.root_motion == RootMotion::Grounded && floor.is_finite() {
+            let height = t_lowest + scale * (sw[s_root].translation.dot(s_up) - floor);
+            delta += up * (height - (t_pos[t_hips].dot(up) + delta.dot(up)));
+        }
         for r in target.roots() {
             out.translations[r] = target.joints()[r].bind.translation + delta;
         }

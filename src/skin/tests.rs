@@ -304,8 +304,8 @@ fn rotations_only(model: &GltfModel) -> Clip {
 fn retargeting_onto_itself_reproduces_the_clip() {
     let Some(model) = cesium_man() else { return };
     let clip = &rotations_only(&model);
-    let (out, report) =
-        retarget(&model.skeleton, clip, &model.skeleton, &RetargetOptions::default()).unwrap();
+    let relative = RetargetOptions { root_motion: RootMotion::Relative, ..Default::default() };
+    let (out, report) = retarget(&model.skeleton, clip, &model.skeleton, &relative).unwrap();
     assert_eq!(report.method, "structure");
     assert_eq!(report.pairs.len(), 19, "{report:?}");
     assert!(report.pairs.iter().all(|(s, t)| s == t), "{report:?}");
@@ -319,6 +319,14 @@ fn retargeting_onto_itself_reproduces_the_clip() {
         }
     }
     assert!(moved < 1e-9, "joint positions differ by {moved}");
+    // Grounded, the clip only shifts by one constant along the up axis: its lowest joint over
+    // the walk goes to the rest pose's lowest.
+    let (grounded, _) =
+        retarget(&model.skeleton, clip, &model.skeleton, &RetargetOptions::default()).unwrap();
+    let shifts: Vec<DVec3> =
+        grounded.frames.iter().zip(&out.frames).map(|(a, b)| a.translations[0] - b.translations[0]).collect();
+    assert!(shifts.iter().all(|d| (*d - shifts[0]).length() < 1e-9));
+    assert!(shifts[0].length() < 0.03, "grounding moved the walk by {}", shifts[0]);
 }
 
 #[test]
@@ -336,7 +344,8 @@ fn retargeting_handles_other_rest_poses_and_proportions() {
         })
         .collect();
     let target = other_rig(src, 2.0, &upper_arms, DQuat::from_rotation_x(70f64.to_radians()));
-    let (out, report) = retarget(src, clip, &target, &RetargetOptions::default()).unwrap();
+    let relative = RetargetOptions { root_motion: RootMotion::Relative, ..Default::default() };
+    let (out, report) = retarget(src, clip, &target, &relative).unwrap();
     assert_eq!(report.pairs.len(), 19, "{report:?}");
     assert!((report.scale - 2.0).abs() < 1e-9, "{report:?}");
     // Every bone of the target points where the source's does, at every frame.
@@ -434,5 +443,63 @@ fn the_layered_model_rebuilds_its_detail_on_the_posed_control_mesh() {
     let shifted = Mesh::new(other.positions().to_vec(), other.triangles()[1..].to_vec()).unwrap();
     assert!(
         detail.positions(&shifted).unwrap_err().to_string().contains("not the one the detail was built over")
+    );
+}
+
+#[test]
+fn a_cmu_clip_is_retargeted_onto_cesium_man() {
+    let Some(model) = cesium_man() else { return };
+    let dir = test_data_dir().unwrap();
+    let bytes = std::fs::read(dir.join("cmu_01_01.bvh")).unwrap();
+    let (cmu, clip, _) = read_bvh(&bytes, "cmu_01_01.bvh").unwrap();
+    let (out, report) = retarget(&cmu, &clip, &model.skeleton, &RetargetOptions::default()).unwrap();
+    eprintln!("{report:?}");
+    assert_eq!(report.method, "structure");
+    assert_eq!(report.sides, ["names", "rest pose"]);
+    assert_eq!(report.pairs.len(), 19, "every CesiumMan joint has a source");
+    let target_of = |s: &str| {
+        let t =
+            &report.pairs.iter().find(|p| p.0 == s).unwrap_or_else(|| panic!("{s} unmapped: {report:?}")).1;
+        model.skeleton.find(t).unwrap()
+    };
+    // CesiumMan faces +x with y up, so its left is -z.
+    let z = |s: &str| model.skeleton.bind_world()[target_of(s)].translation.z;
+    for (left, right) in [
+        ("LeftUpLeg", "RightUpLeg"),
+        ("LeftLeg", "RightLeg"),
+        ("LeftArm", "RightArm"),
+        ("LeftHand", "RightHand"),
+    ] {
+        assert!(z(left) < -0.03 && z(right) > 0.03, "{left}: z {}, {right}: z {}", z(left), z(right));
+    }
+    assert_eq!(model.skeleton.joints()[target_of("Hips")].parent, None);
+    // Legs: CesiumMan's thigh + shin (0.542 m) over CMU's (14.65 units).
+    assert!((report.scale - 0.542 / 14.65).abs() < 0.002, "scale {}", report.scale);
+    // The hops stay on the ground and upright; the root travels about 67 units * scale along
+    // CesiumMan's forward (+x) axis.
+    let (mut lowest, mut highest_low, mut travel) =
+        (f64::INFINITY, f64::NEG_INFINITY, (f64::INFINITY, f64::NEG_INFINITY));
+    for pose in &out.frames {
+        let w = model.skeleton.world(pose).unwrap();
+        let low = w.iter().map(|r| r.translation.y).fold(f64::INFINITY, f64::min);
+        let head = w[target_of("Head")].translation.y;
+        assert!(head > 0.8, "head at {head}");
+        lowest = lowest.min(low);
+        highest_low = highest_low.max(low);
+        travel = (travel.0.min(w[0].translation.x), travel.1.max(w[0].translation.x));
+    }
+    eprintln!(
+        "lowest joint from {lowest:.3} to {highest_low:.3} m; root x from {:.3} to {:.3}",
+        travel.0, travel.1
+    );
+    assert!(
+        lowest > -0.05 && lowest < 0.1 && highest_low < 0.6,
+        "lowest joint from {lowest} to {highest_low}"
+    );
+    assert!(
+        travel.1 - travel.0 > 1.5 && travel.1 - travel.0 < 4.0,
+        "root x from {} to {}",
+        travel.0,
+        travel.1
     );
 }
