@@ -112,11 +112,11 @@ fn dual_quaternion_offset(transforms: &[JointTransform], inf: &super::Influences
     for (j, w) in inf.iter() {
         let t = &transforms[j];
         let w = if t.real.dot(pivot) < 0.0 { -w } else { w };
-        real = real + t.real * w;
-        dual = dual + t.dual * w;
+        real += t.real * w;
+        dual += t.dual * w;
     }
     let len = real.length();
-    if !(len > 1e-12) {
+    if len.is_nan() || len <= 1e-12 {
         // Antipodal rotations cancelled: fall back to linear blending.
         return linear_offset(transforms, inf, p);
     }

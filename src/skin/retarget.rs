@@ -151,8 +151,8 @@ fn side_of_names(s: &Skeleton, chain: &[usize]) -> i32 {
             lower.split(|c: char| !c.is_ascii_alphanumeric()).filter(|t| !t.is_empty()).collect();
         let capital_after =
             |c: char| base.starts_with(c) && base[1..].starts_with(|x: char| x.is_ascii_uppercase());
-        let left = lower.contains("left") || tokens.iter().any(|t| *t == "l") || capital_after('L');
-        let right = lower.contains("right") || tokens.iter().any(|t| *t == "r") || capital_after('R');
+        let left = lower.contains("left") || tokens.contains(&"l") || capital_after('L');
+        let right = lower.contains("right") || tokens.contains(&"r") || capital_after('R');
         vote += left as i32 - right as i32;
     }
     vote.signum()
@@ -250,7 +250,7 @@ fn role_pairs(src: &Humanoid, tgt: &Humanoid) -> Vec<(usize, usize)> {
     let proportional = |s: &[usize], t: &[usize], pairs: &mut Vec<(usize, usize)>| {
         let (m, n) = (s.len() - 1, t.len() - 1);
         for (k, &tj) in t.iter().enumerate() {
-            let sk = if n == 0 { m } else { (k * m + n / 2) / n };
+            let sk = (k * m + n / 2).checked_div(n).unwrap_or(m);
             pairs.push((s[sk], tj));
         }
     };
@@ -435,11 +435,11 @@ pub fn retarget(
 /// For each joint, its nearest mapped descendants (one per child subtree at most).
 fn mapped_descendants(s: &Skeleton, source_of: &[Option<usize>]) -> Vec<Vec<usize>> {
     let mut out = vec![Vec::new(); s.len()];
-    for j in 0..s.len() {
+    for (j, found) in out.iter_mut().enumerate() {
         let mut stack: Vec<usize> = s.children(j).collect();
         while let Some(c) = stack.pop() {
             if source_of[c].is_some() {
-                out[j].push(c);
+                found.push(c);
             } else {
                 stack.extend(s.children(c));
             }

@@ -212,7 +212,7 @@ impl Skeleton {
         let mut out = pose.clone();
         for (j, q) in out.rotations.iter_mut().enumerate() {
             let len2 = q.length_squared();
-            if !q.is_finite() || !(len2 > 1e-24) {
+            if !q.is_finite() || len2 <= 1e-24 {
                 return Err(Error::InvalidArgument(format!(
                     "pose rotation {j} ('{}') is not a finite non-zero quaternion",
                     self.joints[j].name

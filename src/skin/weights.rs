@@ -88,7 +88,7 @@ impl SkinWeights {
                 }
             }
             let sum: f64 = scratch.iter().map(|x| x.1).sum();
-            if !(sum > 0.0) {
+            if sum.is_nan() || sum <= 0.0 {
                 return Err(Error::InvalidArgument(format!("vertex {v} has no positive skin weight")));
             }
             repairs.min_sum = repairs.min_sum.min(sum);
@@ -170,7 +170,7 @@ impl SkinWeights {
     pub fn blend(&self, terms: &[(u32, f64)]) -> Influences {
         let mut acc: Vec<(usize, f64)> = Vec::with_capacity(12);
         for &(v, t) in terms {
-            if !(t > 0.0) {
+            if t.is_nan() || t <= 0.0 {
                 continue;
             }
             for (j, w) in self.influences[v as usize].iter() {
