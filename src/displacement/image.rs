@@ -295,7 +295,7 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
-fn encode_png(
+pub(crate) fn encode_png(
     image: &DisplacementImage,
     mask: Option<&[u8]>,
     q: Quantisation,

@@ -5,7 +5,8 @@
 //! case), [`save`] likewise (`.obj`, `.ply`; glTF files cannot be written yet and give
 //! [`Error::Unsupported`]); [`save_as`] takes the format explicitly. [`read_obj`], [`read_ply`],
 //! [`read_gltf`], [`write_obj`] and [`write_ply`] work in memory. `load` reads a `.gltf` file's
-//! external buffers from the file's directory.
+//! external buffers from the file's directory. (Skinned, animated `.glb` files are written by
+//! [`crate::skin::write_glb`].)
 //!
 //! glTF files give one mesh: the triangle primitives of the default scene, placed by the node
 //! hierarchy (skinned meshes in their bind pose, the skin not applied), with TEXCOORD_0 as the
@@ -33,7 +34,7 @@
 //! counted in [`LoadReport::dropped_faces`]. Writers use Rust's shortest round-trip float
 //! formatting (text formats) or raw IEEE bits (binary), so write-then-read is bit-exact.
 
-mod gltf;
+pub(crate) mod gltf;
 mod obj;
 mod ply;
 
