@@ -5,6 +5,7 @@
 pub mod animate;
 pub mod bvh;
 pub mod deform;
+pub mod export;
 pub mod gltf;
 pub mod heat;
 pub mod motion;
@@ -15,6 +16,7 @@ pub mod weights;
 pub use animate::{Detail, Frame, LayeredModel};
 pub use bvh::{BvhReport, read_bvh};
 pub use deform::{Skinning, skin_positions};
+pub use export::{ExportImage, ExportMesh, GltfExport, write_glb};
 pub use gltf::{GltfModel, read_gltf_model};
 pub use heat::{HeatOptions, HeatReport, bone_heat};
 pub use motion::Clip;
