@@ -12,6 +12,7 @@ use glam::{DVec2, Vec3};
 use rayon::prelude::*;
 
 use super::deform::{Skinning, skin_positions};
+use super::motion::Clip;
 use super::skeleton::{Pose, Skeleton};
 use super::weights::SkinWeights;
 use crate::displacement::rebuild::sample_bilinear;
@@ -303,4 +304,121 @@ impl LayeredModel {
         }
         Ok(Frame { control: control.positions().to_vec(), detail })
     }
+}
+
+/// A displacement image to put in an export, over the control mesh's atlas.
+#[derive(Clone, Copy, Debug)]
+pub struct MapLayer<'a> {
+    pub atlas: &'a Atlas,
+    /// Row-major d values, row 0 at the top.
+    pub values: &'a [f32],
+    pub width: u32,
+    pub height: u32,
+}
+
+/// What [`LayeredModel::to_glb`] writes besides the skeleton and the skinned control mesh.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LayeredExport<'a> {
+    /// The animation (poses of the model's skeleton).
+    pub clip: Option<&'a Clip>,
+    /// The displacement map, stored as a 16-bit PNG with the atlas as the control mesh's
+    /// TEXCOORD_0 (the control vertices are split where the atlas has seams; the weights follow).
+    pub map: Option<MapLayer<'a>>,
+    /// Also write the detail mesh (the model's [`Detail`] rebuilt at the bind pose), skinned with
+    /// weights blended from the control mesh's through the parameterisation.
+    pub detail: bool,
+}
+
+impl LayeredModel {
+    /// A .glb of the layered model: skeleton, skinned control mesh ("control"), optionally the
+    /// skinned detail mesh ("detail"), the clip and the displacement map.
+    pub fn to_glb(&self, export: &LayeredExport) -> Result<Vec<u8>> {
+        use super::export::{ExportImage, ExportMesh, GltfExport, write_glb};
+        let (control, control_weights, png) = match &export.map {
+            Some(map) => {
+                let (mesh, vertices) = split_at_atlas_seams(&self.control, map.atlas)?;
+                let image = crate::displacement::image::DisplacementImage {
+                    width: map.width,
+                    height: map.height,
+                    values: map.values.to_vec(),
+                };
+                if map.values.len() != map.width as usize * map.height as usize || map.values.is_empty() {
+                    return Err(Error::InvalidArgument(format!(
+                        "displacement image of {} values does not match its size {} x {}",
+                        map.values.len(),
+                        map.width,
+                        map.height
+                    )));
+                }
+                let q = crate::displacement::image::quantisation_for(map.values, None);
+                let png = crate::displacement::image::encode_png(&image, None, q, "displacement")?;
+                (mesh, self.weights.select(&vertices), Some((png, q)))
+            }
+            None => (self.control.clone(), self.weights.clone(), None),
+        };
+        let detail = match (&self.detail, export.detail) {
+            (Some(d), true) => {
+                let mesh = Mesh::new(d.positions(&self.control)?, d.triangles().to_vec())?;
+                Some((mesh, d.weights(&self.weights)?))
+            }
+            (None, true) => {
+                return Err(Error::InvalidArgument(
+                    "export of the detail mesh asked for, but the model has no detail".into(),
+                ));
+            }
+            _ => None,
+        };
+        let mut meshes = vec![ExportMesh {
+            name: "control",
+            mesh: &control,
+            weights: Some(&control_weights),
+            displacement: png.is_some(),
+        }];
+        if let Some((mesh, weights)) = &detail {
+            meshes.push(ExportMesh { name: "detail", mesh, weights: Some(weights), displacement: false });
+        }
+        let generator = format!("layermesh {}", env!("CARGO_PKG_VERSION"));
+        write_glb(&GltfExport {
+            skeleton: Some(&self.skeleton),
+            meshes,
+            clip: export.clip,
+            // glTF reads a 16-bit texel as c / 65535: d = offset + (scale * 65535) * that.
+            displacement: png.as_ref().map(|(bytes, q)| ExportImage {
+                png: bytes,
+                offset: q.offset,
+                scale: q.scale * 65535.0,
+            }),
+            generator: &generator,
+        })
+    }
+}
+
+/// The control mesh with one vertex per (vertex, atlas uv) pair and the uvs attached, and for
+/// each new vertex its original.
+fn split_at_atlas_seams(control: &Mesh, atlas: &Atlas) -> Result<(Mesh, Vec<u32>)> {
+    if atlas.triangle_count() != control.triangle_count() {
+        return Err(Error::InvalidAtlas(format!(
+            "the atlas has {} triangles, the control mesh {}",
+            atlas.triangle_count(),
+            control.triangle_count()
+        )));
+    }
+    let mut index = std::collections::HashMap::new();
+    let (mut positions, mut uvs, mut original) = (Vec::new(), Vec::new(), Vec::new());
+    let mut triangles = Vec::with_capacity(control.triangle_count());
+    for (t, tri) in control.triangles().iter().enumerate() {
+        let mut out = [0u32; 3];
+        for k in 0..3 {
+            let uv = atlas.uvs()[t][k].as_vec2();
+            let key = (tri[k], uv.x.to_bits(), uv.y.to_bits());
+            out[k] = *index.entry(key).or_insert_with(|| {
+                positions.push(control.positions()[tri[k] as usize]);
+                uvs.push(uv);
+                original.push(tri[k]);
+                (positions.len() - 1) as u32
+            });
+        }
+        triangles.push(out);
+    }
+    Ok((Mesh::new(positions, triangles)?.with_uvs(uvs)?, original))
 }

@@ -503,3 +503,108 @@ fn a_cmu_clip_is_retargeted_onto_cesium_man() {
         travel.1
     );
 }
+
+/// CesiumMan as a layered model: welded control mesh, its weights, a level-1 per-face detail.
+pub(crate) fn cesium_layered(model: &GltfModel) -> (LayeredModel, crate::displacement::Atlas, Vec<f32>) {
+    let (control, weights) = cesium_control(model);
+    let per_face = crate::displacement::samples_per_face(1);
+    let faces: Vec<f32> =
+        (0..control.triangle_count() * per_face).map(|i| 0.004 * ((i % 5) as f32 - 2.0)).collect();
+    let detail = Detail::from_faces(&control, &faces, 1).unwrap();
+    let options = crate::displacement::AtlasOptions { width: 256, height: 256, gutter_texels: 1.0 };
+    let (atlas, _) = crate::displacement::Atlas::generate(&control, &options).unwrap();
+    let image: Vec<f32> = (0..256 * 256).map(|i| 0.01 * ((i % 251) as f32 / 250.0 - 0.5)).collect();
+    let layered = LayeredModel::new(model.skeleton.clone(), control, weights, Skinning::LinearBlend)
+        .unwrap()
+        .with_detail(detail)
+        .unwrap();
+    (layered, atlas, image)
+}
+
+#[test]
+fn an_exported_layered_model_reloads_with_the_same_data() {
+    let Some(model) = cesium_man() else { return };
+    let (layered, atlas, image) = cesium_layered(&model);
+    let clip = &model.clips[0];
+    let export = LayeredExport {
+        clip: Some(clip),
+        map: Some(MapLayer { atlas: &atlas, values: &image, width: 256, height: 256 }),
+        detail: true,
+    };
+    let bytes = layered.to_glb(&export).unwrap();
+    assert_eq!(bytes, layered.to_glb(&export).unwrap(), "deterministic");
+    let back = read_gltf_model(&bytes, "export.glb", None).unwrap();
+    // The skeleton: names, parents, bind transforms (f32 in the file).
+    assert_eq!(back.skeleton.len(), 19);
+    for (a, b) in layered.skeleton.joints().iter().zip(back.skeleton.joints()) {
+        assert_eq!((&a.name, a.parent), (&b.name, b.parent));
+        assert!(
+            a.bind.rotation.dot(b.bind.rotation).abs() > 1.0 - 1e-6
+                && close(a.bind.translation, b.bind.translation, 1e-6)
+        );
+    }
+    // Control (split at the atlas seams) then detail, bit for bit; weights to f32 precision.
+    let control_split = back.mesh.vertex_count() - layered.detail.as_ref().unwrap().vertex_count();
+    assert!(control_split >= layered.control.vertex_count());
+    let detail_rest = layered.detail.as_ref().unwrap().positions(&layered.control).unwrap();
+    assert_eq!(&back.mesh.positions()[control_split..], detail_rest.as_slice());
+    let (welded, _) = Mesh::new(
+        back.mesh.positions()[..control_split].to_vec(),
+        back.mesh.triangles()[..layered.control.triangle_count()].to_vec(),
+    )
+    .unwrap()
+    .weld(0.0)
+    .unwrap();
+    assert_eq!(
+        welded.positions(),
+        layered.control.positions(),
+        "the split control mesh welds back to the control mesh"
+    );
+    assert!(
+        back.repairs.renormalized == 0 && back.notes.iter().all(|n| !n.contains("renormalised")),
+        "{:?}",
+        back.notes
+    );
+    let detail_weights = layered.detail.as_ref().unwrap().weights(&layered.weights).unwrap();
+    for (a, b) in detail_weights.influences().iter().zip(&back.weights.influences()[control_split..]) {
+        let mut a: Vec<(usize, f64)> = a.iter().collect();
+        let mut b: Vec<(usize, f64)> = b.iter().collect();
+        a.sort_by_key(|x| x.0);
+        b.sort_by_key(|x| x.0);
+        assert_eq!(a.len(), b.len());
+        assert!(a.iter().zip(&b).all(|(x, y)| x.0 == y.0 && (x.1 - y.1).abs() < 1e-6), "{a:?} vs {b:?}");
+    }
+    // The clip: frame time and every pose to f32 precision.
+    assert_eq!(back.clips.len(), 1);
+    let c = &back.clips[0];
+    assert_eq!(c.frames.len(), clip.frames.len());
+    assert!((c.frame_time - clip.frame_time).abs() < 1e-6);
+    for (p, q) in clip.frames.iter().zip(&c.frames) {
+        for j in 0..19 {
+            assert!(p.rotations[j].dot(q.rotations[j]).abs() > 1.0 - 1e-6);
+            assert!(close(p.translations[j], q.translations[j], 1e-6));
+        }
+    }
+    // Skinning the reloaded model at a frame gives the same detail as the original.
+    let pose = &clip.frames[10];
+    let ours = layered.frame(pose).unwrap().detail.unwrap();
+    let theirs = skin_positions(
+        &back.skeleton,
+        &back.weights,
+        back.mesh.positions(),
+        &c.frames[10],
+        Skinning::LinearBlend,
+    )
+    .unwrap();
+    let worst = ours
+        .iter()
+        .zip(&theirs[control_split..])
+        .map(|(a, b)| (a.as_dvec3() - *b).length())
+        .fold(0.0, f64::max);
+    // The detail rides on the control mesh (eq 6) while the file skins it with blended weights:
+    // close, not equal.
+    eprintln!(
+        "detail: rebuilt on the skinned control vs skinned with blended weights: {worst:.2e} m apart at most"
+    );
+    assert!(worst < 0.02, "{worst}");
+}
