@@ -267,6 +267,16 @@
 #define LM_SIMPLIFY_STOP_BLOCKED 2
 
 /**
+ * Skinning method (lm_skin_pose, lm_animate_frame): linear blend.
+ */
+#define LM_SKINNING_LINEAR 0
+
+/**
+ * Skinning method: dual quaternion (keeps volume under twist).
+ */
+#define LM_SKINNING_DUAL_QUATERNION 1
+
+/**
  * Bumped on any incompatible ABI change (removed/changed signature, renumbered constant,
  * reordered or retyped struct field, changed meaning). Appending is compatible.
  */
@@ -277,6 +287,18 @@
 #define LM_VERSION_MINOR 1
 
 #define LM_VERSION_PATCH 0
+
+/**
+ * The most frames a file may declare.
+ */
+#define MAX_FRAMES 10000000
+
+/**
+ * The most joint poses (frames × joints) a clip may hold (about 3.8 GB of poses).
+ */
+#define MAX_JOINT_POSES (1 << 26)
+
+#define MAX_INFLUENCES 4
 
 /**
  * A texture atlas of a control mesh: three UVs per control triangle, in [0, 1]^2, no two
@@ -298,11 +320,23 @@
 typedef struct LmAtlas LmAtlas;
 
 /**
+ * The detail layer over a control mesh, ready to be rebuilt on any deformation of it. Opaque;
+ * from lm_detail_from_param or lm_detail_from_image; free with lm_detail_destroy.
+ */
+typedef struct LmDetail LmDetail;
+
+/**
  * An immutable triangle mesh (f32 positions, u32 triangles, optional UVs and normals).
  * Opaque; create with lm_mesh_create / lm_mesh_load, free with lm_mesh_destroy.
  * Thread-safe: may be used from many threads at once.
  */
 typedef struct LmMesh LmMesh;
+
+/**
+ * A motion clip: a pose of its skeleton per frame at a fixed frame time. Opaque; from
+ * lm_motion_load or lm_motion_retarget; free with lm_motion_destroy.
+ */
+typedef struct LmMotion LmMotion;
 
 /**
  * A normal-volume parameterisation: the control mesh it was built on (a private copy) and, for
@@ -314,6 +348,24 @@ typedef struct LmMesh LmMesh;
  * lm_param_destroy. Immutable and thread-safe: may be used from many threads at once.
  */
 typedef struct LmParam LmParam;
+
+/**
+ * A skeleton: joints with names, parents and bind (rest) local transforms. Opaque; create
+ * with lm_skeleton_create or lm_skeleton_load, or get one from lm_motion_skeleton or
+ * lm_skin_skeleton; free with lm_skeleton_destroy. Immutable and thread-safe.
+ */
+typedef struct LmSkeleton LmSkeleton;
+
+/**
+ * A skin: skeleton, control mesh at the bind pose, and at most 4 weights per vertex. Opaque;
+ * from lm_skin_create, lm_skin_create_automatic or lm_skin_load; free with lm_skin_destroy.
+ */
+typedef struct LmSkin LmSkin;
+
+/**
+ * A rigid transform: rotate by `rotation` (unit quaternion), then translate.
+ */
+typedef struct Rigid Rigid;
 
 /**
  * Options for lm_atlas_generate. Initialise with lm_atlas_options_default().
@@ -1432,6 +1484,42 @@ typedef struct LmSimplifyReport {
 } LmSimplifyReport;
 
 /**
+ * What lm_skin_create and lm_skin_load repaired in the weights they were given.
+ */
+typedef struct LmWeightRepairs {
+  /**
+   * Set to sizeof(LmWeightRepairs) before the call.
+   */
+  uint32_t size;
+  /**
+   * Written as 0.
+   */
+  uint32_t reserved0;
+  /**
+   * Vertices whose weights did not sum to 1 (within 1e-6) and were rescaled.
+   */
+  uint64_t renormalized;
+  /**
+   * Vertices with more than 4 positive influences, cut to the 4 largest (lm_skin_load
+   * reads 4 per vertex, so 0 there).
+   */
+  uint64_t truncated;
+  /**
+   * The same joint given twice for one vertex, merged.
+   */
+  uint64_t merged_duplicates;
+  /**
+   * The smallest and largest weight sum given (1 when there were no vertices).
+   */
+  double min_sum;
+  double max_sum;
+  /**
+   * lm_skin_load: vertices merged by welding (0 without weld).
+   */
+  uint64_t welded_vertices;
+} LmWeightRepairs;
+
+/**
  * Success.
  */
 #define LM_STATUS_OK 0
@@ -1501,6 +1589,8 @@ typedef struct LmSimplifyReport {
  * A contained panic or broken invariant: a bug in layermesh. Please report it.
  */
 #define LM_STATUS_INTERNAL 99
+
+
 
 #ifdef __cplusplus
 extern "C" {
@@ -2397,6 +2487,299 @@ LmStatus lm_simplify_injective(const struct LmMesh *mesh,
                                struct LmMesh **out_control,
                                struct LmParam **out_param,
                                struct LmSimplifyReport *out_report);
+
+/**
+ * Creates a skeleton from arrays.
+ *
+ * - `parents`: per joint the parent index, or -1 for a root; the parents must form a tree or
+ *   a forest (any order).
+ * - `names`: per joint a NUL-terminated UTF-8 name (unique when not empty), or NULL for no
+ *   names (joints are then named "joint_<i>").
+ * - `bind_rotations`: 4 doubles per joint (x, y, z, w), the bind local rotation;
+ *   `bind_translations`: 3 doubles per joint, the bind local translation.
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (no joints, a parent out of range
+ * or on a cycle, duplicate names, non-finite values, a zero quaternion), _OUT_OF_MEMORY,
+ * _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_skeleton_create(size_t joint_count,
+                            const int32_t *parents,
+                            const char *const *names,
+                            const double *bind_rotations,
+                            const double *bind_translations,
+                            struct LmSkeleton **out_skeleton);
+
+/**
+ * Loads a skeleton: a BVH file's hierarchy (bind = OFFSETs, no rotation) or a glTF file's
+ * skins[0] joints (bind from the inverse bind matrices), chosen by the extension (.bvh, .glb,
+ * .gltf). Returns LM_STATUS_OK, _NULL_ARGUMENT, _IO, _PARSE (with the line or element),
+ * _UNSUPPORTED, _OUT_OF_MEMORY, _INTERNAL.
+ */
+LM_NODISCARD LmStatus lm_skeleton_load(const char *path, struct LmSkeleton **out_skeleton);
+
+/**
+ * Releases a skeleton; NULL is a no-op.
+ */
+void lm_skeleton_destroy(struct LmSkeleton *skeleton);
+
+/**
+ * The number of joints (0 for NULL).
+ */
+size_t lm_skeleton_joint_count(const struct LmSkeleton *skeleton);
+
+/**
+ * Joint `joint`'s parent: its index, -1 for a root, -2 for NULL or `joint` out of range.
+ */
+int32_t lm_skeleton_joint_parent(const struct LmSkeleton *skeleton, size_t joint);
+
+/**
+ * Joint `joint`'s name (UTF-8, owned by the skeleton, valid while it lives), or NULL for NULL
+ * or `joint` out of range.
+ */
+const char *lm_skeleton_joint_name(const struct LmSkeleton *skeleton, size_t joint);
+
+/**
+ * Forward kinematics: every joint's world transform in a pose (see the module conventions;
+ * `rotations` NULL: the bind pose). Writes 4 doubles (x, y, z, w) per joint to
+ * `out_rotations` and 3 per joint to `out_translations`, each joint_count records.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_skeleton_world(const struct LmSkeleton *skeleton,
+                           const double *rotations,
+                           const double *translations,
+                           double *out_rotations,
+                           double *out_translations);
+
+/**
+ * Loads a motion clip with its own skeleton: a BVH file's motion, or a glTF file's
+ * animations[`clip_index`] (sampled at its smallest key interval), by extension. `clip_index`
+ * must be 0 for BVH. Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (no such clip),
+ * _IO, _PARSE (with the line or element), _UNSUPPORTED, _OUT_OF_MEMORY, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_motion_load(const char *path,
+                        size_t clip_index,
+                        struct LmMotion **out_motion);
+
+/**
+ * Releases a motion; NULL is a no-op.
+ */
+void lm_motion_destroy(struct LmMotion *motion);
+
+/**
+ * Frames in the clip (0 for NULL).
+ */
+size_t lm_motion_frame_count(const struct LmMotion *motion);
+
+/**
+ * Seconds between frames (0 for NULL).
+ */
+double lm_motion_frame_time(const struct LmMotion *motion);
+
+/**
+ * A new handle to the clip's skeleton. Returns LM_STATUS_OK, _NULL_ARGUMENT, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_motion_skeleton(const struct LmMotion *motion,
+                            struct LmSkeleton **out_skeleton);
+
+/**
+ * Frame `frame`'s pose: local rotations (4 doubles per joint) and translations (3 per joint)
+ * of the clip's skeleton. Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (frame out of
+ * range), _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_motion_pose(const struct LmMotion *motion,
+                        size_t frame,
+                        double *out_rotations,
+                        double *out_translations);
+
+/**
+ * Retargets a clip onto `target` (see the library documentation of skin::retarget):
+ * `map_source_names` and `map_target_names` (each `map_count` NUL-terminated names, or both
+ * NULL with map_count 0 to guess the map from the humanoid structure and the names);
+ * `scale` multiplies the root's motion (0: the ratio of leg lengths). Returns LM_STATUS_OK,
+ * _NULL_ARGUMENT, _INVALID_ARGUMENT (a name not in its skeleton, a joint mapped twice, no
+ * humanoid structure to guess from, a bad scale), _OUT_OF_MEMORY, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_motion_retarget(const struct LmMotion *motion,
+                            const struct LmSkeleton *target,
+                            const char *const *map_source_names,
+                            const char *const *map_target_names,
+                            size_t map_count,
+                            double scale,
+                            struct LmMotion **out_motion);
+
+/**
+ * Creates a skin: `skeleton`, the control mesh `control` at the bind pose, and per vertex 4
+ * joint indices (`joints`, uint32) and 4 weights (`weights`, float), i.e. 4 * vertex_count of
+ * each. Weights must be finite and non-negative with a positive sum per vertex; they are
+ * renormalised to sum to 1, and duplicates merged (joints of zero weights are ignored), which
+ * `out_report` (may be NULL; set its size) counts. Returns LM_STATUS_OK, _NULL_ARGUMENT,
+ * _INVALID_ARGUMENT, _OUT_OF_MEMORY, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_skin_create(const struct LmSkeleton *skeleton,
+                        const struct LmMesh *control,
+                        const uint32_t *joints,
+                        const float *weights,
+                        struct LmSkin **out_skin,
+                        struct LmWeightRepairs *out_report);
+
+/**
+ * Creates a skin with automatic weights by bone-heat diffusion (Baran and Popovic 2007; see
+ * the library documentation of skin::heat): the skeleton must be placed inside the control
+ * mesh at the bind pose. Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (no bone of
+ * positive length, non-finite result), _OUT_OF_MEMORY, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_skin_create_automatic(const struct LmSkeleton *skeleton,
+                                  const struct LmMesh *control,
+                                  struct LmSkin **out_skin);
+
+/**
+ * Loads a skinned glTF model (.glb/.gltf): the mesh in its bind pose, skins[0]'s skeleton and
+ * its JOINTS_0/WEIGHTS_0, repaired (weights renormalised; `out_report` counts it). With
+ * `weld` non-zero, vertices at identical positions are merged first (glTF meshes are split at
+ * UV seams), each keeping the weights of its first copy. Returns LM_STATUS_OK,
+ * _NULL_ARGUMENT, _IO, _PARSE (with the element), _UNSUPPORTED, _OUT_OF_MEMORY, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_skin_load(const char *path,
+                      int32_t weld,
+                      struct LmSkin **out_skin,
+                      struct LmWeightRepairs *out_report);
+
+/**
+ * Releases a skin; NULL is a no-op.
+ */
+void lm_skin_destroy(struct LmSkin *skin);
+
+/**
+ * The control mesh's vertex count (0 for NULL).
+ */
+size_t lm_skin_vertex_count(const struct LmSkin *skin);
+
+/**
+ * New handles to the skin's skeleton and bind-pose control mesh (either output may be NULL
+ * if not wanted). Returns LM_STATUS_OK, _NULL_ARGUMENT, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_skin_parts(const struct LmSkin *skin,
+                       struct LmSkeleton **out_skeleton,
+                       struct LmMesh **out_control);
+
+/**
+ * The weights: per vertex 4 joint indices and 4 weights (largest first, unused slots 0),
+ * `capacity_vertices` >= lm_skin_vertex_count. Returns LM_STATUS_OK, _NULL_ARGUMENT,
+ * _INVALID_ARGUMENT (misaligned), _BUFFER_TOO_SMALL, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_skin_copy_weights(const struct LmSkin *skin,
+                              uint32_t *out_joints,
+                              float *out_weights,
+                              size_t capacity_vertices);
+
+/**
+ * Skins the control mesh into a pose (module conventions): writes xyz per control vertex to
+ * `out_positions` (capacity >= 3 * lm_skin_vertex_count floats). `method`: LM_SKINNING_*.
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT, _BUFFER_TOO_SMALL, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_skin_pose(const struct LmSkin *skin,
+                      const double *rotations,
+                      const double *translations,
+                      uint32_t method,
+                      float *out_positions,
+                      size_t out_capacity_floats);
+
+/**
+ * The exact detail layer: the points of `param` (the detail mesh's vertices) with the detail
+ * mesh `detail`'s triangles (the mesh the parameterisation was built from). Returns
+ * LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (vertex counts differ), _OUT_OF_MEMORY,
+ * _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_detail_from_param(const struct LmParam *param,
+                              const struct LmMesh *detail,
+                              struct LmDetail **out_detail);
+
+/**
+ * The level-`level` detail layer from a displacement image over `atlas` (width * height
+ * floats, row 0 at the top), over `control`. Returns LM_STATUS_OK, _NULL_ARGUMENT,
+ * _INVALID_ARGUMENT, _INVALID_ATLAS, _OUT_OF_MEMORY, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_detail_from_image(const struct LmMesh *control,
+                              const struct LmAtlas *atlas,
+                              const float *values,
+                              uint32_t width,
+                              uint32_t height,
+                              uint32_t level,
+                              struct LmDetail **out_detail);
+
+/**
+ * Releases a detail layer; NULL is a no-op.
+ */
+void lm_detail_destroy(struct LmDetail *detail);
+
+/**
+ * The detail's vertex count (0 for NULL).
+ */
+size_t lm_detail_vertex_count(const struct LmDetail *detail);
+
+/**
+ * The detail's triangle count (0 for NULL).
+ */
+size_t lm_detail_triangle_count(const struct LmDetail *detail);
+
+/**
+ * Copies the detail's triangles (3 uint32 each; capacity >= 3 * lm_detail_triangle_count).
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT, _BUFFER_TOO_SMALL, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_detail_copy_triangles(const struct LmDetail *detail,
+                                  uint32_t *out,
+                                  size_t out_capacity);
+
+/**
+ * One animation frame of the layered model: skins the control mesh into the pose (module
+ * conventions; `method` LM_SKINNING_*), then rebuilds the detail on it by eq 6 and writes xyz
+ * per detail vertex (capacity >= 3 * lm_detail_vertex_count floats). The detail must have been
+ * built over the skin's control mesh. Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT
+ * (another control mesh, a bad pose), _BUFFER_TOO_SMALL, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_animate_frame(const struct LmSkin *skin,
+                          const struct LmDetail *detail,
+                          const double *rotations,
+                          const double *translations,
+                          uint32_t method,
+                          float *out_positions,
+                          size_t out_capacity_floats);
+
+/**
+ * Writes a .glb: the skin's skeleton and skinned control mesh; with `detail` (may be NULL)
+ * the skinned detail mesh (rebuilt at the bind pose, weights blended from the control's through
+ * the parameterisation, 4 largest); with `motion` (may be NULL; poses of the skin's skeleton,
+ * e.g. from lm_motion_retarget) the animation; with `atlas` and `map_values` (both NULL or
+ * both given: width * height floats) the displacement map as a 16-bit PNG image, the atlas
+ * becoming the control mesh's TEXCOORD_0 (referenced from the material's extras, glTF having
+ * no displacement slot). The file passes the Khronos glTF validator. Returns LM_STATUS_OK,
+ * _NULL_ARGUMENT, _INVALID_ARGUMENT, _INVALID_ATLAS, _IO, _OUT_OF_MEMORY, _INTERNAL.
+ */
+LM_NODISCARD
+LmStatus lm_export_gltf(const char *path,
+                        const struct LmSkin *skin,
+                        const struct LmDetail *detail,
+                        const struct LmMotion *motion,
+                        const struct LmAtlas *atlas,
+                        const float *map_values,
+                        uint32_t map_width,
+                        uint32_t map_height);
 
 /**
  * The calling thread's message for its most recent failed lm_* call: UTF-8, never NULL, empty

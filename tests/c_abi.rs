@@ -230,6 +230,14 @@ fn c_simplify() {
 }
 
 #[test]
+fn c_skin() {
+    let data = std::env::var("LAYERMESH_DATA")
+        .unwrap_or_else(|_| Path::new(MANIFEST_DIR).join("../shared/data").display().to_string());
+    let exe = compile_c("skin", &[&format!("-DLM_DATA_DIR=\"{data}\"")]);
+    run("skin", &exe);
+}
+
+#[test]
 fn c_threads() {
     let exe = compile_c("threads", &["-pthread"]);
     run("threads", &exe);
@@ -247,7 +255,7 @@ fn every_c_program_is_tested() {
     names.sort();
     assert_eq!(
         names,
-        ["displacement.c", "fit.c", "mesh.c", "metro.c", "param.c", "simplify.c", "threads.c"],
+        ["displacement.c", "fit.c", "mesh.c", "metro.c", "param.c", "simplify.c", "skin.c", "threads.c"],
         "add a #[test] in tests/c_abi.rs for each new C program"
     );
 }

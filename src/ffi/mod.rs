@@ -15,6 +15,7 @@ pub mod metro;
 pub mod options;
 pub mod param;
 pub mod simplify;
+pub mod skin;
 pub mod status;
 pub mod version;
 
@@ -22,6 +23,7 @@ pub use mesh::*;
 pub use metro::*;
 pub use param::*;
 pub use simplify::*;
+pub use skin::*;
 pub use status::*;
 pub use version::*;
 
