@@ -422,3 +422,68 @@ fn split_at_atlas_seams(control: &Mesh, atlas: &Atlas) -> Result<(Mesh, Vec<u32>
     }
     Ok((Mesh::new(positions, triangles)?.with_uvs(uvs)?, original))
 }
+
+/// Moves a skeleton into a reshaped copy of its skin's mesh (a generic model fitted to a scan,
+/// paper section 2.2): each joint goes where the similarity that best carries its influenced
+/// vertices (least squares, weighted by the skin weights) from `rest` to `fitted` takes it; a
+/// joint influencing no vertex follows its parent's similarity. World bind rotations are kept
+/// (so the joints' frames stay as the model's rig had them), only positions move; the new
+/// local translations follow. Returns the skeleton and the weighted RMS distance between the
+/// fitted vertices and their joints' similarities (how far the reshaping is from rigid per
+/// joint).
+pub fn refit_skeleton(
+    skeleton: &Skeleton,
+    weights: &SkinWeights,
+    rest: &[Vec3],
+    fitted: &[Vec3],
+) -> Result<(Skeleton, f64)> {
+    use crate::fit::align::Similarity;
+    if rest.len() != weights.len() || fitted.len() != weights.len() {
+        return Err(Error::InvalidArgument(format!(
+            "{} rest and {} fitted positions for {} weighted vertices",
+            rest.len(),
+            fitted.len(),
+            weights.len()
+        )));
+    }
+    let n = skeleton.len();
+    let mut members: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    for (v, inf) in weights.influences().iter().enumerate() {
+        for (j, w) in inf.iter() {
+            members[j].push((v, w));
+        }
+    }
+    let mut sims: Vec<Option<Similarity>> = vec![None; n];
+    let (mut residual, mut total) = (0.0, 0.0);
+    for &j in skeleton.order() {
+        let pairs = members[j].iter().map(|&(v, w)| (rest[v].as_dvec3(), fitted[v].as_dvec3(), w));
+        sims[j] = if members[j].len() >= 3 { Similarity::fit(pairs, true) } else { None }
+            .or_else(|| skeleton.joints()[j].parent.and_then(|p| sims[p]));
+        if let Some(s) = &sims[j] {
+            for &(v, w) in &members[j] {
+                residual += w * (s.apply(rest[v].as_dvec3()) - fitted[v].as_dvec3()).length_squared();
+                total += w;
+            }
+        }
+    }
+    let world = skeleton.bind_world();
+    let moved: Vec<glam::DVec3> = (0..n)
+        .map(|j| sims[j].map(|s| s.apply(world[j].translation)).unwrap_or(world[j].translation))
+        .collect();
+    let joints = skeleton
+        .joints()
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| {
+            let translation = match joint.parent {
+                Some(p) => world[p].rotation.conjugate() * (moved[j] - moved[p]),
+                None => moved[j],
+            };
+            super::skeleton::Joint {
+                bind: super::skeleton::Rigid::new(joint.bind.rotation, translation),
+                ..joint.clone()
+            }
+        })
+        .collect();
+    Ok((Skeleton::new(joints)?, if total > 0.0 { (residual / total).sqrt() } else { 0.0 }))
+}

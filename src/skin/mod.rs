@@ -13,7 +13,7 @@ pub mod retarget;
 pub mod skeleton;
 pub mod weights;
 
-pub use animate::{Detail, Frame, LayeredExport, LayeredModel, MapLayer};
+pub use animate::{Detail, Frame, LayeredExport, LayeredModel, MapLayer, refit_skeleton};
 pub use bvh::{BvhReport, read_bvh};
 pub use deform::{Skinning, skin_positions};
 pub use export::{ExportImage, ExportMesh, GltfExport, write_glb};
