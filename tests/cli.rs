@@ -1014,3 +1014,89 @@ fn fit_cesium_man_onto_the_smpl_body() {
     assert_eq!((fitted.vertex_count(), fitted.triangle_count()), (3273, 4672));
     assert!(fitted.uvs().is_some());
 }
+
+#[test]
+fn animate_retargets_the_cmu_clip_onto_cesium_man_and_writes_a_glb() {
+    let Some(dir) = data_dir() else { return };
+    let model = dir.join("CesiumMan.glb");
+    let out = tmp("animate_cmu.glb");
+    let o = bin()
+        .args([
+            "animate",
+            "--model",
+            s(&model),
+            "--motion",
+            s(&dir.join("cmu_01_01.bvh")),
+            "--step",
+            "4",
+            "-o",
+            s(&out),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let v = json(&o);
+    for key in [
+        "model",
+        "motion",
+        "output",
+        "bytes",
+        "joints",
+        "frames",
+        "frame_time",
+        "duration",
+        "skinning",
+        "control_vertices",
+        "control_triangles",
+        "weights_from",
+        "skeleton_refit_rms",
+        "detail",
+        "detail_vertices",
+        "retarget",
+        "repairs",
+        "notes",
+        "skin_ms_median",
+        "frame_ms_median",
+        "seconds",
+    ] {
+        assert!(v.get(key).is_some(), "missing key {key}: {v}");
+    }
+    assert_eq!(v["joints"], 19);
+    assert_eq!(v["frames"], 688, "2752 frames, every 4th");
+    assert!((v["frame_time"].as_f64().unwrap() - 4.0 / 120.0).abs() < 1e-6);
+    assert_eq!(v["control_vertices"], 2338);
+    assert_eq!(v["weights_from"], "model");
+    assert_eq!(v["retarget"]["method"], "structure");
+    assert_eq!(v["retarget"]["pairs"], 19);
+    assert_eq!(v["repairs"]["renormalized"], 210);
+    assert!(v["detail"].is_null() && v["skeleton_refit_rms"].is_null());
+    // The file reads back as a skinned model with the clip.
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(bytes.len() as u64, v["bytes"].as_u64().unwrap());
+    let back = layermesh::skin::read_gltf_model(&bytes, "animate_cmu.glb", None).unwrap();
+    assert_eq!((back.skeleton.len(), back.mesh.vertex_count(), back.clips.len()), (19, 2338, 1));
+    assert_eq!(back.clips[0].frames.len(), 688);
+    assert_eq!(back.repairs.renormalized, 0, "our weights sum to 1");
+
+    // Errors name the problem.
+    let err = |args: &[&str]| {
+        let o = bin().args(args).output().unwrap();
+        assert!(!o.status.success());
+        stderr_of(&o)
+    };
+    let m = s(&model);
+    assert!(err(&["animate", "--model", m, "-o", s(&out)]).contains("needs --motion"));
+    assert!(err(&["animate", "--model", m, "--motion", m, "-o", "x.obj"]).contains("use a .glb name"));
+    assert!(
+        err(&["animate", "--model", m, "--motion", m, "-o", s(&out), "--frames", "9:3"])
+            .contains("--frames 9:3")
+    );
+    assert!(
+        err(&["animate", "--model", m, "--motion", m, "-o", s(&out), "--param", "p.lmp"])
+            .contains("go together")
+    );
+    assert!(
+        err(&["animate", "--model", s(&dir.join("horse.ply")), "--motion", m, "-o", s(&out)])
+            .contains("horse.ply")
+    );
+}

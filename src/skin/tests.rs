@@ -608,3 +608,46 @@ fn an_exported_layered_model_reloads_with_the_same_data() {
     );
     assert!(worst < 0.02, "{worst}");
 }
+
+#[test]
+fn a_skeleton_follows_its_mesh_when_the_mesh_is_reshaped() {
+    let Some(model) = cesium_man() else { return };
+    let (control, weights) = cesium_control(&model);
+    // A rigid similarity of the whole mesh: every joint moves by exactly it.
+    let s = crate::fit::align::Similarity {
+        scale: 1.4,
+        rotation: DQuat::from_rotation_y(0.7),
+        translation: DVec3::new(0.3, -0.2, 1.0),
+    };
+    let moved: Vec<Vec3> = control.positions().iter().map(|p| s.apply(p.as_dvec3()).as_vec3()).collect();
+    let (refit, rms) = refit_skeleton(&model.skeleton, &weights, control.positions(), &moved).unwrap();
+    assert!(rms < 1e-5, "rms {rms}");
+    for (a, b) in model.skeleton.bind_world().iter().zip(refit.bind_world()) {
+        assert!(
+            close(s.apply(a.translation), b.translation, 1e-5),
+            "{:?} vs {:?}",
+            s.apply(a.translation),
+            b.translation
+        );
+        assert!(a.rotation.dot(b.rotation).abs() > 1.0 - 1e-12, "world rotations are kept");
+    }
+    // Stretching only the legs (below the hips) moves the knees and feet, not the head.
+    let hips_y = model.skeleton.bind_world()[0].translation.y;
+    let stretched: Vec<Vec3> = control
+        .positions()
+        .iter()
+        .map(|p| {
+            if (p.y as f64) < hips_y {
+                Vec3::new(p.x, (hips_y - (hips_y - p.y as f64) * 1.3) as f32, p.z)
+            } else {
+                *p
+            }
+        })
+        .collect();
+    let (legs, _) = refit_skeleton(&model.skeleton, &weights, control.positions(), &stretched).unwrap();
+    let low = |s: &Skeleton| s.bind_world().iter().map(|r| r.translation.y).fold(f64::INFINITY, f64::min);
+    let top = |s: &Skeleton| s.bind_world().iter().map(|r| r.translation.y).fold(f64::NEG_INFINITY, f64::max);
+    assert!(low(&legs) < low(&model.skeleton) - 0.1, "the feet go down");
+    assert!((top(&legs) - top(&model.skeleton)).abs() < 0.02, "the head stays");
+    assert!(refit_skeleton(&model.skeleton, &weights, &moved[1..], &moved).is_err());
+}
