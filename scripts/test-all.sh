@@ -12,6 +12,10 @@ command -v cmake >/dev/null || need+=(cmake)
 command -v valgrind >/dev/null || need+=(valgrind)
 command -v pkg-config >/dev/null || need+=(pkg-config)
 command -v c++ >/dev/null || need+=(g++)
+command -v npm >/dev/null || need+=(npm)
+command -v blender >/dev/null || need+=(blender)
+# Debian's Blender imports glTF with numpy (its own dependency list leaves it out).
+dpkg -s python3-numpy >/dev/null 2>&1 || need+=(python3-numpy)
 if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi
   $SUDO apt-get update -qq
@@ -33,6 +37,9 @@ LM_VALGRIND=1 cargo test --release
 
 step "metro cross-check against pymeshlab"
 LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q -s tests/python
+
+step "glTF exports: Khronos validator (npm) and Blender headless import"
+bash scripts/export_checks.sh
 
 step "cmake build, install, find_package and pkg-config consumers"
 bash scripts/cmake_check.sh

@@ -92,7 +92,7 @@ animate  the layered model driven by a motion clip, written as one skinned, anim
        maps its weighted vertices, and the clip is retargeted onto the moved skeleton. The detail: --detail DETAIL --param P.lmp
        (exact, through the parameterisation; its control mesh is used) or --displacement DISP
        --level K (the map rebuilt at level K; the map is stored in the file with its atlas as
-       the control mesh's TEXCOORD_0). The clip (--clip N of a glTF, or a BVH) is retargeted
+       the control mesh's TEXCOORD_0); DETAIL is welded when the .lmp maps welded vertices. The clip (--clip N of a glTF, or a BVH) is retargeted
        onto the model's skeleton unless it is the same skeleton: joint map guessed from the
        humanoid structure, or --map MAP.txt ('SOURCE TARGET' joint names per line), root motion
        scaled by leg lengths (--scale S). --frames FIRST:END and --step N pick frames; --dqs
@@ -1663,7 +1663,14 @@ fn animate_cmd(args: &Args) -> Result<(), String> {
     let mut map_data = None;
     let detail = if let Some(p) = &param {
         let detail_path = args.value("--detail").unwrap_or_default();
-        let detail_mesh = load(detail_path)?;
+        let mut detail_mesh = load(detail_path)?;
+        if detail_mesh.vertex_count() != p.points().len() {
+            // A .lmp made with --weld maps the welded vertices.
+            let (welded, _) = detail_mesh.weld(0.0).map_err(|e| e.to_string())?;
+            if welded.vertex_count() == p.points().len() {
+                detail_mesh = welded;
+            }
+        }
         if detail_mesh.vertex_count() != p.points().len() {
             return Err(format!(
                 "{detail_path} has {} vertices, the parameterisation {} points: give the mesh it was built from",
