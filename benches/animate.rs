@@ -85,11 +85,8 @@ fn control_of(scan: &Mesh, faces: usize) -> Mesh {
 fn nearest_weights(model: &Mesh, weights: &SkinWeights, mesh: &Mesh) -> SkinWeights {
     let points: Vec<glam::DVec3> = model.positions().iter().map(|p| p.as_dvec3()).collect();
     let tree = PointTree::new(&points);
-    let nearest: Vec<u32> = mesh
-        .positions()
-        .iter()
-        .map(|p| tree.nearest(p.as_dvec3()).expect("a nearest vertex").0 as u32)
-        .collect();
+    let nearest: Vec<u32> =
+        mesh.positions().iter().map(|p| tree.nearest(p.as_dvec3()).expect("a nearest vertex").0).collect();
     weights.select(&nearest)
 }
 

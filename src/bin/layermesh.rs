@@ -1541,11 +1541,8 @@ fn animate_control(
     // Another topology: each vertex takes the weights of the nearest model vertex.
     let points: Vec<DVec3> = model_welded.positions().iter().map(|p| p.as_dvec3()).collect();
     let tree = layermesh::spatial::PointTree::new(&points);
-    let nearest: Vec<u32> = mesh
-        .positions()
-        .iter()
-        .map(|p| tree.nearest(p.as_dvec3()).map(|(i, _)| i as u32).unwrap_or(0))
-        .collect();
+    let nearest: Vec<u32> =
+        mesh.positions().iter().map(|p| tree.nearest(p.as_dvec3()).map(|(i, _)| i).unwrap_or(0)).collect();
     let rest = nearest.iter().map(|&v| model_welded.positions()[v as usize]).collect();
     Ok(AnimateControl {
         mesh,
