@@ -721,8 +721,7 @@ pub unsafe extern "C" fn lm_skin_pose(
         let method = self::method(method)?;
         require_capacity(out_capacity_floats, 3 * s.model.control.vertex_count(), "out_positions", "floats")?;
         let pose = unsafe { read_pose(&s.model.skeleton, rotations, translations)? };
-        let model = LayeredModel { skinning: method, ..s.model.clone() };
-        let posed = model.pose_control(&pose)?;
+        let posed = s.model.pose_control_with(&pose, method)?;
         write_positions(out_positions, out_capacity_floats, posed.positions())
     })
 }
@@ -855,8 +854,7 @@ pub unsafe extern "C" fn lm_animate_frame(
         d.detail.check_control(&s.model.control)?;
         require_capacity(out_capacity_floats, 3 * d.detail.vertex_count(), "out_positions", "floats")?;
         let pose = unsafe { read_pose(&s.model.skeleton, rotations, translations)? };
-        let model = LayeredModel { skinning: method, ..s.model.clone() };
-        let posed = model.pose_control(&pose)?;
+        let posed = s.model.pose_control_with(&pose, method)?;
         let positions = d.detail.positions(&posed)?;
         write_positions(out_positions, out_capacity_floats, &positions)
     })

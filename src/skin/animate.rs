@@ -285,7 +285,12 @@ impl LayeredModel {
 
     /// The control mesh skinned into `pose`.
     pub fn pose_control(&self, pose: &Pose) -> Result<Mesh> {
-        let p = skin_positions(&self.skeleton, &self.weights, self.control.positions(), pose, self.skinning)?;
+        self.pose_control_with(pose, self.skinning)
+    }
+
+    /// The control mesh skinned into `pose` by `method`.
+    pub fn pose_control_with(&self, pose: &Pose, method: Skinning) -> Result<Mesh> {
+        let p = skin_positions(&self.skeleton, &self.weights, self.control.positions(), pose, method)?;
         let positions: Vec<Vec3> = p.iter().map(|v| v.as_vec3()).collect();
         if let Some(i) = positions.iter().position(|v| !v.is_finite()) {
             return Err(Error::InvalidArgument(format!(

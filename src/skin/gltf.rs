@@ -435,7 +435,16 @@ fn read_animation(
         let mut pose = Pose { rotations: Vec::with_capacity(n), translations: Vec::with_capacity(n) };
         for j in 0..n {
             let r = match rotation[j] {
-                Some(s) => quat(&samplers[s].sample(t, 4, true)).normalize(),
+                Some(s) => {
+                    let q = quat(&samplers[s].sample(t, 4, true));
+                    if !(q.length_squared() > 1e-12) {
+                        return Err(doc.error(
+                            &loc,
+                            format!("the rotation of joint {j} at {t} s is not a usable quaternion ({q})"),
+                        ));
+                    }
+                    q.normalize()
+                }
                 None => rest_local[j].rotation,
             };
             let tr = match translation[j] {

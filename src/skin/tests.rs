@@ -651,3 +651,59 @@ fn a_skeleton_follows_its_mesh_when_the_mesh_is_reshaped() {
     assert!((top(&legs) - top(&model.skeleton)).abs() < 0.02, "the head stays");
     assert!(refit_skeleton(&model.skeleton, &weights, &moved[1..], &moved).is_err());
 }
+
+/// CesiumMan with its JSON edited by `edit` (the BIN chunk kept), as a GLB.
+fn cesium_edited(edit: impl Fn(&mut serde_json::Value)) -> Option<Vec<u8>> {
+    let bytes = std::fs::read(test_data_dir()?.join("CesiumMan.glb")).unwrap();
+    let json_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let mut json: serde_json::Value = serde_json::from_slice(&bytes[20..20 + json_len]).unwrap();
+    let bin = &bytes[20 + json_len..];
+    edit(&mut json);
+    let mut text = serde_json::to_vec(&json).unwrap();
+    while text.len() % 4 != 0 {
+        text.push(b' ');
+    }
+    let mut out = Vec::new();
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&((12 + 8 + text.len() + bin.len()) as u32).to_le_bytes());
+    out.extend_from_slice(&(text.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&text);
+    out.extend_from_slice(bin);
+    Some(out)
+}
+
+#[test]
+fn malformed_skins_are_parse_errors_with_the_element() {
+    let parse = |edit: &dyn Fn(&mut serde_json::Value)| -> Option<(String, String)> {
+        let bytes = cesium_edited(edit)?;
+        match read_gltf_model(&bytes, "edited.glb", None) {
+            Err(crate::Error::Parse { location, message, .. }) => Some((location, message)),
+            other => panic!("expected a parse error, got {other:?}"),
+        }
+    };
+    let Some((loc, msg)) = parse(&|j| j["skins"][0]["joints"][3] = serde_json::json!(99)) else { return };
+    assert_eq!(loc, "skins[0]");
+    assert!(msg.contains("nodes[99]"), "{msg}");
+    let (loc, msg) = parse(&|j| {
+        j["meshes"][0]["primitives"][0]["attributes"].as_object_mut().unwrap().remove("WEIGHTS_0");
+    })
+    .unwrap();
+    assert_eq!(loc, "meshes[0].primitives[0]");
+    assert!(msg.contains("JOINTS_0 and WEIGHTS_0"), "{msg}");
+    let (loc, msg) = parse(&|j| j["skins"][0]["inverseBindMatrices"] = serde_json::json!(0)).unwrap();
+    assert_eq!(loc, "accessors[0]");
+    assert!(msg.contains("inverse bind matrices for 19 joints"), "{msg}");
+    let (loc, msg) =
+        parse(&|j| j["animations"][0]["samplers"][1]["interpolation"] = serde_json::json!("SMOOTH")).unwrap();
+    assert_eq!(loc, "animations[0].samplers[1]");
+    assert!(msg.contains("unknown interpolation 'SMOOTH'"), "{msg}");
+    let (loc, msg) = parse(&|j| {
+        j.as_object_mut().unwrap().remove("skins");
+        j["nodes"][1].as_object_mut().unwrap().remove("skin");
+    })
+    .unwrap();
+    assert_eq!(loc, "skins");
+    assert!(msg.contains("no skin"), "{msg}");
+}

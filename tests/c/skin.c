@@ -253,6 +253,19 @@ static void test_real_model(void) {
     CHECK(!file_exists("skin_test2.glb"));
     remove("skin_test.glb");
     CHECK_STATUS(lm_skeleton_load("missing.bvh", &target), LM_STATUS_IO, "missing.bvh");
+    {
+        /* A malformed BVH: LM_STATUS_PARSE naming the line. */
+        FILE *f = fopen("bad_skin_test.bvh", "wb");
+        LmSkeleton *bad = NULL;
+        CHECK(f != NULL);
+        if (f) {
+            fputs("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n", f);
+            fclose(f);
+        }
+        CHECK_STATUS(lm_skeleton_load("bad_skin_test.bvh", &bad), LM_STATUS_PARSE, "line 4");
+        CHECK(bad == NULL);
+        remove("bad_skin_test.bvh");
+    }
 
     free(r);
     free(t);
