@@ -437,7 +437,7 @@ fn read_animation(
             let r = match rotation[j] {
                 Some(s) => {
                     let q = quat(&samplers[s].sample(t, 4, true));
-                    if !(q.length_squared() > 1e-12) {
+                    if q.length_squared().is_nan() || q.length_squared() <= 1e-12 {
                         return Err(doc.error(
                             &loc,
                             format!("the rotation of joint {j} at {t} s is not a usable quaternion ({q})"),

@@ -660,7 +660,7 @@ fn cesium_edited(edit: impl Fn(&mut serde_json::Value)) -> Option<Vec<u8>> {
     let bin = &bytes[20 + json_len..];
     edit(&mut json);
     let mut text = serde_json::to_vec(&json).unwrap();
-    while text.len() % 4 != 0 {
+    while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
     let mut out = Vec::new();
