@@ -289,18 +289,6 @@
 #define LM_VERSION_PATCH 0
 
 /**
- * The most frames a file may declare.
- */
-#define MAX_FRAMES 10000000
-
-/**
- * The most joint poses (frames × joints) a clip may hold (about 3.8 GB of poses).
- */
-#define MAX_JOINT_POSES (1 << 26)
-
-#define MAX_INFLUENCES 4
-
-/**
  * A texture atlas of a control mesh: three UVs per control triangle, in [0, 1]^2, no two
  * triangles overlapping, grouped into charts (connected groups of triangles sharing UV edges).
  *
@@ -361,11 +349,6 @@ typedef struct LmSkeleton LmSkeleton;
  * from lm_skin_create, lm_skin_create_automatic or lm_skin_load; free with lm_skin_destroy.
  */
 typedef struct LmSkin LmSkin;
-
-/**
- * A rigid transform: rotate by `rotation` (unit quaternion), then translate.
- */
-typedef struct Rigid Rigid;
 
 /**
  * Options for lm_atlas_generate. Initialise with lm_atlas_options_default().
@@ -1589,8 +1572,6 @@ typedef struct LmWeightRepairs {
  * A contained panic or broken invariant: a bug in layermesh. Please report it.
  */
 #define LM_STATUS_INTERNAL 99
-
-
 
 #ifdef __cplusplus
 extern "C" {

@@ -86,15 +86,15 @@ fn displace(
     Ok(Mesh::from_valid_parts(positions, sub.triangles))
 }
 
-/// The level-k surface from a baked image over `atlas`.
-pub fn rebuild_image(
+/// Per control triangle, its atlas corners in the image's pixel coordinates, after checking
+/// the image size and the atlas against the control mesh.
+pub(crate) fn pixel_frames(
     control: &Mesh,
     atlas: &Atlas,
     values: &[f32],
     width: u32,
     height: u32,
-    level: u32,
-) -> Result<Mesh> {
+) -> Result<Vec<[DVec2; 3]>> {
     let (w, h) = (width as usize, height as usize);
     if w == 0 || h == 0 || values.len() != w * h {
         return Err(Error::InvalidArgument(format!(
@@ -109,10 +109,22 @@ pub fn rebuild_image(
             control.triangle_count()
         )));
     }
+    Ok(atlas.uvs().iter().map(|uv| uv.map(|p| DVec2::new(p.x * w as f64, (1.0 - p.y) * h as f64))).collect())
+}
+
+/// The level-k surface from a baked image over `atlas`.
+pub fn rebuild_image(
+    control: &Mesh,
+    atlas: &Atlas,
+    values: &[f32],
+    width: u32,
+    height: u32,
+    level: u32,
+) -> Result<Mesh> {
+    let frames = pixel_frames(control, atlas, values, width, height)?;
+    let (w, h) = (width as usize, height as usize);
     // Non-finite texels matter only where sampled: `displace` reports a non-finite vertex.
     let sub = Subdivision::new(control, level)?;
-    let frames: Vec<[DVec2; 3]> =
-        atlas.uvs().iter().map(|uv| uv.map(|p| DVec2::new(p.x * w as f64, (1.0 - p.y) * h as f64))).collect();
     let pixel = |s: &Sample| {
         let f = &frames[s.triangle as usize];
         f[0] * s.alpha() + f[1] * s.beta() + f[2] * (1.0 - s.alpha() - s.beta())
@@ -129,10 +141,13 @@ pub fn rebuild_image(
     )
 }
 
-/// The level-k surface from per-face arrays (`samples_per_face(level)` values per control
-/// triangle, lattice order). A sample shared by several faces is read from its owner, the
-/// smallest of them.
-pub fn rebuild_faces(control: &Mesh, values: &[f32], level: u32) -> Result<Mesh> {
+/// The level-k subdivision and its per-vertex d from per-face arrays (checked: count and
+/// finite values); a sample shared by several faces is read from its owner, the smallest.
+pub(crate) fn face_values_by_vertex(
+    control: &Mesh,
+    values: &[f32],
+    level: u32,
+) -> Result<(Subdivision, Vec<f32>)> {
     super::subdivide::check_level(level)?;
     let per_face = samples_per_face(level);
     let expected = control.triangle_count() * per_face;
@@ -156,5 +171,13 @@ pub fn rebuild_faces(control: &Mesh, values: &[f32], level: u32) -> Result<Mesh>
         // Reversed, so the smallest face (the owner) writes last.
         by_vertex[v as usize] = values[slot];
     }
+    Ok((sub, by_vertex))
+}
+
+/// The level-k surface from per-face arrays (`samples_per_face(level)` values per control
+/// triangle, lattice order). A sample shared by several faces is read from its owner, the
+/// smallest of them.
+pub fn rebuild_faces(control: &Mesh, values: &[f32], level: u32) -> Result<Mesh> {
+    let (sub, by_vertex) = face_values_by_vertex(control, values, level)?;
     displace(control, sub, |v, _| by_vertex[v] as f64, |_| ())
 }

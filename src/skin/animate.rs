@@ -8,15 +8,15 @@
 //! vertices' parameters) is done once in [`Detail`]; a frame costs the skinning of the control
 //! mesh, its vertex normals and one eq 6 evaluation per detail vertex.
 
-use glam::{DVec2, Vec3};
+use glam::Vec3;
 use rayon::prelude::*;
 
 use super::deform::{Skinning, skin_positions};
 use super::motion::Clip;
 use super::skeleton::{Pose, Skeleton};
 use super::weights::SkinWeights;
-use crate::displacement::rebuild::sample_bilinear;
-use crate::displacement::{Atlas, Subdivision, samples_per_face};
+use crate::displacement::rebuild::{face_values_by_vertex, pixel_frames, sample_bilinear};
+use crate::displacement::{Atlas, Subdivision};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 use crate::param::Param;
@@ -76,26 +76,9 @@ impl Detail {
         height: u32,
         level: u32,
     ) -> Result<Detail> {
+        let frames = pixel_frames(control, atlas, values, width, height)?;
         let (w, h) = (width as usize, height as usize);
-        if w == 0 || h == 0 || values.len() != w * h {
-            return Err(Error::InvalidArgument(format!(
-                "image of {} values does not match its size {width} x {height}",
-                values.len()
-            )));
-        }
-        if atlas.triangle_count() != control.triangle_count() {
-            return Err(Error::InvalidAtlas(format!(
-                "the atlas has {} triangles, the control mesh {}",
-                atlas.triangle_count(),
-                control.triangle_count()
-            )));
-        }
         let sub = Subdivision::new(control, level)?;
-        let frames: Vec<[DVec2; 3]> = atlas
-            .uvs()
-            .iter()
-            .map(|uv| uv.map(|p| DVec2::new(p.x * w as f64, (1.0 - p.y) * h as f64)))
-            .collect();
         let points = sub
             .samples
             .par_iter()
@@ -125,23 +108,7 @@ impl Detail {
     /// Level-k detail from per-face arrays (`samples_per_face(level)` values per control
     /// triangle, lattice order), as [`crate::displacement::rebuild_faces`] reads them.
     pub fn from_faces(control: &Mesh, values: &[f32], level: u32) -> Result<Detail> {
-        let sub = Subdivision::new(control, level)?;
-        let per_face = samples_per_face(level);
-        if values.len() != control.triangle_count() * per_face {
-            return Err(Error::InvalidArgument(format!(
-                "{} per-face values for {} triangles at level {level}: expected {}",
-                values.len(),
-                control.triangle_count(),
-                control.triangle_count() * per_face
-            )));
-        }
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(Error::InvalidArgument(format!("per-face value {i} is not finite")));
-        }
-        let mut by_vertex = vec![0.0f32; sub.vertex_count()];
-        for (slot, &v) in sub.face_vertices.iter().enumerate().rev() {
-            by_vertex[v as usize] = values[slot];
-        }
+        let (sub, by_vertex) = face_values_by_vertex(control, values, level)?;
         let points = sub
             .samples
             .iter()
