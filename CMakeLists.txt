@@ -120,6 +120,9 @@ if(LAYERMESH_BUILD_TESTS)
       C_STANDARD_REQUIRED ON
       C_EXTENSIONS OFF)
     target_compile_options(layermesh_c_${_lm_name} PRIVATE ${_lm_warnings})
+    # The real meshes (../shared/data beside the repository; LAYERMESH_DATA overrides at run time).
+    target_compile_definitions(layermesh_c_${_lm_name} PRIVATE
+      LM_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared/data")
     target_link_libraries(layermesh_c_${_lm_name} PRIVATE layermesh::layermesh Threads::Threads)
     if(NOT MSVC)
       target_link_libraries(layermesh_c_${_lm_name} PRIVATE m)

@@ -11,6 +11,10 @@
 
 #define PI 3.14159265358979323846
 
+#ifndef LM_DATA_DIR
+#define LM_DATA_DIR "../shared/data"
+#endif
+
 static const char *data_dir(void) {
     const char *d = getenv("LAYERMESH_DATA");
     return d ? d : LM_DATA_DIR;
