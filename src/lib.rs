@@ -13,6 +13,7 @@ pub use mesh::Mesh;
 pub mod metro;
 pub mod parallel;
 pub mod progress;
+pub mod render;
 mod sampling;
 pub mod spatial;
 
