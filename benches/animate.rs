@@ -23,8 +23,8 @@ use layermesh::Mesh;
 use layermesh::displacement::{Atlas, AtlasOptions, BakeOptions, Subdivision, bake_image, rebuild_image};
 use layermesh::param::{Param, ParamOptions};
 use layermesh::simplify::{SimplifyOptions, injective};
-use layermesh::skin::{Detail, LayeredModel, SkinWeights, Skinning, read_gltf_model, skin_positions};
-use layermesh::spatial::PointTree;
+use layermesh::skin::{Detail, LayeredModel, Skinning, read_gltf_model, skin_positions};
+use layermesh::spatial::nearest_indices;
 
 fn flag(raw: &[String], name: &str, default: usize) -> usize {
     raw.iter()
@@ -81,15 +81,6 @@ fn control_of(scan: &Mesh, faces: usize) -> Mesh {
     injective(scan, &options, None).expect("control mesh").0
 }
 
-/// Weights of `mesh` from the nearest vertex of the weighted `model`.
-fn nearest_weights(model: &Mesh, weights: &SkinWeights, mesh: &Mesh) -> SkinWeights {
-    let points: Vec<glam::DVec3> = model.positions().iter().map(|p| p.as_dvec3()).collect();
-    let tree = PointTree::new(&points);
-    let nearest: Vec<u32> =
-        mesh.positions().iter().map(|p| tree.nearest(p.as_dvec3()).expect("a nearest vertex").0).collect();
-    weights.select(&nearest)
-}
-
 fn main() {
     let raw: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let (faces, level, exact_faces, frames) = (
@@ -104,18 +95,14 @@ fn main() {
     let bytes = std::fs::read(data.join("CesiumMan.glb")).expect("CesiumMan.glb");
     let model = read_gltf_model(&bytes, "CesiumMan.glb", None).expect("read the model");
     let (welded, report) = model.mesh.weld(0.0).expect("weld");
-    let mut first = vec![0u32; welded.vertex_count()];
-    for (v, &w) in report.remap.iter().enumerate().rev() {
-        first[w as usize] = v as u32;
-    }
-    let welded_weights = model.weights.select(&first);
+    let welded_weights = model.weights.select(&report.first_members());
     let clip = &model.clips[0];
     let pose = |i: usize| &clip.frames[i % clip.frames.len()];
     let scan = subdivided(&welded, 2);
 
     // 1. Skin + level-L rebuild from the map.
     let control = control_of(&scan, faces);
-    let weights = nearest_weights(&welded, &welded_weights, &control);
+    let weights = welded_weights.select(&nearest_indices(welded.positions(), control.positions()));
     let (param, _) = Param::build(&control, &scan, &ParamOptions::default(), None).expect("param");
     let ao = AtlasOptions { width: 1024, height: 1024, ..Default::default() };
     let (atlas, _) = Atlas::generate(&control, &ao).expect("atlas");
@@ -169,7 +156,7 @@ fn main() {
         Param::build(&control_b, &detail_mesh, &ParamOptions::default(), None).expect("param");
     let build = s.elapsed().as_secs_f64();
     let exact = Detail::from_param(&param_b, detail_mesh.triangles().to_vec()).expect("exact detail");
-    let weights_b = nearest_weights(&welded, &welded_weights, &control_b);
+    let weights_b = welded_weights.select(&nearest_indices(welded.positions(), control_b.positions()));
     let layered_b =
         LayeredModel::new(model.skeleton.clone(), control_b.clone(), weights_b, Skinning::LinearBlend)
             .expect("layered model")

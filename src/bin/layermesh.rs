@@ -1510,14 +1510,7 @@ fn animate_control(
     control: Option<Mesh>,
 ) -> Result<AnimateControl, String> {
     let (model_welded, model_report) = model.mesh.weld(0.0).map_err(|e| e.to_string())?;
-    let first_of = |remap: &[u32], n: usize| {
-        let mut first = vec![u32::MAX; n];
-        for (v, &w) in remap.iter().enumerate().rev() {
-            first[w as usize] = v as u32;
-        }
-        first
-    };
-    let welded_weights = model.weights.select(&first_of(&model_report.remap, model_welded.vertex_count()));
+    let welded_weights = model.weights.select(&model_report.first_members());
     let given = control.is_some();
     let raw = control.unwrap_or_else(|| model.mesh.clone());
     let (welded, report) = raw.weld(0.0).map_err(|e| e.to_string())?;
@@ -1529,7 +1522,7 @@ fn animate_control(
         return Ok(AnimateControl { mesh, weights: welded_weights, weights_from: "model", rest });
     }
     if given && raw.vertex_count() == model.mesh.vertex_count() {
-        let first = first_of(&report.remap, mesh.vertex_count());
+        let first = report.first_members();
         let rest = first.iter().map(|&v| model.mesh.positions()[v as usize]).collect();
         return Ok(AnimateControl {
             mesh,
@@ -1539,10 +1532,7 @@ fn animate_control(
         });
     }
     // Another topology: each vertex takes the weights of the nearest model vertex.
-    let points: Vec<DVec3> = model_welded.positions().iter().map(|p| p.as_dvec3()).collect();
-    let tree = layermesh::spatial::PointTree::new(&points);
-    let nearest: Vec<u32> =
-        mesh.positions().iter().map(|p| tree.nearest(p.as_dvec3()).map(|(i, _)| i).unwrap_or(0)).collect();
+    let nearest = layermesh::spatial::nearest_indices(model_welded.positions(), mesh.positions());
     let rest = nearest.iter().map(|&v| model_welded.positions()[v as usize]).collect();
     Ok(AnimateControl {
         mesh,

@@ -627,11 +627,13 @@ pub(crate) fn load_skin_file(
         return Ok((model.mesh, model.weights, model.skeleton, model.repairs, 0));
     }
     let (welded, report) = model.mesh.weld(0.0)?;
-    let mut first = vec![u32::MAX; welded.vertex_count()];
-    for (v, &w) in report.remap.iter().enumerate().rev() {
-        first[w as usize] = v as u32;
-    }
-    Ok((welded, model.weights.select(&first), model.skeleton, model.repairs, report.merged_vertices))
+    Ok((
+        welded,
+        model.weights.select(&report.first_members()),
+        model.skeleton,
+        model.repairs,
+        report.merged_vertices,
+    ))
 }
 
 /// Releases a skin; NULL is a no-op.
@@ -851,7 +853,6 @@ pub unsafe extern "C" fn lm_animate_frame(
         let s = unsafe { handle::borrow(skin, "skin")? };
         let d = unsafe { handle::borrow(detail, "detail")? };
         let method = self::method(method)?;
-        d.detail.check_control(&s.model.control)?;
         require_capacity(out_capacity_floats, 3 * d.detail.vertex_count(), "out_positions", "floats")?;
         let pose = unsafe { read_pose(&s.model.skeleton, rotations, translations)? };
         let posed = s.model.pose_control_with(&pose, method)?;

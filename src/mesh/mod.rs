@@ -223,6 +223,19 @@ pub struct WeldReport {
     pub remap: Vec<u32>,
 }
 
+impl WeldReport {
+    /// For every welded vertex, its lowest-index input vertex (the one whose attributes it
+    /// kept): what per-vertex data such as skin weights follows through the weld.
+    pub fn first_members(&self) -> Vec<u32> {
+        let n = self.remap.iter().map(|&w| w as usize + 1).max().unwrap_or(0);
+        let mut first = vec![u32::MAX; n];
+        for (v, &w) in self.remap.iter().enumerate().rev() {
+            first[w as usize] = v as u32;
+        }
+        first
+    }
+}
+
 fn check_finite3(values: &[Vec3], element: Element) -> Result<()> {
     for (i, v) in values.iter().enumerate() {
         for c in 0..3 {

@@ -11,7 +11,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::deform::{Skinning, skin_positions};
+use super::deform::{Skinning, skin_checked};
 use super::motion::Clip;
 use super::skeleton::{Pose, Skeleton};
 use super::weights::SkinWeights;
@@ -257,7 +257,8 @@ impl LayeredModel {
 
     /// The control mesh skinned into `pose` by `method`.
     pub fn pose_control_with(&self, pose: &Pose, method: Skinning) -> Result<Mesh> {
-        let p = skin_positions(&self.skeleton, &self.weights, self.control.positions(), pose, method)?;
+        // The weights were checked against the skeleton and the mesh in `new`.
+        let p = skin_checked(&self.skeleton, &self.weights, self.control.positions(), pose, method)?;
         let positions: Vec<Vec3> = p.iter().map(|v| v.as_vec3()).collect();
         if let Some(i) = positions.iter().position(|v| !v.is_finite()) {
             return Err(Error::InvalidArgument(format!(

@@ -67,14 +67,24 @@ pub fn skin_positions(
             rest.len()
         )));
     }
-    if let Some((v, _)) =
-        weights.influences().iter().enumerate().find(|(_, inf)| inf.iter().any(|(j, _)| j >= skeleton.len()))
+    if let Some(v) = weights.influences().iter().position(|inf| inf.iter().any(|(j, _)| j >= skeleton.len()))
     {
         return Err(Error::InvalidArgument(format!(
             "vertex {v} is weighted to a joint the skeleton ({} joints) does not have",
             skeleton.len()
         )));
     }
+    skin_checked(skeleton, weights, rest, pose, method)
+}
+
+/// [`skin_positions`] for weights already checked against the skeleton (lengths, joints).
+pub(crate) fn skin_checked(
+    skeleton: &Skeleton,
+    weights: &SkinWeights,
+    rest: &[Vec3],
+    pose: &Pose,
+    method: Skinning,
+) -> Result<Vec<DVec3>> {
     let transforms: Vec<JointTransform> =
         skeleton.skinning_transforms(pose)?.iter().map(JointTransform::new).collect();
     let mut out = vec![DVec3::ZERO; rest.len()];

@@ -375,8 +375,8 @@ pub fn retarget(
             align[j] = DQuat::from_rotation_arc(dt, (g * ds).normalize());
         }
     }
-    let s_root = pairs.first().map(|&(s, _)| s).unwrap_or(0);
-    let s_root = src_h.as_ref().map(|h| h.hips).unwrap_or(s_root);
+    // The source joint whose motion is the root's: the hips, else the first mapped joint.
+    let s_root = src_h.as_ref().map(|h| h.hips).unwrap_or(pairs[0].0);
     let source_worlds: Vec<Vec<Rigid>> =
         clip.frames.iter().map(|p| source.world(p)).collect::<Result<_>>()?;
     let s_up = g.conjugate() * up;

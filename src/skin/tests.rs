@@ -183,10 +183,10 @@ fn dual_quaternions_keep_the_volume_of_a_twist_that_linear_blending_collapses() 
     assert!(close(lbs[tip], dqs[tip], 1e-9));
     assert!(close(dqs[tip], DVec3::new(2.0, 0.0, 0.0), 1e-9));
     // DQS moves every vertex rigidly: distances to the axis are kept.
-    for (p, q) in rest.iter().zip(&dqs) {
-        let (r0, r1) = (p.y.hypot(p.z), q.y.hypot(q.z));
-        assert!((r0 - r1).abs() < 1e-9, "radius {r0} became {r1}");
-    }
+    let radius_change =
+        rest.iter().zip(&dqs).map(|(p, q)| (p.y.hypot(p.z) - q.y.hypot(q.z)).abs()).fold(0.0, f64::max);
+    eprintln!("DQS twist: largest change of a distance to the axis {radius_change:.2e}");
+    assert!(radius_change < 1e-9, "a radius changed by {radius_change}");
 }
 
 #[test]
@@ -263,6 +263,7 @@ fn cesium_man_skin_and_walk_cycle() {
             ours.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
         assert!(lo > -0.05 && lo < 0.12 && hi > 1.35 && hi < 1.6, "frame {f}: y from {lo} to {hi}");
     }
+    eprintln!("CesiumMan walk: our LBS vs the spec formula, worst {worst:.2e} m");
     assert!(worst < 1e-5, "skinning differs from the spec formula by {worst}");
 }
 
@@ -363,17 +364,14 @@ fn retargeting_handles_other_rest_poses_and_proportions() {
         let root_t = wt[0].translation - target.bind_world()[0].translation;
         assert!(close(root_t, root_s * 2.0, 1e-9));
     }
+    eprintln!("other rest pose and proportions: worst bone direction {worst:.2e} rad");
     assert!(worst < 1e-6, "a bone direction differs by {worst} rad");
 }
 
 /// CesiumMan welded (the control mesh: 2,338 vertices), its weights following the weld.
 pub(crate) fn cesium_control(model: &GltfModel) -> (Mesh, SkinWeights) {
     let (welded, report) = model.mesh.weld(0.0).unwrap();
-    let mut first = vec![u32::MAX; welded.vertex_count()];
-    for (v, &w) in report.remap.iter().enumerate().rev() {
-        first[w as usize] = v as u32;
-    }
-    (welded, model.weights.select(&first))
+    (welded, model.weights.select(&report.first_members()))
 }
 
 #[test]
@@ -621,6 +619,14 @@ fn a_skeleton_follows_its_mesh_when_the_mesh_is_reshaped() {
     };
     let moved: Vec<Vec3> = control.positions().iter().map(|p| s.apply(p.as_dvec3()).as_vec3()).collect();
     let (refit, rms) = refit_skeleton(&model.skeleton, &weights, control.positions(), &moved).unwrap();
+    let moved_by = model
+        .skeleton
+        .bind_world()
+        .iter()
+        .zip(refit.bind_world())
+        .map(|(a, b)| (s.apply(a.translation) - b.translation).length())
+        .fold(0.0, f64::max);
+    eprintln!("refit under a similarity: rms {rms:.2e}, worst joint {moved_by:.2e}");
     assert!(rms < 1e-5, "rms {rms}");
     for (a, b) in model.skeleton.bind_world().iter().zip(refit.bind_world()) {
         assert!(

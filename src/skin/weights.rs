@@ -130,17 +130,13 @@ impl SkinWeights {
                 weights_of.len()
             )));
         }
-        let lists = joints_of.iter().zip(weights_of).map(|(j, w)| {
-            let mut list = [(0usize, 0.0f64); 4];
-            for k in 0..4 {
-                list[k] = (j[k] as usize, w[k]);
-            }
-            list
-        });
         // A zero weight's joint index is meaningless (often 0 or garbage): drop it before the
         // range check.
-        let cleaned: Vec<Vec<(usize, f64)>> =
-            lists.map(|l| l.iter().copied().filter(|&(_, w)| w != 0.0).collect()).collect();
+        let cleaned: Vec<Vec<(usize, f64)>> = joints_of
+            .iter()
+            .zip(weights_of)
+            .map(|(j, w)| (0..4).filter(|&k| w[k] != 0.0).map(|k| (j[k] as usize, w[k])).collect())
+            .collect();
         let dropped = weights_of.iter().flatten().filter(|&&w| w == 0.0).count();
         let (weights, mut repairs) = SkinWeights::from_lists(cleaned, joints)?;
         repairs.zero_influences += dropped;

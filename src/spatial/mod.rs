@@ -23,7 +23,7 @@ use crate::mesh::Mesh;
 pub use geometry::{
     closest_point_on_triangle, ray_triangle, segment_segment_distance_squared, triangle_triangle_distance,
 };
-pub use points::{PointTree, voxel_subsample};
+pub use points::{PointTree, nearest_indices, voxel_subsample};
 
 /// Result of a closest-point query.
 #[derive(Clone, Copy, Debug, PartialEq)]

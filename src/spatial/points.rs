@@ -450,6 +450,14 @@ const _: fn() = || {
     send_sync::<PointTree>();
 };
 
+/// For each target, the index of its nearest `source` point (ties to the smaller index); 0
+/// for every target when `source` is empty.
+pub fn nearest_indices(source: &[glam::Vec3], targets: &[glam::Vec3]) -> Vec<u32> {
+    let points: Vec<DVec3> = source.iter().map(|p| p.as_dvec3()).collect();
+    let tree = PointTree::new(&points);
+    targets.iter().map(|p| tree.nearest(p.as_dvec3()).map(|(i, _)| i).unwrap_or(0)).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use std::collections::HashMap;
