@@ -125,7 +125,7 @@ fn horn_rotation(m: &[[f64; 3]; 3]) -> DQuat {
 }
 
 /// Eigenvalues and eigenvectors (columns) of a symmetric 4x4 matrix by cyclic Jacobi rotations.
-fn jacobi_eigen4(mut a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
+pub(crate) fn jacobi_eigen4(mut a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
     let mut v = [[0.0; 4]; 4];
     for (i, row) in v.iter_mut().enumerate() {
         row[i] = 1.0;
