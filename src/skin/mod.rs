@@ -3,6 +3,7 @@
 //! BVH and glTF, retargeting, animating the layered model, and skinned glTF export.
 
 pub mod animate;
+pub mod auto;
 pub mod bvh;
 pub mod deform;
 pub mod export;
@@ -14,6 +15,7 @@ pub mod skeleton;
 pub mod weights;
 
 pub use animate::{Detail, Frame, LayeredExport, LayeredModel, MapLayer, refit_skeleton};
+pub use auto::{AutoSkeletonReport, principal_skeleton, sway_cycle};
 pub use bvh::{BvhReport, read_bvh};
 pub use deform::{Skinning, skin_positions};
 pub use export::{ExportImage, ExportMesh, GltfExport, write_glb};
