@@ -16,6 +16,7 @@
 pub(crate) mod align;
 mod frames;
 mod matching;
+pub mod pose;
 mod solve;
 #[cfg(test)]
 mod tests;
@@ -32,6 +33,7 @@ use crate::spatial::{PointTree, TriangleBvh};
 
 pub use align::Similarity;
 pub use frames::{Drift, FrameTerm, ShapeParam};
+pub use pose::{PoseOptions, PoseReport, pose_to_data};
 
 use matching::{Assignment, DataSet, Level, MatchParams};
 use solve::{LinearSolver, SolveWeights, Springs};
