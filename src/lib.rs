@@ -3,6 +3,7 @@
 //!
 //! This crate is the safe Rust library; `include/layermesh.h` is its C ABI (module `ffi`).
 
+pub mod demo;
 pub mod displacement;
 pub mod error;
 pub mod fit;
