@@ -122,17 +122,15 @@ impl Default for ScanShape {
 /// The scan: meshed once coarsely to measure triangles per area, then at the cell size that
 /// gives about `triangles` (the count goes as 1 / cell^2). Returns the mesh and its cell size.
 pub fn scan(triangles: usize) -> Result<(Mesh, f64)> {
-    if !(1_000..=50_000_000).contains(&triangles) {
+    // Below about 20K triangles the cells get as wide as the wrists.
+    if !(20_000..=50_000_000).contains(&triangles) {
         return Err(Error::InvalidArgument(format!(
-            "scan_triangles must be in 1000..=50000000, got {triangles}"
+            "scan_triangles must be in 20000..=50000000, got {triangles}"
         )));
     }
     let shape = ScanShape::new();
     let coarse = shape.mesh(CALIBRATION_CELL)?;
     let cell = CALIBRATION_CELL * (coarse.triangle_count() as f64 / triangles as f64).sqrt();
-    if cell >= CALIBRATION_CELL {
-        return Ok((coarse, CALIBRATION_CELL));
-    }
     Ok((shape.mesh(cell)?, cell))
 }
 

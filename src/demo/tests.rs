@@ -53,6 +53,12 @@ fn sphere_is_closed_genus_0_with_accurate_area_and_volume() {
     assert!(v > 0.0, "inward orientation: {v}");
     assert!((t.area / area - 1.0).abs() < 0.01, "area {} vs {area}", t.area);
     assert!((v / volume - 1.0).abs() < 0.01, "volume {v} vs {volume}");
+    eprintln!(
+        "sphere: {} triangles, area error {:.3e}, volume error {:.3e}",
+        mesh.triangle_count(),
+        t.area / area - 1.0,
+        v / volume - 1.0
+    );
     // Every vertex is within a small fraction of a cell of the sphere.
     let worst = mesh.positions().iter().map(|p| f(p.as_dvec3()).abs()).fold(0.0, f64::max);
     assert!(worst < 0.001, "{worst}");
@@ -230,6 +236,16 @@ fn scan_triangles_by_cell() {
         let m = shape.mesh(cell).unwrap();
         eprintln!("cell {cell}: scan {} tris ({:.2} s)", m.triangle_count(), t.elapsed().as_secs_f64());
     }
+    for n in [20_000, 1_000_000] {
+        let (m, cell) = scan(n).unwrap();
+        let t = topology(&m);
+        eprintln!(
+            "target {n}: {} tris, cell {cell:.4}, genus {:?}, components {}",
+            m.triangle_count(),
+            t.genus,
+            t.components
+        );
+    }
 }
 
 #[test]
@@ -239,4 +255,44 @@ fn generic_and_scan_proportions_differ() {
     assert!(at(&s, "left_shoulder").x / at(&g, "left_shoulder").x > 1.07);
     assert!(at(&s, "left_hip").y > at(&g, "left_hip").y + 0.03);
     assert!(at(&s, "left_wrist").y > at(&g, "left_wrist").y + 0.05);
+}
+
+/// The default 300K character: timings and topology, and pictures in the temp directory
+/// (`cargo test --release --lib demo::tests::default_character -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn default_character() {
+    use crate::render::{View, render};
+    let start = std::time::Instant::now();
+    let c = character(&DemoOptions::default()).unwrap();
+    let seconds = start.elapsed().as_secs_f64();
+    let t = topology(&c.scan);
+    assert!(closed_manifold(&t) && t.components == 1 && t.genus == Some(0), "{t:?}");
+    eprintln!(
+        "demo 300K: {seconds:.2} s (scan {:.2} s, generic {:.2} s, weights {:.2} s); scan {} tris, cell {:.4} m, zero-area {}; detail max {:.4} rms {:.4}",
+        c.report.scan_seconds,
+        c.report.generic_seconds,
+        c.report.weights_seconds,
+        c.scan.triangle_count(),
+        c.report.scan_cell,
+        t.zero_area_triangles,
+        c.report.detail_max,
+        c.report.detail_rms
+    );
+    let dir = std::env::temp_dir();
+    let front = View { direction: DVec3::new(0.3, 0.15, 1.0), ..View::default() };
+    render(&c.scan, None, &front, 600, 800).unwrap().save_png(&dir.join("demo_scan.png")).unwrap();
+    render(&c.generic, None, &front, 600, 800).unwrap().save_png(&dir.join("demo_generic.png")).unwrap();
+    let posed = skin_positions(
+        &c.skeleton,
+        &c.weights,
+        c.generic.positions(),
+        &c.walk.frames[7],
+        Skinning::LinearBlend,
+    )
+    .unwrap();
+    let posed =
+        Mesh::new(posed.iter().map(|p| p.as_vec3()).collect(), c.generic.triangles().to_vec()).unwrap();
+    let side = View { direction: DVec3::new(1.0, 0.1, 0.2), ..View::default() };
+    render(&posed, None, &side, 600, 800).unwrap().save_png(&dir.join("demo_walk7.png")).unwrap();
 }
