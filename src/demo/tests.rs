@@ -225,6 +225,9 @@ fn scan_is_identical_whatever_the_thread_count() {
     let two = with_threads(2, || scan(60_000)).unwrap().unwrap();
     assert_eq!(one.1.to_bits(), two.1.to_bits());
     assert_eq!(one.0, two.0);
+    let one = with_threads(1, generic).unwrap().unwrap();
+    let two = with_threads(2, generic).unwrap().unwrap();
+    assert_eq!(one.1, two.1);
 }
 
 #[test]
