@@ -13,6 +13,7 @@ pub use error::{Error, Result};
 pub use mesh::Mesh;
 pub mod metro;
 pub mod parallel;
+pub mod pipeline;
 pub mod progress;
 pub mod render;
 mod sampling;

@@ -15,6 +15,7 @@ use layermesh::fit::{FitData, FitOptions, FitReport, Landmark, Matching, PreAlig
 use layermesh::mesh::{self, Mesh};
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use layermesh::param::{CheckOptions, Param, ParamOptions};
+use layermesh::pipeline::{PipelineOptions, PipelineReport};
 use layermesh::simplify::{SimplifyOptions, StopReason};
 use serde_json::{Value, json};
 
@@ -47,6 +48,10 @@ Usage:
                       [--displacement DISP --level K] [--map MAP.txt] [--scale S]
                       [--frames FIRST:END] [--step N] [--dqs] [--auto-weights]
                       [--no-detail-mesh] [--threads N] [--json]
+  layermesh pipeline --scan SCAN -o OUTDIR [--template MODEL.glb] [--motion CLIP.bvh|CLIP.glb]
+                      [--faces N] [--map N] [--level L] [--metro-samples N] [--fold-samples N]
+                      [--joints N] [--picture-size N] [--up x|y|z] [--threads N] [--json]
+  layermesh demo [-o OUTDIR] [--quick] [--scan-triangles N] [--threads N] [--json]
   layermesh --version | --help
 
 info   topology report of a mesh (--weld: weld identical positions first)
@@ -97,6 +102,20 @@ animate  the layered model driven by a motion clip, written as one skinned, anim
        humanoid structure, or --map MAP.txt ('SOURCE TARGET' joint names per line), root motion
        scaled by leg lengths (--scale S). --frames FIRST:END and --step N pick frames; --dqs
        measures dual-quaternion skinning (the file itself is skinned by the viewer).
+pipeline  the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). Without
+       --template the injective simplification makes the control mesh (--faces, default
+       1000); with a skinned glTF template it is aligned, posed by its skeleton and fitted.
+       Then the parameterisation, the displacement map (--map N x N, default 2048), the
+       model rebuilt at levels 0..L (--level, default 3) measured with metro
+       (--metro-samples per direction, default 200000), skin weights (the template's, or bone
+       heat on an automatic --joints chain, default 6), the animation (--motion retargeted,
+       else the template's own clip, else a built-in sway cycle), model.glb and layered.glb,
+       pictures (--up: the scan's up axis for the camera, default y) and
+       report.json/report.md. A stage that fails stops the run with its name
+       and cause; OUTDIR is only written when every stage succeeded.
+demo   the pipeline on a procedural character (a detailed scan of about --scan-triangles,
+       default 300000, and a generic model with a skeleton), both without and with the
+       template; results in OUTDIR (default layermesh-demo). --quick: a reduced size.
 Input meshes are .obj, .ply, .gltf or .glb files (glTF: the default scene's triangle
 primitives, skinned meshes in their bind pose); output meshes are .obj or .ply.
 --json prints one JSON object on stdout. Errors go to stderr with exit status 1; fit exits
@@ -200,6 +219,13 @@ const VALUED: &[&str] = &[
     "--scale",
     "--frames",
     "--step",
+    "--scan",
+    "--template",
+    "--metro-samples",
+    "--joints",
+    "--picture-size",
+    "--scan-triangles",
+    "--up",
 ];
 
 fn parse_args(raw: &[String]) -> Result<Args, String> {
@@ -1483,6 +1509,8 @@ fn main() -> ExitCode {
         "rebuild" => parse_args(&raw[1..]).and_then(|a| rebuild_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "fit" => parse_args(&raw[1..]).and_then(|a| fit_cmd(&a)),
         "animate" => parse_args(&raw[1..]).and_then(|a| animate_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "pipeline" => parse_args(&raw[1..]).and_then(|a| pipeline_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "demo" => parse_args(&raw[1..]).and_then(|a| demo_cmd(&a)).map(|()| ExitCode::SUCCESS),
         other => Err(format!("unknown command '{other}' (try --help)")),
     };
     match result {
@@ -1822,6 +1850,187 @@ fn animate_cmd(args: &Args) -> Result<(), String> {
                 median_ms(frame_times.clone())
             );
         }
+    }
+    Ok(())
+}
+
+/// Progress bars for the pipeline: one per stage, in the order the stages run.
+struct StageBars {
+    current: Mutex<Option<(&'static str, Bar)>>,
+}
+
+impl StageBars {
+    fn new() -> StageBars {
+        StageBars { current: Mutex::new(None) }
+    }
+    fn report(&self, stage: &'static str, fraction: f32) {
+        let mut current = self.current.lock().unwrap_or_else(|e| e.into_inner());
+        if current.as_ref().is_none_or(|(s, _)| *s != stage) {
+            *current = Some((stage, Bar::with_lines(stage)));
+        }
+        if let Some((_, bar)) = current.as_ref() {
+            let _ = bar.report(fraction);
+        }
+    }
+}
+
+fn pipeline_options(args: &Args, mut o: PipelineOptions) -> Result<PipelineOptions, String> {
+    o.faces = args.number::<usize>("--faces")?.unwrap_or(o.faces);
+    o.map_size = args.number::<u32>("--map")?.unwrap_or(o.map_size);
+    o.level = args.number::<u32>("--level")?.unwrap_or(o.level);
+    o.metro_samples = args.number::<u64>("--metro-samples")?.unwrap_or(o.metro_samples);
+    o.fold_samples = args.number::<u64>("--fold-samples")?.unwrap_or(o.fold_samples);
+    o.chain_joints = args.number::<usize>("--joints")?.unwrap_or(o.chain_joints);
+    o.picture_size = args.number::<u32>("--picture-size")?.unwrap_or(o.picture_size);
+    if let Some(up) = args.value("--up") {
+        o.up = match up {
+            "x" => [1.0, 0.0, 0.0],
+            "y" => [0.0, 1.0, 0.0],
+            "z" => [0.0, 0.0, 1.0],
+            other => return Err(format!("--up {other}: expected x, y or z")),
+        };
+    }
+    Ok(o)
+}
+
+/// The report's main figures, a line each.
+fn print_pipeline(report: &PipelineReport, indent: &str) {
+    println!("{indent}{} ({}), {:.2} s", report.scan, report.path, report.seconds);
+    for s in &report.stages {
+        let figures: Vec<String> = s
+            .figures
+            .iter()
+            .filter(|(_, v)| v.is_number() || v.is_boolean())
+            .take(6)
+            .map(|(k, v)| match v.as_f64() {
+                Some(x) if v.is_f64() => format!("{k} {x:.4e}"),
+                _ => format!("{k} {v}"),
+            })
+            .collect();
+        println!("{indent}  {:<13} {:>7.2} s  {}", s.name, s.seconds, figures.join(", "));
+        for w in &s.warnings {
+            println!("{indent}  {:<13}   warning: {w}", "");
+        }
+    }
+    for l in &report.levels {
+        let (f, b, d) = (&l.metro.forward, &l.metro.backward, l.metro.diagonal);
+        println!(
+            "{indent}  level {}  {:>8} triangles  mean {:.3e}  rms {:.3e}  max {:.3e} (scan -> model, of the diagonal); back: mean {:.3e}  max {:.3e}",
+            l.level,
+            l.triangles,
+            f.mean / d,
+            f.rms / d,
+            f.max / d,
+            b.mean / d,
+            b.max / d
+        );
+    }
+    let s = &report.sizes;
+    let scan = s.scan_file.unwrap_or(s.scan_binary_ply);
+    println!(
+        "{indent}  sizes         scan {:.1} KB -> layered.glb {:.1} KB ({:.1}x smaller; control.obj {:.1} KB, map {:.1} KB); model.glb {:.1} KB",
+        scan as f64 / 1e3,
+        s.layered_glb as f64 / 1e3,
+        scan as f64 / s.layered_glb.max(1) as f64,
+        s.control_obj as f64 / 1e3,
+        s.displacement_png as f64 / 1e3,
+        s.model_glb as f64 / 1e3
+    );
+    println!("{indent}  results       {} (report.md, model.glb, pictures/)", report.out_dir.display());
+}
+
+fn report_json(report: &PipelineReport) -> Value {
+    let mut v = report.to_json();
+    if let Value::Object(m) = &mut v {
+        m.insert("out_dir".into(), json!(report.out_dir.display().to_string()));
+    }
+    v
+}
+
+fn pipeline_cmd(args: &Args) -> Result<(), String> {
+    use layermesh::pipeline::{Inputs, load_motion, load_scan, load_template, run};
+    args.only(&[
+        "--json",
+        "-o",
+        "--scan",
+        "--template",
+        "--motion",
+        "--faces",
+        "--map",
+        "--level",
+        "--metro-samples",
+        "--fold-samples",
+        "--joints",
+        "--picture-size",
+        "--up",
+        "--threads",
+    ])?;
+    if !args.positional.is_empty() {
+        return Err(format!("pipeline takes options only, found '{}'", args.positional[0]));
+    }
+    let scan_path = args.value("--scan").ok_or("pipeline needs --scan SCAN")?;
+    let out = args.value("-o").ok_or("pipeline needs -o OUTDIR")?;
+    let options = pipeline_options(args, PipelineOptions::default())?;
+    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let bars = StageBars::new();
+    let progress = |stage: &'static str, f: f32| bars.report(stage, f);
+    let report = layermesh::parallel::with_threads(threads, || {
+        let (scan, bytes) = load_scan(Path::new(scan_path))?;
+        let template = args.value("--template").map(|t| load_template(Path::new(t))).transpose()?;
+        let motion = args.value("--motion").map(|m| load_motion(Path::new(m))).transpose()?;
+        let inputs = Inputs {
+            scan: &scan,
+            scan_name: scan_path,
+            scan_bytes: Some(bytes),
+            template: template.as_ref(),
+            motion: motion.as_ref(),
+        };
+        run(&inputs, &options, Path::new(out), Some(&progress))
+    })
+    .map_err(|e| e.to_string())?
+    .map_err(|e| format!("{e}; nothing was written to {out}"))?;
+    if args.has("--json") {
+        println!("{}", report_json(&report));
+    } else {
+        print_pipeline(&report, "");
+    }
+    Ok(())
+}
+
+fn demo_cmd(args: &Args) -> Result<(), String> {
+    use layermesh::pipeline::{DemoRunOptions, run_demo};
+    args.only(&["--json", "-o", "--quick", "--scan-triangles", "--threads"])?;
+    if !args.positional.is_empty() {
+        return Err(format!("demo takes options only, found '{}'", args.positional[0]));
+    }
+    let out = args.value("-o").unwrap_or("layermesh-demo");
+    let mut options = if args.has("--quick") { DemoRunOptions::quick() } else { DemoRunOptions::default() };
+    options.scan_triangles = args.number::<usize>("--scan-triangles")?.unwrap_or(options.scan_triangles);
+    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let bars = StageBars::new();
+    let progress = |stage: &'static str, f: f32| bars.report(stage, f);
+    let report =
+        layermesh::parallel::with_threads(threads, || run_demo(Path::new(out), &options, Some(&progress)))
+            .map_err(|e| e.to_string())?
+            .map_err(|e| format!("{e}; nothing was written to {out}"))?;
+    if args.has("--json") {
+        let v = json!({
+            "out_dir": out, "scan_triangles": report.scan_triangles,
+            "generate_seconds": report.generate_seconds, "seconds": report.seconds,
+            "no_template": report_json(&report.no_template), "template": report_json(&report.template),
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "demo: a procedural character scan of {} triangles (generated in {:.2} s) and a generic model with a skeleton",
+            report.scan_triangles, report.generate_seconds
+        );
+        print_pipeline(&report.no_template, "  ");
+        print_pipeline(&report.template, "  ");
+        println!(
+            "demo finished in {:.1} s; results in {out}/ (scan.ply, generic.glb, no-template/, template/)",
+            report.seconds
+        );
     }
     Ok(())
 }

@@ -1,0 +1,130 @@
+//! `layermesh demo`: the pipeline on the project's own procedural character ([`crate::demo`]),
+//! down both paths: without a template (the scan simplified) and with the generic model fitted.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde_json::json;
+
+use super::outdir::{GENERATOR, Staging};
+use super::{Inputs, PipelineOptions, PipelineReport, PipelineResult, StageProgress, Template, at, run};
+use crate::demo::{DemoOptions, character};
+use crate::error::Error;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoRunOptions {
+    /// Approximate triangles of the procedural scan.
+    pub scan_triangles: usize,
+    pub pipeline: PipelineOptions,
+}
+
+impl Default for DemoRunOptions {
+    fn default() -> Self {
+        DemoRunOptions { scan_triangles: 300_000, pipeline: PipelineOptions::default() }
+    }
+}
+
+impl DemoRunOptions {
+    /// A reduced size for tests and quick looks (a few seconds).
+    pub fn quick() -> DemoRunOptions {
+        DemoRunOptions {
+            scan_triangles: 40_000,
+            pipeline: PipelineOptions {
+                faces: 400,
+                map_size: 512,
+                level: 2,
+                metro_samples: 50_000,
+                fold_samples: 20_000,
+                picture_size: 320,
+                ..PipelineOptions::default()
+            },
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoReport {
+    pub out_dir: PathBuf,
+    /// Seconds to generate the scan and the generic model.
+    pub generate_seconds: f64,
+    pub scan_triangles: usize,
+    /// The run without a template (`no-template/`), then with one (`template/`).
+    pub no_template: PipelineReport,
+    pub template: PipelineReport,
+    pub seconds: f64,
+}
+
+/// Generates the character, writes it (`scan.ply`, `generic.glb`) and runs the pipeline on it
+/// both ways into `out_dir/no-template` and `out_dir/template`.
+pub fn run_demo(
+    out_dir: &Path,
+    options: &DemoRunOptions,
+    progress: Option<&dyn StageProgress>,
+) -> PipelineResult<DemoReport> {
+    let start = Instant::now();
+    super::stages::check_options(&options.pipeline).map_err(at("options"))?;
+    let staging = Staging::new(out_dir).map_err(at("output"))?;
+    let dir = staging.path().to_path_buf();
+    if let Some(p) = progress {
+        p.report("generate", 0.0);
+    }
+    let c = character(&DemoOptions { scan_triangles: options.scan_triangles }).map_err(at("generate"))?;
+    let generate_seconds = start.elapsed().as_secs_f64();
+    crate::mesh::io::save(&c.scan, &dir.join("scan.ply")).map_err(at("generate"))?;
+    let generic = crate::skin::write_glb(&crate::skin::GltfExport {
+        skeleton: Some(&c.skeleton),
+        meshes: vec![crate::skin::ExportMesh {
+            name: "generic",
+            mesh: &c.generic,
+            weights: Some(&c.weights),
+            displacement: false,
+        }],
+        clip: Some(&c.walk),
+        displacement: None,
+        generator: concat!("layermesh ", env!("CARGO_PKG_VERSION"), " demo"),
+    })
+    .map_err(at("generate"))?;
+    std::fs::write(dir.join("generic.glb"), &generic)
+        .map_err(|e| Error::Io { path: "generic.glb".into(), message: format!("cannot write file: {e}") })
+        .map_err(at("generate"))?;
+    if let Some(p) = progress {
+        p.report("generate", 1.0);
+    }
+
+    let scan_name = "the demo's procedural scan (scan.ply)";
+    let inputs = Inputs { scan: &c.scan, scan_name, scan_bytes: None, template: None, motion: None };
+    let no_template = run(&inputs, &options.pipeline, &dir.join("no-template"), progress)?;
+    let template = Template {
+        name: "the demo's generic model (generic.glb)".into(),
+        mesh: c.generic.clone(),
+        skeleton: c.skeleton.clone(),
+        weights: c.weights.clone(),
+        clips: vec![c.walk.clone()],
+    };
+    let inputs = Inputs { template: Some(&template), ..inputs };
+    let with_template = run(&inputs, &options.pipeline, &dir.join("template"), progress)?;
+
+    let seconds = start.elapsed().as_secs_f64();
+    let summary = json!({
+        "generator": format!("{GENERATOR} {} (demo)", env!("CARGO_PKG_VERSION")),
+        "scan_triangles": c.scan.triangle_count(),
+        "generic_triangles": c.generic.triangle_count(),
+        "generate_seconds": generate_seconds,
+        "no_template": no_template.to_json(),
+        "template": with_template.to_json(),
+        "seconds": seconds,
+    });
+    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    std::fs::write(dir.join("report.json"), text)
+        .map_err(|e| Error::Io { path: "report.json".into(), message: format!("cannot write file: {e}") })
+        .map_err(at("report"))?;
+    staging.commit().map_err(at("output"))?;
+    Ok(DemoReport {
+        out_dir: out_dir.to_path_buf(),
+        generate_seconds,
+        scan_triangles: c.scan.triangle_count(),
+        no_template: no_template.placed_in(&out_dir.join("no-template")),
+        template: with_template.placed_in(&out_dir.join("template")),
+        seconds,
+    })
+}

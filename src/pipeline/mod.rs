@@ -1,0 +1,238 @@
+//! The whole pipeline in one call (paper Figure 2): a scan in, a layered, animated model out,
+//! with a report of every stage and pictures of the results.
+//!
+//! Stages, in order (their names appear in progress, errors and the report):
+//! - `load`: the scan (and template, motion) read and checked; the scan welded at identical
+//!   positions.
+//! - `control`: without a template (paper 2.5) the injective simplification makes the control
+//!   mesh; with one (paper 2.2) the generic model is aligned and posed by its skeleton
+//!   ([`crate::fit::pose_to_data`]), then fitted ([`crate::fit::fit`]).
+//! - `param`: the normal-volume parameterisation of the scan over the control mesh (2.3) and
+//!   its injectivity and fold tests.
+//! - `displacement`: the atlas and the bake (2.4), written as a 16-bit PNG and a float EXR.
+//! - `levels`: the model rebuilt at subdivision levels 0..L from the map, Metro per level.
+//! - `skin`: the skeleton (the template's refitted into the control, or an automatic chain
+//!   along the principal axis) and skin weights (the template's, or bone heat).
+//! - `animation`: the clip (the given motion retargeted, the template's own, or a built-in
+//!   sway cycle), the animated detail, and the glTF exports, read back to validate them.
+//! - `pictures`: the scan, control, level L, error heat map, map and animation frames.
+//! - `report`: report.json and report.md.
+//!
+//! Everything is written into a staging directory beside the output directory and moved into
+//! place only when every stage has succeeded: a failed run leaves no files presented as results.
+
+mod demo_run;
+mod outdir;
+mod pictures;
+mod report;
+mod stages;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use crate::error::Error;
+use crate::mesh::Mesh;
+use crate::skin::{Clip, GltfModel, Skeleton, SkinWeights};
+
+pub use demo_run::{DemoReport, DemoRunOptions, run_demo};
+pub use report::{LevelReport, PipelineReport, Sizes, StageReport};
+
+/// A generic model with a skeleton (paper 2.2): the mesh at its bind pose and its skin.
+#[derive(Clone, Debug)]
+pub struct Template {
+    pub name: String,
+    pub mesh: Mesh,
+    pub skeleton: Skeleton,
+    /// One entry per mesh vertex.
+    pub weights: SkinWeights,
+    /// The model's own animations; the first animates the result when no motion is given.
+    pub clips: Vec<Clip>,
+}
+
+impl Template {
+    pub fn from_gltf(name: impl Into<String>, model: GltfModel) -> Template {
+        Template {
+            name: name.into(),
+            mesh: model.mesh,
+            skeleton: model.skeleton,
+            weights: model.weights,
+            clips: model.clips,
+        }
+    }
+}
+
+/// A motion clip with the skeleton it was recorded on (retargeted onto the model's).
+#[derive(Clone, Debug)]
+pub struct Motion {
+    pub name: String,
+    pub skeleton: Skeleton,
+    pub clip: Clip,
+}
+
+/// The pipeline's inputs.
+#[derive(Clone, Copy, Debug)]
+pub struct Inputs<'a> {
+    pub scan: &'a Mesh,
+    /// Shown in reports (a path or a description).
+    pub scan_name: &'a str,
+    /// The scan file's size, for the size comparison; None when it was not read from a file.
+    pub scan_bytes: Option<u64>,
+    pub template: Option<&'a Template>,
+    pub motion: Option<&'a Motion>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct PipelineOptions {
+    /// Control-mesh triangles without a template (the injective simplification's target).
+    pub faces: usize,
+    /// Displacement map width and height.
+    pub map_size: u32,
+    /// Highest subdivision level rebuilt (levels 0..=level).
+    pub level: u32,
+    /// Metro face samples (and as many edge samples) per direction and level.
+    pub metro_samples: u64,
+    /// Fold-test samples of the parameterisation check.
+    pub fold_samples: u64,
+    /// Joints of the automatic skeleton (no template).
+    pub chain_joints: usize,
+    /// The built-in cycle: length in seconds and largest joint rotation in degrees.
+    pub cycle_seconds: f64,
+    pub cycle_degrees: f64,
+    /// Side of the square pictures, in pixels.
+    pub picture_size: u32,
+    /// The scan's up direction, for the pictures' camera (default +y).
+    pub up: [f64; 3],
+    /// Animation frames pictured.
+    pub animation_pictures: usize,
+}
+
+impl Default for PipelineOptions {
+    fn default() -> Self {
+        PipelineOptions {
+            faces: 1000,
+            map_size: 2048,
+            level: 3,
+            metro_samples: 200_000,
+            fold_samples: 100_000,
+            chain_joints: 6,
+            cycle_seconds: 2.0,
+            cycle_degrees: 15.0,
+            picture_size: 640,
+            up: [0.0, 1.0, 0.0],
+            animation_pictures: 4,
+        }
+    }
+}
+
+/// Progress by stage: `fraction` in [0, 1] of the named stage.
+pub trait StageProgress: Sync {
+    fn report(&self, stage: &'static str, fraction: f32);
+}
+
+impl<F: Fn(&'static str, f32) + Sync> StageProgress for F {
+    fn report(&self, stage: &'static str, fraction: f32) {
+        self(stage, fraction)
+    }
+}
+
+/// A failed run: the stage and the cause.
+#[derive(Debug)]
+pub struct PipelineError {
+    pub stage: &'static str,
+    pub error: Error,
+}
+
+impl fmt::Display for PipelineError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "stage '{}': {}", self.stage, self.error)
+    }
+}
+
+impl std::error::Error for PipelineError {}
+
+pub type PipelineResult<T> = std::result::Result<T, PipelineError>;
+
+pub(crate) fn at(stage: &'static str) -> impl Fn(Error) -> PipelineError {
+    move |error| PipelineError { stage, error }
+}
+
+/// Runs every stage on `inputs` and writes the results into `out_dir` (created; an existing
+/// directory must be empty or hold an earlier pipeline result, which is replaced only once the
+/// new run has succeeded).
+pub fn run(
+    inputs: &Inputs,
+    options: &PipelineOptions,
+    out_dir: &Path,
+    progress: Option<&dyn StageProgress>,
+) -> PipelineResult<PipelineReport> {
+    stages::check_options(options).map_err(at("options"))?;
+    let staging = outdir::Staging::new(out_dir).map_err(at("output"))?;
+    let report = stages::run_all(inputs, options, staging.path(), progress)?;
+    staging.commit().map_err(at("output"))?;
+    Ok(report.placed_in(out_dir))
+}
+
+/// Reads a scan (OBJ, PLY, glTF); errors name the stage `load`.
+pub fn load_scan(path: &Path) -> PipelineResult<(Mesh, u64)> {
+    let bytes = std::fs::metadata(path)
+        .map_err(|e| Error::Io {
+            path: path.display().to_string(),
+            message: format!("cannot read file: {e}"),
+        })
+        .map_err(at("load"))?
+        .len();
+    let (mesh, _) = crate::mesh::io::load(path).map_err(at("load"))?;
+    Ok((mesh, bytes))
+}
+
+/// Reads a skinned glTF template; errors name the stage `load`.
+pub fn load_template(path: &Path) -> PipelineResult<Template> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path)
+        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })
+        .map_err(at("load"))?;
+    let model = crate::skin::read_gltf_model(&bytes, &name, path.parent()).map_err(at("load"))?;
+    Ok(Template::from_gltf(name, model))
+}
+
+/// Reads a motion clip: BVH, or the first animation of a glTF; errors name the stage `load`.
+pub fn load_motion(path: &Path) -> PipelineResult<Motion> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path)
+        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })
+        .map_err(at("load"))?;
+    if name.to_ascii_lowercase().ends_with(".bvh") {
+        let (skeleton, clip, _) = crate::skin::read_bvh(&bytes, &name).map_err(at("load"))?;
+        return Ok(Motion { name, skeleton, clip });
+    }
+    let model = crate::skin::read_gltf_model(&bytes, &name, path.parent()).map_err(at("load"))?;
+    let clip = model.clips.into_iter().next().ok_or_else(|| PipelineError {
+        stage: "load",
+        error: Error::InvalidArgument(format!("{name}: the file has no animation to use as the motion")),
+    })?;
+    Ok(Motion { name, skeleton: model.skeleton, clip })
+}
+
+/// The files a run writes, relative to the output directory.
+pub fn output_files(level: u32) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = [
+        "control.obj",
+        "param.lmp",
+        "displacement.png",
+        "displacement.png.json",
+        "displacement.exr",
+        "displacement.exr.json",
+        "model.glb",
+        "layered.glb",
+        "report.json",
+        "report.md",
+    ]
+    .iter()
+    .map(PathBuf::from)
+    .collect();
+    files.extend((0..=level).map(|l| PathBuf::from(format!("level{l}.obj"))));
+    files
+}
+
+#[cfg(test)]
+mod tests;

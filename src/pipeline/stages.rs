@@ -1,0 +1,661 @@
+//! The stages of [`super::run`], in order; each fills its [`StageReport`].
+
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::time::Instant;
+
+use glam::DVec3;
+use serde_json::json;
+
+use super::report::{LevelReport, PipelineReport, Sizes, StageReport};
+use super::{Inputs, PipelineOptions, PipelineResult, StageProgress, Template, at};
+use crate::displacement::image::{DisplacementImage, write_displacement};
+use crate::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
+use crate::error::{Error, Result};
+use crate::fit::{FitData, FitOptions, PreAlign};
+use crate::mesh::Mesh;
+use crate::metro::MetroOptions;
+use crate::param::{CheckOptions, CheckReport, Param, ParamOptions};
+use crate::progress::Progress;
+use crate::simplify::{SimplifyOptions, StopReason};
+use crate::skin::{
+    Clip, Detail, LayeredExport, LayeredModel, MapLayer, RetargetOptions, Skeleton, SkinWeights, Skinning,
+};
+
+pub(crate) fn check_options(o: &PipelineOptions) -> Result<()> {
+    let bad = |m: String| Err(Error::InvalidArgument(m));
+    if o.faces < 4 {
+        return bad(format!("faces must be at least 4 (a closed control mesh), got {}", o.faces));
+    }
+    if !(16..=16384).contains(&o.map_size) {
+        return bad(format!("the map size must be in 16..=16384, got {}", o.map_size));
+    }
+    if o.level > crate::displacement::MAX_LEVEL {
+        return bad(format!("the level must be at most {}, got {}", crate::displacement::MAX_LEVEL, o.level));
+    }
+    if !(1000..=crate::metro::MAX_SAMPLES).contains(&o.metro_samples) {
+        return bad(format!("metro samples must be at least 1000, got {}", o.metro_samples));
+    }
+    if o.fold_samples > crate::param::check::MAX_FOLD_SAMPLES {
+        return bad(format!(
+            "at most {} fold samples, got {}",
+            crate::param::check::MAX_FOLD_SAMPLES,
+            o.fold_samples
+        ));
+    }
+    if !(2..=64).contains(&o.chain_joints) {
+        return bad(format!("the automatic skeleton needs 2..=64 joints, got {}", o.chain_joints));
+    }
+    if !(o.cycle_seconds.is_finite() && o.cycle_seconds > 0.0) {
+        return bad(format!(
+            "the cycle length must be a positive number of seconds, got {}",
+            o.cycle_seconds
+        ));
+    }
+    if !(o.cycle_degrees.is_finite() && (0.0..=90.0).contains(&o.cycle_degrees)) {
+        return bad(format!("the cycle amplitude must be in [0, 90] degrees, got {}", o.cycle_degrees));
+    }
+    if !(64..=4096).contains(&o.picture_size) {
+        return bad(format!("the picture size must be in 64..=4096 pixels, got {}", o.picture_size));
+    }
+    if !(o.up.iter().all(|c| c.is_finite()) && glam::DVec3::from(o.up).length() > 1e-9) {
+        return bad(format!("the up direction must be a finite non-zero vector, got {:?}", o.up));
+    }
+    if o.animation_pictures > 16 {
+        return bad(format!("at most 16 animation pictures, got {}", o.animation_pictures));
+    }
+    Ok(())
+}
+
+/// Times the stages, reports their progress and collects their reports.
+struct Runner<'a> {
+    progress: Option<&'a dyn StageProgress>,
+    stages: Vec<StageReport>,
+}
+
+impl Runner<'_> {
+    fn stage<T>(
+        &mut self,
+        name: &'static str,
+        f: impl FnOnce(&mut StageReport, &dyn Progress) -> Result<T>,
+    ) -> PipelineResult<T> {
+        let start = Instant::now();
+        let sink = self.progress;
+        let progress = move |x: f32| {
+            if let Some(s) = sink {
+                s.report(name, x.clamp(0.0, 1.0));
+            }
+            ControlFlow::Continue(())
+        };
+        let _ = progress(0.0);
+        let mut report = StageReport::new(name);
+        let out = f(&mut report, &progress).map_err(at(name))?;
+        let _ = progress(1.0);
+        report.seconds = start.elapsed().as_secs_f64();
+        self.stages.push(report);
+        Ok(out)
+    }
+}
+
+/// Progress of a part of a stage: `[from, from + span]` of the stage's bar.
+fn part(progress: &dyn Progress, from: f32, span: f32) -> impl Progress + '_ {
+    move |f: f32| progress.report(from + span * f)
+}
+
+/// Writes a file of the output and records it.
+struct Files<'a> {
+    dir: &'a Path,
+    list: Vec<(String, u64)>,
+}
+
+impl Files<'_> {
+    fn path(&self, name: &str) -> std::path::PathBuf {
+        self.dir.join(name)
+    }
+    fn write(&mut self, name: &str, bytes: &[u8]) -> Result<u64> {
+        let path = self.path(name);
+        std::fs::write(&path, bytes).map_err(|e| Error::Io {
+            path: path.display().to_string(),
+            message: format!("cannot write file: {e}"),
+        })?;
+        self.list.push((name.to_string(), bytes.len() as u64));
+        Ok(bytes.len() as u64)
+    }
+    /// Records a file something else wrote.
+    fn written(&mut self, name: &str) -> Result<u64> {
+        let path = self.path(name);
+        let bytes = std::fs::metadata(&path)
+            .map_err(|e| Error::Io {
+                path: path.display().to_string(),
+                message: format!("cannot read file: {e}"),
+            })?
+            .len();
+        self.list.push((name.to_string(), bytes));
+        Ok(bytes)
+    }
+    fn mesh(&mut self, name: &str, mesh: &Mesh) -> Result<u64> {
+        crate::mesh::io::save(mesh, &self.path(name))?;
+        self.written(name)
+    }
+}
+
+/// The control mesh and what its stage already knows.
+struct Control {
+    mesh: Mesh,
+    /// The parameterisation and its check, when the simplification made them.
+    param: Option<(Param, CheckReport)>,
+    /// The template's skeleton refitted into the control mesh, and its weights.
+    skin: Option<(Skeleton, SkinWeights)>,
+}
+
+pub(crate) fn run_all(
+    inputs: &Inputs,
+    options: &PipelineOptions,
+    dir: &Path,
+    progress: Option<&dyn StageProgress>,
+) -> PipelineResult<PipelineReport> {
+    let start = Instant::now();
+    let mut run = Runner { progress, stages: Vec::new() };
+    let mut files = Files { dir, list: Vec::new() };
+
+    let scan = run.stage("load", |r, _| load(inputs, r))?;
+    let control = run.stage("control", |r, p| {
+        let control = match inputs.template {
+            None => simplify(&scan, options, r, p)?,
+            Some(t) => fit_template(&scan, t, r, p)?,
+        };
+        let bytes = files.mesh("control.obj", &control.mesh)?;
+        r.set("file", "control.obj");
+        r.set("bytes", bytes);
+        Ok(control)
+    })?;
+    let Control { mesh: control, param, skin } = control;
+    let param = run.stage("param", |r, p| parameterise(&scan, &control, param, options, &mut files, r, p))?;
+    let (atlas, map) =
+        run.stage("displacement", |r, p| bake(&scan, &control, &param, options, &mut files, r, p))?;
+    let levels =
+        run.stage("levels", |r, p| levels(&scan, &control, &atlas, &map, options, &mut files, r, p))?;
+    let (skeleton, weights) = run.stage("skin", |r, p| skin_stage(&scan, &control, skin, options, r, p))?;
+    let layered = LayeredModel::new(skeleton, control.clone(), weights, Skinning::LinearBlend)
+        .and_then(|m| {
+            m.with_detail(Detail::from_image(
+                &control,
+                &atlas,
+                &map.values,
+                map.width,
+                map.height,
+                options.level,
+            )?)
+        })
+        .map_err(at("animation"))?;
+    let (clip, glb_sizes) =
+        run.stage("animation", |r, p| animate(inputs, options, &layered, &atlas, &map, &mut files, r, p))?;
+    let level_mesh = levels.last().map(|(m, _)| m);
+    run.stage("pictures", |r, p| {
+        let dir = files.path("pictures");
+        std::fs::create_dir_all(&dir).map_err(|e| Error::Io {
+            path: dir.display().to_string(),
+            message: format!("cannot create directory: {e}"),
+        })?;
+        super::pictures::draw(
+            &super::pictures::Subjects {
+                scan: &scan,
+                control: &control,
+                level: level_mesh.ok_or_else(|| Error::InvalidArgument("no level was rebuilt".into()))?,
+                level_number: options.level,
+                map: &map,
+                layered: &layered,
+                clip: &clip,
+            },
+            options,
+            &mut |name, image| {
+                let path = files.path(name);
+                image.save_png(&path)?;
+                files.written(name).map(|_| ())
+            },
+            r,
+            p,
+        )
+    })?;
+
+    let mut scan_ply = Vec::new();
+    let plain = Mesh::from_valid_parts(scan.positions().to_vec(), scan.triangles().to_vec());
+    crate::mesh::io::write_ply(&plain, crate::mesh::io::Format::PlyBinaryLittleEndian, &mut scan_ply)
+        .map_err(|e| at("report")(Error::Io { path: "scan.ply (memory)".into(), message: e.to_string() }))?;
+    let size_of = |name: &str| files.list.iter().find(|(f, _)| f == name).map_or(0, |(_, b)| *b);
+    let sizes = Sizes {
+        scan_file: inputs.scan_bytes,
+        scan_binary_ply: scan_ply.len() as u64,
+        control_obj: size_of("control.obj"),
+        displacement_png: size_of("displacement.png"),
+        displacement_sidecar: size_of("displacement.png.json"),
+        layered_glb: glb_sizes.0,
+        model_glb: glb_sizes.1,
+        control_skeleton_glb: glb_sizes.2,
+    };
+    let mut report = PipelineReport {
+        out_dir: dir.to_path_buf(),
+        scan: inputs.scan_name.to_string(),
+        template: inputs.template.map(|t| t.name.clone()),
+        motion: inputs.motion.map(|m| m.name.clone()),
+        path: if inputs.template.is_some() { "template" } else { "no template" },
+        options: json!({
+            "faces": options.faces, "map_size": options.map_size, "level": options.level,
+            "metro_samples": options.metro_samples, "fold_samples": options.fold_samples,
+            "chain_joints": options.chain_joints, "cycle_seconds": options.cycle_seconds,
+            "cycle_degrees": options.cycle_degrees, "picture_size": options.picture_size,
+            "animation_pictures": options.animation_pictures, "up": options.up,
+        }),
+        stages: Vec::new(),
+        levels: levels.into_iter().map(|(_, l)| l).collect(),
+        sizes,
+        files: Vec::new(),
+        seconds: 0.0,
+    };
+    run.stage("report", |r, _| {
+        r.set("files", files.list.len());
+        Ok(())
+    })?;
+    report.stages = run.stages;
+    report.files = files.list;
+    report.seconds = start.elapsed().as_secs_f64();
+    let json = serde_json::to_string_pretty(&report.to_json()).unwrap_or_default();
+    let md = report.to_markdown();
+    let mut files = Files { dir, list: report.files.clone() };
+    files.write("report.json", json.as_bytes()).map_err(at("report"))?;
+    files.write("report.md", md.as_bytes()).map_err(at("report"))?;
+    Ok(report)
+}
+
+fn load(inputs: &Inputs, r: &mut StageReport) -> Result<Mesh> {
+    let scan = inputs.scan;
+    let (welded, weld) = scan.weld(0.0)?;
+    let topo = crate::mesh::topology::topology(&welded);
+    r.set("vertices", scan.vertex_count());
+    r.set("triangles", scan.triangle_count());
+    r.set("welded_vertices", weld.merged_vertices);
+    r.set("boundary_loops", topo.boundary_loops);
+    r.set("non_manifold_edges", topo.non_manifold_edges);
+    r.set("non_manifold_vertices", topo.non_manifold_vertices);
+    r.set("components", topo.components);
+    r.set("diagonal", welded.bbox_diagonal());
+    if let Some(b) = inputs.scan_bytes {
+        r.set("bytes", b);
+    }
+    if topo.unreferenced_vertices > 0 {
+        return Err(Error::InvalidArgument(format!(
+            "the scan has {} vertices that no triangle uses: remove them first (every scan vertex is parameterised)",
+            topo.unreferenced_vertices
+        )));
+    }
+    if topo.boundary_loops > 0 {
+        r.warnings.push(format!("the scan has {} holes (boundary loops)", topo.boundary_loops));
+    }
+    if topo.non_manifold_edges + topo.non_manifold_vertices > 0 {
+        r.warnings.push(format!(
+            "the scan has {} non-manifold edges and {} non-manifold vertices",
+            topo.non_manifold_edges, topo.non_manifold_vertices
+        ));
+    }
+    if topo.components > 1 {
+        r.warnings.push(format!("the scan has {} separate pieces", topo.components));
+    }
+    if let Some(t) = inputs.template {
+        r.set("template_vertices", t.mesh.vertex_count());
+        r.set("template_triangles", t.mesh.triangle_count());
+        r.set("template_joints", t.skeleton.len());
+        r.set("template_clips", t.clips.len());
+        if t.weights.len() != t.mesh.vertex_count() {
+            return Err(Error::InvalidArgument(format!(
+                "the template {} has {} skin weights for {} vertices",
+                t.name,
+                t.weights.len(),
+                t.mesh.vertex_count()
+            )));
+        }
+    }
+    if let Some(m) = inputs.motion {
+        m.clip.check(&m.skeleton)?;
+        r.set("motion_frames", m.clip.frames.len());
+        r.set("motion_joints", m.skeleton.len());
+    }
+    // Welding drops the attributes that would not survive it; the pipeline needs positions only.
+    Ok(Mesh::from_valid_parts(welded.positions().to_vec(), welded.triangles().to_vec()))
+}
+
+fn simplify(
+    scan: &Mesh,
+    options: &PipelineOptions,
+    r: &mut StageReport,
+    p: &dyn Progress,
+) -> Result<Control> {
+    let o = SimplifyOptions {
+        target_triangles: Some(options.faces),
+        metro: None,
+        fold_samples: options.fold_samples,
+        ..Default::default()
+    };
+    let (mesh, param, s) = crate::simplify::injective(scan, &o, Some(p))?;
+    r.set("method", "injective simplification (paper 2.5)");
+    r.set("input_triangles", s.input_triangles);
+    r.set("target_triangles", options.faces);
+    r.set("triangles", s.triangles);
+    r.set("vertices", s.vertices);
+    r.set("collapses_applied", s.collapses_applied);
+    r.set("collapses_rejected", s.rejected.total());
+    r.set("max_collapse_error_relative", s.max_collapse_error / scan.bbox_diagonal());
+    if !s.target_reached {
+        let why = match s.stop {
+            StopReason::Blocked => {
+                "every further collapse would break the injectivity of the scan's mapping or another constraint"
+            }
+            StopReason::MaxError => "every further collapse exceeds the error limit",
+            StopReason::TargetReached => "",
+        };
+        return Err(Error::InvalidArgument(format!(
+            "the injective simplification stopped at {} triangles, above the target of {}: {why}; \
+             give --faces {} or more",
+            s.triangles, options.faces, s.triangles
+        )));
+    }
+    Ok(Control { mesh, param: Some((param, s.check)), skin: None })
+}
+
+fn fit_template(scan: &Mesh, t: &Template, r: &mut StageReport, p: &dyn Progress) -> Result<Control> {
+    // The template welded (glTF splits vertices along UV seams); its weights follow.
+    let (welded, weld) = t.mesh.weld(0.0)?;
+    let mesh = Mesh::from_valid_parts(welded.positions().to_vec(), welded.triangles().to_vec());
+    let weights = t.weights.select(&weld.first_members());
+    let data: Vec<DVec3> = scan.positions().iter().map(|v| v.as_dvec3()).collect();
+    let _ = p.report(0.0);
+    let (posed, posed_skeleton, pose) =
+        crate::fit::pose_to_data(&mesh, &t.skeleton, &weights, &data, &Default::default())?;
+    let _ = p.report(0.1);
+    let fit_options = FitOptions { prealign: PreAlign::None, metro: None, ..Default::default() };
+    let (fitted, f) =
+        crate::fit::fit(&posed, &FitData::from_mesh(scan), &fit_options, Some(&part(p, 0.1, 0.9)))?;
+    let (skeleton, refit_rms) =
+        crate::skin::refit_skeleton(&posed_skeleton, &weights, posed.positions(), fitted.positions())?;
+    let diagonal = scan.bbox_diagonal();
+    r.set("method", "pose by the skeleton, then shape-constrained fit (paper 2.2)");
+    r.set("template_vertices_welded", mesh.vertex_count());
+    r.set("triangles", fitted.triangle_count());
+    r.set("vertices", fitted.vertex_count());
+    r.set("pose_scale", pose.similarity.scale);
+    r.set("pose_joints_posed", pose.joints_posed);
+    r.set("pose_max_rotation_degrees", pose.max_rotation_degrees);
+    r.set("pose_distance_before_relative", pose.distance_before / diagonal);
+    r.set("pose_distance_after_relative", pose.distance_after / diagonal);
+    r.set("fit_iterations", f.iterations);
+    r.set("fit_converged", f.converged);
+    r.set("fit_drift_rms", f.drift.rms);
+    r.set("fit_matched_vertices", f.matched_vertices);
+    r.set("skeleton_refit_rms_relative", refit_rms / diagonal);
+    if !f.converged {
+        r.warnings.push(format!(
+            "the fit did not converge in {} iterations (last move {:.3e} of the diagonal); the last iterate is used",
+            f.iterations,
+            f.last_move / diagonal
+        ));
+    }
+    Ok(Control { mesh: fitted, param: None, skin: Some((skeleton, weights)) })
+}
+
+fn parameterise(
+    scan: &Mesh,
+    control: &Mesh,
+    given: Option<(Param, CheckReport)>,
+    options: &PipelineOptions,
+    files: &mut Files,
+    r: &mut StageReport,
+    p: &dyn Progress,
+) -> Result<Param> {
+    let (param, check) = match given {
+        Some(pc) => {
+            r.set("source", "the simplification's own");
+            pc
+        }
+        None => {
+            let (param, _) = Param::build(control, scan, &ParamOptions::default(), Some(&part(p, 0.0, 0.6)))?;
+            let o = CheckOptions { fold_samples: options.fold_samples, ..Default::default() };
+            let check = param.check(scan, &o, Some(&part(p, 0.6, 0.4)))?;
+            r.set("source", "built over the fitted control mesh");
+            (param, check)
+        }
+    };
+    let pr = param.report();
+    let mapped_fraction = pr.mapped as f64 / pr.points.max(1) as f64;
+    r.set("points", pr.points);
+    r.set("mapped", pr.mapped);
+    r.set("mapped_fraction", mapped_fraction);
+    r.set("max_abs_d_relative", pr.max_abs_d / scan.bbox_diagonal());
+    r.set("violations", check.violations);
+    r.set("eq10_violations", check.eq10_violations);
+    r.set("flipped", check.flipped);
+    r.set("fold_samples", check.fold.samples);
+    r.set("fold_exactly_once_fraction", check.fold.exactly_once_fraction());
+    r.set("fold_multiple_fraction", check.fold.multiple_fraction());
+    r.set("fold_none_fraction", check.fold.none_fraction());
+    r.set("roundtrip_max_error", check.roundtrip_max_error);
+    if pr.mapped < pr.points {
+        r.warnings.push(format!(
+            "{} of {} scan vertices lie in no normal volume of the control mesh (their detail is filled in)",
+            pr.points - pr.mapped,
+            pr.points
+        ));
+    }
+    if check.violations > 0 {
+        r.warnings.push(format!(
+            "{} scan triangles fail the injectivity test: the map cannot hold their detail exactly",
+            check.violations
+        ));
+    }
+    param.save(files.path("param.lmp"))?;
+    files.written("param.lmp")?;
+    Ok(param)
+}
+
+fn bake(
+    scan: &Mesh,
+    control: &Mesh,
+    param: &Param,
+    options: &PipelineOptions,
+    files: &mut Files,
+    r: &mut StageReport,
+    p: &dyn Progress,
+) -> Result<(Atlas, DisplacementImage)> {
+    let size = options.map_size;
+    let (atlas, a) =
+        Atlas::generate(control, &AtlasOptions { width: size, height: size, gutter_texels: 2.0 })?;
+    let baked = bake_image(
+        param,
+        control,
+        scan,
+        &atlas,
+        size,
+        size,
+        &BakeOptions::default(),
+        Some(&part(p, 0.0, 0.9)),
+    )?;
+    let b = &baked.report;
+    let image = DisplacementImage { width: size, height: size, values: baked.values };
+    let png = write_displacement(&files.path("displacement.png"), &image, &atlas, Some(&baked.mask))?;
+    let exr = write_displacement(&files.path("displacement.exr"), &image, &atlas, Some(&baked.mask))?;
+    for f in ["displacement.png", "displacement.png.json", "displacement.exr", "displacement.exr.json"] {
+        files.written(f)?;
+    }
+    r.set("width", size);
+    r.set("height", size);
+    r.set("charts", a.charts);
+    r.set("utilisation", a.utilisation);
+    r.set("coverage_fraction", b.coverage_fraction());
+    r.set("fold_texels", b.fold);
+    r.set("filled_texels", b.filled());
+    r.set("min_d", b.min_d);
+    r.set("max_d", b.max_d);
+    r.set("quantisation_step", png.quantisation.map(|q| q.scale));
+    r.set("png_bytes", png.image_bytes);
+    r.set("exr_bytes", exr.image_bytes);
+    if b.coverage_fraction() < 0.9 {
+        r.warnings.push(format!(
+            "only {:.1} % of the map's texels are covered by the scan; the rest are filled",
+            100.0 * b.coverage_fraction()
+        ));
+    }
+    Ok((atlas, image))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn levels(
+    scan: &Mesh,
+    control: &Mesh,
+    atlas: &Atlas,
+    map: &DisplacementImage,
+    options: &PipelineOptions,
+    files: &mut Files,
+    r: &mut StageReport,
+    p: &dyn Progress,
+) -> Result<Vec<(Mesh, LevelReport)>> {
+    let metro = MetroOptions {
+        face_samples: Some(options.metro_samples),
+        edge_samples: Some(options.metro_samples),
+        ..Default::default()
+    };
+    // Progress by the work of each level: its triangles (4^l) plus a fixed Metro cost.
+    let work: Vec<f32> = (0..=options.level).map(|l| 4f32.powi(l as i32) + 4.0).collect();
+    let total: f32 = work.iter().sum();
+    let mut done = 0.0;
+    let mut out = Vec::new();
+    for level in 0..=options.level {
+        let mesh = rebuild_image(control, atlas, &map.values, map.width, map.height, level)?;
+        let name = format!("level{level}.obj");
+        files.mesh(&name, &mesh)?;
+        let m = crate::metro::metro(scan, &mesh, &metro, None)?;
+        done += work[level as usize];
+        let _ = p.report(done / total);
+        let d = m.diagonal;
+        r.set(&format!("level{level}_mean_relative"), m.forward.mean.max(m.backward.mean) / d);
+        r.set(&format!("level{level}_rms_relative"), m.forward.rms.max(m.backward.rms) / d);
+        let report = LevelReport {
+            level,
+            vertices: mesh.vertex_count(),
+            triangles: mesh.triangle_count(),
+            file: name,
+            metro: m,
+        };
+        out.push((mesh, report));
+    }
+    Ok(out)
+}
+
+fn skin_stage(
+    scan: &Mesh,
+    control: &Mesh,
+    given: Option<(Skeleton, SkinWeights)>,
+    options: &PipelineOptions,
+    r: &mut StageReport,
+    p: &dyn Progress,
+) -> Result<(Skeleton, SkinWeights)> {
+    if let Some((skeleton, weights)) = given {
+        r.set("skeleton", "the template's, posed and refitted into the control mesh");
+        r.set("weights", "the template's");
+        r.set("joints", skeleton.len());
+        return Ok((skeleton, weights));
+    }
+    let (skeleton, a) = crate::skin::principal_skeleton(scan, options.chain_joints)?;
+    let _ = p.report(0.3);
+    let (weights, h) = crate::skin::bone_heat(control, &skeleton, &Default::default())?;
+    r.set("skeleton", "automatic: a chain along the scan's principal axis");
+    r.set("weights", "bone heat");
+    r.set("joints", skeleton.len());
+    r.set("joints_inside", a.inside);
+    r.set("axis", json!(a.axis));
+    r.set("invisible_vertices", h.invisible_vertices);
+    if a.inside < skeleton.len() {
+        r.warnings.push(format!(
+            "{} of {} automatic joints lie outside the surface",
+            skeleton.len() - a.inside,
+            skeleton.len()
+        ));
+    }
+    if h.invisible_vertices > 0 {
+        r.warnings.push(format!(
+            "{} control vertices see no bone; they took their weights from their neighbours",
+            h.invisible_vertices
+        ));
+    }
+    Ok((skeleton, weights))
+}
+
+/// The clip: the given motion or the template's own animation, retargeted onto the model's
+/// skeleton; else the built-in sway cycle.
+fn clip_for(
+    inputs: &Inputs,
+    skeleton: &Skeleton,
+    options_cycle: (f64, f64),
+    r: &mut StageReport,
+) -> Result<Clip> {
+    let source = match (inputs.motion, inputs.template) {
+        (Some(m), _) => Some((&m.skeleton, &m.clip, m.name.as_str())),
+        (None, Some(t)) if !t.clips.is_empty() => Some((&t.skeleton, &t.clips[0], t.name.as_str())),
+        _ => None,
+    };
+    let Some((from, clip, name)) = source else {
+        r.set("clip", "built-in sway cycle");
+        return crate::skin::sway_cycle(skeleton, options_cycle.0, 30.0, options_cycle.1);
+    };
+    let (c, rr) = crate::skin::retarget(from, clip, skeleton, &RetargetOptions::default()).map_err(|e| {
+        Error::InvalidArgument(format!("the motion of {name} cannot drive the model's skeleton: {e}"))
+    })?;
+    r.set("clip", name);
+    r.set("retarget_method", rr.method);
+    r.set("retarget_pairs", rr.pairs.len());
+    r.set("retarget_scale", rr.scale);
+    Ok(c)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn animate(
+    inputs: &Inputs,
+    options: &PipelineOptions,
+    layered: &LayeredModel,
+    atlas: &Atlas,
+    map: &DisplacementImage,
+    files: &mut Files,
+    r: &mut StageReport,
+    p: &dyn Progress,
+) -> Result<(Clip, (u64, u64, u64))> {
+    let clip = clip_for(inputs, &layered.skeleton, (options.cycle_seconds, options.cycle_degrees), r)?;
+    clip.check(&layered.skeleton)?;
+    let _ = p.report(0.2);
+    let layer = MapLayer { atlas, values: &map.values, width: map.width, height: map.height };
+    let model = layered.to_glb(&LayeredExport { clip: Some(&clip), map: Some(layer), detail: true })?;
+    let layers = layered.to_glb(&LayeredExport { clip: None, map: Some(layer), detail: false })?;
+    let bare = layered.to_glb(&LayeredExport::default())?.len() as u64;
+    let _ = p.report(0.8);
+    let model_bytes = files.write("model.glb", &model)?;
+    let layered_bytes = files.write("layered.glb", &layers)?;
+    // Validate by reading the export back: the skeleton, skin and animation must survive.
+    let back = crate::skin::read_gltf_model(&model, "model.glb", None)?;
+    if back.skeleton.len() != layered.skeleton.len()
+        || back.clips.len() != 1
+        || back.clips[0].frames.len() != clip.frames.len()
+    {
+        return Err(Error::InvalidArgument(format!(
+            "model.glb does not read back as written: {} joints (wrote {}), {} clips",
+            back.skeleton.len(),
+            layered.skeleton.len(),
+            back.clips.len()
+        )));
+    }
+    r.set("frames", clip.frames.len());
+    r.set("frame_time", clip.frame_time);
+    r.set("duration", clip.duration());
+    r.set("joints", layered.skeleton.len());
+    r.set("detail_vertices", layered.detail.as_ref().map_or(0, |d| d.vertex_count()));
+    r.set("model_glb_bytes", model_bytes);
+    r.set("layered_glb_bytes", layered_bytes);
+    r.set("read_back_vertices", back.mesh.vertex_count());
+    r.set("control_skeleton_glb_bytes", bare);
+    Ok((clip, (layered_bytes, model_bytes, bare)))
+}

@@ -1,0 +1,235 @@
+use std::path::{Path, PathBuf};
+
+use glam::Vec3;
+
+use super::*;
+use crate::param::tests::icosphere;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("layermesh-pipeline-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Entries of `dir`'s parent whose names start with `.{dir name}.partial`: staging left behind.
+fn leftover_staging(dir: &Path) -> Vec<String> {
+    let name = dir.file_name().unwrap().to_string_lossy().into_owned();
+    std::fs::read_dir(dir.parent().unwrap())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!(".{name}.partial")))
+        .collect()
+}
+
+fn small_options() -> PipelineOptions {
+    PipelineOptions {
+        faces: 80,
+        map_size: 128,
+        level: 1,
+        metro_samples: 5_000,
+        fold_samples: 2_000,
+        picture_size: 96,
+        animation_pictures: 2,
+        ..PipelineOptions::default()
+    }
+}
+
+fn inputs(scan: &Mesh) -> Inputs<'_> {
+    Inputs { scan, scan_name: "test sphere", scan_bytes: None, template: None, motion: None }
+}
+
+/// An error names its stage, and nothing is left behind: no output, no staging.
+fn assert_fails_cleanly(result: PipelineResult<PipelineReport>, stage: &str, words: &str, out: &Path) {
+    let e = result.expect_err("the run must fail");
+    assert_eq!(e.stage, stage, "{e}");
+    assert!(e.to_string().contains(words), "'{e}' should mention '{words}'");
+    assert!(e.to_string().starts_with(&format!("stage '{stage}'")), "{e}");
+    assert!(!out.exists(), "{} must not be created by a failed run", out.display());
+    assert!(leftover_staging(out).is_empty(), "staging left: {:?}", leftover_staging(out));
+}
+
+#[test]
+fn a_small_sphere_runs_end_to_end_without_a_template() {
+    let scan = icosphere(4, 1.0);
+    let out = tmp("sphere");
+    let stages = std::sync::Mutex::new(Vec::new());
+    let progress = |s: &'static str, f: f32| {
+        assert!((0.0..=1.0).contains(&f));
+        let mut v = stages.lock().unwrap();
+        if v.last() != Some(&s) {
+            v.push(s);
+        }
+    };
+    let report = run(&inputs(&scan), &small_options(), &out, Some(&progress)).unwrap();
+    assert_eq!(
+        *stages.lock().unwrap(),
+        ["load", "control", "param", "displacement", "levels", "skin", "animation", "pictures", "report"]
+    );
+    assert_eq!(report.path, "no template");
+    assert!(report.stage("control").unwrap().number("triangles").unwrap() <= 80.0);
+    assert_eq!(report.stage("param").unwrap().number("mapped_fraction"), Some(1.0));
+    // Level 1 halves the control's edges: the chord error of the flat pieces falls about 4x
+    // (measured 0.0116 of the radius after about 0.04 at level 0).
+    let last = report.levels.last().unwrap();
+    assert_eq!(last.level, 1);
+    assert!(last.metro.forward.mean < 0.02, "{:?}", last.metro.forward);
+    assert!(last.metro.forward.mean < 0.5 * report.levels[0].metro.forward.mean);
+    for f in output_files(1) {
+        assert!(out.join(&f).is_file(), "{} missing", f.display());
+    }
+    for p in ["scan", "control", "level1", "error", "displacement", "frame0", "frame1"] {
+        assert!(out.join(format!("pictures/{p}.png")).is_file(), "{p}.png missing");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert!(json["generator"].as_str().unwrap().starts_with("layermesh pipeline"));
+    assert_eq!(json["stages"].as_array().unwrap().len(), 9);
+    assert_eq!(json["levels"][1]["level"], 1);
+    assert!(std::fs::read_to_string(out.join("report.md")).unwrap().contains("| level | triangles |"));
+    assert!(leftover_staging(&out).is_empty());
+
+    // An earlier result is replaced; the replacement is complete.
+    std::fs::write(out.join("stale.txt"), "old").unwrap();
+    run(&inputs(&scan), &small_options(), &out, None).unwrap();
+    assert!(!out.join("stale.txt").exists());
+    assert!(out.join("model.glb").is_file());
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn a_foreign_output_directory_is_refused_untouched() {
+    let scan = icosphere(2, 1.0);
+    let out = tmp("foreign");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("mine.txt"), "keep").unwrap();
+    let e = run(&inputs(&scan), &small_options(), &out, None).unwrap_err();
+    assert_eq!(e.stage, "output");
+    assert!(e.to_string().contains("not an earlier pipeline result"), "{e}");
+    assert_eq!(std::fs::read_to_string(out.join("mine.txt")).unwrap(), "keep");
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 1);
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn bad_scans_stop_at_load() {
+    let out = tmp("bad-scan");
+    let sphere = icosphere(2, 1.0);
+    let mut positions = sphere.positions().to_vec();
+    positions.push(Vec3::new(5.0, 5.0, 5.0));
+    let stray = Mesh::new(positions, sphere.triangles().to_vec()).unwrap();
+    assert_fails_cleanly(
+        run(&inputs(&stray), &small_options(), &out, None),
+        "load",
+        "no triangle uses",
+        &out,
+    );
+
+    let missing = out.join("no-such-scan.ply");
+    let e = load_scan(&missing).unwrap_err();
+    assert_eq!(e.stage, "load");
+    assert!(e.to_string().contains("no-such-scan.ply"), "{e}");
+    let garbage = std::env::temp_dir().join(format!("layermesh-pipeline-{}-garbage.obj", std::process::id()));
+    std::fs::write(&garbage, "v 0 0 0\nf 1 2 3\n").unwrap();
+    let e = load_scan(&garbage).unwrap_err();
+    assert_eq!(e.stage, "load");
+    std::fs::remove_file(&garbage).unwrap();
+    let e = load_template(&garbage).unwrap_err();
+    assert_eq!(e.stage, "load");
+}
+
+/// A torus (radii 1 and 0.3) of `n` x `n / 2` quads.
+fn torus(n: u32) -> Mesh {
+    let m = n / 2;
+    let mut positions = Vec::new();
+    for i in 0..n {
+        for j in 0..m {
+            let (u, v) = (i as f32 / n as f32 * std::f32::consts::TAU, j as f32 / m as f32 * std::f32::consts::TAU);
+            let r = 1.0 + 0.3 * v.cos();
+            positions.push(Vec3::new(r * u.cos(), 0.3 * v.sin(), r * u.sin()));
+        }
+    }
+    let at = |i: u32, j: u32| (i % n) * m + (j % m);
+    let mut triangles = Vec::new();
+    for i in 0..n {
+        for j in 0..m {
+            triangles.push([at(i, j), at(i, j + 1), at(i + 1, j)]);
+            triangles.push([at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)]);
+        }
+    }
+    Mesh::new(positions, triangles).unwrap()
+}
+
+#[test]
+fn an_unreachable_target_stops_at_control() {
+    // A sphere simplifies injectively down to a tetrahedron, but a torus keeps its hole: far
+    // more than 4 triangles remain when every collapse is blocked.
+    let scan = torus(32);
+    assert_eq!(crate::mesh::topology::topology(&scan).genus, Some(1));
+    let out = tmp("target");
+    let o = PipelineOptions { faces: 4, ..small_options() };
+    assert_fails_cleanly(run(&inputs(&scan), &o, &out, None), "control", "give --faces", &out);
+}
+
+#[test]
+fn bad_options_stop_before_anything_runs() {
+    let scan = icosphere(2, 1.0);
+    let out = tmp("options");
+    for (o, words) in [
+        (PipelineOptions { faces: 2, ..small_options() }, "faces"),
+        (PipelineOptions { map_size: 8, ..small_options() }, "map size"),
+        (PipelineOptions { level: 9, ..small_options() }, "level"),
+        (PipelineOptions { cycle_seconds: f64::NAN, ..small_options() }, "cycle length"),
+    ] {
+        assert_fails_cleanly(run(&inputs(&scan), &o, &out, None), "options", words, &out);
+    }
+}
+
+#[test]
+fn a_template_without_matching_weights_stops_at_load() {
+    let scan = icosphere(3, 1.0);
+    let out = tmp("template-weights");
+    let demo = crate::demo::character(&crate::demo::DemoOptions { scan_triangles: 20_000 }).unwrap();
+    let bad = Template {
+        name: "broken".into(),
+        mesh: scan.clone(),
+        skeleton: demo.skeleton.clone(),
+        weights: demo.weights.clone(),
+        clips: Vec::new(),
+    };
+    let i = Inputs { template: Some(&bad), ..inputs(&scan) };
+    assert_fails_cleanly(run(&i, &small_options(), &out, None), "load", "skin weights", &out);
+}
+
+#[test]
+fn a_motion_that_cannot_drive_the_chain_stops_at_animation() {
+    // The demo's humanoid walk has no humanoid to drive on a sphere's automatic chain.
+    let scan = icosphere(4, 1.0);
+    let out = tmp("motion");
+    let demo = crate::demo::character(&crate::demo::DemoOptions { scan_triangles: 20_000 }).unwrap();
+    let motion = Motion { name: "walk".into(), skeleton: demo.skeleton, clip: demo.walk };
+    let i = Inputs { motion: Some(&motion), ..inputs(&scan) };
+    assert_fails_cleanly(run(&i, &small_options(), &out, None), "animation", "cannot drive", &out);
+}
+
+#[test]
+fn the_quick_demo_runs_both_paths_with_bounded_errors() {
+    let out = tmp("demo");
+    let report = run_demo(&out, &DemoRunOptions::quick(), None).unwrap();
+    for (name, r) in [("no-template", &report.no_template), ("template", &report.template)] {
+        let dir = out.join(name);
+        assert!(dir.join("model.glb").is_file() && dir.join("report.md").is_file(), "{name}");
+        let level = r.levels.last().unwrap();
+        let d = level.metro.diagonal;
+        // Measured: see docs/pipeline.md; the bounds leave room for platform differences.
+        assert!(level.metro.forward.mean / d < 2e-3, "{name}: {:?}", level.metro.forward);
+        assert!(level.metro.backward.mean / d < 2e-3, "{name}: {:?}", level.metro.backward);
+        assert!(r.levels[0].metro.forward.mean > level.metro.forward.mean, "{name}: levels improve");
+        assert!(r.stage("param").unwrap().number("mapped_fraction").unwrap() > 0.99, "{name}");
+        assert!(r.sizes.layered_glb > 0 && r.sizes.scan_binary_ply > r.sizes.layered_glb, "{name}");
+        assert!(r.stage("animation").unwrap().number("frames").unwrap() >= 10.0, "{name}");
+    }
+    assert_eq!(report.template.path, "template");
+    assert!(out.join("scan.ply").is_file() && out.join("generic.glb").is_file());
+    std::fs::remove_dir_all(&out).unwrap();
+}
