@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# The exported .glb files checked with the real tools (issue 7): writes the sample scenes
-# (examples/export_sample.rs) and the CLI's animations of the real data into target/gltf-check,
-# then runs scripts/check_gltf.sh on them (Khronos glTF validator: 0 errors; Blender headless
-# import: armature, meshes and action as in the file). Needs target/release/layermesh built.
+# The exported .glb files checked with the real tools (issues 7 and 8): writes the sample scenes
+# (examples/export_sample.rs), the CLI's animations of the real data and the pipeline's exports
+# (the quick demo, horse.ply, SMPL with CesiumMan; their report figures checked by
+# scripts/check_pipeline_reports.py) into target/gltf-check, then runs scripts/check_gltf.sh on
+# them (Khronos glTF validator: 0 errors; Blender headless import: armature, meshes and action
+# as in the file). Needs target/release/layermesh built.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 data="${LAYERMESH_DATA:-../shared/data}"
@@ -29,4 +31,14 @@ $bin animate --model "$data/CesiumMan.glb" --detail "$data/CesiumMan.glb" --para
   --motion "$data/cmu_01_01.bvh" --frames 0:1200 --step 8 -o "$out/layered_exact.glb"
 $bin animate --model "$data/CesiumMan.glb" --control "$out/work/control.obj" --auto-weights \
   --motion "$data/CesiumMan.glb" -o "$out/auto_weights.glb"
+# The pipeline (issue 8): the quick demo both ways, the horse without a template and the SMPL
+# body with CesiumMan as the template; their report figures checked, their .glb files validated.
+$bin demo --quick -o "$out/work/demo" > /dev/null
+$bin pipeline --scan "$data/horse.ply" --faces 504 --up z -o "$out/work/horse" > /dev/null
+$bin pipeline --scan "$data/smpl_human_man.obj" --template "$data/CesiumMan.glb" -o "$out/work/smpl" > /dev/null
+python3 scripts/check_pipeline_reports.py "$out/work/demo/no-template" "$out/work/demo/template" \
+  "$out/work/horse" "$out/work/smpl"
+for run in demo/no-template demo/template horse smpl; do
+  for f in model layered; do cp "$out/work/$run/$f.glb" "$out/pipeline_${run//\//_}_$f.glb"; done
+done
 bash scripts/check_gltf.sh "$out"

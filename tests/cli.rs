@@ -1100,3 +1100,79 @@ fn animate_retargets_the_cmu_clip_onto_cesium_man_and_writes_a_glb() {
             .contains("horse.ply")
     );
 }
+
+/// A pipeline run that must fail: exit status 1, the stage named on stderr, nothing on stdout.
+fn pipeline_fails(args: &[&str], stage: &str) -> String {
+    let out = bin().arg("pipeline").args(args).output().unwrap();
+    assert_eq!(out.status.code(), Some(1), "{args:?}");
+    assert!(out.stdout.is_empty());
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(err.contains(&format!("stage '{stage}'")), "{args:?}: {err}");
+    err
+}
+
+#[test]
+fn pipeline_errors_name_the_stage_and_write_nothing() {
+    let scan = tmp("pipeline-sphere.obj");
+    layermesh::mesh::io::save(&icosphere(3), &scan).unwrap();
+    let out = tmp("pipeline-out");
+    let _ = std::fs::remove_dir_all(&out);
+    let o = s(&out);
+
+    let err = pipeline_fails(&["--scan", "/nonexistent/scan.ply", "-o", o], "load");
+    assert!(err.contains("/nonexistent/scan.ply") && err.contains("nothing was written"), "{err}");
+    // A template must be a skinned glTF.
+    let err = pipeline_fails(&["--scan", s(&scan), "--template", s(&scan), "-o", o], "load");
+    assert!(err.contains("pipeline-sphere.obj"), "{err}");
+    let err = pipeline_fails(&["--scan", s(&scan), "--map", "8", "-o", o], "options");
+    assert!(err.contains("map size"), "{err}");
+    let err = pipeline_fails(&["--scan", s(&scan), "--faces", "2", "-o", o], "options");
+    assert!(err.contains("faces"), "{err}");
+    assert!(!out.exists(), "no output directory after failed runs");
+
+    // An existing directory that is not a pipeline result is refused, untouched.
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let err = pipeline_fails(&["--scan", s(&scan), "-o", o], "output");
+    assert!(err.contains("not an earlier pipeline result"), "{err}");
+    assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "mine");
+    std::fs::remove_dir_all(&out).unwrap();
+
+    // Usage errors come before any stage.
+    let bad = bin().args(["pipeline", "-o", o]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("pipeline needs --scan SCAN"));
+    let bad = bin().args(["pipeline", "--scan", s(&scan), "-o", o, "--up", "w"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--up w: expected x, y or z"));
+}
+
+#[test]
+fn pipeline_json_reports_every_stage_and_level() {
+    let scan = tmp("pipeline-json-sphere.obj");
+    layermesh::mesh::io::save(&icosphere(4), &scan).unwrap();
+    let out = tmp("pipeline-json-out");
+    let _ = std::fs::remove_dir_all(&out);
+    let args = ["--faces", "100", "--map", "128", "--level", "2", "--metro-samples", "5000"];
+    let result = bin()
+        .args(["pipeline", "--scan", s(&scan), "-o", s(&out), "--picture-size", "96", "--json"])
+        .args(args)
+        .output()
+        .unwrap();
+    let v = json(&result);
+    let names: Vec<&str> =
+        v["stages"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["load", "control", "param", "displacement", "levels", "skin", "animation", "pictures", "report"]
+    );
+    assert_eq!(v["path"], "no template");
+    assert_eq!(v["out_dir"], s(&out));
+    assert_eq!(v["levels"].as_array().unwrap().len(), 3);
+    let mean = |l: usize| v["levels"][l]["metro"]["forward"]["mean_relative"].as_f64().unwrap();
+    assert!(mean(2) < mean(1) && mean(1) < mean(0), "{} {} {}", mean(0), mean(1), mean(2));
+    assert!(v["sizes"]["layered_glb"].as_u64().unwrap() > 0);
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(written["levels"], v["levels"]);
+    std::fs::remove_dir_all(&out).unwrap();
+}

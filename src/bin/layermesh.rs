@@ -51,7 +51,8 @@ Usage:
   layermesh pipeline --scan SCAN -o OUTDIR [--template MODEL.glb] [--motion CLIP.bvh|CLIP.glb]
                       [--faces N] [--map N] [--level L] [--metro-samples N] [--fold-samples N]
                       [--joints N] [--picture-size N] [--up x|y|z] [--threads N] [--json]
-  layermesh demo [-o OUTDIR] [--quick] [--scan-triangles N] [--threads N] [--json]
+  layermesh demo [-o OUTDIR] [--quick] [--scan-triangles N] [--picture-size N] [--threads N]
+                      [--json]
   layermesh --version | --help
 
 info   topology report of a mesh (--weld: weld identical positions first)
@@ -1999,13 +2000,15 @@ fn pipeline_cmd(args: &Args) -> Result<(), String> {
 
 fn demo_cmd(args: &Args) -> Result<(), String> {
     use layermesh::pipeline::{DemoRunOptions, run_demo};
-    args.only(&["--json", "-o", "--quick", "--scan-triangles", "--threads"])?;
+    args.only(&["--json", "-o", "--quick", "--scan-triangles", "--picture-size", "--threads"])?;
     if !args.positional.is_empty() {
         return Err(format!("demo takes options only, found '{}'", args.positional[0]));
     }
     let out = args.value("-o").unwrap_or("layermesh-demo");
     let mut options = if args.has("--quick") { DemoRunOptions::quick() } else { DemoRunOptions::default() };
     options.scan_triangles = args.number::<usize>("--scan-triangles")?.unwrap_or(options.scan_triangles);
+    options.pipeline.picture_size =
+        args.number::<u32>("--picture-size")?.unwrap_or(options.pipeline.picture_size);
     let threads = args.number::<usize>("--threads")?.unwrap_or(0);
     let bars = StageBars::new();
     let progress = |stage: &'static str, f: f32| bars.report(stage, f);

@@ -371,7 +371,15 @@ fn fit_template(scan: &Mesh, t: &Template, r: &mut StageReport, p: &dyn Progress
     let (posed, posed_skeleton, pose) =
         crate::fit::pose_to_data(&mesh, &t.skeleton, &weights, &data, &Default::default())?;
     let _ = p.report(0.1);
-    let fit_options = FitOptions { prealign: PreAlign::None, metro: None, ..Default::default() };
+    // Posed, the template is already close: annealing from the fit's default 10 % of the
+    // diagonal would blur neighbouring limbs together (CesiumMan's legs twisted round each other
+    // on SMPL); 3 % keeps each limb on its own (measured: converged in 71 iterations).
+    let fit_options = FitOptions {
+        prealign: PreAlign::None,
+        initial_sigma: Some(0.03 * scan.bbox_diagonal()),
+        metro: None,
+        ..Default::default()
+    };
     let (fitted, f) =
         crate::fit::fit(&posed, &FitData::from_mesh(scan), &fit_options, Some(&part(p, 0.1, 0.9)))?;
     let (skeleton, refit_rms) =

@@ -144,7 +144,8 @@ fn torus(n: u32) -> Mesh {
     let mut positions = Vec::new();
     for i in 0..n {
         for j in 0..m {
-            let (u, v) = (i as f32 / n as f32 * std::f32::consts::TAU, j as f32 / m as f32 * std::f32::consts::TAU);
+            let (u, v) =
+                (i as f32 / n as f32 * std::f32::consts::TAU, j as f32 / m as f32 * std::f32::consts::TAU);
             let r = 1.0 + 0.3 * v.cos();
             positions.push(Vec3::new(r * u.cos(), 0.3 * v.sin(), r * u.sin()));
         }
@@ -221,15 +222,25 @@ fn the_quick_demo_runs_both_paths_with_bounded_errors() {
         assert!(dir.join("model.glb").is_file() && dir.join("report.md").is_file(), "{name}");
         let level = r.levels.last().unwrap();
         let d = level.metro.diagonal;
-        // Measured: see docs/pipeline.md; the bounds leave room for platform differences.
-        assert!(level.metro.forward.mean / d < 2e-3, "{name}: {:?}", level.metro.forward);
-        assert!(level.metro.backward.mean / d < 2e-3, "{name}: {:?}", level.metro.backward);
+        // Measured at level 2 (of the diagonal, forward / backward mean): 3.3e-4 / 2.7e-4 without
+        // the template, 1.4e-4 / 1.0e-4 with it; the bound leaves about 2x.
+        assert!(level.metro.forward.mean / d < 6e-4, "{name}: {:?}", level.metro.forward);
+        assert!(level.metro.backward.mean / d < 6e-4, "{name}: {:?}", level.metro.backward);
         assert!(r.levels[0].metro.forward.mean > level.metro.forward.mean, "{name}: levels improve");
         assert!(r.stage("param").unwrap().number("mapped_fraction").unwrap() > 0.99, "{name}");
         assert!(r.sizes.layered_glb > 0 && r.sizes.scan_binary_ply > r.sizes.layered_glb, "{name}");
         assert!(r.stage("animation").unwrap().number("frames").unwrap() >= 10.0, "{name}");
     }
     assert_eq!(report.template.path, "template");
+    // The fitted template (2,500 faces) beats the 400-face simplification at level 0.
+    let level0 = |r: &PipelineReport| r.levels[0].metro.forward.mean / r.levels[0].metro.diagonal;
+    assert!(level0(&report.template) < level0(&report.no_template));
+    let pose = report.template.stage("control").unwrap();
+    assert!(pose.figures["fit_converged"] == true, "{:?}", pose.figures);
+    assert!(
+        pose.number("pose_distance_after_relative").unwrap()
+            < pose.number("pose_distance_before_relative").unwrap()
+    );
     assert!(out.join("scan.ply").is_file() && out.join("generic.glb").is_file());
     std::fs::remove_dir_all(&out).unwrap();
 }
