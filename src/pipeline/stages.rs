@@ -392,6 +392,8 @@ fn fit_template(scan: &Mesh, t: &Template, r: &mut StageReport, p: &dyn Progress
     r.set("pose_scale", pose.similarity.scale);
     r.set("pose_joints_posed", pose.joints_posed);
     r.set("pose_max_rotation_degrees", pose.max_rotation_degrees);
+    r.set("pose_seconds", pose.seconds);
+    r.set("fit_seconds", f.seconds);
     r.set("pose_distance_before_relative", pose.distance_before / diagonal);
     r.set("pose_distance_after_relative", pose.distance_after / diagonal);
     r.set("fit_iterations", f.iterations);
@@ -424,7 +426,21 @@ fn parameterise(
             pc
         }
         None => {
-            let (param, _) = Param::build(control, scan, &ParamOptions::default(), Some(&part(p, 0.0, 0.6)))?;
+            let (first, pr) =
+                Param::build(control, scan, &ParamOptions::default(), Some(&part(p, 0.0, 0.3)))?;
+            // A fitted control is not injective everywhere: within the default envelope (the
+            // control's diagonal) the bake's extended normal-volumes reach across the body and
+            // paint spikes of d (48 cm on SMPL). The envelope is tightened to 1.5 x the largest
+            // |d| actually mapped, which keeps every mapped point (its own solution is inside).
+            let envelope = 1.5 * pr.max_abs_d;
+            let tight = ParamOptions { max_abs_d: Some(envelope), ..Default::default() };
+            let param = match envelope > 0.0 {
+                true => match Param::build(control, scan, &tight, Some(&part(p, 0.3, 0.3)))? {
+                    (param, r) if r.mapped == pr.mapped => param,
+                    _ => first,
+                },
+                false => first,
+            };
             let o = CheckOptions { fold_samples: options.fold_samples, ..Default::default() };
             let check = param.check(scan, &o, Some(&part(p, 0.6, 0.4)))?;
             r.set("source", "built over the fitted control mesh");
@@ -437,6 +453,7 @@ fn parameterise(
     r.set("mapped", pr.mapped);
     r.set("mapped_fraction", mapped_fraction);
     r.set("max_abs_d_relative", pr.max_abs_d / scan.bbox_diagonal());
+    r.set("envelope_relative", param.max_abs_d() / scan.bbox_diagonal());
     r.set("violations", check.violations);
     r.set("eq10_violations", check.eq10_violations);
     r.set("flipped", check.flipped);
