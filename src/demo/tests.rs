@@ -18,15 +18,7 @@ fn closed_manifold(t: &TopologyReport) -> bool {
 
 /// Generalised winding number of the closed mesh around p (1 inside, 0 outside).
 fn winding(mesh: &Mesh, p: DVec3) -> f64 {
-    let mut total = 0.0;
-    for t in 0..mesh.triangle_count() {
-        let [a, b, c] = mesh.triangle_f64(t).map(|v| v - p);
-        let (la, lb, lc) = (a.length(), b.length(), c.length());
-        let num = a.dot(b.cross(c));
-        let den = la * lb * lc + a.dot(b) * lc + b.dot(c) * la + c.dot(a) * lb;
-        total += 2.0 * num.atan2(den);
-    }
-    total / (4.0 * std::f64::consts::PI)
+    crate::skin::auto::winding_number(mesh, p)
 }
 
 /// Deterministic points in [lo, hi].

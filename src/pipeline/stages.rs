@@ -176,20 +176,14 @@ pub(crate) fn run_all(
     let levels =
         run.stage("levels", |r, p| levels(&scan, &control, &atlas, &map, options, &mut files, r, p))?;
     let (skeleton, weights) = run.stage("skin", |r, p| skin_stage(&scan, &control, skin, options, r, p))?;
-    let layered = LayeredModel::new(skeleton, control.clone(), weights, Skinning::LinearBlend)
-        .and_then(|m| {
-            m.with_detail(Detail::from_image(
-                &control,
-                &atlas,
-                &map.values,
-                map.width,
-                map.height,
-                options.level,
-            )?)
-        })
-        .map_err(at("animation"))?;
-    let (clip, glb_sizes) =
-        run.stage("animation", |r, p| animate(inputs, options, &layered, &atlas, &map, &mut files, r, p))?;
+    let (layered, clip, glb_sizes) = run.stage("animation", |r, p| {
+        let layered =
+            LayeredModel::new(skeleton, control.clone(), weights, Skinning::LinearBlend)?.with_detail(
+                Detail::from_image(&control, &atlas, &map.values, map.width, map.height, options.level)?,
+            )?;
+        let (clip, sizes) = animate(inputs, options, &layered, &atlas, &map, &mut files, r, p)?;
+        Ok((layered, clip, sizes))
+    })?;
     let level_mesh = levels.last().map(|(m, _)| m);
     run.stage("pictures", |r, p| {
         let dir = files.path("pictures");
@@ -218,9 +212,9 @@ pub(crate) fn run_all(
         )
     })?;
 
+    // The scan as loaded has positions and triangles only (load drops the rest).
     let mut scan_ply = Vec::new();
-    let plain = Mesh::from_valid_parts(scan.positions().to_vec(), scan.triangles().to_vec());
-    crate::mesh::io::write_ply(&plain, crate::mesh::io::Format::PlyBinaryLittleEndian, &mut scan_ply)
+    crate::mesh::io::write_ply(&scan, crate::mesh::io::Format::PlyBinaryLittleEndian, &mut scan_ply)
         .map_err(|e| at("report")(Error::Io { path: "scan.ply (memory)".into(), message: e.to_string() }))?;
     let size_of = |name: &str| files.list.iter().find(|(f, _)| f == name).map_or(0, |(_, b)| *b);
     let sizes = Sizes {
@@ -283,10 +277,10 @@ fn load(inputs: &Inputs, r: &mut StageReport) -> Result<Mesh> {
         r.set("bytes", b);
     }
     if topo.unreferenced_vertices > 0 {
-        return Err(Error::InvalidArgument(format!(
-            "the scan has {} vertices that no triangle uses: remove them first (every scan vertex is parameterised)",
+        r.warnings.push(format!(
+            "{} scan vertices that no triangle uses were dropped (scanners leave them; only surface vertices are parameterised)",
             topo.unreferenced_vertices
-        )));
+        ));
     }
     if topo.boundary_loops > 0 {
         r.warnings.push(format!("the scan has {} holes (boundary loops)", topo.boundary_loops));
@@ -319,8 +313,28 @@ fn load(inputs: &Inputs, r: &mut StageReport) -> Result<Mesh> {
         r.set("motion_frames", m.clip.frames.len());
         r.set("motion_joints", m.skeleton.len());
     }
-    // Welding drops the attributes that would not survive it; the pipeline needs positions only.
-    Ok(Mesh::from_valid_parts(welded.positions().to_vec(), welded.triangles().to_vec()))
+    Ok(surface_only(&welded))
+}
+
+/// The mesh's positions and triangles only, without the vertices no triangle uses (the pipeline
+/// needs nothing else; welding would have mixed up the other attributes anyway).
+fn surface_only(mesh: &Mesh) -> Mesh {
+    let mut index = vec![u32::MAX; mesh.vertex_count()];
+    let mut positions = Vec::new();
+    let triangles = mesh
+        .triangles()
+        .iter()
+        .map(|t| {
+            t.map(|v| {
+                if index[v as usize] == u32::MAX {
+                    index[v as usize] = positions.len() as u32;
+                    positions.push(mesh.positions()[v as usize]);
+                }
+                index[v as usize]
+            })
+        })
+        .collect();
+    Mesh::from_valid_parts(positions, triangles)
 }
 
 fn simplify(

@@ -112,18 +112,21 @@ fn a_foreign_output_directory_is_refused_untouched() {
 }
 
 #[test]
-fn bad_scans_stop_at_load() {
+fn stray_vertices_are_dropped_and_bad_files_stop_at_load() {
     let out = tmp("bad-scan");
     let sphere = icosphere(2, 1.0);
     let mut positions = sphere.positions().to_vec();
     positions.push(Vec3::new(5.0, 5.0, 5.0));
+    // A vertex no triangle uses (scanners leave them) is dropped with a warning.
     let stray = Mesh::new(positions, sphere.triangles().to_vec()).unwrap();
-    assert_fails_cleanly(
-        run(&inputs(&stray), &small_options(), &out, None),
-        "load",
-        "no triangle uses",
-        &out,
+    let report = run(&inputs(&stray), &small_options(), &out, None).unwrap();
+    let load = report.stage("load").unwrap();
+    assert!(
+        load.warnings.iter().any(|w| w.contains("1 scan vertices that no triangle uses were dropped")),
+        "{load:?}"
     );
+    assert_eq!(report.stage("param").unwrap().number("points"), Some(sphere.vertex_count() as f64));
+    std::fs::remove_dir_all(&out).unwrap();
 
     let missing = out.join("no-such-scan.ply");
     let e = load_scan(&missing).unwrap_err();
