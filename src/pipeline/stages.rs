@@ -12,7 +12,7 @@ use super::{Inputs, PipelineOptions, PipelineResult, StageProgress, Template, at
 use crate::displacement::image::{DisplacementImage, write_displacement};
 use crate::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
 use crate::error::{Error, Result};
-use crate::fit::{FitData, FitOptions, PreAlign};
+use crate::fit::{FitData, FitOptions, PreAlign, Similarity};
 use crate::mesh::Mesh;
 use crate::metro::MetroOptions;
 use crate::param::{CheckOptions, CheckReport, Param, ParamOptions};
@@ -144,8 +144,19 @@ struct Control {
     mesh: Mesh,
     /// The parameterisation and its check, when the simplification made them.
     param: Option<(Param, CheckReport)>,
-    /// The template's skeleton refitted into the control mesh, and its weights.
-    skin: Option<(Skeleton, SkinWeights)>,
+    /// The template's rig carried into the control mesh.
+    skin: Option<Rig>,
+}
+
+/// A template's skeleton after the control stage: posed and aligned by `similarity`, then
+/// refitted into the fitted control mesh; and the weights.
+struct Rig {
+    similarity: Similarity,
+    /// The largest joint rotation of the pose (degrees).
+    pose_rotation: f64,
+    posed: Skeleton,
+    refitted: Skeleton,
+    weights: SkinWeights,
 }
 
 pub(crate) fn run_all(
@@ -175,13 +186,15 @@ pub(crate) fn run_all(
         run.stage("displacement", |r, p| bake(&scan, &control, &param, options, &mut files, r, p))?;
     let levels =
         run.stage("levels", |r, p| levels(&scan, &control, &atlas, &map, options, &mut files, r, p))?;
+    let carry = skin.as_ref().map(|rig| (rig.similarity, rig.posed.clone()));
     let (skeleton, weights) = run.stage("skin", |r, p| skin_stage(&scan, &control, skin, options, r, p))?;
     let (layered, clip, glb_sizes) = run.stage("animation", |r, p| {
         let layered =
             LayeredModel::new(skeleton, control.clone(), weights, Skinning::LinearBlend)?.with_detail(
                 Detail::from_image(&control, &atlas, &map.values, map.width, map.height, options.level)?,
             )?;
-        let (clip, sizes) = animate(inputs, options, &layered, &atlas, &map, &mut files, r, p)?;
+        let clip = clip_for(inputs, &layered.skeleton, carry.as_ref(), options, r)?;
+        let sizes = animate(&layered, &clip, &atlas, &map, &mut files, r, p)?;
         Ok((layered, clip, sizes))
     })?;
     let level_mesh = levels.last().map(|(m, _)| m);
@@ -422,7 +435,14 @@ fn fit_template(scan: &Mesh, t: &Template, r: &mut StageReport, p: &dyn Progress
             f.last_move / diagonal
         ));
     }
-    Ok(Control { mesh: fitted, param: None, skin: Some((skeleton, weights)) })
+    let rig = Rig {
+        similarity: pose.similarity,
+        pose_rotation: pose.max_rotation_degrees,
+        posed: posed_skeleton,
+        refitted: skeleton,
+        weights,
+    };
+    Ok(Control { mesh: fitted, param: None, skin: Some(rig) })
 }
 
 fn parameterise(
@@ -587,18 +607,34 @@ fn levels(
     Ok(out)
 }
 
+/// The largest rest-pose change (degrees) across which a template's weights are kept.
+const MAX_REST_CHANGE_DEGREES: f64 = 20.0;
+
 fn skin_stage(
     scan: &Mesh,
     control: &Mesh,
-    given: Option<(Skeleton, SkinWeights)>,
+    given: Option<Rig>,
     options: &PipelineOptions,
     r: &mut StageReport,
     p: &dyn Progress,
 ) -> Result<(Skeleton, SkinWeights)> {
-    if let Some((skeleton, weights)) = given {
+    if let Some(Rig { refitted: skeleton, weights, pose_rotation, .. }) = given {
         r.set("skeleton", "the template's, posed and refitted into the control mesh");
-        r.set("weights", "the template's");
         r.set("joints", skeleton.len());
+        if pose_rotation <= MAX_REST_CHANGE_DEGREES {
+            r.set("weights", "the template's");
+            return Ok((skeleton, weights));
+        }
+        // Linear-blend weights belong to the rest pose they were painted for: carried across a
+        // large change of rest (CesiumMan's arms raised 80 degrees for SMPL) the shoulders
+        // blend two far-apart transforms twice and tear. Bone heat at the new rest does not.
+        let (weights, h) = crate::skin::bone_heat(control, &skeleton, &Default::default())?;
+        r.set("weights", "bone heat at the posed rest");
+        r.set("invisible_vertices", h.invisible_vertices);
+        r.warnings.push(format!(
+            "the pose turned a joint by {pose_rotation:.0} degrees (more than {MAX_REST_CHANGE_DEGREES}); the template's \
+             weights were replaced by bone-heat weights for the new rest pose"
+        ));
         return Ok((skeleton, weights));
     }
     let (skeleton, a) = crate::skin::principal_skeleton(scan, options.chain_joints)?;
@@ -626,12 +662,14 @@ fn skin_stage(
     Ok((skeleton, weights))
 }
 
-/// The clip: the given motion or the template's own animation, retargeted onto the model's
-/// skeleton; else the built-in sway cycle.
+/// The clip: the given motion or the template's own animation, else the built-in sway cycle.
+/// With a template, a motion is first retargeted onto the template's own skeleton (the rig it
+/// was made for), then carried through the pose onto the refitted one ([`carry_clip`]).
 fn clip_for(
     inputs: &Inputs,
     skeleton: &Skeleton,
-    options_cycle: (f64, f64),
+    carry: Option<&(Similarity, Skeleton)>,
+    options: &PipelineOptions,
     r: &mut StageReport,
 ) -> Result<Clip> {
     let source = match (inputs.motion, inputs.template) {
@@ -641,34 +679,89 @@ fn clip_for(
     };
     let Some((from, clip, name)) = source else {
         r.set("clip", "built-in sway cycle");
-        return crate::skin::sway_cycle(skeleton, options_cycle.0, 30.0, options_cycle.1);
+        return crate::skin::sway_cycle(skeleton, options.cycle_seconds, 30.0, options.cycle_degrees);
     };
-    let (c, rr) = crate::skin::retarget(from, clip, skeleton, &RetargetOptions::default()).map_err(|e| {
-        Error::InvalidArgument(format!("the motion of {name} cannot drive the model's skeleton: {e}"))
-    })?;
     r.set("clip", name);
-    r.set("retarget_method", rr.method);
-    r.set("retarget_pairs", rr.pairs.len());
-    r.set("retarget_scale", rr.scale);
-    Ok(c)
+    let rig = match (inputs.template, carry) {
+        (Some(t), Some(c)) => Some((&t.skeleton, c)),
+        _ => None,
+    };
+    let target = rig.map_or(skeleton, |(original, _)| original);
+    let clip = if from == target {
+        clip.clone()
+    } else {
+        let (c, rr) =
+            crate::skin::retarget(from, clip, target, &RetargetOptions::default()).map_err(|e| {
+                Error::InvalidArgument(format!("the motion of {name} cannot drive the model's skeleton: {e}"))
+            })?;
+        r.set("retarget_method", rr.method);
+        r.set("retarget_pairs", rr.pairs.len());
+        r.set("retarget_scale", rr.scale);
+        c
+    };
+    match rig {
+        Some((original, (similarity, posed))) => carry_clip(original, &clip, similarity, posed, skeleton),
+        None => Ok(clip),
+    }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// A clip of the template's own skeleton carried onto its posed, aligned (`similarity` S) and
+/// refitted copy. Skinning the posed mesh by world joint transforms S o C_j (C_j the template's
+/// under the clip) gives exactly S applied to the template animated by the clip; so local
+/// rotations stay the clip's, a root's rotation is turned by S, its translation is S of the
+/// clip's, other joints' translations are the clip's scaled by S; and every joint adds the
+/// refit's move of its offset (its place in the reshaped body).
+pub(crate) fn carry_clip(
+    original: &Skeleton,
+    clip: &Clip,
+    similarity: &Similarity,
+    posed: &Skeleton,
+    refitted: &Skeleton,
+) -> Result<Clip> {
+    if original.len() != posed.len() || posed.len() != refitted.len() {
+        return Err(Error::InvalidArgument(format!(
+            "the template's skeleton ({} joints), its posed ({}) and refitted ({}) copies differ",
+            original.len(),
+            posed.len(),
+            refitted.len()
+        )));
+    }
+    clip.check(original)?;
+    let frames = clip
+        .frames
+        .iter()
+        .map(|f| {
+            let mut pose = refitted.bind_pose();
+            for (j, joint) in original.joints().iter().enumerate() {
+                // The refit moves a joint's offset from where the pose left it.
+                let moved = refitted.joints()[j].bind.translation - posed.joints()[j].bind.translation;
+                (pose.rotations[j], pose.translations[j]) = match joint.parent {
+                    Some(_) => (f.rotations[j], similarity.scale * f.translations[j] + moved),
+                    None => (
+                        (similarity.rotation * f.rotations[j]).normalize(),
+                        similarity.apply(f.translations[j]) + moved,
+                    ),
+                };
+            }
+            pose
+        })
+        .collect();
+    Ok(Clip { name: clip.name.clone(), frame_time: clip.frame_time, frames })
+}
+
 fn animate(
-    inputs: &Inputs,
-    options: &PipelineOptions,
     layered: &LayeredModel,
+    clip: &Clip,
     atlas: &Atlas,
     map: &DisplacementImage,
     files: &mut Files,
     r: &mut StageReport,
     p: &dyn Progress,
-) -> Result<(Clip, (u64, u64, u64))> {
-    let clip = clip_for(inputs, &layered.skeleton, (options.cycle_seconds, options.cycle_degrees), r)?;
+) -> Result<(u64, u64, u64)> {
     clip.check(&layered.skeleton)?;
     let _ = p.report(0.2);
     let layer = MapLayer { atlas, values: &map.values, width: map.width, height: map.height };
-    let model = layered.to_glb(&LayeredExport { clip: Some(&clip), map: Some(layer), detail: true })?;
+    let model = layered.to_glb(&LayeredExport { clip: Some(clip), map: Some(layer), detail: true })?;
     let layers = layered.to_glb(&LayeredExport { clip: None, map: Some(layer), detail: false })?;
     let bare = layered.to_glb(&LayeredExport::default())?.len() as u64;
     let _ = p.report(0.8);
@@ -696,5 +789,5 @@ fn animate(
     r.set("layered_glb_bytes", layered_bytes);
     r.set("read_back_vertices", back.mesh.vertex_count());
     r.set("control_skeleton_glb_bytes", bare);
-    Ok((clip, (layered_bytes, model_bytes, bare)))
+    Ok((layered_bytes, model_bytes, bare))
 }

@@ -247,3 +247,41 @@ fn the_quick_demo_runs_both_paths_with_bounded_errors() {
     assert!(out.join("scan.ply").is_file() && out.join("generic.glb").is_file());
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn a_clip_carried_through_the_pose_moves_joints_as_the_similarity_of_the_original() {
+    use crate::skin::{Joint, Rigid, Skeleton};
+    use glam::{DQuat, DVec3};
+    let Some(model) = crate::skin::tests::cesium_man() else { return };
+    let (original, clip) = (&model.skeleton, &model.clips[0]);
+    let s = crate::fit::Similarity {
+        scale: 1.2,
+        rotation: DQuat::from_rotation_y(1.3),
+        translation: DVec3::new(0.3, -0.2, 0.5),
+    };
+    // A posed, aligned copy: any rest rotations, offsets scaled, roots placed by the similarity.
+    let joints = original
+        .joints()
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| {
+            let turn = DQuat::from_rotation_x(0.1 * j as f64) * joint.bind.rotation;
+            let bind = match joint.parent {
+                Some(_) => Rigid::new(turn, s.scale * joint.bind.translation),
+                None => Rigid::new(s.rotation * turn, s.apply(joint.bind.translation)),
+            };
+            Joint { bind, ..joint.clone() }
+        })
+        .collect();
+    let posed = Skeleton::new(joints).unwrap();
+    let carried = stages::carry_clip(original, clip, &s, &posed, &posed).unwrap();
+    assert_eq!(carried.frames.len(), clip.frames.len());
+    for f in [0, clip.frames.len() / 2, clip.frames.len() - 1] {
+        let want = original.world(&clip.frames[f]).unwrap();
+        let got = posed.world(&carried.frames[f]).unwrap();
+        for (w, g) in want.iter().zip(&got) {
+            assert!((s.apply(w.translation) - g.translation).length() < 1e-9, "frame {f}");
+            assert!((s.rotation * w.rotation).dot(g.rotation).abs() > 1.0 - 1e-12, "frame {f}");
+        }
+    }
+}
