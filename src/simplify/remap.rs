@@ -361,9 +361,23 @@ impl Injectivity {
         if let Ok(k) = patch.binary_search_by_key(&was.triangle, |b| b.t) {
             self.consider(x, &patch[k], &mut best);
         }
-        for b in patch {
-            if b.t != was.triangle {
-                self.consider(x, b, &mut best);
+        if best.is_some() {
+            for b in patch {
+                if b.t != was.triangle {
+                    self.consider(x, b, &mut best);
+                }
+            }
+        } else {
+            // The point left its triangle: its new one is most likely the nearest, and once
+            // that one holds it the bound prunes the rest. (The answer is the minimum over
+            // all of them whatever the order.)
+            let mut order: Vec<(f64, usize)> =
+                patch.iter().enumerate().map(|(k, b)| (box_distance(b.lo, b.hi, x), k)).collect();
+            order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for (_, k) in order {
+                if patch[k].t != was.triangle {
+                    self.consider(x, &patch[k], &mut best);
+                }
             }
         }
         // Unchanged triangles lost to the old answer, so they cannot beat a better new one.
@@ -446,12 +460,21 @@ impl Injectivity {
             let mut ids = Vec::new();
             self.triangles_near(lo, hi, old, &mut ids);
             let near: Vec<Boxed> = ids.iter().map(|&t| Boxed::new(t, corners)).collect();
+            // Per point, only the unchanged triangles sharing a grid cell with its reach box
+            // (every triangle within reach does); the answer is the minimum over them.
             let settle = |&k: &usize| {
                 let (i, p) = changed[k];
                 let x = self.points[i as usize];
+                let r = DVec3::splat(self.reach(p.d));
+                let mut mine: Vec<usize> = Vec::new();
+                self.grid.for_cells(self.grid.range(x - r, x + r), |c| {
+                    mine.extend(self.tri_cells[c].iter().filter_map(|t| ids.binary_search(t).ok()))
+                });
+                mine.sort_unstable();
+                mine.dedup();
                 let mut best = Some(p);
-                for b in &near {
-                    self.consider(x, b, &mut best);
+                for k in mine {
+                    self.consider(x, &near[k], &mut best);
                 }
                 best.unwrap_or(p)
             };
