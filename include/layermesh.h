@@ -1322,6 +1322,15 @@ typedef struct LmSimplifyOptions {
    * Reserved; must be 0.
    */
   uint32_t reserved0;
+  /**
+   * The fold guard (added after the first version; older callers get the default): also
+   * refuse a collapse after which the normal-volume map of some patch triangle folds
+   * (Jacobian <= 0) for some |d| up to this factor times the largest |d| of the input
+   * vertices mapped into the patch. It makes the consistent fold test exactly one outside the
+   * input's own folds, at the price of a coarser smallest mesh; 1 is a good factor. Finite
+   * and > 0, or 0 (default) = off. Not with LM_SIMPLIFY_UNCONSTRAINED.
+   */
+  double fold_guard;
 } LmSimplifyOptions;
 
 /**
@@ -1378,7 +1387,8 @@ typedef struct LmSimplifyReport {
    * locked vertex or edge, or a preserved boundary), unmappable (an input vertex would leave
    * every normal-volume), eq10 (an input triangle would fail eq 10), mapped_flip (an input
    * triangle would land flipped against the control's interpolated normal). The last three
-   * are 0 with LM_SIMPLIFY_UNCONSTRAINED.
+   * are 0 with LM_SIMPLIFY_UNCONSTRAINED. The total includes rejected_fold (at the end of
+   * the struct).
    */
   uint64_t rejected_total;
   uint64_t rejected_topology;
@@ -1464,6 +1474,11 @@ typedef struct LmSimplifyReport {
   double seconds_check;
   double seconds_metro;
   double seconds_total;
+  /**
+   * Collapses rejected by the fold guard (LmSimplifyOptions.fold_guard; 0 when it is off).
+   * Added after the first version: a caller whose size ends before it does not get it.
+   */
+  uint64_t rejected_fold;
 } LmSimplifyReport;
 
 /**

@@ -263,8 +263,10 @@ fn simplify_json_reaches_the_target_injectively_and_the_param_checks_out() {
     assert_eq!(v["fold_samples"], 5000);
     assert_eq!(v["fold_exactly_once_fraction"], 1.0);
     let rejected = v["rejected"].as_object().unwrap();
-    let reasons = ["topology", "flip", "quality", "lock", "unmappable", "eq10", "mapped_flip"];
+    let reasons = ["topology", "flip", "quality", "lock", "unmappable", "eq10", "mapped_flip", "fold"];
     assert_eq!(rejected.len(), reasons.len());
+    assert_eq!(rejected["fold"], 0, "the fold guard is off by default");
+    assert_eq!(v["fold_guard"], serde_json::Value::Null);
     let total: u64 = reasons.iter().map(|r| rejected[*r].as_u64().unwrap_or_else(|| panic!("{r}"))).sum();
     assert_eq!(v["rejected_total"], total);
     let (tried, applied) = (v["collapses_tried"].as_u64().unwrap(), v["collapses_applied"].as_u64().unwrap());
@@ -483,6 +485,10 @@ fn simplify_rejects_bad_lock_files_and_missing_options() {
     assert!(err.contains("'few' is not a valid number"), "{err}");
     let err = stderr_of(&bin().args(["simplify", "--faces", "8", "-o", s(&out)]).output().unwrap());
     assert!(err.contains("exactly one MESH"), "{err}");
+    let err = stderr_of(&bin().args(base).args(["--fold-guard", "-1"]).output().unwrap());
+    assert!(err.contains("fold_guard must be finite and > 0, got -1"), "{err}");
+    let err = stderr_of(&bin().args(base).args(["--fold-guard", "1", "--unconstrained"]).output().unwrap());
+    assert!(err.contains("fold_guard needs the injective mode"), "{err}");
     assert!(!out.exists(), "nothing is written on an error");
     let help = bin().arg("--help").output().unwrap();
     assert!(String::from_utf8_lossy(&help.stdout).contains("layermesh simplify MESH --faces N"));

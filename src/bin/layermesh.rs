@@ -31,8 +31,8 @@ Usage:
   layermesh simplify MESH --faces N [--max-error E] [--max-error-relative R] -o CONTROL.obj
                       [--param OUT.lmp] [--lock-edges FILE] [--lock-vertices FILE]
                       [--preserve-boundary] [--unconstrained] [--max-normal-deviation DEG]
-                      [--min-quality Q] [--max-abs-d X] [--fold-samples N] [--no-metro]
-                      [--weld] [--threads N] [--json]
+                      [--min-quality Q] [--max-abs-d X] [--fold-guard K] [--fold-samples N]
+                      [--no-metro] [--weld] [--threads N] [--json]
   layermesh bake CONTROL DETAIL -o DISP.exr|DISP.png [--size N] [--width W --height H]
                       [--param P.lmp] [--gutter G] [--no-fill] [--max-abs-d X] [--weld]
                       [--threads N] [--json]
@@ -185,6 +185,7 @@ const VALUED: &[&str] = &[
     "-o",
     "--max-abs-d",
     "--fold-samples",
+    "--fold-guard",
     "--faces",
     "--max-error",
     "--max-error-relative",
@@ -709,6 +710,7 @@ fn simplify_cmd(args: &Args) -> Result<(), String> {
         "--max-normal-deviation",
         "--min-quality",
         "--max-abs-d",
+        "--fold-guard",
         "--fold-samples",
         "--no-metro",
         "--weld",
@@ -801,6 +803,7 @@ fn simplify_cmd(args: &Args) -> Result<(), String> {
         barycentric_tolerance: defaults.barycentric_tolerance,
         metro: if args.has("--no-metro") { None } else { Some(MetroOptions::default()) },
         fold_samples: fold_samples.unwrap_or(defaults.fold_samples),
+        fold_guard: args.number::<f64>("--fold-guard")?,
     };
     let bar = Bar::new("simplify");
     let progress = |f: f32| bar.report(f);
@@ -841,7 +844,9 @@ fn simplify_cmd(args: &Args) -> Result<(), String> {
             "rejected": {
                 "topology": rj.topology, "flip": rj.flip, "quality": rj.quality, "lock": rj.lock,
                 "unmappable": rj.unmappable, "eq10": rj.eq10, "mapped_flip": rj.mapped_flip,
+                "fold": rj.fold,
             },
+            "fold_guard": options.fold_guard,
             "rejected_total": rj.total(),
             "initial_violations": report.initial_violations,
             "max_collapse_error": report.max_collapse_error,
@@ -903,7 +908,7 @@ fn simplify_cmd(args: &Args) -> Result<(), String> {
             report.max_collapse_error / diag
         );
         println!(
-            "  rejected    {}: topology {}, flip {}, quality {}, lock {}, unmappable {}, eq 10 {}, mapped flip {}",
+            "  rejected    {}: topology {}, flip {}, quality {}, lock {}, unmappable {}, eq 10 {}, mapped flip {}, fold {}",
             rj.total(),
             rj.topology,
             rj.flip,
@@ -911,7 +916,8 @@ fn simplify_cmd(args: &Args) -> Result<(), String> {
             rj.lock,
             rj.unmappable,
             rj.eq10,
-            rj.mapped_flip
+            rj.mapped_flip,
+            rj.fold
         );
         if report.initial_violations > 0 {
             println!(

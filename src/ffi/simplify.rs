@@ -91,10 +91,18 @@ pub struct LmSimplifyOptions {
     pub num_threads: u32,
     /// Reserved; must be 0.
     pub reserved0: u32,
+    /// The fold guard (added after the first version; older callers get the default): also
+    /// refuse a collapse after which the normal-volume map of some patch triangle folds
+    /// (Jacobian <= 0) for some |d| up to this factor times the largest |d| of the input
+    /// vertices mapped into the patch. It makes the consistent fold test exactly one outside the
+    /// input's own folds, at the price of a coarser smallest mesh; 1 is a good factor. Finite
+    /// and > 0, or 0 (default) = off. Not with LM_SIMPLIFY_UNCONSTRAINED.
+    pub fold_guard: f64,
 }
 
 unsafe impl Versioned for LmSimplifyOptions {
-    const MIN_SIZE: usize = std::mem::size_of::<LmSimplifyOptions>();
+    // The first version ended before fold_guard.
+    const MIN_SIZE: usize = std::mem::offset_of!(LmSimplifyOptions, fold_guard);
 }
 
 /// Result of lm_simplify_injective. The check_* and fold_* fields are the independent
@@ -132,7 +140,8 @@ pub struct LmSimplifyReport {
     /// locked vertex or edge, or a preserved boundary), unmappable (an input vertex would leave
     /// every normal-volume), eq10 (an input triangle would fail eq 10), mapped_flip (an input
     /// triangle would land flipped against the control's interpolated normal). The last three
-    /// are 0 with LM_SIMPLIFY_UNCONSTRAINED.
+    /// are 0 with LM_SIMPLIFY_UNCONSTRAINED. The total includes rejected_fold (at the end of
+    /// the struct).
     pub rejected_total: u64,
     pub rejected_topology: u64,
     pub rejected_flip: u64,
@@ -189,10 +198,14 @@ pub struct LmSimplifyReport {
     pub seconds_check: f64,
     pub seconds_metro: f64,
     pub seconds_total: f64,
+    /// Collapses rejected by the fold guard (LmSimplifyOptions.fold_guard; 0 when it is off).
+    /// Added after the first version: a caller whose size ends before it does not get it.
+    pub rejected_fold: u64,
 }
 
 unsafe impl Versioned for LmSimplifyReport {
-    const MIN_SIZE: usize = std::mem::size_of::<LmSimplifyReport>();
+    // The first version ended before rejected_fold.
+    const MIN_SIZE: usize = std::mem::offset_of!(LmSimplifyReport, rejected_fold);
 }
 
 /// Default options: injective, no stopping criterion (set one), boundary free, no locks,
@@ -220,6 +233,7 @@ pub extern "C" fn lm_simplify_options_default() -> LmSimplifyOptions {
         locked_edge_count: 0,
         num_threads: 0,
         reserved0: 0,
+        fold_guard: 0.0,
     }
 }
 
@@ -329,6 +343,12 @@ unsafe fn read_simplify_options(
         }));
     }
     let max_abs_d = optional_positive(o.max_abs_d, "max_abs_d", "none")?;
+    let fold_guard = optional_positive(o.fold_guard, "fold_guard", "off")?;
+    if fold_guard.is_some() && o.flags & LM_SIMPLIFY_UNCONSTRAINED != 0 {
+        return Err(FfiError::invalid(
+            "options->fold_guard needs the injective mode (LM_SIMPLIFY_UNCONSTRAINED is set)",
+        ));
+    }
     let (locked_vertices, locked_edges) = unsafe { read_locks(&o, mesh)? };
     let metro = (o.flags & LM_SIMPLIFY_NO_METRO == 0).then(|| MetroOptions {
         face_samples: (o.metro_face_samples != 0).then_some(o.metro_face_samples),
@@ -348,6 +368,7 @@ unsafe fn read_simplify_options(
         barycentric_tolerance: o.barycentric_tolerance,
         metro,
         fold_samples: o.fold_samples,
+        fold_guard,
     };
     Ok((core, threads))
 }
@@ -385,6 +406,7 @@ fn c_report(r: &SimplifyReport, param: &crate::param::Param) -> LmSimplifyReport
         rejected_unmappable: r.rejected.unmappable,
         rejected_eq10: r.rejected.eq10,
         rejected_mapped_flip: r.rejected.mapped_flip,
+        rejected_fold: r.rejected.fold,
         initial_violations: r.initial_violations as u64,
         max_collapse_error: r.max_collapse_error,
         metro_forward: m.map_or(zero, |m| stats(&m.forward)),
@@ -541,6 +563,35 @@ mod tests {
         let (c, _) = unsafe { read_simplify_options(&o, &m) }.unwrap();
         assert!(c.injective && !c.preserve_boundary && c.metro.is_none());
         assert_eq!(c.max_abs_d, Some(2.5));
+    }
+
+    #[test]
+    fn fold_guard_converts_and_older_structs_still_read() {
+        let m = square();
+        let mut o = lm_simplify_options_default();
+        o.target_triangles = 1;
+        assert_eq!(unsafe { read_simplify_options(&o, &m) }.unwrap().0.fold_guard, None);
+        o.fold_guard = 1.5;
+        assert_eq!(unsafe { read_simplify_options(&o, &m) }.unwrap().0.fold_guard, Some(1.5));
+        // A caller built against the first header: its struct ends before fold_guard, which
+        // then keeps its default (off) whatever lies beyond the caller's size.
+        let mut old = o;
+        old.size = std::mem::offset_of!(LmSimplifyOptions, fold_guard) as u32;
+        assert_eq!(unsafe { read_simplify_options(&old, &m) }.unwrap().0.fold_guard, None);
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            o.fold_guard = bad;
+            let e = unsafe { read_simplify_options(&o, &m) }.unwrap_err();
+            assert!(e.message.contains("options->fold_guard"), "{}", e.message);
+        }
+        o.fold_guard = 1.0;
+        o.flags = LM_SIMPLIFY_UNCONSTRAINED;
+        let e = unsafe { read_simplify_options(&o, &m) }.unwrap_err();
+        assert!(e.message.contains("needs the injective mode"), "{}", e.message);
+        // The report's first version ends before rejected_fold.
+        assert_eq!(
+            <LmSimplifyReport as Versioned>::MIN_SIZE,
+            std::mem::offset_of!(LmSimplifyReport, rejected_fold)
+        );
     }
 
     #[test]

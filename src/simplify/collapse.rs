@@ -150,6 +150,14 @@ fn validate(mesh: &Mesh, o: &SimplifyOptions) -> Result<Limits> {
     if !(o.barycentric_tolerance.is_finite() && (0.0..0.5).contains(&o.barycentric_tolerance)) {
         return bad(format!("barycentric_tolerance must be in [0, 0.5), got {}", o.barycentric_tolerance));
     }
+    if let Some(k) = o.fold_guard
+        && !(k.is_finite() && k > 0.0)
+    {
+        return bad(format!("fold_guard must be finite and > 0, got {k}"));
+    }
+    if o.fold_guard.is_some() && !o.injective {
+        return bad("fold_guard needs the injective mode".into());
+    }
     if o.fold_samples > crate::param::check::MAX_FOLD_SAMPLES {
         return bad(format!(
             "at most {} fold samples, got {}",
@@ -218,7 +226,7 @@ pub fn injective(
     let mut work = Work::new(mesh, options);
     let mut constraint = options.injective.then(|| {
         let points = mesh.positions().iter().map(|p| p.as_dvec3()).collect();
-        Injectivity::new(points, mesh.triangles().to_vec(), &work.corners, limit, tol)
+        Injectivity::new(points, mesh.triangles().to_vec(), &work.corners, limit, tol, options.fold_guard)
     });
     let initial_violations = constraint.as_ref().map_or(0, |c| c.excluded.iter().filter(|&&e| e).count());
     let setup = start.elapsed().as_secs_f64();
@@ -383,6 +391,7 @@ impl Reject {
             Reject::Injectivity(Failure::Unmappable) => r.unmappable += 1,
             Reject::Injectivity(Failure::Eq10) => r.eq10 += 1,
             Reject::Injectivity(Failure::MappedFlip) => r.mapped_flip += 1,
+            Reject::Injectivity(Failure::Fold) => r.fold += 1,
         }
     }
 }

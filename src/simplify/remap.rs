@@ -23,6 +23,28 @@ pub(crate) enum Failure {
     Unmappable,
     Eq10,
     MappedFlip,
+    Fold,
+}
+
+/// Does the normal-volume map of `c` fold (Jacobian <= 0) anywhere over the triangle for some
+/// d in [lo, hi]? For a fixed d the Jacobian det(dx/dalpha, dx/dbeta, n(alpha, beta)) is linear
+/// in the barycentrics (only n depends on them), so its minimum over the triangle is at a
+/// corner, where it is a quadratic in d.
+pub(crate) fn folds_within(c: &Corners, lo: f64, hi: f64) -> bool {
+    let (a, b) = (c.v[0] - c.v[2], c.n[0] - c.n[2]);
+    let (e, f) = (c.v[1] - c.v[2], c.n[1] - c.n[2]);
+    let (q0, q1, q2) = (a.cross(e), a.cross(f) + b.cross(e), b.cross(f));
+    c.n.iter().any(|n| {
+        let (c0, c1, c2) = (q0.dot(*n), q1.dot(*n), q2.dot(*n));
+        let at = |d: f64| c0 + d * (c1 + d * c2);
+        let mut min = at(lo).min(at(hi)).min(c0);
+        let vertex = -c1 / (2.0 * c2);
+        if c2 > 0.0 && vertex > lo && vertex < hi {
+            min = min.min(at(vertex));
+        }
+        // NaN (a degenerate corner) counts as folded.
+        min.is_nan() || min <= 0.0
+    })
 }
 
 /// A uniform grid over a box, cells of side `h`.
@@ -132,6 +154,8 @@ pub(crate) struct Injectivity {
     pub excluded: Vec<bool>,
     limit: f64,
     tol: f64,
+    /// `SimplifyOptions::fold_guard`.
+    fold_guard: Option<f64>,
     /// Every constrained point with |d| > wide_d is in `wide` (maybe with stale entries).
     wide_d: f64,
     wide: Vec<u32>,
@@ -153,6 +177,7 @@ impl Injectivity {
         corners: &[Corners],
         limit: f64,
         tol: f64,
+        fold_guard: Option<f64>,
     ) -> Injectivity {
         let n = points.len();
         let (orig_start, orig_of) = vertex_rings(&orig, n);
@@ -169,6 +194,7 @@ impl Injectivity {
             orig_of,
             limit,
             tol,
+            fold_guard,
             wide_d: 0.0,
             wide: Vec::new(),
             in_wide: vec![false; n],
@@ -515,12 +541,21 @@ impl Injectivity {
             tris.iter().map(flags).fold(0, |a, b| a | b)
         };
         if any & crate::param::TriangleFlags::EQ10 != 0 {
-            Err(Failure::Eq10)
+            return Err(Failure::Eq10);
         } else if any != 0 {
-            Err(Failure::MappedFlip)
-        } else {
-            Ok(changed)
+            return Err(Failure::MappedFlip);
         }
+        // The fold guard: no normal-volume of the patch folds within the offsets its points use.
+        if let Some(k) = self.fold_guard {
+            let band = k * changed
+                .iter()
+                .filter(|(_, p)| new.binary_search(&p.triangle).is_ok())
+                .fold(0.0f64, |m, (_, p)| m.max(p.d.abs()));
+            if new.iter().any(|&t| folds_within(&corners[t as usize], -band, band)) {
+                return Err(Failure::Fold);
+            }
+        }
+        Ok(changed)
     }
 
     /// Applies an accepted collapse: the new answers, and the new patch's triangles in the grid.

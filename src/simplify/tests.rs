@@ -223,6 +223,10 @@ fn bad_options_are_rejected_with_reasons() {
     assert!(err(SimplifyOptions { max_error: Some(f64::NAN), ..options(10) }).contains("max_error"));
     assert!(err(SimplifyOptions { min_triangle_quality: 1.0, ..options(10) }).contains("quality"));
     assert!(err(SimplifyOptions { max_normal_deviation_degrees: 0.0, ..options(10) }).contains("deviation"));
+    assert!(err(SimplifyOptions { fold_guard: Some(0.0), ..options(10) }).contains("fold_guard"));
+    assert!(
+        err(SimplifyOptions { fold_guard: Some(1.0), injective: false, ..options(10) }).contains("injective")
+    );
 }
 
 /// The scans of ../shared/data at the paper's targets and at 1 % of their triangles: the
@@ -270,6 +274,86 @@ fn real_scan(name: &str, targets: &[usize], reachable: &[bool], fold_once: f64) 
         assert_eq!(t.genus, topology(&mesh).genus, "{name}: genus changed");
         assert_eq!(t.non_manifold_edges, 0);
     }
+}
+
+/// The fold guard's Jacobian, against finite differences of eq 6 itself on random triangles
+/// with random unit normals: its corner quadratics give the minimum over the triangle.
+#[test]
+fn fold_guard_jacobian_matches_finite_differences() {
+    use crate::param::mapper::Corners;
+    use crate::simplify::remap::folds_within;
+    use glam::DVec3;
+    let mut seed = 0x5eed_u64;
+    let mut unit = || {
+        seed = crate::sampling::splitmix(seed);
+        crate::sampling::unit(seed) * 2.0 - 1.0
+    };
+    let (mut folded, mut clear) = (0, 0);
+    for _ in 0..300 {
+        let v = [DVec3::new(0.0, 0.0, 0.0), DVec3::new(1.0, 0.0, 0.0), DVec3::new(0.2, 1.0, 0.0)]
+            .map(|p| p + DVec3::new(unit(), unit(), unit()) * 0.1);
+        let n = [0; 3].map(|_| (DVec3::Z + DVec3::new(unit(), unit(), unit()) * 0.8).normalize());
+        let c = Corners { v, n };
+        let (lo, hi) = (-1.5 * unit().abs(), 1.5 * unit().abs());
+        // Sampled: J = det(dx/dalpha, dx/dbeta, dx/dd) by central differences, on a
+        // barycentric lattice (corners included) times a fine d grid.
+        let h = 1e-6;
+        let jac = |a: f64, b: f64, d: f64| {
+            let da = (c.point(a + h, b, d) - c.point(a - h, b, d)) / (2.0 * h);
+            let db = (c.point(a, b + h, d) - c.point(a, b - h, d)) / (2.0 * h);
+            let dd = (c.point(a, b, d + h) - c.point(a, b, d - h)) / (2.0 * h);
+            da.cross(db).dot(dd)
+        };
+        let mut min = f64::INFINITY;
+        for i in 0..=8 {
+            for j in 0..=8 - i {
+                for k in 0..=200 {
+                    let d = lo + (hi - lo) * k as f64 / 200.0;
+                    min = min.min(jac(i as f64 / 8.0, j as f64 / 8.0, d));
+                }
+            }
+        }
+        // Sampling can only miss a fold; a clear margin either way must agree.
+        if min < -1e-6 {
+            assert!(folds_within(&c, lo, hi), "sampled J {min} but no fold reported");
+            folded += 1;
+        } else if min > 1e-6 {
+            assert!(!folds_within(&c, lo, hi), "sampled J >= {min} but a fold reported");
+            clear += 1;
+        }
+    }
+    assert!(folded > 30 && clear > 30, "{folded} folded, {clear} clear: the cases are one-sided");
+}
+
+/// The fold guard on a real scan: the statue to 2,000 triangles (about 3 %). Without it some
+/// fold-test lines find no crossing that maps back (measured: none 0.00101 of 100,000); with
+/// it every line finds exactly one (measured: 1.0), the target is still reached, and the other
+/// guarantees hold.
+#[test]
+fn fold_guard_makes_the_fold_test_exactly_one() {
+    let Some(dir) = crate::mesh::io::test_data_dir() else { return };
+    let (mesh, _) = crate::mesh::io::load(&dir.join("nefertiti-lowres.obj")).unwrap();
+    let plain = SimplifyOptions { fold_samples: 100_000, ..options(2000) };
+    let (_, _, r) = injective(&mesh, &plain, None).unwrap();
+    assert!(r.target_reached && r.rejected.fold == 0, "{}", brief(&r));
+    assert!(r.check.fold.none > 0, "the unguarded run is already exactly one: {:?}", r.check.fold);
+    let guarded = SimplifyOptions { fold_guard: Some(1.0), ..plain };
+    let (control, param, r) = injective(&mesh, &guarded, None).unwrap();
+    assert!(r.target_reached && r.rejected.fold > 0, "{}", brief(&r));
+    assert_eq!(r.initial_violations, 3);
+    let fresh = Param::build(
+        &control,
+        &mesh,
+        &ParamOptions { max_abs_d: Some(param.max_abs_d()), ..Default::default() },
+        None,
+    )
+    .unwrap()
+    .0;
+    assert!(fresh.points() == param.points(), "the returned parameterisation is not the definition's");
+    let check = fresh.check(&mesh, &CheckOptions::default(), None).unwrap();
+    assert_eq!(check.fold.exactly_once, check.fold.samples, "{:?}", check.fold);
+    assert_eq!(fresh.report().outside, 0);
+    assert!(check.violations <= r.initial_violations, "violations {}", check.violations);
 }
 
 #[test]

@@ -141,12 +141,17 @@ static void test_defaults_and_layout(void) {
     CHECK(o.locked_edges == NULL && o.locked_edge_count == 0);
     CHECK_EQ_U64(o.num_threads, 0);
     CHECK_EQ_U64(o.reserved0, 0);
+    CHECK(o.fold_guard == 0.0);
     /* Layout: size first, 8-byte fields aligned, pointer-sized fields at the end. */
     CHECK_EQ_U64(offsetof(LmSimplifyOptions, size), 0);
     CHECK_EQ_U64(offsetof(LmSimplifyOptions, flags), 4);
     CHECK_EQ_U64(offsetof(LmSimplifyOptions, target_triangles), 8);
     CHECK_EQ_U64(offsetof(LmSimplifyOptions, metro_face_samples), 72);
     CHECK_EQ_U64(offsetof(LmSimplifyOptions, locked_vertices), 80);
+    /* Fields added after the first version go at the end. */
+    CHECK_EQ_U64(offsetof(LmSimplifyOptions, fold_guard), 120);
+    CHECK_EQ_U64(sizeof(LmSimplifyOptions), 128);
+    CHECK_EQ_U64(offsetof(LmSimplifyReport, rejected_fold), sizeof(LmSimplifyReport) - 8);
     CHECK_EQ_U64(offsetof(LmSimplifyReport, size), 0);
     CHECK_EQ_U64(offsetof(LmSimplifyReport, stop_reason), 4);
     CHECK_EQ_U64(offsetof(LmSimplifyReport, input_vertices), 8);
@@ -213,8 +218,9 @@ static void test_injective_to_target(void) {
     CHECK(report.collapses_tried >= report.collapses_applied + report.rejected_total);
     CHECK_EQ_U64(report.rejected_total, report.rejected_topology + report.rejected_flip + report.rejected_quality +
                                             report.rejected_lock + report.rejected_unmappable + report.rejected_eq10 +
-                                            report.rejected_mapped_flip);
+                                            report.rejected_mapped_flip + report.rejected_fold);
     CHECK_EQ_U64(report.rejected_lock, 0);
+    CHECK_EQ_U64(report.rejected_fold, 0);
     CHECK_EQ_U64(report.initial_violations, 0);
     CHECK(report.max_collapse_error > 0.0 && isfinite(report.max_collapse_error));
     /* Closed genus 0 stays closed genus 0: V = F / 2 + 2. */
@@ -485,6 +491,39 @@ static void test_blocked(void) {
         CHECK(r.mapped_fraction == 1.0);
     }
     lm_mesh_destroy(c);
+    c = NULL;
+    {
+        /* A caller of the first version: options and report both end before the fields added
+           later (fold_guard, rejected_fold). The call runs unguarded and leaves the bytes
+           beyond the caller's report size alone. */
+        LmSimplifyReport old_r, g;
+        uint64_t unguarded = r.triangles;
+        LmSimplifyOptions old_o = o;
+        LmMesh *g_c = NULL;
+        old_o.size = (uint32_t)offsetof(LmSimplifyOptions, fold_guard);
+        old_o.fold_guard = 5.0; /* beyond the caller's size: must be ignored */
+        FILL_REPORT(old_r);
+        old_r.size = (uint32_t)offsetof(LmSimplifyReport, rejected_fold);
+        CHECK_OK(lm_simplify_injective(grid, &old_o, NULL, NULL, &c, NULL, &old_r));
+        CHECK_EQ_U64(old_r.size, offsetof(LmSimplifyReport, rejected_fold));
+        CHECK_EQ_U64(old_r.triangles, unguarded);
+        CHECK_EQ_U64(old_r.rejected_fold, 0xABABABABABABABABull);
+        lm_mesh_destroy(c);
+        c = NULL;
+        /* The fold guard: refused collapses are counted, the total includes them. */
+        o.fold_guard = 1.0;
+        FILL_REPORT(g);
+        CHECK_OK(lm_simplify_injective(grid, &o, NULL, NULL, &g_c, NULL, &g));
+        printf("ridge to 8, fold guard 1: stopped at %llu triangles, rejected fold %llu of %llu\n",
+               (unsigned long long)g.triangles, (unsigned long long)g.rejected_fold,
+               (unsigned long long)g.rejected_total);
+        CHECK_EQ_U64(g.rejected_total, g.rejected_topology + g.rejected_flip + g.rejected_quality + g.rejected_lock +
+                                           g.rejected_unmappable + g.rejected_eq10 + g.rejected_mapped_flip +
+                                           g.rejected_fold);
+        CHECK_EQ_U64(g.violations, 0);
+        CHECK(g.mapped_fraction == 1.0);
+        lm_mesh_destroy(g_c);
+    }
     lm_mesh_destroy(grid);
 }
 
@@ -686,6 +725,12 @@ static void test_bad_arguments(void) {
     o = target_options(TARGET);
     o.max_abs_d = -2.0;
     FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->max_abs_d is -2");
+    o = target_options(TARGET);
+    o.fold_guard = -1.0;
+    FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->fold_guard is -1: must be finite and > 0, or 0 for off");
+    o.fold_guard = 1.0;
+    o.flags = LM_SIMPLIFY_UNCONSTRAINED;
+    FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->fold_guard needs the injective mode");
 
     /* Ranges of the other options. */
     o = target_options(TARGET);
