@@ -23,7 +23,9 @@ fn options(target: usize) -> SimplifyOptions {
 /// The guarantees, checked independently of the simplifier's bookkeeping: a fresh
 /// parameterisation of the input over the result is bit-identical to the returned one, and
 /// its check finds every point mapped and no violation.
-fn assert_injective(mesh: &Mesh, control: &Mesh, param: &Param) -> crate::param::CheckReport {
+/// A fresh `Param::build` of `mesh` over `control` with `param`'s envelope, asserted
+/// bit-identical to `param`.
+fn definition(mesh: &Mesh, control: &Mesh, param: &Param) -> Param {
     let fresh = Param::build(
         control,
         mesh,
@@ -33,6 +35,11 @@ fn assert_injective(mesh: &Mesh, control: &Mesh, param: &Param) -> crate::param:
     .unwrap()
     .0;
     assert!(fresh.points() == param.points(), "the returned parameterisation is not the definition's");
+    fresh
+}
+
+fn assert_injective(mesh: &Mesh, control: &Mesh, param: &Param) -> crate::param::CheckReport {
+    let fresh = definition(mesh, control, param);
     let check =
         fresh.check(mesh, &CheckOptions { fold_samples: 20_000, ..Default::default() }, None).unwrap();
     assert_eq!(fresh.report().outside, 0);
@@ -249,18 +256,7 @@ fn real_scan(name: &str, targets: &[usize], reachable: &[bool], fold_once: f64) 
             assert!(report.rejected.eq10 + report.rejected.mapped_flip + report.rejected.unmappable > 0);
         }
         assert_eq!(report.initial_violations, folds.violations);
-        let fresh = Param::build(
-            &control,
-            &mesh,
-            &ParamOptions { max_abs_d: Some(param.max_abs_d()), ..Default::default() },
-            None,
-        )
-        .unwrap()
-        .0;
-        assert!(
-            fresh.points() == param.points(),
-            "{name}: the returned parameterisation is not the definition's"
-        );
+        let fresh = definition(&mesh, &control, &param);
         let check = fresh.check(&mesh, &CheckOptions::default(), None).unwrap();
         // Every vertex of a triangle is mapped (the bunny's unreferenced vertices are free).
         assert_eq!(check.triangles_with_unmapped_vertex, 0, "{name}: unmapped vertices");
@@ -341,15 +337,7 @@ fn fold_guard_makes_the_fold_test_exactly_one() {
     let (control, param, r) = injective(&mesh, &guarded, None).unwrap();
     assert!(r.target_reached && r.rejected.fold > 0, "{}", brief(&r));
     assert_eq!(r.initial_violations, 3);
-    let fresh = Param::build(
-        &control,
-        &mesh,
-        &ParamOptions { max_abs_d: Some(param.max_abs_d()), ..Default::default() },
-        None,
-    )
-    .unwrap()
-    .0;
-    assert!(fresh.points() == param.points(), "the returned parameterisation is not the definition's");
+    let fresh = definition(&mesh, &control, &param);
     let check = fresh.check(&mesh, &CheckOptions::default(), None).unwrap();
     assert_eq!(check.fold.exactly_once, check.fold.samples, "{:?}", check.fold);
     assert_eq!(fresh.report().outside, 0);
