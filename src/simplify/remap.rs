@@ -395,8 +395,9 @@ impl Injectivity {
             }
         } else {
             // The point left its triangle: its new one is most likely the nearest, and once
-            // that one holds it the bound prunes the rest. (The answer is the minimum over
-            // all of them whatever the order.)
+            // that one holds it the bound prunes the rest. The minimum does not depend on the
+            // order, but for points within the barycentric slack of an edge at |d| near 0,
+            // where the reach bound can prune a neighbour in one order and not in another.
             let mut order: Vec<(f64, usize)> =
                 patch.iter().enumerate().map(|(k, b)| (box_distance(b.lo, b.hi, x), k)).collect();
             order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
@@ -486,21 +487,12 @@ impl Injectivity {
             let mut ids = Vec::new();
             self.triangles_near(lo, hi, old, &mut ids);
             let near: Vec<Boxed> = ids.iter().map(|&t| Boxed::new(t, corners)).collect();
-            // Per point, only the unchanged triangles sharing a grid cell with its reach box
-            // (every triangle within reach does); the answer is the minimum over them.
             let settle = |&k: &usize| {
                 let (i, p) = changed[k];
                 let x = self.points[i as usize];
-                let r = DVec3::splat(self.reach(p.d));
-                let mut mine: Vec<usize> = Vec::new();
-                self.grid.for_cells(self.grid.range(x - r, x + r), |c| {
-                    mine.extend(self.tri_cells[c].iter().filter_map(|t| ids.binary_search(t).ok()))
-                });
-                mine.sort_unstable();
-                mine.dedup();
                 let mut best = Some(p);
-                for k in mine {
-                    self.consider(x, &near[k], &mut best);
+                for b in &near {
+                    self.consider(x, b, &mut best);
                 }
                 best.unwrap_or(p)
             };
