@@ -20,9 +20,6 @@ fn options(target: usize) -> SimplifyOptions {
     }
 }
 
-/// The guarantees, checked independently of the simplifier's bookkeeping: a fresh
-/// parameterisation of the input over the result is bit-identical to the returned one, and
-/// its check finds every point mapped and no violation.
 /// A fresh `Param::build` of `mesh` over `control` with `param`'s envelope, asserted
 /// bit-identical to `param`.
 fn definition(mesh: &Mesh, control: &Mesh, param: &Param) -> Param {
@@ -38,6 +35,9 @@ fn definition(mesh: &Mesh, control: &Mesh, param: &Param) -> Param {
     fresh
 }
 
+/// The guarantees, checked independently of the simplifier's bookkeeping: a fresh
+/// parameterisation of the input over the result is bit-identical to the returned one, and
+/// its check finds every point mapped and no violation.
 fn assert_injective(mesh: &Mesh, control: &Mesh, param: &Param) -> crate::param::CheckReport {
     let fresh = definition(mesh, control, param);
     let check =
