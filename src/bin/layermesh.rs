@@ -50,7 +50,8 @@ Usage:
                       [--no-detail-mesh] [--threads N] [--json]
   layermesh pipeline --scan SCAN -o OUTDIR [--template MODEL.glb] [--motion CLIP.bvh|CLIP.glb]
                       [--faces N] [--map N] [--level L] [--metro-samples N] [--fold-samples N]
-                      [--joints N] [--picture-size N] [--up x|y|z] [--threads N] [--json]
+                      [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]
+                      [--threads N] [--json]
   layermesh demo [-o OUTDIR] [--quick] [--scan-triangles N] [--picture-size N] [--threads N]
                       [--json]
   layermesh --version | --help
@@ -1889,6 +1890,7 @@ fn pipeline_options(args: &Args, mut o: PipelineOptions) -> Result<PipelineOptio
     o.fold_samples = args.number::<u64>("--fold-samples")?.unwrap_or(o.fold_samples);
     o.chain_joints = args.number::<usize>("--joints")?.unwrap_or(o.chain_joints);
     o.picture_size = args.number::<u32>("--picture-size")?.unwrap_or(o.picture_size);
+    o.fold_guard = args.number::<f64>("--fold-guard")?.or(o.fold_guard);
     if let Some(up) = args.value("--up") {
         o.up = match up {
             "x" => [1.0, 0.0, 0.0],
@@ -1967,6 +1969,7 @@ fn pipeline_cmd(args: &Args) -> Result<(), String> {
         "--level",
         "--metro-samples",
         "--fold-samples",
+        "--fold-guard",
         "--joints",
         "--picture-size",
         "--up",

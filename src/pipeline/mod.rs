@@ -104,6 +104,9 @@ pub struct PipelineOptions {
     pub up: [f64; 3],
     /// Animation frames pictured.
     pub animation_pictures: usize,
+    /// The injective simplification's fold guard (`SimplifyOptions::fold_guard`; no template
+    /// only): None (default) = off.
+    pub fold_guard: Option<f64>,
 }
 
 impl Default for PipelineOptions {
@@ -120,6 +123,7 @@ impl Default for PipelineOptions {
             picture_size: 640,
             up: [0.0, 1.0, 0.0],
             animation_pictures: 4,
+            fold_guard: None,
         }
     }
 }

@@ -43,6 +43,11 @@ pub(crate) fn check_options(o: &PipelineOptions) -> Result<()> {
             o.fold_samples
         ));
     }
+    if let Some(k) = o.fold_guard
+        && !(k.is_finite() && k > 0.0)
+    {
+        return bad(format!("the fold guard must be finite and > 0, got {k}"));
+    }
     if !(2..=64).contains(&o.chain_joints) {
         return bad(format!("the automatic skeleton needs 2..=64 joints, got {}", o.chain_joints));
     }
@@ -252,6 +257,7 @@ pub(crate) fn run_all(
             "chain_joints": options.chain_joints, "cycle_seconds": options.cycle_seconds,
             "cycle_degrees": options.cycle_degrees, "picture_size": options.picture_size,
             "animation_pictures": options.animation_pictures, "up": options.up,
+            "fold_guard": options.fold_guard,
         }),
         stages: Vec::new(),
         levels: levels.into_iter().map(|(_, l)| l).collect(),
@@ -360,6 +366,7 @@ fn simplify(
         target_triangles: Some(options.faces),
         metro: None,
         fold_samples: options.fold_samples,
+        fold_guard: options.fold_guard,
         ..Default::default()
     };
     let (mesh, param, s) = crate::simplify::injective(scan, &o, Some(p))?;
@@ -370,6 +377,10 @@ fn simplify(
     r.set("vertices", s.vertices);
     r.set("collapses_applied", s.collapses_applied);
     r.set("collapses_rejected", s.rejected.total());
+    if let Some(k) = options.fold_guard {
+        r.set("fold_guard", k);
+        r.set("collapses_rejected_fold", s.rejected.fold);
+    }
     r.set("max_collapse_error_relative", s.max_collapse_error / scan.bbox_diagonal());
     if !s.target_reached {
         let why = match s.stop {
@@ -379,9 +390,14 @@ fn simplify(
             StopReason::MaxError => "every further collapse exceeds the error limit",
             StopReason::TargetReached => "",
         };
+        let guard = if options.fold_guard.is_some() && s.rejected.fold > 0 {
+            " (or leave out --fold-guard, which refused some of them)"
+        } else {
+            ""
+        };
         return Err(Error::InvalidArgument(format!(
             "the injective simplification stopped at {} triangles, above the target of {}: {why}; \
-             give --faces {} or more",
+             give --faces {} or more{guard}",
             s.triangles, options.faces, s.triangles
         )));
     }

@@ -285,3 +285,21 @@ fn a_clip_carried_through_the_pose_moves_joints_as_the_similarity_of_the_origina
         }
     }
 }
+
+#[test]
+fn the_fold_guard_goes_to_the_simplifier() {
+    let scan = crate::param::tests::bumpy(4);
+    let out = tmp("guard");
+    let o = PipelineOptions { fold_guard: Some(1.0), ..small_options() };
+    let report = run(&inputs(&scan), &o, &out, None).unwrap();
+    let control = report.stage("control").unwrap();
+    assert_eq!(control.number("fold_guard"), Some(1.0));
+    assert!(control.number("collapses_rejected_fold").is_some());
+    assert!(control.number("triangles").unwrap() <= 80.0);
+    assert_eq!(report.stage("param").unwrap().number("fold_exactly_once_fraction"), Some(1.0));
+    assert_eq!(report.options["fold_guard"], 1.0);
+    std::fs::remove_dir_all(&out).unwrap();
+    // A bad factor is refused with the other options, before any work, and writes nothing.
+    let bad = PipelineOptions { fold_guard: Some(-1.0), ..small_options() };
+    assert_fails_cleanly(run(&inputs(&scan), &bad, &out, None), "options", "fold guard", &out);
+}
