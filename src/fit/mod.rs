@@ -707,17 +707,10 @@ fn prealignment(template: &Mesh, data_moments: (DVec3, f64), landmarks: &[Landma
 
 /// Area-weighted centroid and RMS distance from it of a mesh's surface.
 fn surface_moments(mesh: &Mesh) -> (DVec3, f64) {
-    let (mut area, mut first) = (0.0, DVec3::ZERO);
-    for t in 0..mesh.triangle_count() {
-        let [a, b, c] = mesh.triangle_f64(t);
-        let w = mesh.triangle_area(t);
-        area += w;
-        first += w * (a + b + c) / 3.0;
-    }
+    let (area, centre) = mesh.area_centroid();
     if area.is_nan() || area <= 0.0 {
         return (DVec3::ZERO, 0.0);
     }
-    let centre = first / area;
     let mut second = 0.0;
     for t in 0..mesh.triangle_count() {
         let [a, b, c] = mesh.triangle_f64(t);

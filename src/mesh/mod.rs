@@ -136,6 +136,19 @@ impl Mesh {
         0.5 * self.triangle_cross(t).length()
     }
 
+    /// Total surface area and the area-weighted centroid of the surface (NaN when the area is
+    /// zero).
+    pub fn area_centroid(&self) -> (f64, DVec3) {
+        let (mut area, mut first) = (0.0, DVec3::ZERO);
+        for t in 0..self.triangle_count() {
+            let [a, b, c] = self.triangle_f64(t);
+            let w = self.triangle_area(t);
+            area += w;
+            first += w * (a + b + c) / 3.0;
+        }
+        (area, first / area)
+    }
+
     /// Axis-aligned bounding box of all vertices (referenced or not), in f64.
     pub fn bbox(&self) -> (DVec3, DVec3) {
         let mut lo = DVec3::splat(f64::INFINITY);

@@ -158,19 +158,12 @@ pub fn principal_skeleton(mesh: &Mesh, joints: usize) -> Result<(Skeleton, AutoS
 
 /// Area centroid and unit principal axes (largest spread first) of a mesh's surface.
 fn principal_axes(mesh: &Mesh) -> Result<(DVec3, [DVec3; 3])> {
-    let (mut area, mut first) = (0.0, DVec3::ZERO);
-    for t in 0..mesh.triangle_count() {
-        let [a, b, c] = mesh.triangle_f64(t);
-        let w = mesh.triangle_area(t);
-        area += w;
-        first += w * (a + b + c) / 3.0;
-    }
+    let (area, centre) = mesh.area_centroid();
     if !(area.is_finite() && area > 0.0) {
         return Err(Error::InvalidArgument(format!(
             "an automatic skeleton needs a surface of positive finite area; this mesh's area is {area}"
         )));
     }
-    let centre = first / area;
     // Exact second moment of a triangle: A/12 (sum d_i d_i^T + s s^T), d_i = corner - centre.
     let mut m = [[0.0f64; 4]; 4];
     for t in 0..mesh.triangle_count() {
