@@ -26,6 +26,7 @@ mod outdir;
 mod pictures;
 mod report;
 mod stages;
+mod tearing;
 
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -154,13 +154,16 @@ struct Control {
 }
 
 /// A template's skeleton after the control stage: posed and aligned by `similarity`, then
-/// refitted into the fitted control mesh; and the weights.
+/// refitted into the fitted control mesh, and back at the template's bind pose; the weights.
 struct Rig {
     similarity: Similarity,
-    /// The largest joint rotation of the pose (degrees).
-    pose_rotation: f64,
     posed: Skeleton,
+    /// The posed skeleton refitted into the fitted control mesh.
     refitted: Skeleton,
+    /// The template's skeleton at its own bind pose, with the refit's bone offsets.
+    rest: Skeleton,
+    /// The fitted control mesh carried to `rest`'s bind pose by the template's weights.
+    rest_control: Mesh,
     weights: SkinWeights,
 }
 
@@ -191,15 +194,25 @@ pub(crate) fn run_all(
         run.stage("displacement", |r, p| bake(&scan, &control, &param, options, &mut files, r, p))?;
     let levels =
         run.stage("levels", |r, p| levels(&scan, &control, &atlas, &map, options, &mut files, r, p))?;
-    let carry = skin.as_ref().map(|rig| (rig.similarity, rig.posed.clone()));
-    let (skeleton, weights) = run.stage("skin", |r, p| skin_stage(&scan, &control, skin, options, r, p))?;
+    let carry = skin.as_ref().map(|rig| (rig.similarity, rig.posed.clone(), rig.refitted.clone()));
+    let (skeleton, weights, bind_control) =
+        run.stage("skin", |r, p| skin_stage(&scan, &control, skin, options, r, p))?;
     let (layered, clip, glb_sizes) = run.stage("animation", |r, p| {
         let layered =
-            LayeredModel::new(skeleton, control.clone(), weights, Skinning::LinearBlend)?.with_detail(
+            LayeredModel::new(skeleton, bind_control, weights, Skinning::LinearBlend)?.with_detail(
                 Detail::from_image(&control, &atlas, &map.values, map.width, map.height, options.level)?,
             )?;
-        let clip = clip_for(inputs, &layered.skeleton, carry.as_ref(), options, r)?;
-        let sizes = animate(&layered, &clip, &atlas, &map, &mut files, r, p)?;
+        let (clip, template_clip) = clip_for(inputs, &layered.skeleton, carry.as_ref(), options, r)?;
+        let reference = match (inputs.template, template_clip.as_ref()) {
+            (Some(t), Some(clip)) => Some(super::tearing::Reference {
+                mesh: &t.mesh,
+                skeleton: &t.skeleton,
+                weights: &t.weights,
+                clip,
+            }),
+            _ => None,
+        };
+        let sizes = animate(&layered, &clip, reference.as_ref(), &atlas, &map, &mut files, r, p)?;
         Ok((layered, clip, sizes))
     })?;
     let level_mesh = levels.last().map(|(m, _)| m);
@@ -451,11 +464,20 @@ fn fit_template(scan: &Mesh, t: &Template, r: &mut StageReport, p: &dyn Progress
             f.last_move / diagonal
         ));
     }
+    // The animator's rig is the template's: its bind pose, its weights. The fitted control is
+    // carried back to that bind pose (the skeleton keeps the template's joint rotations and
+    // takes the refit's bone offsets), so a clip deforms it as it deforms the template; the
+    // same weights re-bound at the posed rest would blend far-apart transforms twice and tear.
+    let rest = rest_skeleton(&t.skeleton, &pose.similarity, &posed_skeleton, &skeleton)?;
+    let (rest_positions, fallbacks) =
+        crate::skin::unskin_linear(&rest, &weights, fitted.positions(), &skeleton.bind_pose())?;
+    r.set("unposed_fallback_vertices", fallbacks);
     let rig = Rig {
         similarity: pose.similarity,
-        pose_rotation: pose.max_rotation_degrees,
         posed: posed_skeleton,
         refitted: skeleton,
+        rest,
+        rest_control: Mesh::from_valid_parts(rest_positions, fitted.triangles().to_vec()),
         weights,
     };
     Ok(Control { mesh: fitted, param: None, skin: Some(rig) })
@@ -623,9 +645,6 @@ fn levels(
     Ok(out)
 }
 
-/// The largest rest-pose change (degrees) across which a template's weights are kept.
-const MAX_REST_CHANGE_DEGREES: f64 = 20.0;
-
 fn skin_stage(
     scan: &Mesh,
     control: &Mesh,
@@ -633,25 +652,12 @@ fn skin_stage(
     options: &PipelineOptions,
     r: &mut StageReport,
     p: &dyn Progress,
-) -> Result<(Skeleton, SkinWeights)> {
-    if let Some(Rig { refitted: skeleton, weights, pose_rotation, .. }) = given {
-        r.set("skeleton", "the template's, posed and refitted into the control mesh");
-        r.set("joints", skeleton.len());
-        if pose_rotation <= MAX_REST_CHANGE_DEGREES {
-            r.set("weights", "the template's");
-            return Ok((skeleton, weights));
-        }
-        // Linear-blend weights belong to the rest pose they were painted for: carried across a
-        // large change of rest (CesiumMan's arms raised 80 degrees for SMPL) the shoulders
-        // blend two far-apart transforms twice and tear. Bone heat at the new rest does not.
-        let (weights, h) = crate::skin::bone_heat(control, &skeleton, &Default::default())?;
-        r.set("weights", "bone heat at the posed rest");
-        r.set("invisible_vertices", h.invisible_vertices);
-        r.warnings.push(format!(
-            "the pose turned a joint by {pose_rotation:.0} degrees (more than {MAX_REST_CHANGE_DEGREES}); the template's \
-             weights were replaced by bone-heat weights for the new rest pose"
-        ));
-        return Ok((skeleton, weights));
+) -> Result<(Skeleton, SkinWeights, Mesh)> {
+    if let Some(Rig { rest, weights, rest_control, .. }) = given {
+        r.set("skeleton", "the template's at its bind pose, with bone offsets refitted into the control mesh");
+        r.set("joints", rest.len());
+        r.set("weights", "the template's");
+        return Ok((rest, weights, rest_control));
     }
     let (skeleton, a) = crate::skin::principal_skeleton(scan, options.chain_joints)?;
     let _ = p.report(0.3);
@@ -675,19 +681,20 @@ fn skin_stage(
             h.invisible_vertices
         ));
     }
-    Ok((skeleton, weights))
+    Ok((skeleton, weights, control.clone()))
 }
 
 /// The clip: the given motion or the template's own animation, else the built-in sway cycle.
 /// With a template, a motion is first retargeted onto the template's own skeleton (the rig it
-/// was made for), then carried through the pose onto the refitted one ([`carry_clip`]).
+/// was made for), then carried through the pose onto the refitted one ([`carry_clip`]); that
+/// clip on the template's own skeleton comes second.
 fn clip_for(
     inputs: &Inputs,
     skeleton: &Skeleton,
-    carry: Option<&(Similarity, Skeleton)>,
+    carry: Option<&(Similarity, Skeleton, Skeleton)>,
     options: &PipelineOptions,
     r: &mut StageReport,
-) -> Result<Clip> {
+) -> Result<(Clip, Option<Clip>)> {
     let source = match (inputs.motion, inputs.template) {
         (Some(m), _) => Some((&m.skeleton, &m.clip, m.name.as_str())),
         (None, Some(t)) if !t.clips.is_empty() => Some((&t.skeleton, &t.clips[0], t.name.as_str())),
@@ -695,7 +702,7 @@ fn clip_for(
     };
     let Some((from, clip, name)) = source else {
         r.set("clip", "built-in sway cycle");
-        return crate::skin::sway_cycle(skeleton, options.cycle_seconds, 30.0, options.cycle_degrees);
+        return Ok((crate::skin::sway_cycle(skeleton, options.cycle_seconds, 30.0, options.cycle_degrees)?, None));
     };
     r.set("clip", name);
     let rig = match (inputs.template, carry) {
@@ -716,9 +723,33 @@ fn clip_for(
         c
     };
     match rig {
-        Some((original, (similarity, posed))) => carry_clip(original, &clip, similarity, posed, skeleton),
-        None => Ok(clip),
+        Some((original, (similarity, posed, refitted))) => {
+            Ok((carry_clip(original, &clip, similarity, posed, refitted)?, Some(clip)))
+        }
+        None => Ok((clip, None)),
     }
+}
+
+/// The template's skeleton at its own bind pose, aligned by `similarity` and with the bone
+/// offsets of its `refitted` copy: the bind pose carried as a one-frame clip ([`carry_clip`]).
+fn rest_skeleton(
+    original: &Skeleton,
+    similarity: &Similarity,
+    posed: &Skeleton,
+    refitted: &Skeleton,
+) -> Result<Skeleton> {
+    let bind = Clip { name: String::new(), frame_time: 1.0, frames: vec![original.bind_pose()] };
+    let pose = &carry_clip(original, &bind, similarity, posed, refitted)?.frames[0];
+    let joints = original
+        .joints()
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| crate::skin::Joint {
+            bind: crate::skin::Rigid::new(pose.rotations[j], pose.translations[j]),
+            ..joint.clone()
+        })
+        .collect();
+    Skeleton::new(joints)
 }
 
 /// A clip of the template's own skeleton carried onto its posed, aligned (`similarity` S) and
@@ -765,9 +796,11 @@ pub(crate) fn carry_clip(
     Ok(Clip { name: clip.name.clone(), frame_time: clip.frame_time, frames })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn animate(
     layered: &LayeredModel,
     clip: &Clip,
+    reference: Option<&super::tearing::Reference>,
     atlas: &Atlas,
     map: &DisplacementImage,
     files: &mut Files,
@@ -796,6 +829,7 @@ fn animate(
             back.clips.len()
         )));
     }
+    super::tearing::measure(layered, clip, &back, reference)?.report(r);
     r.set("frames", clip.frames.len());
     r.set("frame_time", clip.frame_time);
     r.set("duration", clip.duration());

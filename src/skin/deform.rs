@@ -136,3 +136,58 @@ fn dual_quaternion_offset(transforms: &[JointTransform], inf: &super::Influences
     let t = dual * real.conjugate() * 2.0;
     real * p + DVec3::new(t.x, t.y, t.z) - p
 }
+
+/// The inverse of linear-blend skinning: the rest positions that [`skin_positions`] with
+/// [`Skinning::LinearBlend`] carries into `posed` (to move a model posed by its skeleton back
+/// to its bind pose, keeping its weights). Per vertex the blended transform
+/// `(1 - sum w) I + sum w_i R_i`, `sum w_i t_i` is inverted exactly; where it is singular
+/// (antipodal rotations blended) the vertex's largest influence alone is inverted. Returns the
+/// positions and how many vertices took that fallback.
+pub fn unskin_linear(
+    skeleton: &Skeleton,
+    weights: &SkinWeights,
+    posed: &[Vec3],
+    pose: &Pose,
+) -> Result<(Vec<Vec3>, usize)> {
+    if weights.len() != posed.len() {
+        return Err(Error::InvalidArgument(format!(
+            "{} skin weights for {} vertices",
+            weights.len(),
+            posed.len()
+        )));
+    }
+    if let Some(v) = weights.influences().iter().position(|inf| inf.iter().any(|(j, _)| j >= skeleton.len()))
+    {
+        return Err(Error::InvalidArgument(format!(
+            "vertex {v} is weighted to a joint the skeleton ({} joints) does not have",
+            skeleton.len()
+        )));
+    }
+    let transforms = skeleton.skinning_transforms(pose)?;
+    let unskinned: Vec<(DVec3, bool)> = posed
+        .par_iter()
+        .zip(weights.influences().par_iter())
+        .map(|(p, inf)| {
+            let p = p.as_dvec3();
+            let (mut m, mut t, mut sum) = (DMat3::ZERO, DVec3::ZERO, 0.0);
+            for (j, w) in inf.iter() {
+                m += DMat3::from_quat(transforms[j].rotation) * w;
+                t += transforms[j].translation * w;
+                sum += w;
+            }
+            m += DMat3::IDENTITY * (1.0 - sum);
+            if m.determinant().abs() > 1e-6 {
+                (m.inverse() * (p - t), false)
+            } else {
+                let main = inf.iter().fold((0, 0.0), |a, (j, w)| if w > a.1 { (j, w) } else { a }).0;
+                (transforms[main].inverse().apply(p), true)
+            }
+        })
+        .collect();
+    let fallbacks = unskinned.iter().filter(|(_, f)| *f).count();
+    let out: Vec<Vec3> = unskinned.iter().map(|(v, _)| v.as_vec3()).collect();
+    if let Some(v) = out.iter().position(|v| !v.is_finite()) {
+        return Err(Error::InvalidArgument(format!("unskinned vertex {v} is not finite")));
+    }
+    Ok((out, fallbacks))
+}

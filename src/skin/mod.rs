@@ -12,18 +12,20 @@ pub mod heat;
 pub mod motion;
 pub mod retarget;
 pub mod skeleton;
+pub mod stretch;
 pub mod weights;
 
 pub use animate::{Detail, Frame, LayeredExport, LayeredModel, MapLayer, refit_skeleton};
 pub use auto::{AutoSkeletonReport, principal_skeleton, sway_cycle};
 pub use bvh::{BvhReport, read_bvh};
-pub use deform::{Skinning, skin_positions};
+pub use deform::{Skinning, skin_positions, unskin_linear};
 pub use export::{ExportImage, ExportMesh, GltfExport, write_glb};
 pub use gltf::{GltfModel, read_gltf_model};
 pub use heat::{HeatOptions, HeatReport, bone_heat};
 pub use motion::Clip;
 pub use retarget::{RetargetOptions, RetargetReport, RootMotion, retarget};
 pub use skeleton::{Joint, Pose, Rigid, Skeleton};
+pub use stretch::{Stretch, StretchMeter};
 pub use weights::{Influences, MAX_INFLUENCES, SkinWeights, WeightRepairs};
 
 #[cfg(test)]
