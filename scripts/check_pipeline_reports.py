@@ -44,8 +44,25 @@ def check(d):
     for what, value, bound in zip(["forward mean", "backward mean", "forward rms"], got, (fm, bm, fr)):
         if not value < bound:
             problems.append(f"level {top} {what} {value:.3e} is not below {bound:.1e}")
+    # Tearing (issue 17): measured in the library's frames and in model.glb as a viewer skins
+    # it, which agree on the control mesh; with a template, the control deforms like it.
+    anim = next(s for s in r["stages"] if s["name"] == "animation")["figures"]
+    stretch = {k: anim.get(k) for k in ["detail_stretch_max", "control_stretch_max", "glb_detail_stretch_max",
+                                        "glb_control_stretch_max", "control_to_template_stretch_p999"]}
+    if any(stretch[k] is None or not stretch[k] >= 1.0 for k in list(stretch)[:4]):
+        problems.append(f"stretch figures missing or below 1: {stretch}")
+        stretch = {k: v or float("nan") for k, v in stretch.items()}
+    elif abs(stretch["glb_control_stretch_max"] / stretch["control_stretch_max"] - 1) > 1e-3:
+        problems.append(f"model.glb's control stretch differs from the library's: {stretch}")
+    if r["path"] == "template" and not (stretch["control_to_template_stretch_p999"] or 9) <= 1.25:
+        problems.append(f"the control deforms more than 1.25x the template: {stretch}")
+    if "layered_to_scan_ratio" not in r["sizes"]:
+        problems.append("sizes.layered_to_scan_ratio missing")
     print(f"{d}: {r['path']}, level {top}: forward mean {got[0]:.3e}, backward mean {got[1]:.3e}, "
-          f"forward rms {got[2]:.3e}; {r['seconds']:.1f} s" + ("" if not problems else " -- FAIL"))
+          f"forward rms {got[2]:.3e}; {r['seconds']:.1f} s; stretch detail/control "
+          f"{stretch['detail_stretch_max']:.2f}/{stretch['control_stretch_max']:.2f} (model.glb "
+          f"{stretch['glb_detail_stretch_max']:.2f}/{stretch['glb_control_stretch_max']:.2f}); layered/scan "
+          f"{r['sizes'].get('layered_to_scan_ratio', float('nan')):.3f}" + ("" if not problems else " -- FAIL"))
     for p in problems:
         print(f"  {p}")
     return not problems

@@ -107,8 +107,9 @@ animate  the layered model driven by a motion clip, written as one skinned, anim
 pipeline  the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). Without
        --template the injective simplification makes the control mesh (--faces, default
        1000); with a skinned glTF template it is aligned, posed by its skeleton and fitted.
-       Then the parameterisation, the displacement map (--map N x N, default 2048), the
-       model rebuilt at levels 0..L (--level, default 3) measured with metro
+       Then the parameterisation, the displacement map (--map N x N; default 0 chooses N
+       from the scan's sampling), the model rebuilt at levels 0..L (--level, default 3),
+       measured with metro
        (--metro-samples per direction, default 200000), skin weights (the template's, or bone
        heat on an automatic --joints chain, default 6), the animation (--motion retargeted,
        else the template's own clip, else a built-in sway cycle), model.glb and layered.glb,

@@ -87,6 +87,9 @@ pub struct CheckReport {
     /// Triangles failing the injectivity test: any flag set.
     pub violations: usize,
     pub fold: FoldStats,
+    /// Control triangles with a fold-test sample not crossed exactly once (ascending): where
+    /// the displacement is undefined or double-valued.
+    pub fold_failures: Vec<u32>,
     /// Largest distance between a mapped detail vertex and its rebuild on the control mesh.
     pub roundtrip_max_error: f64,
 }
@@ -112,6 +115,21 @@ pub(crate) fn triangle_flags(x: [DVec3; 3], base: [(DVec3, DVec3); 3]) -> u8 {
         f |= TriangleFlags::FLIPPED;
     }
     f
+}
+
+/// The triangles of `mesh` that fail the injectivity test over `mesh` itself (each vertex at
+/// d = 0 on its own normal-volume): those whose face normal points against the sum of their
+/// vertex normals, folds in the surface that no displacement over any control maps one to one.
+pub fn self_inverted_triangles(mesh: &Mesh) -> Vec<bool> {
+    let normals = mesh.vertex_normals();
+    mesh.triangles()
+        .par_iter()
+        .map(|t| {
+            let x = t.map(|v| mesh.position_f64(v));
+            let base = [0, 1, 2].map(|k| (x[k], normals[t[k] as usize]));
+            triangle_flags(x, base) != 0
+        })
+        .collect()
 }
 
 /// Fold-test samples per unit of parallel work and progress.
@@ -165,7 +183,7 @@ impl Param {
             .zip(&self.points)
             .filter(|(_, p)| p.status == PointStatus::Mapped)
             .fold(0.0f64, |m, ((r, x), _)| m.max(r.distance(x.as_dvec3())));
-        let fold = self.fold_test(detail, options, &tracker)?;
+        let (fold, fold_failures) = self.fold_test(detail, options, &tracker)?;
         tracker.finish()?;
         Ok(CheckReport {
             eq10_violations: count(TriangleFlags::EQ10),
@@ -174,14 +192,20 @@ impl Param {
             violations: count(0xff),
             flags,
             fold,
+            fold_failures,
             roundtrip_max_error,
         })
     }
 
-    fn fold_test(&self, detail: &Mesh, options: &CheckOptions, tracker: &Tracker) -> Result<FoldStats> {
+    fn fold_test(
+        &self,
+        detail: &Mesh,
+        options: &CheckOptions,
+        tracker: &Tracker,
+    ) -> Result<(FoldStats, Vec<u32>)> {
         let n = options.fold_samples;
         if n == 0 || detail.triangle_count() == 0 {
-            return Ok(FoldStats::default());
+            return Ok((FoldStats::default(), Vec::new()));
         }
         let mapper = Mapper::new(&self.control, self.max_abs_d, self.barycentric_tolerance);
         let surface = TriangleBvh::from_mesh(detail);
@@ -193,13 +217,14 @@ impl Param {
         // lies on a detail triangle whose vertices are all within that), at most the envelope.
         let max_d = self.report().max_abs_d;
         let limit = if max_d > 0.0 { self.max_abs_d.min(2.0 * max_d + 1e-9 * diag) } else { self.max_abs_d };
-        let parts: Vec<Result<FoldStats>> = (0..samples.len().div_ceil(CHUNK))
+        let parts: Vec<Result<(FoldStats, Vec<u32>)>> = (0..samples.len().div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
                 tracker.check()?;
                 let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(samples.len()));
                 let mut scratch = Scratch::default();
                 let mut s = FoldStats::default();
+                let mut failed = Vec::new();
                 for i in lo..hi {
                     let (t, w) = samples.get(i);
                     let corner = &mapper.corners[t];
@@ -234,14 +259,19 @@ impl Param {
                         1 => s.exactly_once += 1,
                         _ => s.multiple += 1,
                     }
+                    if consistent != 1 && failed.last() != Some(&(t as u32)) {
+                        failed.push(t as u32);
+                    }
                 }
                 tracker.advance(hi - lo)?;
-                Ok(s)
+                Ok((s, failed))
             })
             .collect();
         let mut total = FoldStats::default();
+        let mut failures = Vec::new();
         for p in parts {
-            let p = p?;
+            let (p, failed) = p?;
+            failures.extend(failed);
             total.samples += p.samples;
             total.exactly_once += p.exactly_once;
             total.none += p.none;
@@ -249,6 +279,8 @@ impl Param {
             total.crossings += p.crossings;
             total.consistent_crossings += p.consistent_crossings;
         }
-        Ok(total)
+        failures.sort_unstable();
+        failures.dedup();
+        Ok((total, failures))
     }
 }

@@ -23,7 +23,7 @@ mod cubic;
 mod io;
 pub(crate) mod mapper;
 
-pub use check::{CheckOptions, CheckReport, FoldStats, TriangleFlags};
+pub use check::{CheckOptions, CheckReport, FoldStats, TriangleFlags, self_inverted_triangles};
 
 use glam::DVec3;
 use rayon::prelude::*;

@@ -86,7 +86,8 @@ pub struct Inputs<'a> {
 pub struct PipelineOptions {
     /// Control-mesh triangles without a template (the injective simplification's target).
     pub faces: usize,
-    /// Displacement map width and height.
+    /// Displacement map width and height; 0 (the default) chooses it from the scan: one texel
+    /// about the scan's median edge length, a power of two in 256..=4096.
     pub map_size: u32,
     /// Highest subdivision level rebuilt (levels 0..=level).
     pub level: u32,
@@ -114,7 +115,7 @@ impl Default for PipelineOptions {
     fn default() -> Self {
         PipelineOptions {
             faces: 1000,
-            map_size: 2048,
+            map_size: 0,
             level: 3,
             metro_samples: 200_000,
             fold_samples: 100_000,

@@ -146,6 +146,8 @@ impl PipelineReport {
                 "layered_glb": s.layered_glb, "model_glb": s.model_glb,
                 "control_skeleton_glb": s.control_skeleton_glb,
                 "scan_to_layered_ratio": ratio(s.layered_glb),
+                // The issue-17 figure: layered.glb against the scan as binary PLY.
+                "layered_to_scan_ratio": s.layered_glb as f64 / s.scan_binary_ply.max(1) as f64,
             },
             "files": self.files.iter().map(|(f, b)| json!({"file": f, "bytes": b})).collect::<Vec<_>>(),
             "warnings": self.warnings(),
@@ -222,6 +224,11 @@ impl PipelineReport {
         );
         let _ =
             writeln!(md, "| layered.glb (skeleton, skinned control, atlas, map) | {} |", kb(s.layered_glb));
+        let _ = writeln!(
+            md,
+            "| layered.glb / scan as binary PLY | {:.3} |",
+            s.layered_glb as f64 / s.scan_binary_ply.max(1) as f64
+        );
         let _ = writeln!(md, "| model.glb (+ animation and level-L detail mesh) | {} |", kb(s.model_glb));
 
         let _ = writeln!(md, "\n## Pictures\n");
@@ -251,6 +258,11 @@ fn short(v: &Value) -> String {
         Value::Object(m) => {
             let parts: Vec<String> = m.iter().map(|(k, v)| format!("{k} {}", short(v))).collect();
             format!("({})", parts.join(", "))
+        }
+        // Long lists (triangle indices) stay in report.json; the table shows their start.
+        Value::Array(a) if a.len() > 8 => {
+            let head: Vec<String> = a.iter().take(8).map(short).collect();
+            format!("[{}, ... {} in all, see report.json]", head.join(", "), a.len())
         }
         other => other.to_string(),
     }

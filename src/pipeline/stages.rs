@@ -27,8 +27,8 @@ pub(crate) fn check_options(o: &PipelineOptions) -> Result<()> {
     if o.faces < 4 {
         return bad(format!("faces must be at least 4 (a closed control mesh), got {}", o.faces));
     }
-    if !(16..=16384).contains(&o.map_size) {
-        return bad(format!("the map size must be in 16..=16384, got {}", o.map_size));
+    if o.map_size != 0 && !(16..=16384).contains(&o.map_size) {
+        return bad(format!("the map size must be 0 (automatic) or in 16..=16384, got {}", o.map_size));
     }
     if o.level > crate::displacement::MAX_LEVEL {
         return bad(format!("the level must be at most {}, got {}", crate::displacement::MAX_LEVEL, o.level));
@@ -534,6 +534,25 @@ fn parameterise(
     r.set("fold_multiple_fraction", check.fold.multiple_fraction());
     r.set("fold_none_fraction", check.fold.none_fraction());
     r.set("roundtrip_max_error", check.roundtrip_max_error);
+    // Where the map is not one-to-one, beyond the folds the scan has itself: the control
+    // triangles holding a violating scan vertex or failing the fold test.
+    let inverted = crate::param::self_inverted_triangles(scan);
+    let mut failing: Vec<u32> = check.fold_failures.clone();
+    let mut beyond = 0;
+    for (t, tri) in scan.triangles().iter().enumerate() {
+        if check.flags[t] != 0 && !inverted[t] {
+            beyond += 1;
+            failing
+                .extend(tri.iter().map(|&v| param.points()[v as usize].triangle).filter(|&c| c != u32::MAX));
+        }
+    }
+    failing.sort_unstable();
+    failing.dedup();
+    r.set("scan_inverted_triangles", inverted.iter().filter(|&&i| i).count());
+    r.set("violations_beyond_scan", beyond);
+    r.set("fold_failed_control_triangles", check.fold_failures.len());
+    r.set("non_injective_control_triangles", failing.len());
+    r.set("non_injective_control_triangle_list", json!(failing.iter().take(MAX_LISTED).collect::<Vec<_>>()));
     if pr.mapped < pr.points {
         r.warnings.push(format!(
             "{} of {} scan vertices lie in no normal volume of the control mesh (their detail is filled in)",
@@ -552,6 +571,48 @@ fn parameterise(
     Ok(param)
 }
 
+/// Smallest and largest automatic map side.
+const AUTO_MAP_RANGE: (u32, u32) = (256, 4096);
+/// Texels along one median scan edge. One texel per edge stores as many samples as the scan
+/// has vertices, but bilinear reads of it blur what lies between them (horse, 1,000 faces:
+/// level-3 Metro mean 1.19e-4 at 256, 7.6e-5 at 512); two per edge is where the level-3 error
+/// stops falling with the map (docs/displacement.md, map size table).
+const TEXELS_PER_EDGE: f64 = 2.0;
+
+/// The map side at which [`TEXELS_PER_EDGE`] texels span the scan's median edge length on the
+/// control's charts (control area / chart utilisation of a probe atlas = texel area x side^2),
+/// rounded to the nearest power of two (in log scale) within [`AUTO_MAP_RANGE`]: finer texels
+/// would store more than the scan holds. Returns the side, the median edge length and the
+/// chart extent (texel = extent / side).
+fn map_size_for(scan: &Mesh, control: &Mesh) -> Result<(u32, f64, f64)> {
+    let probe = 1024;
+    let (_, report) =
+        Atlas::generate(control, &AtlasOptions { width: probe, height: probe, gutter_texels: 2.0 })?;
+    let mut edges: Vec<f64> = Vec::new();
+    edges.try_reserve_exact(3 * scan.triangle_count()).map_err(|_| {
+        Error::OutOfMemory(format!("edge lengths of {} scan triangles", scan.triangle_count()))
+    })?;
+    for t in scan.triangles() {
+        for k in 0..3 {
+            edges.push(scan.position_f64(t[k]).distance(scan.position_f64(t[(k + 1) % 3])));
+        }
+    }
+    let mid = edges.len() / 2;
+    let spacing = *edges.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let area = control.area_centroid().0;
+    let extent = (area / report.utilisation.max(1e-6)).sqrt();
+    if !(spacing > 0.0 && extent.is_finite()) {
+        return Ok((2048, spacing, extent));
+    }
+    let side = 2f64
+        .powf((TEXELS_PER_EDGE * extent / spacing).log2().round())
+        .clamp(AUTO_MAP_RANGE.0 as f64, AUTO_MAP_RANGE.1 as f64);
+    Ok((side as u32, spacing, extent))
+}
+
+/// Control triangles listed in the report where the map is not one-to-one (the count is full).
+const MAX_LISTED: usize = 200;
+
 fn bake(
     scan: &Mesh,
     control: &Mesh,
@@ -561,7 +622,19 @@ fn bake(
     r: &mut StageReport,
     p: &dyn Progress,
 ) -> Result<(Atlas, DisplacementImage)> {
-    let size = options.map_size;
+    let size = match options.map_size {
+        0 => {
+            let (size, spacing, texel) = map_size_for(scan, control)?;
+            r.set("map_size_from", "the scan's median edge length (automatic)");
+            r.set("scan_median_edge", spacing);
+            r.set("texel_size", texel / size as f64);
+            size
+        }
+        n => {
+            r.set("map_size_from", "--map");
+            n
+        }
+    };
     let (atlas, a) =
         Atlas::generate(control, &AtlasOptions { width: size, height: size, gutter_texels: 2.0 })?;
     let baked = bake_image(
@@ -654,7 +727,10 @@ fn skin_stage(
     p: &dyn Progress,
 ) -> Result<(Skeleton, SkinWeights, Mesh)> {
     if let Some(Rig { rest, weights, rest_control, .. }) = given {
-        r.set("skeleton", "the template's at its bind pose, with bone offsets refitted into the control mesh");
+        r.set(
+            "skeleton",
+            "the template's at its bind pose, with bone offsets refitted into the control mesh",
+        );
         r.set("joints", rest.len());
         r.set("weights", "the template's");
         return Ok((rest, weights, rest_control));
@@ -702,7 +778,10 @@ fn clip_for(
     };
     let Some((from, clip, name)) = source else {
         r.set("clip", "built-in sway cycle");
-        return Ok((crate::skin::sway_cycle(skeleton, options.cycle_seconds, 30.0, options.cycle_degrees)?, None));
+        return Ok((
+            crate::skin::sway_cycle(skeleton, options.cycle_seconds, 30.0, options.cycle_degrees)?,
+            None,
+        ));
     };
     r.set("clip", name);
     let rig = match (inputs.template, carry) {

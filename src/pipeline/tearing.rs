@@ -54,7 +54,9 @@ pub(crate) fn measure(
     let detail_vertices = layered.detail.as_ref().map_or(0, |d| d.vertex_count());
     let total = glb.mesh.vertex_count();
     let split = total.checked_sub(detail_vertices).ok_or_else(|| {
-        Error::InvalidArgument(format!("model.glb has {total} vertices, fewer than the detail's {detail_vertices}"))
+        Error::InvalidArgument(format!(
+            "model.glb has {total} vertices, fewer than the detail's {detail_vertices}"
+        ))
     })? as u32;
     let (mut glb_control_triangles, mut glb_detail_triangles) = (Vec::new(), Vec::new());
     for t in glb.mesh.triangles() {
@@ -71,7 +73,8 @@ pub(crate) fn measure(
         0 => None,
         _ => Some(StretchMeter::new(&glb_detail_triangles, rest_detail)?),
     };
-    let glb_clip = glb.clips.first().ok_or_else(|| Error::InvalidArgument("model.glb has no animation".into()))?;
+    let glb_clip =
+        glb.clips.first().ok_or_else(|| Error::InvalidArgument("model.glb has no animation".into()))?;
     for pose in &glb_clip.frames {
         let posed: Vec<glam::Vec3> =
             skin_positions(&glb.skeleton, &glb.weights, rest, pose, Skinning::LinearBlend)?
@@ -89,7 +92,8 @@ pub(crate) fn measure(
         Some(t) => {
             let mut meter = StretchMeter::new(t.mesh.triangles(), t.mesh.positions())?;
             for pose in &t.clip.frames {
-                let posed = skin_positions(t.skeleton, t.weights, t.mesh.positions(), pose, Skinning::LinearBlend)?;
+                let posed =
+                    skin_positions(t.skeleton, t.weights, t.mesh.positions(), pose, Skinning::LinearBlend)?;
                 meter.add(&posed.iter().map(|v| v.as_vec3()).collect::<Vec<_>>())?;
             }
             Some(meter.result())

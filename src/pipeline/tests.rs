@@ -303,3 +303,53 @@ fn the_fold_guard_goes_to_the_simplifier() {
     let bad = PipelineOptions { fold_guard: Some(-1.0), ..small_options() };
     assert_fails_cleanly(run(&inputs(&scan), &bad, &out, None), "options", "fold guard", &out);
 }
+
+#[test]
+fn the_template_path_keeps_the_templates_rig_and_measures_tearing() {
+    let Some(dir) = crate::mesh::io::test_data_dir() else { return };
+    let (scan, _) = crate::mesh::io::load(&dir.join("smpl_human_man.obj")).unwrap();
+    let template = load_template(&dir.join("CesiumMan.glb")).unwrap();
+    let out = tmp("template-rig");
+    let i = Inputs { template: Some(&template), ..inputs(&scan) };
+    let report = run(&i, &small_options(), &out, None).unwrap();
+    assert_eq!(report.stage("skin").unwrap().figures["weights"], "the template's");
+
+    // model.glb's control mesh carries the template's own weights, vertex for vertex: its
+    // triangles are the control's in order (split at atlas seams), and the control's vertices
+    // are the welded template's.
+    let (welded, weld) = template.mesh.weld(0.0).unwrap();
+    let weights = template.weights.select(&weld.first_members());
+    let bytes = std::fs::read(out.join("model.glb")).unwrap();
+    let back = crate::skin::read_gltf_model(&bytes, "model.glb", None).unwrap();
+    assert_eq!(back.skeleton.len(), template.skeleton.len());
+    for (t, tri) in welded.triangles().iter().enumerate() {
+        for k in 0..3 {
+            let (want, got) = (
+                &weights.influences()[tri[k] as usize],
+                &back.weights.influences()[back.mesh.triangles()[t][k] as usize],
+            );
+            for (j, w) in want.iter() {
+                let g = got.iter().find(|(gj, _)| *gj == j).map_or(0.0, |(_, gw)| gw);
+                assert!((g - w).abs() < 1e-6, "triangle {t} corner {k}: joint {j} weight {g} != {w}");
+            }
+        }
+    }
+
+    // Tearing is measured in both the library's frames and the viewer's skinning of model.glb,
+    // which must agree on the control mesh (the same linear blend of the same rig).
+    let a = report.stage("animation").unwrap();
+    let n = |k: &str| a.number(k).unwrap_or_else(|| panic!("animation.{k} missing: {:?}", a.figures));
+    assert!((n("glb_control_stretch_max") / n("control_stretch_max") - 1.0).abs() < 1e-3, "{:?}", a.figures);
+    assert!(n("detail_stretch_max") >= 1.0 && n("glb_detail_stretch_max") >= 1.0);
+    assert_eq!(n("stretch_frames"), template.clips[0].frames.len() as f64);
+    // The control deforms like the template in its own walk (issue 17 goal: within 1.25x at the
+    // 99.9th percentile; measured 1.03). Re-bound at the posed rest it was 2.3x.
+    assert!(n("control_to_template_stretch_p999") <= 1.25, "{:?}", a.figures);
+    let param = report.stage("param").unwrap();
+    assert!(param.number("violations_beyond_scan").unwrap() <= param.number("violations").unwrap());
+    assert_eq!(
+        param.number("non_injective_control_triangles").unwrap() > 0.0,
+        param.figures["non_injective_control_triangle_list"].as_array().is_some_and(|l| !l.is_empty())
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}

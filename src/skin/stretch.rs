@@ -43,7 +43,9 @@ impl StretchMeter {
     /// are left out: they have no stretch ratio).
     pub fn new(triangles: &[[u32; 3]], rest: &[Vec3]) -> Result<StretchMeter> {
         let mut edges: Vec<[u32; 2]> = Vec::new();
-        edges.try_reserve(triangles.len().saturating_mul(3)).map_err(|_| Error::OutOfMemory(format!("edges of {} triangles", triangles.len())))?;
+        edges
+            .try_reserve(triangles.len().saturating_mul(3))
+            .map_err(|_| Error::OutOfMemory(format!("edges of {} triangles", triangles.len())))?;
         for t in triangles {
             for k in 0..3 {
                 let (a, b) = (t[k], t[(k + 1) % 3]);

@@ -713,3 +713,25 @@ fn malformed_skins_are_parse_errors_with_the_element() {
     assert_eq!(loc, "skins");
     assert!(msg.contains("no skin"), "{msg}");
 }
+
+#[test]
+fn unskinning_inverts_linear_blend_skinning_on_the_walk() {
+    let Some(model) = cesium_man() else { return };
+    let rest = model.mesh.positions();
+    for f in [0, 17, 40] {
+        let pose = &model.clips[0].frames[f];
+        let posed: Vec<Vec3> =
+            super::skin_positions(&model.skeleton, &model.weights, rest, pose, Skinning::LinearBlend)
+                .unwrap()
+                .iter()
+                .map(|v| v.as_vec3())
+                .collect();
+        let (back, fallbacks) = super::unskin_linear(&model.skeleton, &model.weights, &posed, pose).unwrap();
+        assert_eq!(fallbacks, 0);
+        let worst = rest.iter().zip(&back).map(|(a, b)| a.distance(*b)).fold(0.0f32, f32::max);
+        // f32 positions on a 1.9 m model: a few ulps.
+        assert!(worst < 2e-6, "frame {f}: unskinned vertices off by {worst}");
+    }
+    let wrong = super::unskin_linear(&model.skeleton, &model.weights, &rest[..10], &model.clips[0].frames[0]);
+    assert!(wrong.is_err());
+}
