@@ -20,6 +20,8 @@ pub(crate) struct Subjects<'a> {
     pub map: &'a DisplacementImage,
     pub layered: &'a LayeredModel,
     pub clip: &'a Clip,
+    /// The frame where the detail stretches most, pictured as `worst_frame.png`.
+    pub worst_frame: Option<usize>,
 }
 
 /// Distance from every vertex of `from` to the surface of `to`.
@@ -105,15 +107,21 @@ pub(crate) fn draw(
     save("pictures/displacement.png", &map_picture(s.map, size))?;
     let frames = s.clip.frames.len();
     let count = options.animation_pictures.min(frames);
-    for k in 0..count {
-        let f = k * frames / count;
+    let posed_mesh = |f: usize| -> Result<Mesh> {
         let posed = s.layered.frame(&s.clip.frames[f])?;
-        let mesh = match (&posed.detail, &s.layered.detail) {
+        Ok(match (&posed.detail, &s.layered.detail) {
             (Some(points), Some(d)) => Mesh::from_valid_parts(points.clone(), d.triangles().to_vec()),
             _ => Mesh::from_valid_parts(posed.control, s.layered.control.triangles().to_vec()),
-        };
+        })
+    };
+    for k in 0..count {
+        let mesh = posed_mesh(k * frames / count)?;
         save(&format!("pictures/frame{k}.png"), &render(&mesh, None, &view, size, size)?)?;
         let _ = p.report(0.5 + 0.5 * (k + 1) as f32 / count as f32);
+    }
+    if let Some(f) = s.worst_frame.filter(|&f| f < frames) {
+        save("pictures/worst_frame.png", &render(&posed_mesh(f)?, None, &view, size, size)?)?;
+        r.set("worst_frame", f);
     }
     r.set("animation_frames", count);
     Ok(())

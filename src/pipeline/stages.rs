@@ -197,7 +197,7 @@ pub(crate) fn run_all(
     let carry = skin.as_ref().map(|rig| (rig.similarity, rig.posed.clone(), rig.refitted.clone()));
     let (skeleton, weights, bind_control) =
         run.stage("skin", |r, p| skin_stage(&scan, &control, skin, options, r, p))?;
-    let (layered, clip, glb_sizes) = run.stage("animation", |r, p| {
+    let (layered, clip, (glb_sizes, worst_frame)) = run.stage("animation", |r, p| {
         let layered =
             LayeredModel::new(skeleton, bind_control, weights, Skinning::LinearBlend)?.with_detail(
                 Detail::from_image(&control, &atlas, &map.values, map.width, map.height, options.level)?,
@@ -231,6 +231,7 @@ pub(crate) fn run_all(
                 map: &map,
                 layered: &layered,
                 clip: &clip,
+                worst_frame,
             },
             options,
             &mut |name, image| {
@@ -885,7 +886,7 @@ fn animate(
     files: &mut Files,
     r: &mut StageReport,
     p: &dyn Progress,
-) -> Result<(u64, u64, u64)> {
+) -> Result<((u64, u64, u64), Option<usize>)> {
     clip.check(&layered.skeleton)?;
     let _ = p.report(0.2);
     let layer = MapLayer { atlas, values: &map.values, width: map.width, height: map.height };
@@ -908,7 +909,8 @@ fn animate(
             back.clips.len()
         )));
     }
-    super::tearing::measure(layered, clip, &back, reference)?.report(r);
+    let tearing = super::tearing::measure(layered, clip, &back, reference)?;
+    tearing.report(r);
     r.set("frames", clip.frames.len());
     r.set("frame_time", clip.frame_time);
     r.set("duration", clip.duration());
@@ -918,5 +920,5 @@ fn animate(
     r.set("layered_glb_bytes", layered_bytes);
     r.set("read_back_vertices", back.mesh.vertex_count());
     r.set("control_skeleton_glb_bytes", bare);
-    Ok((layered_bytes, model_bytes, bare))
+    Ok(((layered_bytes, model_bytes, bare), tearing.detail.map(|d| d.worst_frame)))
 }
