@@ -920,5 +920,5 @@ fn animate(
     r.set("layered_glb_bytes", layered_bytes);
     r.set("read_back_vertices", back.mesh.vertex_count());
     r.set("control_skeleton_glb_bytes", bare);
-    Ok(((layered_bytes, model_bytes, bare), tearing.detail.map(|d| d.worst_frame)))
+    Ok(((layered_bytes, model_bytes, bare), tearing.detail.map(|d| d.worst_frame * tearing.step)))
 }

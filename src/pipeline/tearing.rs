@@ -2,7 +2,8 @@
 //! the largest edge stretch (posed length / bind length) of the level-L detail mesh against that
 //! of the control mesh, both in the library's own frames (the detail rebuilt by eq 6 on the
 //! skinned control) and in the exported `model.glb` as a glTF viewer skins it (its joints,
-//! weights and inverse bind matrices as written, linear blending). With a template, the
+//! weights and inverse bind matrices as written, linear blending); clips longer than
+//! [`MAX_FRAMES`] at every k-th frame. With a template, the
 //! template's own mesh playing the same clip is the reference for how the control deforms.
 
 use super::report::StageReport;
@@ -11,6 +12,10 @@ use crate::mesh::Mesh;
 use crate::skin::{
     Clip, GltfModel, LayeredModel, Skeleton, SkinWeights, Skinning, Stretch, StretchMeter, skin_positions,
 };
+
+/// Most frames measured: a longer clip is measured at every k-th frame (a 2,752-frame, 120 fps
+/// mocap clip at every 5th, 24 fps), which keeps the stage to seconds.
+const MAX_FRAMES: usize = 600;
 
 /// A template playing a clip on its own mesh.
 pub(crate) struct Reference<'a> {
@@ -21,6 +26,8 @@ pub(crate) struct Reference<'a> {
 }
 
 pub(crate) struct Tearing {
+    /// Every `step`-th frame of the clip was measured (1 unless it has over [`MAX_FRAMES`]).
+    pub step: usize,
     pub control: Stretch,
     pub detail: Option<Stretch>,
     pub glb_control: Stretch,
@@ -42,7 +49,8 @@ pub(crate) fn measure(
         Some(d) => Some(StretchMeter::new(d.triangles(), &d.positions(&layered.control)?)?),
         None => None,
     };
-    for pose in &clip.frames {
+    let step = clip.frames.len().div_ceil(MAX_FRAMES).max(1);
+    for pose in clip.frames.iter().step_by(step) {
         let frame = layered.frame(pose)?;
         control.add(&frame.control)?;
         if let (Some(meter), Some(points)) = (detail.as_mut(), frame.detail.as_ref()) {
@@ -75,7 +83,7 @@ pub(crate) fn measure(
     };
     let glb_clip =
         glb.clips.first().ok_or_else(|| Error::InvalidArgument("model.glb has no animation".into()))?;
-    for pose in &glb_clip.frames {
+    for pose in glb_clip.frames.iter().step_by(step) {
         let posed: Vec<glam::Vec3> =
             skin_positions(&glb.skeleton, &glb.weights, rest, pose, Skinning::LinearBlend)?
                 .iter()
@@ -91,7 +99,7 @@ pub(crate) fn measure(
     let template = match reference {
         Some(t) => {
             let mut meter = StretchMeter::new(t.mesh.triangles(), t.mesh.positions())?;
-            for pose in &t.clip.frames {
+            for pose in t.clip.frames.iter().step_by(step) {
                 let posed =
                     skin_positions(t.skeleton, t.weights, t.mesh.positions(), pose, Skinning::LinearBlend)?;
                 meter.add(&posed.iter().map(|v| v.as_vec3()).collect::<Vec<_>>())?;
@@ -101,6 +109,7 @@ pub(crate) fn measure(
         None => None,
     };
     Ok(Tearing {
+        step,
         control: control.result(),
         detail: detail.map(|m| m.result()),
         glb_control: glb_control.result(),
@@ -116,10 +125,11 @@ impl Tearing {
         r.set("control_stretch_p999", self.control.p999);
         r.set("glb_control_stretch_max", self.glb_control.max);
         r.set("stretch_frames", self.control.frames);
+        r.set("stretch_frame_step", self.step);
         if let (Some(d), Some(g)) = (&self.detail, &self.glb_detail) {
             r.set("detail_stretch_max", d.max);
             r.set("detail_stretch_p999", d.p999);
-            r.set("detail_worst_frame", d.worst_frame);
+            r.set("detail_worst_frame", d.worst_frame * self.step);
             r.set("detail_to_control_stretch", d.max / self.control.max);
             r.set("glb_detail_stretch_max", g.max);
             r.set("glb_detail_to_control_stretch", g.max / self.glb_control.max);

@@ -322,12 +322,9 @@ fn the_template_path_keeps_the_templates_rig_and_measures_tearing() {
     let bytes = std::fs::read(out.join("model.glb")).unwrap();
     let back = crate::skin::read_gltf_model(&bytes, "model.glb", None).unwrap();
     assert_eq!(back.skeleton.len(), template.skeleton.len());
-    for (t, tri) in welded.triangles().iter().enumerate() {
-        for k in 0..3 {
-            let (want, got) = (
-                &weights.influences()[tri[k] as usize],
-                &back.weights.influences()[back.mesh.triangles()[t][k] as usize],
-            );
+    for (t, (tri, split)) in welded.triangles().iter().zip(back.mesh.triangles()).enumerate() {
+        for (k, (&v, &s)) in tri.iter().zip(split).enumerate() {
+            let (want, got) = (&weights.influences()[v as usize], &back.weights.influences()[s as usize]);
             for (j, w) in want.iter() {
                 let g = got.iter().find(|(gj, _)| *gj == j).map_or(0.0, |(_, gw)| gw);
                 assert!((g - w).abs() < 1e-6, "triangle {t} corner {k}: joint {j} weight {g} != {w}");

@@ -17,6 +17,8 @@ const LOG_RANGE: f64 = 4.0;
 /// The stretch of one mesh over the frames of a clip.
 #[derive(Clone, Debug)]
 pub struct StretchMeter {
+    /// Vertices a posed frame must have (one past the largest index used).
+    vertices: usize,
     edges: Vec<[u32; 2]>,
     rest: Vec<f64>,
     histogram: Vec<u64>,
@@ -65,6 +67,7 @@ impl StretchMeter {
         let rest_lengths = edges.iter().map(length).collect();
         let bins = (2.0 * LOG_RANGE * BINS_PER_DECADE) as usize + 1;
         Ok(StretchMeter {
+            vertices: edges.iter().map(|e| e[1] as usize + 1).max().unwrap_or(0),
             edges,
             rest: rest_lengths,
             histogram: vec![0; bins],
@@ -76,41 +79,31 @@ impl StretchMeter {
 
     /// Adds one frame: the mesh's vertices posed (same count and order as at rest).
     pub fn add(&mut self, posed: &[Vec3]) -> Result<()> {
-        if let Some(e) = self.edges.last()
-            && e[1] as usize >= posed.len()
-        {
+        if posed.len() < self.vertices {
             return Err(Error::InvalidArgument(format!(
-                "a posed frame of {} vertices for a mesh using vertex {}",
+                "a posed frame of {} vertices for a mesh of {}",
                 posed.len(),
-                e[1]
+                self.vertices
             )));
         }
         if let Some(v) = posed.iter().position(|v| !v.is_finite()) {
             return Err(Error::InvalidArgument(format!("frame {}: vertex {v} is not finite", self.frames)));
         }
         let bins = self.histogram.len();
-        let (hist, max) = self
+        let ratios: Vec<(f64, u32)> = self
             .edges
-            .par_chunks(8192)
-            .zip(self.rest.par_chunks(8192))
-            .map(|(edges, rest)| {
-                let mut hist = vec![0u64; bins];
-                let mut max = 0.0f64;
-                for (e, &r) in edges.iter().zip(rest) {
-                    let ratio = posed[e[0] as usize].as_dvec3().distance(posed[e[1] as usize].as_dvec3()) / r;
-                    max = max.max(ratio);
-                    hist[bin(ratio, bins)] += 1;
-                }
-                (hist, max)
+            .par_iter()
+            .zip(self.rest.par_iter())
+            .map(|(e, &r)| {
+                let ratio = posed[e[0] as usize].as_dvec3().distance(posed[e[1] as usize].as_dvec3()) / r;
+                (ratio, bin(ratio, bins) as u32)
             })
-            .reduce(
-                || (vec![0u64; bins], 0.0),
-                |(mut a, ma), (b, mb)| {
-                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                    (a, ma.max(mb))
-                },
-            );
-        self.histogram.iter_mut().zip(&hist).for_each(|(x, y)| *x += y);
+            .collect();
+        let mut max = 0.0f64;
+        for &(ratio, b) in &ratios {
+            max = max.max(ratio);
+            self.histogram[b as usize] += 1;
+        }
         if max > self.max {
             self.max = max;
             self.worst_frame = self.frames;
