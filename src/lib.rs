@@ -6,6 +6,7 @@
 pub mod demo;
 pub mod displacement;
 pub mod error;
+pub mod files;
 pub mod fit;
 pub mod mesh;
 

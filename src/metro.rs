@@ -198,6 +198,10 @@ pub const MAX_SAMPLES: u64 = 1 << 40;
 /// Samples per chunk: the unit of parallel work, of progress and of the ordered reduction.
 const CHUNK: u64 = 4096;
 
+/// Chunks measured in parallel before their partial sums are combined (bounds the memory of
+/// the reduction: 4096 partials, whatever the sample count).
+const BATCH: u64 = 4096;
+
 /// Where every sample of one mesh comes from, indexable without materialising the samples.
 struct SamplePlan {
     vertices: Vec<u32>,
@@ -295,37 +299,45 @@ fn distance_stats(
     point: impl Fn(u64) -> DVec3 + Sync,
     distance: impl Fn(DVec3, &mut Option<u32>) -> f64 + Sync,
 ) -> Result<DistanceStats> {
+    // Chunks are measured in parallel a batch at a time and the batch's partial sums combined
+    // in order, so memory does not grow with the sample count (2^41 samples per direction used
+    // to collect 2^29 partials, 38 GB, and abort: issue 20).
     let chunks = total.div_ceil(CHUNK);
-    let partials: Vec<Result<(f64, DVec3, f64, f64)>> = (0..chunks)
-        .into_par_iter()
-        .map(|c| {
-            tracker.check()?;
-            let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(total));
-            let mut hint = None;
-            let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
-            for i in lo..hi {
-                let p = point(i);
-                let d = distance(p, &mut hint);
-                if d > max {
-                    max = d;
-                    at = p;
-                }
-                sum += d;
-                sum2 += d * d;
-            }
-            tracker.advance(hi - lo)?;
-            Ok((max, at, sum, sum2))
-        })
-        .collect();
     let (mut max, mut at, mut sum, mut sum2) = (0.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
-    for p in partials {
-        let (m, a, s, s2) = p?;
-        if m > max {
-            max = m;
-            at = a;
+    let mut first = 0;
+    while first < chunks {
+        let last = (first + BATCH).min(chunks);
+        let partials: Vec<Result<(f64, DVec3, f64, f64)>> = (first..last)
+            .into_par_iter()
+            .map(|c| {
+                tracker.check()?;
+                let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(total));
+                let mut hint = None;
+                let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
+                for i in lo..hi {
+                    let p = point(i);
+                    let d = distance(p, &mut hint);
+                    if d > max {
+                        max = d;
+                        at = p;
+                    }
+                    sum += d;
+                    sum2 += d * d;
+                }
+                tracker.advance(hi - lo)?;
+                Ok((max, at, sum, sum2))
+            })
+            .collect();
+        for p in partials {
+            let (m, a, s, s2) = p?;
+            if m > max {
+                max = m;
+                at = a;
+            }
+            sum += s;
+            sum2 += s2;
         }
-        sum += s;
-        sum2 += s2;
+        first = last;
     }
     let n = total.max(1) as f64;
     Ok(DistanceStats { max, mean: sum / n, rms: (sum2 / n).sqrt(), samples: total, max_at: at })
@@ -482,6 +494,30 @@ pub(crate) mod tests {
             ..Default::default()
         };
         assert!(matches!(metro(&a, &a, &none, None), Err(Error::InvalidArgument(_))));
+    }
+
+    /// Issue 20 defects 1 and 2: at the documented maximum, Metro aborted allocating 38 GB of
+    /// partial sums; at 2^32 samples the first progress call (and so a cancel) came after 77 s.
+    #[test]
+    fn max_samples_neither_abort_nor_delay_a_cancel() {
+        let a = torus(6, 4);
+        for samples in [MAX_SAMPLES, 1 << 32, 1_000_000_000] {
+            let calls = std::sync::atomic::AtomicU32::new(0);
+            let cancel = |_: f32| {
+                calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                std::ops::ControlFlow::Break(())
+            };
+            let start = std::time::Instant::now();
+            let options = MetroOptions { face_samples: Some(samples), ..Default::default() };
+            let r = metro(&a, &a, &options, Some(&cancel));
+            let took = start.elapsed();
+            assert_eq!(r, Err(Error::Cancelled), "{samples} samples");
+            assert_eq!(calls.into_inner(), 1, "{samples} samples");
+            assert!(
+                took < std::time::Duration::from_millis(200),
+                "{samples} samples: cancelled after {took:?}"
+            );
+        }
     }
 
     #[test]

@@ -1,13 +1,17 @@
 //! Progress reporting and cancellation for long operations.
 //!
 //! A stage counts its work units on a [`Tracker`]; the tracker forwards a throttled, monotone
-//! fraction in [0, 1] to the caller's [`Progress`] sink (at most about 100 calls, serialized by a
-//! mutex, the last one exactly 1.0 on success) and turns a cancel request into
-//! [`Error::Cancelled`] at the stage's next checkpoint.
+//! (non-decreasing) fraction in [0, 1] to the caller's [`Progress`] sink (serialized by a mutex,
+//! the last one exactly 1.0 on success) and turns a cancel request into [`Error::Cancelled`] at
+//! the stage's next checkpoint. The sink is called when the fraction has grown by 1 % since the
+//! last call, or when [`INTERVAL`] has passed since the last call (or the start) at a
+//! checkpoint, so a long operation reports, and can be cancelled, at least every 50 ms of work
+//! whatever its size (issue 20: at 2^32 Metro samples the first call used to come after 77 s).
 
 use std::ops::ControlFlow;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 use crate::error::{Error, Result};
 
@@ -27,11 +31,14 @@ pub struct Tracker<'a> {
     total: u64,
     done: AtomicU64,
     cancelled: AtomicBool,
-    /// Last fraction passed to the sink; the lock also serializes the calls.
-    last: Mutex<f32>,
+    /// Last fraction passed to the sink and when; the lock also serializes the calls.
+    last: Mutex<(f32, Instant)>,
 }
 
 const STEP: f32 = 0.01;
+
+/// Longest time between two calls of the sink while work is being counted.
+pub const INTERVAL: Duration = Duration::from_millis(50);
 
 impl<'a> Tracker<'a> {
     pub fn new(sink: Option<&'a dyn Progress>, total: u64) -> Tracker<'a> {
@@ -40,7 +47,7 @@ impl<'a> Tracker<'a> {
             total: total.max(1),
             done: AtomicU64::new(0),
             cancelled: AtomicBool::new(false),
-            last: Mutex::new(0.0),
+            last: Mutex::new((0.0, Instant::now())),
         }
     }
 
@@ -58,8 +65,9 @@ impl<'a> Tracker<'a> {
                 Err(std::sync::TryLockError::Poisoned(e)) => e.into_inner(),
                 Err(std::sync::TryLockError::WouldBlock) => return self.check(),
             };
-            if fraction >= *last + STEP && !self.cancelled.load(Ordering::Relaxed) {
-                *last = fraction;
+            let due = fraction >= last.0 + STEP || (fraction >= last.0 && last.1.elapsed() >= INTERVAL);
+            if due && !self.cancelled.load(Ordering::Relaxed) {
+                *last = (fraction, Instant::now());
                 if sink.report(fraction).is_break() {
                     self.cancelled.store(true, Ordering::Relaxed);
                 }
@@ -78,7 +86,7 @@ impl<'a> Tracker<'a> {
         self.check()?;
         if let Some(sink) = self.sink {
             let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
-            *last = 1.0;
+            *last = (1.0, Instant::now());
             if sink.report(1.0).is_break() {
                 self.cancelled.store(true, Ordering::Relaxed);
             }
@@ -121,14 +129,20 @@ mod tests {
             seen.lock().unwrap().push(f);
             ControlFlow::Continue(())
         };
+        let start = Instant::now();
         let t = Tracker::new(Some(&sink), 100_000);
         for _ in 0..100_000 {
             t.advance(1).unwrap();
         }
         t.finish().unwrap();
         let seen = seen.into_inner().unwrap();
-        assert!(seen.len() <= 101, "{} calls", seen.len());
-        assert!(seen.windows(2).all(|w| w[0] < w[1]));
+        // 1 % steps, plus at most one call per INTERVAL of the loop's time.
+        assert!(
+            seen.len() <= 101 + (start.elapsed().as_millis() / INTERVAL.as_millis()) as usize,
+            "{} calls",
+            seen.len()
+        );
+        assert!(seen.windows(2).all(|w| w[0] <= w[1]));
         assert_eq!(*seen.last().unwrap(), 1.0);
         assert_eq!(seen.iter().filter(|&&f| f == 1.0).count(), 1);
     }
@@ -171,6 +185,48 @@ mod tests {
         // 100 + 10 per inner step: the parent passes 0.7 at the 5th step and cancels both.
         assert_eq!(stopped, Some(4));
         assert_eq!(parent.check(), Err(Error::Cancelled));
-        assert!(seen.lock().unwrap().windows(2).all(|w| w[0] < w[1]));
+        assert!(seen.lock().unwrap().windows(2).all(|w| w[0] <= w[1]));
+    }
+
+    /// Issue 20 defect 2: the first call came only after 1 % of the work.
+    #[test]
+    fn slow_work_reports_every_interval_before_one_percent() {
+        let seen = Mutex::new(Vec::new());
+        let sink = |f: f32| {
+            seen.lock().unwrap().push((f, Instant::now()));
+            ControlFlow::Continue(())
+        };
+        // 10^9 units at 1 per ms would take 11 days to reach 1 %.
+        let t = Tracker::new(Some(&sink), 1_000_000_000);
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_millis(400) {
+            std::thread::sleep(Duration::from_millis(1));
+            t.advance(1).unwrap();
+        }
+        let seen = seen.into_inner().unwrap();
+        assert!(seen.len() >= 4, "{} calls in 400 ms", seen.len());
+        let mut before = start;
+        for &(f, at) in &seen {
+            assert!(at - before < Duration::from_millis(100), "a gap of {:?}", at - before);
+            assert!(f < 0.01);
+            before = at;
+        }
+    }
+
+    /// Issue 20 defect 2: a cancel requested by the first call lands at the next checkpoint.
+    #[test]
+    fn slow_work_cancels_within_200_ms() {
+        let sink = |_: f32| ControlFlow::Break(());
+        let t = Tracker::new(Some(&sink), u64::MAX / 2);
+        let start = Instant::now();
+        let r = loop {
+            std::thread::sleep(Duration::from_millis(1));
+            if let Err(e) = t.advance(1) {
+                break e;
+            }
+            assert!(start.elapsed() < Duration::from_secs(5), "never cancelled");
+        };
+        assert_eq!(r, Error::Cancelled);
+        assert!(start.elapsed() < Duration::from_millis(200), "{:?}", start.elapsed());
     }
 }

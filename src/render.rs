@@ -36,14 +36,15 @@ impl Image {
     pub fn save_png(&self, path: &Path) -> Result<()> {
         let name = path.display().to_string();
         let io = |e: String| Error::Io { path: name.clone(), message: e };
-        let file = std::fs::File::create(path).map_err(|e| io(format!("cannot create file: {e}")))?;
-        let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), self.width, self.height);
+        let mut bytes = Vec::new();
+        let mut encoder = png::Encoder::new(&mut bytes, self.width, self.height);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder.write_header().map_err(|e| io(format!("cannot write PNG: {e}")))?;
+        let mut writer = encoder.write_header().map_err(|e| io(format!("cannot encode PNG: {e}")))?;
         let flat: Vec<u8> = self.pixels.iter().flatten().copied().collect();
-        writer.write_image_data(&flat).map_err(|e| io(format!("cannot write PNG: {e}")))?;
-        writer.finish().map_err(|e| io(format!("cannot write PNG: {e}")))
+        writer.write_image_data(&flat).map_err(|e| io(format!("cannot encode PNG: {e}")))?;
+        writer.finish().map_err(|e| io(format!("cannot encode PNG: {e}")))?;
+        crate::files::write_atomic(path, &bytes)
     }
 }
 

@@ -81,6 +81,7 @@ fn compile_c(name: &str, extra: &[&str]) -> PathBuf {
         .arg(format!("-I{}", Path::new(MANIFEST_DIR).join("include").display()))
         .arg(&src)
         .args(extra)
+        .args(sanitize_flags())
         .arg(format!("-L{}", lib.display()))
         .arg("-llayermesh")
         .arg("-lm")
@@ -91,6 +92,14 @@ fn compile_c(name: &str, extra: &[&str]) -> PathBuf {
     let output = cmd.output().unwrap_or_else(|e| panic!("cannot run the C compiler ({line}): {e}"));
     assert!(output.status.success(), "compiling {} failed: {line}\n{}", src.display(), show(&output));
     exe
+}
+
+/// LM_C_SANITIZE: extra C compiler flags (scripts/sanitizers.sh sets
+/// `-fsanitize=address,undefined ...` while the library is built with -Zsanitizer=address).
+fn sanitize_flags() -> Vec<String> {
+    std::env::var("LM_C_SANITIZE")
+        .map(|f| f.split_whitespace().map(str::to_string).collect())
+        .unwrap_or_default()
 }
 
 fn valgrind_requested() -> bool {
@@ -132,8 +141,9 @@ fn check_valgrind(name: &str, stderr: &str) -> Vec<String> {
     problems
 }
 
-/// Runs a compiled C test program (under valgrind when LM_VALGRIND=1) and checks its result.
-fn run(name: &str, exe: &Path) {
+/// Runs a compiled C test program (under valgrind when LM_VALGRIND=1) and checks its result;
+/// returns its standard output.
+fn run(name: &str, exe: &Path) -> String {
     let valgrind = valgrind_requested();
     let mut cmd = if valgrind {
         let probe = Command::new("valgrind").arg("--version").output();
@@ -191,6 +201,7 @@ fn run(name: &str, exe: &Path) {
     }
     assert!(problems.is_empty(), "[{name}] {}", problems.join("; "));
     let _ = std::fs::remove_file(exe); // kept for debugging when the test fails
+    stdout.into_owned()
 }
 
 #[test]
@@ -203,6 +214,13 @@ fn c_displacement() {
 fn c_fit() {
     let exe = compile_c("fit", &[]);
     run("fit", &exe);
+}
+
+/// Issue 20's defects through the C ABI, one named test function each (tests/c/hostile.c).
+#[test]
+fn c_hostile() {
+    let exe = compile_c("hostile", &[]);
+    run("hostile", &exe);
 }
 
 #[test]
@@ -243,6 +261,110 @@ fn c_threads() {
     run("threads", &exe);
 }
 
+/// The status codes each fallible function's doc comment in the header lists after "Returns".
+fn documented_statuses() -> Vec<(String, Vec<String>)> {
+    let header =
+        std::fs::read_to_string(Path::new(MANIFEST_DIR).join("include/layermesh.h")).expect("header");
+    let statuses: Vec<String> = header
+        .lines()
+        .filter_map(|l| l.strip_prefix("#define LM_STATUS_"))
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .collect();
+    let mut out = Vec::new();
+    let mut rest = header.as_str();
+    while let Some(start) = rest.find("/**") {
+        let Some(len) = rest[start..].find("*/") else { break };
+        let doc = &rest[start..start + len];
+        let after = &rest[start + len + 2..];
+        let decl: String = after.chars().take_while(|&c| c != '(').collect();
+        let decl = decl.trim();
+        if let Some(name) = decl.strip_prefix("LM_NODISCARD").unwrap_or(decl).trim().strip_prefix("LmStatus ")
+        {
+            let text = doc.find("Returns").map_or("", |i| &doc[i..]);
+            let tokens: std::collections::BTreeSet<&str> = text
+                .split(|c: char| !(c.is_ascii_uppercase() || c == '_'))
+                .map(|t| t.trim_start_matches("LM_STATUS").trim_start_matches('_'))
+                .collect();
+            let listed = statuses.iter().filter(|s| tokens.contains(s.as_str())).cloned().collect();
+            out.push((name.trim().to_string(), listed));
+        }
+        rest = after;
+    }
+    out
+}
+
+/// Pairs (function, status) the header lists that tests/c/statuses.c does not produce yet,
+/// each with the reason. The test fails when one of them becomes produced (remove it here).
+const KNOWN_GAPS: &[(&str, &str, &str)] = &[
+    ("lm_atlas_generate", "OUT_OF_MEMORY", "needs a control mesh larger than memory"),
+    ("lm_atlas_from_mesh_uvs", "OUT_OF_MEMORY", "allocations follow the mesh, which exists"),
+    ("lm_atlas_from_corner_uvs", "OUT_OF_MEMORY", "allocations follow the mesh, which exists"),
+    ("lm_displacement_rebuild", "OUT_OF_MEMORY", "level <= 6 bounds the output by the mesh"),
+    ("lm_displacement_rebuild_faces", "OUT_OF_MEMORY", "level <= 6 bounds the output by the mesh"),
+    ("lm_displacement_write", "OUT_OF_MEMORY", "the image exists in the caller's memory"),
+    ("lm_param_build", "OUT_OF_MEMORY", "allocations follow the meshes, which exist"),
+    ("lm_param_control", "OUT_OF_MEMORY", "a copy of an existing mesh"),
+    ("lm_simplify_injective", "OUT_OF_MEMORY", "allocations follow the mesh, which exists"),
+    ("lm_simplify_injective", "INVALID_MESH", "every LmMesh is valid; no input reaches it"),
+    ("lm_mesh_weld", "INVALID_MESH", "welding keeps at least one triangle of a valid mesh"),
+    ("lm_skin_create", "OUT_OF_MEMORY", "allocations follow the mesh, which exists"),
+    ("lm_skin_create_automatic", "OUT_OF_MEMORY", "allocations follow the mesh, which exists"),
+    ("lm_detail_from_param", "OUT_OF_MEMORY", "allocations follow the mesh, which exists"),
+    ("lm_detail_from_image", "OUT_OF_MEMORY", "level <= 6 bounds the output by the mesh"),
+    ("lm_export_gltf", "OUT_OF_MEMORY", "allocations follow the handles, which exist"),
+    ("lm_fit", "OUT_OF_MEMORY", "allocations follow the inputs, which exist"),
+    ("lm_motion_retarget", "OUT_OF_MEMORY", "allocations follow the skeletons, which exist"),
+];
+
+/// Issue 20: every status the header lists for a function is produced by some input
+/// (tests/c/statuses.c), but LM_STATUS_INTERNAL (a contained panic is a bug; the guard's unit
+/// test produces it) and the KNOWN_GAPS above.
+#[test]
+fn c_statuses() {
+    let exe = compile_c("statuses", &[]);
+    let stdout = run("statuses", &exe);
+    let produced: std::collections::BTreeSet<(String, String)> = stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("PRODUCED "))
+        .filter_map(|l| {
+            let mut it = l.split_whitespace();
+            Some((it.next()?.to_string(), it.next()?.trim_start_matches("LM_STATUS_").to_string()))
+        })
+        .collect();
+    let documented = documented_statuses();
+    assert!(documented.len() >= 55, "only {} fallible functions found in the header", documented.len());
+    let (mut listed, mut missing, mut closed) = (0, Vec::new(), Vec::new());
+    for (function, statuses) in &documented {
+        for status in statuses {
+            if status == "INTERNAL" {
+                continue;
+            }
+            listed += 1;
+            let key = (function.clone(), status.clone());
+            let gap = KNOWN_GAPS.iter().any(|(f, s, _)| f == function && s == status);
+            match (produced.contains(&key), gap) {
+                (false, false) => missing.push(format!("{function} {status}")),
+                (true, true) => closed.push(format!("{function} {status}")),
+                _ => {}
+            }
+        }
+    }
+    // Statuses produced that the header does not list are undocumented behaviour.
+    let undocumented: Vec<String> = produced
+        .iter()
+        .filter(|(f, s)| documented.iter().any(|(g, l)| g == f && !l.contains(s)))
+        .map(|(f, s)| format!("{f} {s}"))
+        .collect();
+    println!(
+        "statuses: {listed} documented pairs (INTERNAL aside), {} produced, {} known gaps",
+        listed - missing.len() - KNOWN_GAPS.len() + closed.len(),
+        KNOWN_GAPS.len()
+    );
+    assert!(missing.is_empty(), "documented but never produced:\n  {}", missing.join("\n  "));
+    assert!(closed.is_empty(), "produced now, remove from KNOWN_GAPS:\n  {}", closed.join("\n  "));
+    assert!(undocumented.is_empty(), "produced but not documented:\n  {}", undocumented.join("\n  "));
+}
+
 /// Every tests/c/*.c program has a #[test] above (a new file needs one).
 #[test]
 fn every_c_program_is_tested() {
@@ -255,7 +377,18 @@ fn every_c_program_is_tested() {
     names.sort();
     assert_eq!(
         names,
-        ["displacement.c", "fit.c", "mesh.c", "metro.c", "param.c", "simplify.c", "skin.c", "threads.c"],
+        [
+            "displacement.c",
+            "fit.c",
+            "hostile.c",
+            "mesh.c",
+            "metro.c",
+            "param.c",
+            "simplify.c",
+            "skin.c",
+            "statuses.c",
+            "threads.c"
+        ],
         "add a #[test] in tests/c_abi.rs for each new C program"
     );
 }

@@ -210,6 +210,14 @@ impl Atlas {
                 "atlas gutter_texels must be finite and >= 0, got {gutter}"
             )));
         }
+        // A chart lies a gutter plus half a texel inside the border on every side, so a gutter
+        // wider than the image leaves no room; refused before footprints sized by it are made
+        // (1e20 used to allocate without bound: issue 20).
+        if 2.0 * gutter + 1.0 > width.min(height) as f64 {
+            return Err(Error::InvalidArgument(format!(
+                "atlas gutter_texels {gutter} leaves no room in a {width}x{height} image: the charts do not fit (2 gutters + 1 texel must fit its shorter side)"
+            )));
+        }
         // Texels per packing cell.
         let cell = width.max(height) as f64 / MAX_PACK_GRID as f64;
         let grid = [(width as f64 / cell) as usize, (height as f64 / cell) as usize];
@@ -225,7 +233,7 @@ impl Atlas {
         };
         let radius = 0.5 * MAX_CHART_EXTENT * grid[0].min(grid[1]) as f64 / first_scale;
         // Even a point's footprint holds floor(reach sqrt 2)^2 cells.
-        let least = ((reach * SQRT_2).floor() as usize).pow(2).max(1);
+        let least = ((reach * SQRT_2).floor().powi(2) as usize).max(1);
         // (packer, its packing at the first scale, the scale it predicts)
         let mut chosen: Option<(Packer, Packing, f64)> = None;
         let mut fewest = usize::MAX;
@@ -1580,6 +1588,23 @@ mod tests {
         // Nearest points: the square's edge u = 0.5 and the triangle's corner at u = 0.6:
         // 0.1 * 200 texels.
         assert!((r.min_chart_gap_texels - 20.0).abs() < 1e-9, "{r:?}");
+    }
+
+    /// Issue 20 defect 1: a finite but huge gutter (1e20) allocated footprints without bound
+    /// and aborted the process; it is refused, as every gutter wider than the image.
+    #[test]
+    fn huge_finite_gutter_is_invalid_not_an_abort() {
+        let m = square_and_triangle();
+        for g in [1e19, 1e20, 1e300, f64::MAX, 32.0] {
+            let options = AtlasOptions { width: 64, height: 64, gutter_texels: g };
+            match Atlas::generate(&m, &options) {
+                Err(Error::InvalidArgument(message)) => assert!(message.contains("gutter"), "{message}"),
+                other => panic!("gutter {g}: {other:?}"),
+            }
+        }
+        // The largest gutter that fits is still accepted.
+        let options = AtlasOptions { width: 512, height: 512, gutter_texels: 20.0 };
+        assert!(Atlas::generate(&m, &options).is_ok());
     }
 
     #[test]

@@ -208,26 +208,38 @@ pub fn read_displacement(path: &Path) -> Result<ReadImage> {
     let format = ImageFormat::from_path(path)?;
     let side_path = sidecar_path(path);
     let side_name = side_path.display().to_string();
-    let side_bytes = std::fs::read(&side_path).map_err(|e| Error::Io {
-        path: side_name.clone(),
-        message: format!(
-            "cannot read the sidecar of {}: {e}; the image needs it (scale, offset and atlas)",
-            path.display()
-        ),
+    let side_bytes = crate::files::read(&side_path).map_err(|e| match e {
+        Error::Io { path: p, message } => Error::Io {
+            path: p,
+            message: format!(
+                "{message}; it is the sidecar of {}, which needs it (scale, offset and atlas)",
+                path.display()
+            ),
+        },
+        e => e,
     })?;
-    let side = Sidecar::parse(&side_bytes, &side_name, format)?;
-
     let name = path.display().to_string();
-    let bytes = std::fs::read(path)
-        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })?;
+    let bytes = crate::files::read(path)?;
+    read_displacement_bytes(format, &bytes, &name, &side_bytes, &side_name)
+}
+
+/// [`read_displacement`] of bytes in memory: the image (`name` labels errors) and its sidecar.
+pub fn read_displacement_bytes(
+    format: ImageFormat,
+    bytes: &[u8],
+    name: &str,
+    side_bytes: &[u8],
+    side_name: &str,
+) -> Result<ReadImage> {
+    let side = Sidecar::parse(side_bytes, side_name, format)?;
     let (width, height, values) = match format {
         ImageFormat::Png16 => {
-            let (w, h, codes) = decode_png(&bytes, &name)?;
+            let (w, h, codes) = decode_png(bytes, name)?;
             let q = Quantisation::new(side.scale, side.offset);
             (w, h, codes.into_iter().map(|c| q.value(c)).collect())
         }
         ImageFormat::Exr => {
-            let (w, h, mut values) = decode_exr(&bytes, &name)?;
+            let (w, h, mut values) = decode_exr(bytes, name)?;
             // Skipped when it is the identity, which would turn -0.0 into 0.0.
             if (side.scale, side.offset) != (1.0, 0.0) {
                 values.iter_mut().for_each(|v| *v = (side.offset + side.scale * f64::from(*v)) as f32);
@@ -237,7 +249,7 @@ pub fn read_displacement(path: &Path) -> Result<ReadImage> {
     };
     if (width, height) != (side.width, side.height) {
         return Err(Error::Parse {
-            path: side_name,
+            path: side_name.to_string(),
             location: "keys \"width\", \"height\"".into(),
             message: format!(
                 "the sidecar gives {} x {}, the image {name} is {width} x {height}",
@@ -289,10 +301,7 @@ fn check_for_writing(image: &DisplacementImage, atlas: &Atlas, mask: Option<&[u8
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    std::fs::write(path, bytes).map_err(|e| Error::Io {
-        path: path.display().to_string(),
-        message: format!("cannot write file: {e}"),
-    })
+    crate::files::write_atomic(path, bytes)
 }
 
 pub(crate) fn encode_png(

@@ -141,7 +141,8 @@ pub struct LmAtlasOptions {
     /// in [1, LM_ATLAS_MAX_SIZE]; default 2048 x 2048.
     pub width: u32,
     pub height: u32,
-    /// Empty texels kept around every chart on every side; finite and >= 0, default 2. Charts
+    /// Empty texels kept around every chart on every side; finite and >= 0, default 2, and
+    /// 2 gutters + 1 texel must fit the image's shorter side. Charts
     /// end up at least 2 gutters + 1 texel apart, and a gutter + half a texel from the border.
     pub gutter_texels: f64,
 }
@@ -462,7 +463,7 @@ unsafe fn borrow_slice<'a, T>(ptr: *const T, count: usize, name: &str) -> Result
 ///   image size (as lm_atlas_report).
 ///
 /// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (width or height outside [1,
-/// LM_ATLAS_MAX_SIZE], gutter negative or not finite, reserved0, options/report size; the
+/// LM_ATLAS_MAX_SIZE], gutter negative, not finite or wider than the image, reserved0, options/report size; the
 /// charts do not fit the image at that gutter: too many triangles for the size),
 /// _UNSUPPORTED (options from a newer header), _OUT_OF_MEMORY, _INTERNAL. Outputs are written
 /// only on success. Thread-safe; reentrant.

@@ -395,6 +395,8 @@ pub unsafe extern "C" fn lm_mesh_load_with_report(
 /// Saves a mesh as OBJ (.obj) or binary little-endian PLY (.ply), with UVs and stored normals
 /// when present. Floats are written so that reading back is bit-exact.
 ///
+/// The file is written to a temporary file beside `path` and renamed into place, so `path`
+/// never holds a partial file (a kill or a full disk leaves the old file or none).
 /// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT, _IO, _UNSUPPORTED (extension),
 /// _INTERNAL. Thread-safe.
 #[must_use]

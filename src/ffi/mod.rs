@@ -29,8 +29,11 @@ pub use version::*;
 
 use std::ffi::{c_int, c_void};
 
-/// Progress callback: `fraction` is in [0, 1], monotone, and the last call on success is
-/// exactly 1.0. **Return non-zero to cancel** (the operation then returns LM_STATUS_CANCELLED
+/// Progress callback: `fraction` is in [0, 1], monotone (non-decreasing), and the last call on
+/// success is exactly 1.0. It is called at every 1 % of the work and also whenever 50 ms have
+/// passed since the previous call (at the operation's next checkpoint), so that a long
+/// operation reports, and a cancel lands, quickly whatever its size (lm_metro: within a few ms
+/// at LM_METRO_MAX_SAMPLES). **Return non-zero to cancel** (the operation then returns LM_STATUS_CANCELLED
 /// with its outputs untouched). Calls are serialized but may come from any thread; the callback
 /// must not unwind (no C++ exceptions, no longjmp) and may call other lm_* functions.
 pub type LmProgressFn = Option<unsafe extern "C" fn(user: *mut c_void, fraction: f32) -> c_int>;

@@ -655,6 +655,8 @@ pub unsafe extern "C" fn lm_param_check_triangles(
 /// Saves the parameterisation with its control mesh as a self-contained `.lmp` file (binary,
 /// little-endian, content hash; see src/param/io.rs). Values are stored exactly.
 ///
+/// The file is written to a temporary file beside `path` and renamed into place, so `path`
+/// never holds a partial file.
 /// Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (path empty or not UTF-8), _IO,
 /// _INTERNAL. Thread-safe.
 #[must_use]

@@ -200,9 +200,7 @@ fn extension(path: &Path) -> String {
 }
 
 fn read_file(path: &Path) -> Result<Vec<u8>, FfiError> {
-    std::fs::read(path).map_err(|e| {
-        Error::Io { path: path.display().to_string(), message: format!("cannot read file: {e}") }.into()
-    })
+    Ok(crate::files::read(path)?)
 }
 
 /// A skeleton and its clips from a .bvh, .glb or .gltf file.
@@ -620,8 +618,7 @@ pub(crate) fn load_skin_file(
     weld: bool,
 ) -> Result<(Mesh, SkinWeights, Skeleton, crate::skin::WeightRepairs, usize), Error> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path)
-        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })?;
+    let bytes = crate::files::read(path)?;
     let model = read_gltf_model(&bytes, &name, Some(path.parent().unwrap_or(Path::new(""))))?;
     if !weld {
         return Ok((model.mesh, model.weights, model.skeleton, model.repairs, 0));
@@ -868,7 +865,9 @@ pub unsafe extern "C" fn lm_animate_frame(
 /// both given: width * height floats) the displacement map as a 16-bit PNG image, the atlas
 /// becoming the control mesh's TEXCOORD_0 (referenced from the material's extras, glTF having
 /// no displacement slot). The file passes the Khronos glTF validator. Returns LM_STATUS_OK,
-/// _NULL_ARGUMENT, _INVALID_ARGUMENT, _INVALID_ATLAS, _IO, _OUT_OF_MEMORY, _INTERNAL.
+/// _NULL_ARGUMENT, _INVALID_ARGUMENT (also a map value NaN or infinite, naming the texel),
+/// _INVALID_ATLAS, _IO, _OUT_OF_MEMORY, _INTERNAL. The file is written to a temporary file
+/// beside `path` and renamed into place, so `path` never holds a partial file.
 #[must_use]
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn lm_export_gltf(
@@ -912,10 +911,7 @@ pub unsafe extern "C" fn lm_export_gltf(
             _ => return Err(FfiError::invalid("atlas and map_values must be both NULL or both given")),
         };
         let bytes = model.to_glb(&LayeredExport { clip, map, detail: !detail.is_null() })?;
-        std::fs::write(&path, bytes).map_err(|e| Error::Io {
-            path: path.display().to_string(),
-            message: format!("cannot write file: {e}"),
-        })?;
+        crate::files::write_atomic(&path, &bytes)?;
         Ok(())
     })
 }

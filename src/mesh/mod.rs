@@ -11,7 +11,7 @@ use glam::{DVec3, Vec2, Vec3};
 
 use crate::error::{Element, Error, Result};
 
-pub use topology::{TopologyReport, topology};
+pub use topology::{NonManifold, TopologyReport, first_non_manifold, topology};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mesh {

@@ -133,6 +133,118 @@ impl EdgeTable {
     }
 }
 
+/// The triangles incident to each vertex (CSR).
+struct Incidence {
+    offsets: Vec<usize>,
+    incident: Vec<u32>,
+}
+
+impl Incidence {
+    fn new(tris: &[[u32; 3]], nv: usize) -> Self {
+        let mut offsets = vec![0usize; nv + 1];
+        for tri in tris {
+            for &v in tri {
+                offsets[v as usize + 1] += 1;
+            }
+        }
+        for v in 0..nv {
+            offsets[v + 1] += offsets[v];
+        }
+        let mut fill = offsets.clone();
+        let mut incident = vec![0u32; offsets[nv]];
+        for (t, tri) in tris.iter().enumerate() {
+            for &v in tri {
+                incident[fill[v as usize]] = t as u32;
+                fill[v as usize] += 1;
+            }
+        }
+        Incidence { offsets, incident }
+    }
+
+    /// The number of fans at `v`: its incident triangles joined through the manifold edges
+    /// at `v` (0 for an unreferenced vertex, 1 for a manifold one).
+    fn fans(&self, v: usize, tris: &[[u32; 3]], edges: &EdgeTable, local: &mut Vec<u32>) -> usize {
+        let faces = &self.incident[self.offsets[v]..self.offsets[v + 1]];
+        if faces.len() <= 1 {
+            return faces.len();
+        }
+        local.clear();
+        local.extend(0..faces.len() as u32);
+        let find = |local: &mut Vec<u32>, mut i: u32| {
+            while local[i as usize] != i {
+                i = local[i as usize];
+            }
+            i
+        };
+        for (i, &f) in faces.iter().enumerate() {
+            for &w in &tris[f as usize] {
+                if w as usize == v {
+                    continue;
+                }
+                let uses = edges.uses(edges.find(v as u32, w));
+                if uses.len() != 2 {
+                    continue;
+                }
+                let other = if uses[0].0 == f { uses[1].0 } else { uses[0].0 };
+                if let Some(j) = faces.iter().position(|&g| g == other) {
+                    let (ri, rj) = (find(local, i as u32), find(local, j as u32));
+                    if ri != rj {
+                        local[ri.max(rj) as usize] = ri.min(rj);
+                    }
+                }
+            }
+        }
+        (0..faces.len() as u32).filter(|&i| find(local, i) == i).count()
+    }
+}
+
+/// The first place where a mesh is not manifold.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum NonManifold {
+    /// The edge (lo, hi) is used by more than two triangles (a fin, a duplicated triangle).
+    Edge { vertices: (u32, u32), triangles: Vec<u32> },
+    /// The vertex's triangles form more than one fan (surfaces touching at a point).
+    Vertex { vertex: u32, fans: usize },
+}
+
+impl std::fmt::Display for NonManifold {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NonManifold::Edge { vertices: (a, b), triangles } => write!(
+                f,
+                "edge ({a}, {b}) is not manifold: used by {} triangles ({})",
+                triangles.len(),
+                triangles.iter().map(|t| format!("triangles[{t}]")).collect::<Vec<_>>().join(", ")
+            ),
+            NonManifold::Vertex { vertex, fans } => {
+                write!(f, "vertex {vertex} is not manifold: its triangles form {fans} separate fans")
+            }
+        }
+    }
+}
+
+/// The first non-manifold edge (in (lo, hi) order), else the first non-manifold vertex, else
+/// None. The same definitions as [`topology`]'s counts.
+pub fn first_non_manifold(mesh: &Mesh) -> Option<NonManifold> {
+    let tris = mesh.triangles();
+    let edges = EdgeTable::new(tris);
+    for e in 0..edges.len() {
+        let uses = edges.uses(e);
+        if uses.len() > 2 {
+            return Some(NonManifold::Edge {
+                vertices: edges.keys[e],
+                triangles: uses.iter().map(|u| u.0).collect(),
+            });
+        }
+    }
+    let incidence = Incidence::new(tris, mesh.vertex_count());
+    let mut local = Vec::new();
+    (0..mesh.vertex_count()).find_map(|v| {
+        let fans = incidence.fans(v, tris, &edges, &mut local);
+        (fans > 1).then_some(NonManifold::Vertex { vertex: v as u32, fans })
+    })
+}
+
 pub fn topology(mesh: &Mesh) -> TopologyReport {
     let tris = mesh.triangles();
     let nv = mesh.vertex_count();
@@ -224,58 +336,11 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
     }
 
     // Vertex fans: incident triangles joined through manifold edges at that vertex.
-    let mut offsets = vec![0usize; nv + 1];
-    for tri in tris {
-        for &v in tri {
-            offsets[v as usize + 1] += 1;
-        }
-    }
-    for v in 0..nv {
-        offsets[v + 1] += offsets[v];
-    }
-    let mut fill = offsets.clone();
-    let mut incident = vec![0u32; offsets[nv]];
-    for (t, tri) in tris.iter().enumerate() {
-        for &v in tri {
-            incident[fill[v as usize]] = t as u32;
-            fill[v as usize] += 1;
-        }
-    }
+    let incidence = Incidence::new(tris, nv);
     let mut non_manifold_vertices = 0;
     let mut local: Vec<u32> = Vec::new();
     for v in 0..nv {
-        let faces = &incident[offsets[v]..offsets[v + 1]];
-        if faces.len() <= 1 {
-            continue;
-        }
-        local.clear();
-        local.extend(0..faces.len() as u32);
-        let find = |local: &mut Vec<u32>, mut i: u32| {
-            while local[i as usize] != i {
-                i = local[i as usize];
-            }
-            i
-        };
-        for (i, &f) in faces.iter().enumerate() {
-            for &w in &tris[f as usize] {
-                if w as usize == v {
-                    continue;
-                }
-                let uses = edges.uses(edges.find(v as u32, w));
-                if uses.len() != 2 {
-                    continue;
-                }
-                let other = if uses[0].0 == f { uses[1].0 } else { uses[0].0 };
-                if let Some(j) = faces.iter().position(|&g| g == other) {
-                    let (ri, rj) = (find(&mut local, i as u32), find(&mut local, j as u32));
-                    if ri != rj {
-                        local[ri.max(rj) as usize] = ri.min(rj);
-                    }
-                }
-            }
-        }
-        let fans = (0..faces.len() as u32).filter(|&i| find(&mut local, i) == i).count();
-        if fans > 1 {
+        if incidence.fans(v, tris, &edges, &mut local) > 1 {
             non_manifold_vertices += 1;
             summaries[comp_vertex[v] as usize].manifold = false;
         }

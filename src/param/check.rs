@@ -193,7 +193,9 @@ impl Param {
         // lies on a detail triangle whose vertices are all within that), at most the envelope.
         let max_d = self.report().max_abs_d;
         let limit = if max_d > 0.0 { self.max_abs_d.min(2.0 * max_d + 1e-9 * diag) } else { self.max_abs_d };
-        let parts: Vec<Result<FoldStats>> = (0..samples.len().div_ceil(CHUNK))
+        // Integer counts, so the reduction's order does not matter; no per-chunk vector, whose
+        // size would follow fold_samples (up to 2^22 entries at MAX_FOLD_SAMPLES).
+        (0..samples.len().div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
                 tracker.check()?;
@@ -238,17 +240,15 @@ impl Param {
                 tracker.advance(hi - lo)?;
                 Ok(s)
             })
-            .collect();
-        let mut total = FoldStats::default();
-        for p in parts {
-            let p = p?;
-            total.samples += p.samples;
-            total.exactly_once += p.exactly_once;
-            total.none += p.none;
-            total.multiple += p.multiple;
-            total.crossings += p.crossings;
-            total.consistent_crossings += p.consistent_crossings;
-        }
-        Ok(total)
+            .try_reduce(FoldStats::default, |a, b| {
+                Ok(FoldStats {
+                    samples: a.samples + b.samples,
+                    exactly_once: a.exactly_once + b.exactly_once,
+                    none: a.none + b.none,
+                    multiple: a.multiple + b.multiple,
+                    crossings: a.crossings + b.crossings,
+                    consistent_crossings: a.consistent_crossings + b.consistent_crossings,
+                })
+            })
     }
 }

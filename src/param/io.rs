@@ -24,6 +24,9 @@ use std::path::Path;
 use glam::Vec3;
 
 use super::{Param, PointParam, PointStatus};
+
+/// How far below 0 an Outside point's closest-point barycentrics may be (rounding).
+const OUTSIDE_SLACK: f64 = 1e-9;
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 
@@ -151,24 +154,52 @@ impl Param {
             if !(alpha.is_finite() && beta.is_finite() && d.is_finite()) {
                 return Err(bad(&format!("point {i}"), "non-finite alpha, beta or d".into()));
             }
+            // The ranges the mapper produces (issue 20: alpha = 2 or d = 1e300 loaded and
+            // rebuilt to Inf). Mapped: inside the triangle within the tolerance, |d| within the
+            // envelope. Outside (the closest point): barycentrics in [0, 1] up to rounding.
+            let gamma = 1.0 - alpha - beta;
+            let slack = match status {
+                PointStatus::Mapped => tolerance,
+                PointStatus::Outside => OUTSIDE_SLACK,
+            };
+            if !(alpha >= -slack && beta >= -slack && gamma >= -slack) {
+                return Err(bad(
+                    &format!("point {i}"),
+                    format!(
+                        "barycentrics alpha {alpha}, beta {beta}, 1 - alpha - beta {gamma} are out of range (each must be >= -{slack})"
+                    ),
+                ));
+            }
+            if status == PointStatus::Mapped && d.abs() > max_abs_d {
+                return Err(bad(
+                    &format!("point {i}"),
+                    format!("d {d} of a mapped point is outside the envelope {max_abs_d}"),
+                ));
+            }
             points.push(PointParam { triangle, alpha, beta, d, status });
         }
-        Ok(Param { control, max_abs_d, barycentric_tolerance: tolerance, points })
+        let param = Param { control, max_abs_d, barycentric_tolerance: tolerance, points };
+        // Every point must rebuild to a position f32 can hold (an Outside point's d is not
+        // bounded by the envelope).
+        if let Some(i) = param.first_unrepresentable(param.control()) {
+            let p = param.points()[i];
+            return Err(bad(
+                &format!("point {i}"),
+                format!("d {} rebuilds to a position outside the f32 range", p.d),
+            ));
+        }
+        Ok(param)
     }
 
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        std::fs::write(path, self.to_bytes()).map_err(|e| Error::Io {
-            path: path.display().to_string(),
-            message: format!("cannot write file: {e}"),
-        })
+        crate::files::write_atomic(path, &self.to_bytes())
     }
 
     pub fn load(path: impl AsRef<Path>) -> Result<Param> {
         let path = path.as_ref();
         let name = path.display().to_string();
-        let bytes = std::fs::read(path)
-            .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })?;
+        let bytes = crate::files::read(path)?;
         Self::from_bytes(&bytes, &name)
     }
 }

@@ -221,7 +221,27 @@ impl Param {
             )));
         }
         let corners = control_corners(control_like);
-        Ok(self.points.par_iter().map(|p| corners[p.triangle as usize].point(p.alpha, p.beta, p.d)).collect())
+        let out: Vec<DVec3> = self
+            .points
+            .par_iter()
+            .map(|p| corners[p.triangle as usize].point(p.alpha, p.beta, p.d))
+            .collect();
+        if let Some(i) = out.iter().position(|x| !x.as_vec3().is_finite()) {
+            return Err(Error::InvalidArgument(format!(
+                "point {i} rebuilds to {} over this control mesh, outside the f32 range",
+                out[i]
+            )));
+        }
+        Ok(out)
+    }
+
+    /// The first point whose position rebuilt over `control_like` (same topology) is not finite
+    /// in f32.
+    pub(crate) fn first_unrepresentable(&self, control_like: &Mesh) -> Option<usize> {
+        let corners = control_corners(control_like);
+        self.points
+            .iter()
+            .position(|p| !corners[p.triangle as usize].point(p.alpha, p.beta, p.d).as_vec3().is_finite())
     }
 }
 

@@ -430,3 +430,55 @@ fn lmp_files_round_trip_and_reject_corruption() {
     assert!(matches!(Param::load(dir.join("missing.lmp")), Err(Error::Io { .. })));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Issue 20 defect 4: a file with a correct hash but alpha = 2, -5 or 1e300, beta = -1e308, or
+/// d = 10x the envelope or 1e300 for a mapped point loaded OK and rebuilt to Inf. Each is a
+/// parse error naming the point.
+#[test]
+fn lmp_values_out_of_range_are_parse_errors() {
+    let control = icosphere(1, 1.0);
+    let detail = bumpy(2);
+    let (param, _) = Param::build(&control, &detail, &ParamOptions::default(), None).unwrap();
+    let i = param.points.iter().position(|p| p.status == PointStatus::Mapped).unwrap();
+    let envelope = param.max_abs_d;
+    let edits: [(&str, Box<dyn Fn(&mut PointParam)>); 8] = [
+        ("alpha 2", Box::new(|p| p.alpha = 2.0)),
+        ("alpha -5", Box::new(|p| p.alpha = -5.0)),
+        ("alpha 1e300", Box::new(|p| p.alpha = 1e300)),
+        ("beta -1e308", Box::new(|p| p.beta = -1e308)),
+        ("d 10x", Box::new(move |p| p.d = 10.0 * envelope)),
+        ("d 1e300", Box::new(|p| p.d = 1e300)),
+        (
+            "outside d 1e300",
+            Box::new(|p| {
+                p.status = PointStatus::Outside;
+                p.d = 1e300;
+            }),
+        ),
+        (
+            "outside alpha 2",
+            Box::new(|p| {
+                p.status = PointStatus::Outside;
+                p.alpha = 2.0;
+            }),
+        ),
+    ];
+    for (what, edit) in edits {
+        let mut bad = param.clone();
+        edit(&mut bad.points[i]);
+        match Param::from_bytes(&bad.to_bytes(), "mem") {
+            Err(Error::Parse { location, message, .. }) => {
+                assert_eq!(location, format!("point {i}"), "{what}: {message}")
+            }
+            other => panic!("{what}: expected a parse error, got {other:?}"),
+        }
+    }
+    // In range: the envelope's edge and an Outside point far (but representably) away load.
+    let mut edge = param.clone();
+    edge.points[i].d = envelope;
+    assert!(Param::from_bytes(&edge.to_bytes(), "mem").is_ok());
+    let mut far = param.clone();
+    far.points[i].status = PointStatus::Outside;
+    far.points[i].d = 1e6;
+    assert!(Param::from_bytes(&far.to_bytes(), "mem").is_ok());
+}

@@ -192,9 +192,7 @@ pub fn load_scan(path: &Path) -> PipelineResult<(Mesh, u64)> {
 /// Reads a skinned glTF template; errors name the stage `load`.
 pub fn load_template(path: &Path) -> PipelineResult<Template> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path)
-        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })
-        .map_err(at("load"))?;
+    let bytes = crate::files::read(path).map_err(at("load"))?;
     let model = crate::skin::read_gltf_model(&bytes, &name, path.parent()).map_err(at("load"))?;
     Ok(Template::from_gltf(name, model))
 }
@@ -202,9 +200,7 @@ pub fn load_template(path: &Path) -> PipelineResult<Template> {
 /// Reads a motion clip: BVH, or the first animation of a glTF; errors name the stage `load`.
 pub fn load_motion(path: &Path) -> PipelineResult<Motion> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path)
-        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })
-        .map_err(at("load"))?;
+    let bytes = crate::files::read(path).map_err(at("load"))?;
     if name.to_ascii_lowercase().ends_with(".bvh") {
         let (skeleton, clip, _) = crate::skin::read_bvh(&bytes, &name).map_err(at("load"))?;
         return Ok(Motion { name, skeleton, clip });

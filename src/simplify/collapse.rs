@@ -209,6 +209,11 @@ pub fn injective(
 ) -> Result<(Mesh, Param, SimplifyReport)> {
     let start = Instant::now();
     let limits = validate(mesh, options)?;
+    // Edge collapse keeps a manifold mesh manifold; it cannot repair one that is not, and a
+    // non-manifold edge or vertex would survive into the control mesh (issue 20).
+    if let Some(at) = crate::mesh::first_non_manifold(mesh) {
+        return Err(Error::NotManifold(format!("mesh: {at}; simplification needs a manifold mesh")));
+    }
     let limit = options.max_abs_d.unwrap_or(mesh.bbox_diagonal());
     if !(limit.is_finite() && limit > 0.0) {
         return Err(Error::InvalidArgument(format!(

@@ -359,3 +359,50 @@ fn bunny_with_holes_to_500_and_one_percent() {
 fn statue_to_84_is_blocked_and_one_percent_is_reached() {
     real_scan("nefertiti-lowres.obj", &[84, 700], &[false, true], 0.99);
 }
+
+/// Issue 20 defect 3: NOT_MANIFOLD was documented, but an octahedron with a fin, one with a
+/// duplicated triangle and two octahedra sharing a vertex were simplified (OK) and their
+/// non-manifold edges or vertex survived into the control mesh.
+#[test]
+fn non_manifold_input_is_refused_with_the_element() {
+    use crate::mesh::topology::tests::octahedron;
+    let oct = octahedron();
+    let (p, t) = (oct.positions().to_vec(), oct.triangles().to_vec());
+    // A fin on edge (0, 2): a third triangle (0, 2, 6).
+    let mut fin_p = p.clone();
+    fin_p.push(Vec3::new(1.0, 1.0, 0.0));
+    let mut fin_t = t.clone();
+    fin_t.push([0, 2, 6]);
+    // The first face twice.
+    let mut dup_t = t.clone();
+    dup_t.push(t[0]);
+    // Two octahedra sharing vertex 0 (+X): the second is moved by +2X and its -X corner is 0.
+    let mut two_p = p.clone();
+    two_p.extend(p.iter().map(|&q| q + Vec3::new(2.0, 0.0, 0.0)));
+    let remap = |v: u32| if v == 1 { 0 } else { v + 6 };
+    let mut two_t = t.clone();
+    two_t.extend(t.iter().map(|f| f.map(remap)));
+    let cases = [
+        (Mesh::new(fin_p, fin_t).unwrap(), "edge (0, 2) is not manifold: used by 3 triangles"),
+        (Mesh::new(p.clone(), dup_t).unwrap(), "edge (0, 2) is not manifold: used by 3 triangles"),
+        (Mesh::new(two_p, two_t).unwrap(), "vertex 0 is not manifold: its triangles form 2 separate fans"),
+    ];
+    for (mesh, says) in cases {
+        for injective in [true, false] {
+            match injective_simplify(&mesh, &SimplifyOptions { injective, ..options(4) }) {
+                Err(Error::NotManifold(m)) => assert!(m.contains(says), "{m}"),
+                Err(e) => panic!("{says}: {e}"),
+                Ok(_) => panic!("{says}: accepted"),
+            }
+        }
+    }
+    // The octahedron itself still simplifies.
+    assert!(injective_simplify(&oct, &options(6)).is_ok());
+}
+
+fn injective_simplify(
+    mesh: &Mesh,
+    o: &SimplifyOptions,
+) -> crate::error::Result<(Mesh, Param, SimplifyReport)> {
+    injective(mesh, o, None)
+}

@@ -323,6 +323,14 @@ impl LayeredModel {
                         map.height
                     )));
                 }
+                // A NaN would drop out of the value range and be written as code 0 (issue 20).
+                if let Some(i) = map.values.iter().position(|d| !d.is_finite()) {
+                    let (x, y) = (i % map.width as usize, i / map.width as usize);
+                    return Err(Error::InvalidArgument(format!(
+                        "displacement image texel ({x}, {y}) (x, y from the top left) is {}; values must be finite",
+                        map.values[i]
+                    )));
+                }
                 let q = crate::displacement::image::quantisation_for(map.values, None);
                 let png = crate::displacement::image::encode_png(&image, None, q, "displacement")?;
                 (mesh, self.weights.select(&vertices), Some((png, q)))

@@ -123,6 +123,9 @@ impl Skeleton {
                     )));
                 }
             }
+            // Components near f64::MAX are finite but their squared norm is not (issue 20:
+            // (1e308, 1e308, 1e308, 1e308) was accepted, then failed in world transforms).
+            joint.bind.rotation = rescaled(joint.bind.rotation);
             if !joint.bind.is_finite() || joint.bind.rotation.length_squared() < 1e-12 {
                 return Err(Error::InvalidArgument(format!(
                     "joint {j} ('{}') has a non-finite or zero bind transform",
@@ -211,6 +214,7 @@ impl Skeleton {
         }
         let mut out = pose.clone();
         for (j, q) in out.rotations.iter_mut().enumerate() {
+            *q = rescaled(*q);
             let len2 = q.length_squared();
             if !q.is_finite() || len2 <= 1e-24 {
                 return Err(Error::InvalidArgument(format!(
@@ -296,4 +300,15 @@ fn topological_order(joints: &[Joint]) -> Result<Vec<usize>> {
         )));
     }
     Ok(order)
+}
+
+/// `q` divided by its largest component when its squared norm overflows (finite components
+/// near f64::MAX), so that normalising it gives the rotation it stands for; else `q` unchanged.
+fn rescaled(q: DQuat) -> DQuat {
+    if q.is_finite() && !q.length_squared().is_finite() {
+        let m = q.x.abs().max(q.y.abs()).max(q.z.abs()).max(q.w.abs());
+        q / m
+    } else {
+        q
+    }
 }

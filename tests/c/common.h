@@ -26,6 +26,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "layermesh.h"
@@ -128,6 +129,17 @@ LM_TEST_UNUSED static int test_summary(void) {
     fflush(stdout);
     return failed > 0 ? 1 : 0;
 }
+
+/* Milliseconds on a monotonic clock. */
+LM_TEST_UNUSED static double lm_test_now_ms(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec * 1e3 + (double)ts.tv_nsec / 1e6;
+}
+
+/* The most progress calls an operation of `ms` milliseconds may make: one per 1 % step, plus
+ * one per 50 ms of work (the library reports at least that often, whatever the step). */
+#define LM_MAX_PROGRESS_CALLS(ms) (101 + (int)((ms) / 50.0))
 
 /* A pointer value that no lm_* function may write: out_mesh sentinels. */
 LM_TEST_UNUSED static char lm_test_sentinel_byte;

@@ -327,6 +327,7 @@ static void test_progress(void) {
     LmMetroReport r = fresh_report(), plain = fresh_report();
     static Recorder rec;
     int i, monotone = 1, in_range = 1, ones = 0;
+    double t0, ms;
     CHECK(a != NULL && b != NULL);
     /* 2 x (40000 + vertices) samples in 4096-sample chunks: about 20 progress calls. (Kept
      * moderate so the program stays quick under valgrind on a debug build.) */
@@ -338,12 +339,14 @@ static void test_progress(void) {
     rec.probe = a;
     o.progress = record_progress;
     o.progress_user = &rec;
+    t0 = lm_test_now_ms();
     CHECK_OK(lm_metro(a, b, &o, &r));
+    ms = lm_test_now_ms() - t0;
     CHECK(memcmp(&r, &plain, sizeof r) == 0); /* progress does not change the result */
     CHECK_EQ_U64(rec.wrong_user, 0);
     CHECK_EQ_U64(rec.probe_failures, 0);
     CHECK(rec.calls >= 10);  /* called many times */
-    CHECK(rec.calls <= 101); /* throttled */
+    CHECK(rec.calls <= LM_MAX_PROGRESS_CALLS(ms)); /* throttled */
     CHECK(!rec.overflow);
     for (i = 0; i < rec.calls && i < MAX_CALLS; i++) {
         float f = rec.fractions[i];
@@ -361,9 +364,11 @@ static void test_progress(void) {
     /* With one worker thread: same promises, same result. */
     recorder_init(&rec);
     o.num_threads = 1;
+    t0 = lm_test_now_ms();
     CHECK_OK(lm_metro(a, b, &o, &r));
+    ms = lm_test_now_ms() - t0;
     CHECK(memcmp(&r, &plain, sizeof r) == 0);
-    CHECK(rec.calls >= 10 && rec.calls <= 101);
+    CHECK(rec.calls >= 10 && rec.calls <= LM_MAX_PROGRESS_CALLS(ms));
     CHECK(rec.calls > 0 && rec.fractions[rec.calls - 1] == 1.0f);
     monotone = 1;
     for (i = 1; i < rec.calls; i++) {

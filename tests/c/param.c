@@ -861,6 +861,7 @@ static void test_progress_threads_lifetimes(void) {
     LmParam *plain = NULL, *t1 = NULL, *t2 = NULL, *withp = NULL, *out = LM_SENTINEL_PARAM;
     static Recorder rec;
     Arrays a, b;
+    double build_ms;
     CHECK(c != NULL && d != NULL);
     CHECK_EQ_U64(lm_mesh_vertex_count(d), 6402);
 
@@ -899,13 +900,15 @@ static void test_progress_threads_lifetimes(void) {
     o.progress = record_progress;
     o.progress_user = &rec;
     FILL_REPORT(r);
+    build_ms = lm_test_now_ms();
     CHECK_OK(lm_param_build(c, d, &o, &withp, &r));
+    build_ms = lm_test_now_ms() - build_ms;
     CHECK(memcmp(&r, &plain_report, sizeof r) == 0);
     b = arrays_of(withp);
     CHECK(arrays_equal(&a, &b));
     arrays_free(&b);
     CHECK_EQ_U64(rec.wrong_user, 0);
-    CHECK(rec.calls >= 2 && rec.calls <= 101);
+    CHECK(rec.calls >= 2 && rec.calls <= LM_MAX_PROGRESS_CALLS(build_ms));
     CHECK(recorder_monotone_ending_at_one(&rec));
     printf("build progress: %d calls\n", rec.calls);
 

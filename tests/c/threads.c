@@ -118,6 +118,7 @@ int main(void) {
     LmMetroReport reference;
     LmTopologyReport reference_topo;
     int i, round;
+    double ms;
 
     shared_a = make_grid(100, NULL, 0.0); /* 10201 vertices, 20000 triangles */
     shared_b = make_grid(40, ripple, 0.02);
@@ -149,6 +150,7 @@ int main(void) {
         CHECK(!"pthread_barrier_init");
         return test_summary();
     }
+    ms = lm_test_now_ms();
     for (i = 0; i < THREADS; i++) {
         memset(&workers[i], 0, sizeof workers[i]);
         workers[i].id = i;
@@ -157,6 +159,7 @@ int main(void) {
         CHECK(pthread_create(&tids[i], NULL, run_worker, &workers[i]) == 0);
     }
     for (i = 0; i < THREADS; i++) CHECK(pthread_join(tids[i], NULL) == 0);
+    ms = lm_test_now_ms() - ms;
     pthread_barrier_destroy(&barrier);
 
     for (i = 0; i < THREADS; i++) {
@@ -169,7 +172,7 @@ int main(void) {
         CHECK(memcmp(&w->topo, &reference_topo, sizeof reference_topo) == 0);
         CHECK_EQ_U64(w->progress_wrong_user, 0);
         CHECK_EQ_U64(w->progress_not_monotone, 0);
-        CHECK(w->progress_calls >= 2 * ROUNDS && w->progress_calls <= 101 * ROUNDS);
+        CHECK(w->progress_calls >= 2 * ROUNDS && w->progress_calls <= ROUNDS * LM_MAX_PROGRESS_CALLS(ms));
     }
 
     lm_mesh_destroy(shared_a);

@@ -38,8 +38,7 @@ pub(crate) mod gltf;
 mod obj;
 mod ply;
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::Path;
 #[cfg(test)]
 use std::path::PathBuf;
@@ -136,8 +135,7 @@ fn gltf_not_writable(path: &Path) -> Error {
 pub fn load(path: &Path) -> Result<(Mesh, LoadReport)> {
     let kind = kind_of(path).ok_or_else(|| unsupported_extension(path, ".obj, .ply, .gltf or .glb"))?;
     let name = path.display().to_string();
-    let bytes = std::fs::read(path)
-        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot read file: {e}") })?;
+    let bytes = crate::files::read(path)?;
     match kind {
         Kind::Obj => read_obj(&bytes, &name),
         Kind::Ply => read_ply(&bytes, &name),
@@ -164,19 +162,9 @@ pub fn save_as(mesh: &Mesh, path: &Path, format: Format) -> Result<()> {
     if matches!(format, Format::Gltf | Format::Glb) {
         return Err(gltf_not_writable(path));
     }
-    let name = path.display().to_string();
-    let file = File::create(path)
-        .map_err(|e| Error::Io { path: name.clone(), message: format!("cannot create file: {e}") })?;
-    let mut out = BufWriter::with_capacity(1 << 16, file);
-    let written = match format {
-        Format::Obj => write_obj(mesh, &mut out),
-        _ => write_ply(mesh, format, &mut out),
-    }
-    .and_then(|()| out.flush());
-    drop(out);
-    written.map_err(|e| {
-        let _ = std::fs::remove_file(path);
-        Error::Io { path: name, message: format!("cannot write file: {e}") }
+    crate::files::write_atomic_with(path, |out| match format {
+        Format::Obj => write_obj(mesh, out),
+        _ => write_ply(mesh, format, out),
     })
 }
 
