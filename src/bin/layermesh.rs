@@ -508,6 +508,9 @@ fn param_cmd(args: &Args) -> Result<(), String> {
     let [pc, pd] = args.positional.as_slice() else {
         return Err("param takes two meshes CONTROL DETAIL".into());
     };
+    if let Some(out) = args.value("-o") {
+        check_output_dir("-o", out)?;
+    }
     let options = ParamOptions { max_abs_d: args.number::<f64>("--max-abs-d")?, ..Default::default() };
     let defaults = CheckOptions::default();
     let check_options = CheckOptions {
@@ -615,69 +618,35 @@ fn param_cmd(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-/// Reads a vertex index file: after removing `#` comments, every non-blank line holds exactly
-/// `per_line` (None: any number of) whitespace-separated 0-based vertex indices below
-/// `vertex_count`. Returns each line's indices with its 1-based line number.
+/// Reads a vertex index file (layermesh::simplify::locks): after removing `#` comments, every
+/// non-blank line holds exactly `per_line` (None: any number of) whitespace-separated 0-based
+/// vertex indices below `vertex_count`. Returns each line's indices with its 1-based line number.
 fn read_index_file(
     path: &str,
     per_line: Option<usize>,
     vertex_count: usize,
 ) -> Result<Vec<(usize, Vec<u32>)>, String> {
-    let what = match per_line {
-        Some(1) => "one vertex index",
-        _ => "two vertex indices",
-    };
-    read_fields_file(path, |bad, fields| {
-        if per_line.is_some_and(|k| fields.len() != k) {
-            return Err(bad(format!(
-                "expected {what}, found {} fields '{}'",
-                fields.len(),
-                fields.join(" ")
-            )));
-        }
-        fields.iter().map(|f| parse_vertex(f, vertex_count).map_err(bad)).collect()
-    })
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: cannot read file: {e}"))?;
+    layermesh::simplify::locks::parse_index_lines(&text, path, per_line, vertex_count)
 }
 
-/// Reads a text file line by line: `#` starts a comment, blank lines are skipped, and every
-/// other line's whitespace-separated fields go to `parse` with a function that turns a message
-/// into the `PATH: line N: message` error. Returns each parsed line with its 1-based number.
+/// Reads a text file line by line (layermesh::simplify::locks::parse_fields_lines).
 fn read_fields_file<T>(
     path: &str,
-    mut parse: impl FnMut(&dyn Fn(String) -> String, &[&str]) -> Result<T, String>,
+    parse: impl FnMut(&dyn Fn(String) -> String, &[&str]) -> Result<T, String>,
 ) -> Result<Vec<(usize, T)>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: cannot read file: {e}"))?;
-    let mut lines = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let bad = |message: String| format!("{path}: line {}: {message}", n + 1);
-        let fields: Vec<&str> = line.split('#').next().unwrap_or("").split_whitespace().collect();
-        if fields.is_empty() {
-            continue;
-        }
-        lines.push((n + 1, parse(&bad, &fields)?));
-    }
-    Ok(lines)
+    layermesh::simplify::locks::parse_fields_lines(&text, path, parse)
 }
 
-/// A 0-based vertex index below `vertex_count`; the error is the message for `read_fields_file`.
-fn parse_vertex(field: &str, vertex_count: usize) -> Result<u32, String> {
-    let i: u64 =
-        field.parse().map_err(|_| format!("'{field}' is not a vertex index (a non-negative integer)"))?;
-    if i >= vertex_count as u64 {
-        return Err(format!(
-            "vertex {i} is out of range: the mesh has {vertex_count} vertices (indices are 0-based)"
-        ));
-    }
-    Ok(i as u32)
-}
-
-/// Fails unless `path`'s directory exists (checked before a long run, not after it).
+/// Fails unless `path`'s directory exists and a file can be created there (checked before a
+/// long run, not after it). Outputs are written to a temporary file renamed into place.
 fn check_output_dir(option: &str, path: &str) -> Result<(), String> {
     match Path::new(path).parent() {
         Some(dir) if !dir.as_os_str().is_empty() && !dir.is_dir() => {
             Err(format!("{option} {path}: directory {} does not exist", dir.display()))
         }
-        _ => Ok(()),
+        _ => layermesh::files::check_writable(Path::new(path)).map_err(|e| format!("{option} {e}")),
     }
 }
 
@@ -1162,7 +1131,7 @@ fn read_landmarks(path: &str, vertex_count: usize) -> Result<Vec<(usize, Landmar
                 fields.join(" ")
             )));
         }
-        let vertex = parse_vertex(fields[0], vertex_count).map_err(bad)?;
+        let vertex = layermesh::simplify::locks::parse_vertex(fields[0], vertex_count).map_err(bad)?;
         let mut target = [0.0; 3];
         for (c, f) in target.iter_mut().zip(&fields[1..]) {
             *c = f
@@ -1645,7 +1614,7 @@ fn animate_cmd(args: &Args) -> Result<(), String> {
     }
     let start = Instant::now();
 
-    let read = |path: &str| std::fs::read(path).map_err(|e| format!("{path}: cannot read file: {e}"));
+    let read = |path: &str| layermesh::files::read(Path::new(path)).map_err(|e| e.to_string());
     let base = |path: &str| Path::new(path).parent().map(Path::to_path_buf);
     let model = read_gltf_model(&read(model_path)?, model_path, base(model_path).as_deref())
         .map_err(|e| e.to_string())?;
@@ -1804,7 +1773,7 @@ fn animate_cmd(args: &Args) -> Result<(), String> {
     let bytes = layered
         .to_glb(&LayeredExport { clip: Some(&clip), map: map_layer, detail: with_detail })
         .map_err(|e| e.to_string())?;
-    std::fs::write(out, &bytes).map_err(|e| format!("{out}: cannot write file: {e}"))?;
+    layermesh::files::write_atomic(Path::new(out), &bytes).map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
     let r = &model.repairs;
     if args.has("--json") {

@@ -23,6 +23,7 @@
 //! the returned mesh with the same envelope.
 
 mod collapse;
+pub mod locks;
 mod quadric;
 mod remap;
 #[cfg(test)]
@@ -32,6 +33,7 @@ use crate::metro::{MetroOptions, MetroReport};
 use crate::param::CheckReport;
 
 pub use collapse::injective;
+pub use locks::parse_index_lines;
 
 /// Options of [`injective`]. At least one of `target_triangles`, `max_error` and
 /// `max_error_relative` must be set.
