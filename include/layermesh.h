@@ -369,15 +369,19 @@ typedef struct LmAtlasOptions {
   uint32_t width;
   uint32_t height;
   /**
-   * Empty texels kept around every chart on every side; finite and >= 0, default 2. Charts
+   * Empty texels kept around every chart on every side; finite and >= 0, default 2, and
+   * 2 gutters + 1 texel must fit the image's shorter side. Charts
    * end up at least 2 gutters + 1 texel apart, and a gutter + half a texel from the border.
    */
   double gutter_texels;
 } LmAtlasOptions;
 
 /**
- * Progress callback: `fraction` is in [0, 1], monotone, and the last call on success is
- * exactly 1.0. **Return non-zero to cancel** (the operation then returns LM_STATUS_CANCELLED
+ * Progress callback: `fraction` is in [0, 1], monotone (non-decreasing), and the last call on
+ * success is exactly 1.0. It is called at every 1 % of the work and also whenever 50 ms have
+ * passed since the previous call (at the operation's next checkpoint), so that a long
+ * operation reports, and a cancel lands, quickly whatever its size (lm_metro: within a few ms
+ * at LM_METRO_MAX_SAMPLES). **Return non-zero to cancel** (the operation then returns LM_STATUS_CANCELLED
  * with its outputs untouched). Calls are serialized but may come from any thread; the callback
  * must not unwind (no C++ exceptions, no longjmp) and may call other lm_* functions.
  */
@@ -1618,7 +1622,7 @@ struct LmBakeOptions lm_bake_options_default(void);
  *   image size (as lm_atlas_report).
  *
  * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (width or height outside [1,
- * LM_ATLAS_MAX_SIZE], gutter negative or not finite, reserved0, options/report size; the
+ * LM_ATLAS_MAX_SIZE], gutter negative, not finite or wider than the image, reserved0, options/report size; the
  * charts do not fit the image at that gutter: too many triangles for the size),
  * _UNSUPPORTED (options from a newer header), _OUT_OF_MEMORY, _INTERNAL. Outputs are written
  * only on success. Thread-safe; reentrant.
@@ -2171,6 +2175,8 @@ LmStatus lm_mesh_load_with_report(const char *path,
  * Saves a mesh as OBJ (.obj) or binary little-endian PLY (.ply), with UVs and stored normals
  * when present. Floats are written so that reading back is bit-exact.
  *
+ * The file is written to a temporary file beside `path` and renamed into place, so `path`
+ * never holds a partial file (a kill or a full disk leaves the old file or none).
  * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT, _IO, _UNSUPPORTED (extension),
  * _INTERNAL. Thread-safe.
  */
@@ -2415,6 +2421,8 @@ LmStatus lm_param_check_triangles(const struct LmParam *param,
  * Saves the parameterisation with its control mesh as a self-contained `.lmp` file (binary,
  * little-endian, content hash; see src/param/io.rs). Values are stored exactly.
  *
+ * The file is written to a temporary file beside `path` and renamed into place, so `path`
+ * never holds a partial file.
  * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (path empty or not UTF-8), _IO,
  * _INTERNAL. Thread-safe.
  */
@@ -2765,7 +2773,9 @@ LmStatus lm_animate_frame(const struct LmSkin *skin,
  * both given: width * height floats) the displacement map as a 16-bit PNG image, the atlas
  * becoming the control mesh's TEXCOORD_0 (referenced from the material's extras, glTF having
  * no displacement slot). The file passes the Khronos glTF validator. Returns LM_STATUS_OK,
- * _NULL_ARGUMENT, _INVALID_ARGUMENT, _INVALID_ATLAS, _IO, _OUT_OF_MEMORY, _INTERNAL.
+ * _NULL_ARGUMENT, _INVALID_ARGUMENT (also a map value NaN or infinite, naming the texel),
+ * _INVALID_ATLAS, _IO, _OUT_OF_MEMORY, _INTERNAL. The file is written to a temporary file
+ * beside `path` and renamed into place, so `path` never holds a partial file.
  */
 LM_NODISCARD
 LmStatus lm_export_gltf(const char *path,

@@ -57,6 +57,17 @@ pub enum Error {
 
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// Err(OutOfMemory) when `bytes` (the peak of a computation's buffers, sized by a caller's
+/// request) cannot be allocated now: tried with `try_reserve_exact` and released. Rust aborts
+/// when a later infallible allocation fails, so a request this machine cannot hold is refused
+/// up front (issue 20: a 32768 x 32768 bake aborted with "memory allocation failed").
+pub fn ensure_allocatable(bytes: usize, what: &str) -> Result<()> {
+    let mut probe: Vec<u8> = Vec::new();
+    probe.try_reserve_exact(bytes).map_err(|_| {
+        Error::OutOfMemory(format!("{what} needs about {bytes} bytes, which cannot be allocated"))
+    })
+}
+
 const AXES: [&str; 3] = ["x", "y", "z"];
 
 impl fmt::Display for Error {

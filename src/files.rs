@@ -65,13 +65,7 @@ pub fn write_atomic_with(
         path: name.clone(),
         message: format!("cannot create file (temporary {}): {e}", tmp.display()),
     })?;
-    let written = (|| {
-        let mut out = BufWriter::with_capacity(1 << 16, &file);
-        fill(&mut out)?;
-        out.flush()?;
-        drop(out);
-        file.sync_all()
-    })();
+    let written = fill_and_sync(&file, fill);
     drop(file);
     let done = written.map_err(|e| format!("cannot write file: {e}")).and_then(|()| {
         std::fs::rename(&tmp, path).map_err(|e| format!("cannot rename the temporary file into place: {e}"))
@@ -80,6 +74,18 @@ pub fn write_atomic_with(
         let _ = std::fs::remove_file(&tmp);
         Error::Io { path: name, message }
     })
+}
+
+/// Runs `fill` on a buffered writer of `file`, flushes it and syncs the file to disk.
+fn fill_and_sync(
+    file: &File,
+    fill: impl FnOnce(&mut BufWriter<&File>) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let mut out = BufWriter::with_capacity(1 << 16, file);
+    fill(&mut out)?;
+    out.flush()?;
+    drop(out);
+    file.sync_all()
 }
 
 /// Err(Io) naming `path` when a file cannot be created beside it (its directory is missing or

@@ -280,17 +280,46 @@ fn documented_statuses() -> Vec<(String, Vec<String>)> {
         let decl = decl.trim();
         if let Some(name) = decl.strip_prefix("LM_NODISCARD").unwrap_or(decl).trim().strip_prefix("LmStatus ")
         {
-            let text = doc.find("Returns").map_or("", |i| &doc[i..]);
-            let tokens: std::collections::BTreeSet<&str> = text
-                .split(|c: char| !(c.is_ascii_uppercase() || c == '_'))
-                .map(|t| t.trim_start_matches("LM_STATUS").trim_start_matches('_'))
-                .collect();
-            let listed = statuses.iter().filter(|s| tokens.contains(s.as_str())).cloned().collect();
-            out.push((name.trim().to_string(), listed));
+            // The statuses follow "Returns"; a doc without it ("As lm_other, and ...") lists
+            // them in its text and inherits lm_other's.
+            let returns = doc.find("Returns");
+            let text = returns.map_or(doc, |i| &doc[i..]);
+            let words: Vec<&str> =
+                text.split(|c: char| c.is_whitespace() || matches!(c, ',' | '(' | ')' | ';')).collect();
+            let status_of = |w: &str| {
+                let t = w.trim_matches(|c: char| !(c.is_ascii_alphanumeric() || c == '_'));
+                let t = t.trim_start_matches("LM_STATUS").trim_start_matches('_');
+                statuses.iter().find(|s| s.as_str() == t).cloned()
+            };
+            // "Returns as lm_other" inherits lm_other's list; "no _X" removes X.
+            let base = if returns.is_some() {
+                (words.len() > 2 && words[1] == "as" && words[2].starts_with("lm_")).then(|| words[2])
+            } else {
+                words
+                    .windows(2)
+                    .find(|w| w[0].eq_ignore_ascii_case("as") && w[1].starts_with("lm_"))
+                    .map(|w| w[1])
+            };
+            let inherits = base.map(|b| b.trim_end_matches(|c: char| !c.is_ascii_alphanumeric()).to_string());
+            let removed: Vec<String> =
+                words.windows(2).filter(|w| w[0] == "no").filter_map(|w| status_of(w[1])).collect();
+            let listed: Vec<String> =
+                words.iter().filter_map(|w| status_of(w)).filter(|s| !removed.contains(s)).collect();
+            out.push((name.trim().to_string(), listed, inherits, removed));
         }
         rest = after;
     }
-    out
+    let direct: Vec<(String, Vec<String>)> = out.iter().map(|(n, l, _, _)| (n.clone(), l.clone())).collect();
+    out.into_iter()
+        .map(|(name, mut listed, inherits, removed)| {
+            if let Some((_, base)) = inherits.and_then(|b| direct.iter().find(|(n, _)| *n == b)) {
+                listed.extend(base.iter().filter(|s| !removed.contains(s)).cloned());
+            }
+            listed.sort();
+            listed.dedup();
+            (name, listed)
+        })
+        .collect()
 }
 
 /// Pairs (function, status) the header lists that tests/c/statuses.c does not produce yet,
@@ -299,6 +328,7 @@ const KNOWN_GAPS: &[(&str, &str, &str)] = &[
     ("lm_atlas_generate", "OUT_OF_MEMORY", "needs a control mesh larger than memory"),
     ("lm_atlas_from_mesh_uvs", "OUT_OF_MEMORY", "allocations follow the mesh, which exists"),
     ("lm_atlas_from_corner_uvs", "OUT_OF_MEMORY", "allocations follow the mesh, which exists"),
+    ("lm_displacement_bake_faces", "OUT_OF_MEMORY", "level <= 6 bounds the arrays by the mesh"),
     ("lm_displacement_rebuild", "OUT_OF_MEMORY", "level <= 6 bounds the output by the mesh"),
     ("lm_displacement_rebuild_faces", "OUT_OF_MEMORY", "level <= 6 bounds the output by the mesh"),
     ("lm_displacement_write", "OUT_OF_MEMORY", "the image exists in the caller's memory"),
@@ -314,6 +344,7 @@ const KNOWN_GAPS: &[(&str, &str, &str)] = &[
     ("lm_export_gltf", "OUT_OF_MEMORY", "allocations follow the handles, which exist"),
     ("lm_fit", "OUT_OF_MEMORY", "allocations follow the inputs, which exist"),
     ("lm_motion_retarget", "OUT_OF_MEMORY", "allocations follow the skeletons, which exist"),
+    ("lm_skeleton_create", "OUT_OF_MEMORY", "the caller's arrays are as large as the joint count"),
 ];
 
 /// Issue 20: every status the header lists for a function is produced by some input

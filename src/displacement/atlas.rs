@@ -215,7 +215,7 @@ impl Atlas {
         // (1e20 used to allocate without bound: issue 20).
         if 2.0 * gutter + 1.0 > width.min(height) as f64 {
             return Err(Error::InvalidArgument(format!(
-                "atlas gutter_texels {gutter} leaves no room in a {width}x{height} image: the charts do not fit (2 gutters + 1 texel must fit its shorter side)"
+                "atlas gutter_texels {gutter} is too wide: the charts do not fit a {width}x{height} atlas (2 gutters + 1 texel must fit its shorter side)"
             )));
         }
         // Texels per packing cell.

@@ -1053,6 +1053,10 @@ pub fn bake_image(
             "image size {width} x {height} is out of range 1..={MAX_IMAGE_SIDE}"
         )));
     }
+    // The texel buffers (owner, class, cover, values, mask and the f32 copies) take about
+    // 48 bytes per texel at their peak.
+    let texels = width as usize * height as usize;
+    crate::error::ensure_allocatable(texels.saturating_mul(48), &format!("a {width} x {height} bake"))?;
     let tracker = Tracker::new(progress, 4);
     let domain = TexelDomain::new(atlas, width, height, options.gutter_texels);
     let (values, mask, report) = bake_domain(&domain, param, control, detail, options, &tracker)?;

@@ -337,6 +337,58 @@ done:
     lm_mesh_destroy(detail);
 }
 
+/* Found by tests/c/statuses.c: lm_displacement_bake at LM_ATLAS_MAX_SIZE aborted ("memory
+ * allocation of 4294967296 bytes failed") where its buffers did not fit; it is OUT_OF_MEMORY.
+ * In a child limited to 1 GiB, with a thread count not used before (pools made before a fork
+ * have no threads in the child). */
+static void bake_at_max_size_is_out_of_memory_not_abort(void) {
+    LmMesh *control = sphere(1, NULL), *detail = sphere(3, bumpy);
+    LmParam *param = NULL;
+    LmAtlas *atlas = NULL;
+    LmAtlasOptions ao = lm_atlas_options_default();
+    pid_t pid;
+    int status = 0;
+    if (slow_tool()) {
+        printf("bake_at_max_size_is_out_of_memory_not_abort: skipped under valgrind/ASan\n");
+        lm_mesh_destroy(control);
+        lm_mesh_destroy(detail);
+        return;
+    }
+    ao.width = 64;
+    ao.height = 64;
+    CHECK_OK(lm_param_build(control, detail, NULL, &param, NULL));
+    CHECK_OK(lm_atlas_generate(control, &ao, &atlas, NULL));
+    fflush(stdout);
+    pid = fork();
+    if (pid == 0) {
+        struct rlimit lim;
+        LmBakeOptions bo = lm_bake_options_default();
+        static float one[1];
+        static uint8_t mask[1];
+        LmStatus s;
+        alarm(60);
+        lim.rlim_cur = lim.rlim_max = (rlim_t)1 << 30;
+        if (setrlimit(RLIMIT_AS, &lim) != 0) _exit(100);
+        bo.num_threads = 3;
+        /* The capacity claims the full image: the call must fail before writing. */
+        s = lm_displacement_bake(param, control, detail, atlas, LM_ATLAS_MAX_SIZE, LM_ATLAS_MAX_SIZE, &bo, one, mask,
+                                 (size_t)LM_ATLAS_MAX_SIZE * LM_ATLAS_MAX_SIZE, NULL);
+        if (s == LM_STATUS_OUT_OF_MEMORY && strstr(lm_last_error_message(), "32768 x 32768") != NULL) _exit(0);
+        fprintf(stderr, "lm_displacement_bake: %s: %s\n", lm_status_name(s), lm_last_error_message());
+        _exit(102);
+    }
+    CHECK(pid > 0);
+    if (pid > 0) {
+        CHECK(waitpid(pid, &status, 0) == pid);
+        CHECK(WIFEXITED(status)); /* not SIGABRT */
+        CHECK_EQ_I64(WIFEXITED(status) ? WEXITSTATUS(status) : -1, 0);
+    }
+    lm_atlas_destroy(atlas);
+    lm_param_destroy(param);
+    lm_mesh_destroy(control);
+    lm_mesh_destroy(detail);
+}
+
 int main(void) {
     metro_max_samples_cancels_promptly_without_abort();
     atlas_huge_gutter_is_invalid_argument();
@@ -345,5 +397,6 @@ int main(void) {
     skeleton_huge_quaternion_is_normalised();
     mesh_load_endless_file_is_out_of_memory();
     param_load_out_of_range_values_is_parse();
+    bake_at_max_size_is_out_of_memory_not_abort();
     return test_summary();
 }

@@ -45,6 +45,7 @@ static const char *BVH = "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 
         if (pid_ == 0) {                                                      \
             struct rlimit lim_;                                               \
             lim_.rlim_cur = lim_.rlim_max = (rlim_t)1 << 30;                  \
+            alarm(60); /* a hang (e.g. a pool forked mid-use) ends the child */ \
             if (setrlimit(RLIMIT_AS, &lim_) == 0) { call; }                   \
             fflush(stdout);                                                   \
             _exit(0);                                                         \
@@ -53,7 +54,7 @@ static const char *BVH = "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 
     } while (0)
 
 int main(void) {
-    LmMesh *control = sphere(2, NULL), *detail = sphere(6, bumpy), *m = NULL, *grid = make_grid(4, NULL, 0.0);
+    LmMesh *control = sphere(2, NULL), *detail = sphere(6, bumpy), *m = NULL, *grid = make_grid(3, NULL, 0.0);
     LmParam *param = NULL, *pout = NULL;
     LmAtlas *atlas = NULL, *aout = NULL;
     LmSkeleton *sk = NULL, *skout = NULL;
@@ -127,10 +128,10 @@ int main(void) {
     P(lm_mesh_create_with_attributes, NULL, 3, 0, NULL, 0, NULL, 0, tri_t, 1, &m);
     P(lm_mesh_create_with_attributes, tri_p, 3, 0, NULL, 0, NULL, 0, bad_t, 1, &m);
     P(lm_mesh_create_with_attributes, tri_p, (size_t)UINT32_MAX, 0, NULL, 0, NULL, 0, tri_t, 1, &m);
-    P(lm_mesh_copy_positions, detail, big, 3 * nv, 0);
-    P(lm_mesh_copy_positions, NULL, big, 3 * nv, 0);
-    P(lm_mesh_copy_positions, detail, big, 3 * nv, 5);
-    P(lm_mesh_copy_positions, detail, big, 2, 0);
+    P(lm_mesh_copy_positions, detail, big, 3 * nv);
+    P(lm_mesh_copy_positions, NULL, big, 3 * nv);
+    P(lm_mesh_copy_positions, detail, (float *)(void *)((char *)big + 1), 3 * nv);
+    P(lm_mesh_copy_positions, detail, big, 2);
     P(lm_mesh_copy_triangles, detail, bigu, 3 * nt);
     P(lm_mesh_copy_triangles, NULL, bigu, 3 * nt);
     P(lm_mesh_copy_triangles, detail, (uint32_t *)(void *)((char *)bigu + 1), 3 * nt);
@@ -373,6 +374,9 @@ int main(void) {
         P(lm_atlas_from_corner_uvs, NULL, uv, 1, &aout);
         P(lm_atlas_from_corner_uvs, a, uv, 2, &aout);
         P(lm_atlas_from_corner_uvs, a, flat, 1, &aout);
+        flat[0] = NAN;
+        P(lm_atlas_from_corner_uvs, a, flat, 1, &aout);
+        P(lm_atlas_from_corner_uvs, a, (const float *)(void *)((const char *)uv + 2), 1, &aout);
         lm_mesh_destroy(a);
     }
     P(lm_atlas_report, atlas, control, 64, 64, &ar);
@@ -396,6 +400,15 @@ int main(void) {
         P(lm_displacement_bake, cp, control, detail, atlas, 64, 64, &bo, big, flags, 10, &br);
         P(lm_displacement_bake, cp, control, detail, atlas, 1u << 20, 1u << 20, &bo, big, flags, (size_t)1 << 40, &br);
         P(lm_displacement_bake, cp, grid, detail, atlas, 64, 64, &bo, big, flags, 64 * 64, &br); /* atlas for another mesh */
+        if (getenv("LM_UNDER_VALGRIND") == NULL && getenv("LM_UNDER_ASAN") == NULL) {
+            /* The largest image, in 1 GiB of address space: its buffers cannot be allocated.
+             * A thread count not used before: its pool is made in the child (forked pools have
+             * no threads). */
+            bo.num_threads = 3;
+            IN_SMALL_ADDRESS_SPACE(P(lm_displacement_bake, cp, control, detail, atlas, LM_ATLAS_MAX_SIZE, LM_ATLAS_MAX_SIZE,
+                                     &bo, big, flags, (size_t)LM_ATLAS_MAX_SIZE * LM_ATLAS_MAX_SIZE, &br));
+            bo.num_threads = 0;
+        }
         bo.progress = cancel_now;
         P(lm_displacement_bake, cp, control, detail, atlas, 64, 64, &bo, big, flags, 64 * 64, &br);
         bo = lm_bake_options_default();
@@ -453,7 +466,7 @@ int main(void) {
     /* --- lm_fit --- */
     fo.flags = LM_FIT_NO_METRO;
     fo.matching = LM_FIT_MATCHING_CLOSEST_POINT;
-    CHECK_OK(lm_mesh_copy_positions(detail, big, 3 * nv, 0));
+    CHECK_OK(lm_mesh_copy_positions(detail, big, 3 * nv));
     P(lm_fit, control, big, nv, 0, &fo, NULL, NULL, &m, &fr);
     lm_mesh_destroy(m);
     P(lm_fit, NULL, big, nv, 0, &fo, NULL, NULL, &m, &fr);
@@ -499,6 +512,7 @@ int main(void) {
     P(lm_skeleton_load, "st.bvh", &skout);
     lm_skeleton_destroy(skout);
     P(lm_skeleton_load, NULL, &skout);
+    write_text("st.xyz", "x");
     P(lm_skeleton_load, "st.xyz", &skout);
     P(lm_skeleton_load, "missing.bvh", &skout);
     P(lm_skeleton_load, "st_bad.bvh", &skout);
@@ -519,9 +533,12 @@ int main(void) {
     P(lm_motion_pose, motion, 9, bigd, bigd + 8);
     {
         LmSkeleton *ms = NULL;
-        const char *src[1] = {"Hips"}, *dst[1] = {"nobody"};
+        const char *src[1] = {"Hips"}, *dst[1] = {"nobody"}, *same[2] = {"Hips", "Chest"};
         CHECK_OK(lm_motion_skeleton(motion, &ms));
         P(lm_motion_retarget, motion, ms, NULL, NULL, 0, 1.0, &mout);
+        lm_motion_destroy(mout);
+        mout = NULL;
+        P(lm_motion_retarget, motion, ms, same, same, 2, 1.0, &mout);
         lm_motion_destroy(mout);
         P(lm_motion_retarget, NULL, ms, NULL, NULL, 0, 1.0, &mout);
         P(lm_motion_retarget, motion, ms, src, dst, 1, 1.0, &mout);
@@ -529,9 +546,10 @@ int main(void) {
         lm_skeleton_destroy(ms);
     }
     nv = lm_mesh_vertex_count(control);
-    joints = (uint32_t *)calloc(4 * nv, sizeof *joints);
-    weights = (float *)calloc(4 * nv, sizeof *weights);
-    for (v = 0; v < nv && weights != NULL; v++) weights[4 * v] = 1.0f;
+    /* Room for the grid's 25 vertices too. */
+    joints = (uint32_t *)calloc(4 * (nv + 25), sizeof *joints);
+    weights = (float *)calloc(4 * (nv + 25), sizeof *weights);
+    for (v = 0; v < nv + 25 && weights != NULL; v++) weights[4 * v] = 1.0f;
     P(lm_skin_create, sk, control, joints, weights, &skin, NULL);
     P(lm_skin_create, NULL, control, joints, weights, &sout, NULL);
     if (weights != NULL) weights[0] = -1.0f;
@@ -610,6 +628,7 @@ int main(void) {
     remove("st.bvh");
     remove("st_bad.bvh");
     remove("st.glb");
+    remove("st.xyz");
     remove("st_bad.glb");
     free(joints);
     free(weights);
