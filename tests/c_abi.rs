@@ -343,6 +343,7 @@ const KNOWN_GAPS: &[(&str, &str, &str)] = &[
     ("lm_detail_from_image", "OUT_OF_MEMORY", "level <= 6 bounds the output by the mesh"),
     ("lm_export_gltf", "OUT_OF_MEMORY", "allocations follow the handles, which exist"),
     ("lm_fit", "OUT_OF_MEMORY", "allocations follow the inputs, which exist"),
+    ("lm_fit_mesh", "OUT_OF_MEMORY", "allocations follow the inputs, which exist"),
     ("lm_motion_retarget", "OUT_OF_MEMORY", "allocations follow the skeletons, which exist"),
     ("lm_skeleton_create", "OUT_OF_MEMORY", "the caller's arrays are as large as the joint count"),
 ];

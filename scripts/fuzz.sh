@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Runs every cargo-fuzz target in fuzz/ for SECONDS each (default 30), one after another, under
+# AddressSanitizer (cargo-fuzz's default), with libFuzzer's malloc limit so that an allocation
+# sized by the input beyond 1 GiB counts as a crash. Installs cargo-fuzz if missing (needs the
+# nightly toolchain). The committed seeds (fuzz/corpus/<target>/seed-*) are read; new corpus
+# entries go to target/fuzz-corpus/<target>, crashes to target/fuzz-artifacts/<target>/.
+#
+#   bash scripts/fuzz.sh            # 30 s per target (the test command's run)
+#   bash scripts/fuzz.sh 600        # the longer run: 10 minutes per target
+#   FUZZ_TARGETS="read_obj read_ply" bash scripts/fuzz.sh 60
+#
+# Prints one line per target (executions, corpus size, crashes) and exits non-zero if any
+# target crashed; reproduce with
+#   cargo +nightly fuzz run TARGET target/fuzz-artifacts/TARGET/crash-...
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seconds="${1:-30}"
+
+if ! cargo +nightly --version >/dev/null 2>&1; then
+  echo "fuzz.sh: the nightly toolchain is required (rustup toolchain install nightly)" >&2
+  exit 2
+fi
+if ! cargo +nightly fuzz --version >/dev/null 2>&1; then
+  echo "fuzz.sh: installing cargo-fuzz"
+  cargo install cargo-fuzz --locked
+fi
+
+targets="${FUZZ_TARGETS:-$(cargo +nightly fuzz list)}"
+start=$(date +%s)
+nice cargo +nightly fuzz build --release >/dev/null
+echo "fuzz.sh: targets built in $(( $(date +%s) - start )) s"
+
+failed=0
+summary=()
+for t in $targets; do
+  corpus="target/fuzz-corpus/$t"
+  artifacts="target/fuzz-artifacts/$t/"
+  mkdir -p "$corpus" "$artifacts" "fuzz/corpus/$t"
+  log="target/fuzz-$t.log"
+  set +e
+  nice cargo +nightly fuzz run --release "$t" "$corpus" "fuzz/corpus/$t" -- \
+    -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=20 \
+    -artifact_prefix="$artifacts" -print_final_stats=1 >"$log" 2>&1
+  rc=$?
+  set -e
+  execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
+  crashes=$(find "$artifacts" -type f \( -name 'crash-*' -o -name 'oom-*' -o -name 'timeout-*' -o -name 'leak-*' \) | wc -l)
+  entries=$(find "$corpus" -type f | wc -l)
+  line="$t: ${execs:-?} executions in ${seconds} s, corpus $entries, exit $rc, artifacts $crashes"
+  summary+=("$line")
+  echo "fuzz.sh: $line"
+  if [ "$rc" -ne 0 ] || [ "$crashes" -ne 0 ]; then
+    failed=1
+    tail -40 "$log" >&2
+  fi
+done
+printf '\nfuzz.sh summary (%s s per target, %s s in all):\n' "$seconds" "$(( $(date +%s) - start ))"
+printf '  %s\n' "${summary[@]}"
+exit $failed
