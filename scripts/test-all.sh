@@ -35,6 +35,26 @@ cargo build --release
 step "rust tests, C ABI tests under valgrind, header drift"
 LM_VALGRIND=1 cargo test --release
 
+step "nightly toolchain and cargo-fuzz (fuzzing, sanitizers)"
+t0=$(date +%s)
+if ! cargo +nightly --version >/dev/null 2>&1; then
+  rustup toolchain install nightly --profile minimal
+fi
+if ! cargo +nightly fuzz --version >/dev/null 2>&1; then
+  cargo install cargo-fuzz --locked
+fi
+echo "nightly and cargo-fuzz ready in $(( $(date +%s) - t0 )) s"
+
+step "fuzzing: every target for 30 s (scripts/fuzz.sh)"
+t0=$(date +%s)
+bash scripts/fuzz.sh 30
+echo "fuzzing took $(( $(date +%s) - t0 )) s"
+
+step "C ABI tests under AddressSanitizer and UBSan (scripts/sanitizers.sh)"
+t0=$(date +%s)
+bash scripts/sanitizers.sh
+echo "sanitizers took $(( $(date +%s) - t0 )) s"
+
 step "metro cross-check against pymeshlab"
 LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q -s tests/python
 
