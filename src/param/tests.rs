@@ -441,7 +441,8 @@ fn lmp_values_out_of_range_are_parse_errors() {
     let (param, _) = Param::build(&control, &detail, &ParamOptions::default(), None).unwrap();
     let i = param.points.iter().position(|p| p.status == PointStatus::Mapped).unwrap();
     let envelope = param.max_abs_d;
-    let edits: [(&str, Box<dyn Fn(&mut PointParam)>); 8] = [
+    type Edit = Box<dyn Fn(&mut PointParam)>;
+    let edits: [(&str, Edit); 8] = [
         ("alpha 2", Box::new(|p| p.alpha = 2.0)),
         ("alpha -5", Box::new(|p| p.alpha = -5.0)),
         ("alpha 1e300", Box::new(|p| p.alpha = 1e300)),
