@@ -365,7 +365,8 @@ fn c_statuses() {
         .collect();
     let documented = documented_statuses();
     assert!(documented.len() >= 55, "only {} fallible functions found in the header", documented.len());
-    let (mut listed, mut missing, mut closed) = (0, Vec::new(), Vec::new());
+    let (mut listed, mut missing, mut closed, mut skipped) = (0, Vec::new(), Vec::new(), Vec::new());
+    let under_a_tool = valgrind_requested() || std::env::var_os("LM_C_SANITIZE").is_some();
     for (function, statuses) in &documented {
         for status in statuses {
             if status == "INTERNAL" {
@@ -375,6 +376,11 @@ fn c_statuses() {
             let key = (function.clone(), status.clone());
             let gap = KNOWN_GAPS.iter().any(|(f, s, _)| f == function && s == status);
             match (produced.contains(&key), gap) {
+                // Under valgrind or ASan the out-of-memory children (1 GiB of address space)
+                // are skipped: those tools need the address space.
+                (false, false) if status == "OUT_OF_MEMORY" && under_a_tool => {
+                    skipped.push(format!("{function} {status}"))
+                }
                 (false, false) => missing.push(format!("{function} {status}")),
                 (true, true) => closed.push(format!("{function} {status}")),
                 _ => {}
@@ -389,9 +395,12 @@ fn c_statuses() {
         .collect();
     println!(
         "statuses: {listed} documented pairs (INTERNAL aside), {} produced, {} known gaps",
-        listed - missing.len() - KNOWN_GAPS.len() + closed.len(),
+        listed - missing.len() - skipped.len() - KNOWN_GAPS.len() + closed.len(),
         KNOWN_GAPS.len()
     );
+    if !skipped.is_empty() {
+        println!("statuses: not checked under valgrind/ASan (no 1 GiB children): {}", skipped.join(", "));
+    }
     assert!(missing.is_empty(), "documented but never produced:\n  {}", missing.join("\n  "));
     assert!(closed.is_empty(), "produced now, remove from KNOWN_GAPS:\n  {}", closed.join("\n  "));
     assert!(undocumented.is_empty(), "produced but not documented:\n  {}", undocumented.join("\n  "));
