@@ -217,7 +217,10 @@ impl Param {
         // lies on a detail triangle whose vertices are all within that), at most the envelope.
         let max_d = self.report().max_abs_d;
         let limit = if max_d > 0.0 { self.max_abs_d.min(2.0 * max_d + 1e-9 * diag) } else { self.max_abs_d };
-        let parts: Vec<Result<(FoldStats, Vec<u32>)>> = (0..samples.len().div_ceil(CHUNK))
+        // Integer counts and a sorted set of control triangles (at most one entry per control
+        // triangle after each merge), so the reduction's order does not matter and nothing is
+        // sized by fold_samples.
+        (0..samples.len().div_ceil(CHUNK))
             .into_par_iter()
             .map(|c| {
                 tracker.check()?;
@@ -266,21 +269,22 @@ impl Param {
                 tracker.advance(hi - lo)?;
                 Ok((s, failed))
             })
-            .collect();
-        let mut total = FoldStats::default();
-        let mut failures = Vec::new();
-        for p in parts {
-            let (p, failed) = p?;
-            failures.extend(failed);
-            total.samples += p.samples;
-            total.exactly_once += p.exactly_once;
-            total.none += p.none;
-            total.multiple += p.multiple;
-            total.crossings += p.crossings;
-            total.consistent_crossings += p.consistent_crossings;
-        }
-        failures.sort_unstable();
-        failures.dedup();
-        Ok((total, failures))
+            .try_reduce(
+                || (FoldStats::default(), Vec::new()),
+                |(a, mut fa), (b, fb)| {
+                    fa.extend(fb);
+                    fa.sort_unstable();
+                    fa.dedup();
+                    let total = FoldStats {
+                        samples: a.samples + b.samples,
+                        exactly_once: a.exactly_once + b.exactly_once,
+                        none: a.none + b.none,
+                        multiple: a.multiple + b.multiple,
+                        crossings: a.crossings + b.crossings,
+                        consistent_crossings: a.consistent_crossings + b.consistent_crossings,
+                    };
+                    Ok((total, fa))
+                },
+            )
     }
 }
