@@ -157,7 +157,8 @@ install(FILES "${LAYERMESH_SHARED_LIBRARY}"
   DESTINATION "${CMAKE_INSTALL_LIBDIR}"
   PERMISSIONS OWNER_READ OWNER_WRITE OWNER_EXECUTE GROUP_READ GROUP_EXECUTE WORLD_READ WORLD_EXECUTE)
 install(FILES "${LAYERMESH_STATIC_LIBRARY}" DESTINATION "${CMAKE_INSTALL_LIBDIR}")
-install(FILES "${LAYERMESH_INCLUDE_DIR}/layermesh.h" DESTINATION "${CMAKE_INSTALL_INCLUDEDIR}")
+install(FILES "${LAYERMESH_INCLUDE_DIR}/layermesh.h" "${LAYERMESH_INCLUDE_DIR}/layermesh.hpp"
+  DESTINATION "${CMAKE_INSTALL_INCLUDEDIR}")
 
 configure_package_config_file(
   "${CMAKE_CURRENT_SOURCE_DIR}/cmake/layermeshConfig.cmake.in"
@@ -204,7 +205,8 @@ endif()
 #   cmake --build target/peer-bench --target simplify_peers
 # ---------------------------------------------------------------------------------------------
 option(LAYERMESH_BUILD_PEER_BENCH "Build examples/cpp/simplify_peers (CGAL and OpenMesh simplifiers, for benches/simplify_vs_peers.rs)" OFF)
-if(LAYERMESH_BUILD_PEER_BENCH)
+# (examples/cpp/CMakeLists.txt builds it too with LAYERMESH_BUILD_EXAMPLES; then it is not redefined.)
+if(LAYERMESH_BUILD_PEER_BENCH AND NOT TARGET simplify_peers)
   find_package(CGAL REQUIRED)
   # The Garland-Heckbert policies solve their 4x4 systems with Eigen.
   find_package(Eigen3 3.1 REQUIRED NO_MODULE)
@@ -224,10 +226,12 @@ if(LAYERMESH_BUILD_PEER_BENCH)
     if(NOT LAYERMESH_OPENMESH_INCLUDE_DIR OR NOT LAYERMESH_OPENMESH_CORE_LIBRARY OR NOT LAYERMESH_OPENMESH_TOOLS_LIBRARY)
       message(FATAL_ERROR "LAYERMESH_BUILD_PEER_BENCH: OpenMesh not found (apt-get install libopenmesh-dev)")
     endif()
-    add_library(layermesh_openmesh INTERFACE)
-    target_include_directories(layermesh_openmesh INTERFACE "${LAYERMESH_OPENMESH_INCLUDE_DIR}")
-    target_link_libraries(layermesh_openmesh INTERFACE
-      "${LAYERMESH_OPENMESH_TOOLS_LIBRARY}" "${LAYERMESH_OPENMESH_CORE_LIBRARY}")
+    if(NOT TARGET layermesh_openmesh)
+      add_library(layermesh_openmesh INTERFACE)
+      target_include_directories(layermesh_openmesh INTERFACE "${LAYERMESH_OPENMESH_INCLUDE_DIR}")
+      target_link_libraries(layermesh_openmesh INTERFACE
+        "${LAYERMESH_OPENMESH_TOOLS_LIBRARY}" "${LAYERMESH_OPENMESH_CORE_LIBRARY}")
+    endif()
     set(_lm_openmesh layermesh_openmesh)
   endif()
   add_executable(simplify_peers "${CMAKE_CURRENT_SOURCE_DIR}/examples/cpp/simplify_peers.cpp")
