@@ -139,6 +139,9 @@ if(_lm_openmesh)
   _lm_example(openmesh_layered openmesh_layered.cpp)
   target_link_libraries(openmesh_layered PRIVATE ${_lm_openmesh})
   target_compile_definitions(openmesh_layered PRIVATE _USE_MATH_DEFINES)
+  # g++ 12 at -O2 reports OpenMesh's PropertyT<Vec3f>::push_back (Property.hh, value-initialised
+  # T() inlined into this file) as maybe-uninitialized: a false positive in the library's header.
+  target_compile_options(openmesh_layered PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
   add_test(NAME openmesh_layered
     COMMAND openmesh_layered --out "${CMAKE_CURRENT_BINARY_DIR}/openmesh_out" --handover-vertices 1000000)
   list(APPEND _lm_example_tests openmesh_layered)
