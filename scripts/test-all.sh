@@ -16,6 +16,11 @@ command -v npm >/dev/null || need+=(npm)
 command -v blender >/dev/null || need+=(blender)
 # Debian's Blender imports glTF with numpy (its own dependency list leaves it out).
 dpkg -s python3-numpy >/dev/null 2>&1 || need+=(python3-numpy)
+# The C++ integrations (scripts/cpp_integration.sh): CGAL (with Eigen), OpenMesh, clang++.
+for pkg in libcgal-dev libopenmesh-dev libeigen3-dev; do
+  dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
+done
+command -v clang++ >/dev/null || need+=(clang)
 if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi
   $SUDO apt-get update -qq
@@ -43,5 +48,8 @@ bash scripts/export_checks.sh
 
 step "cmake build, install, find_package and pkg-config consumers"
 bash scripts/cmake_check.sh
+
+step "C++ wrapper, OpenMesh and CGAL examples (ctest -L integration)"
+bash scripts/cpp_integration.sh
 
 step "all checks passed"
