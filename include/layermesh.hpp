@@ -836,7 +836,9 @@ class Motion : public detail::Handle<LmMotion, &lm_motion_destroy> {
     const LmStatus s = lm_motion_skeleton(get(), &k);
     return detail::make(s, Skeleton(k));
   }
-  /// Frame `frame`'s local rotations (4 per joint) and translations (3 per joint).
+  /// Frame `frame`'s local rotations (4 per joint) and translations (3 per joint) of the clip's
+  /// skeleton. The C function takes no capacity: the spans must hold 4 and 3 doubles per joint
+  /// (skeleton().joint_count()).
   Result<void> try_pose(std::size_t frame, Span<double> out_rotations, Span<double> out_translations) const {
     return detail::make(lm_motion_pose(get(), frame, out_rotations.data(), out_translations.data()));
   }

@@ -35,7 +35,8 @@ build_seconds=$(($(date +%s) - build_start))
 
 step "ctest -L integration"
 test_start=$(date +%s)
-(cd "$build" && ctest -L integration --output-on-failure)
+(cd "$build" && ctest -L integration --output-on-failure --output-log "$build/ctest-integration.log")
+echo "cpp_integration: every test's output is in $build/ctest-integration.log"
 test_seconds=$(($(date +%s) - test_start))
 
 echo

@@ -27,7 +27,8 @@
 //     slack), and >= h - e - slack, where slack = sqrt(2 S / N) (S = A's area): every point of
 //     A lies within about one sample cell's diagonal of a sample, the distance to B is
 //     1-Lipschitz, so a sampled maximum falls short of H by at most about that. The example
-//     prints the measured shortfall max(0, h - e - max) beside the slack;
+//     prints the measured shortfall max(0, h - e - max) beside the slack; when it is not 0, it
+//     measures again with 8 N samples, and that maximum must lie inside [h - e, h + e];
 //   - the mean and RMS within 1 % of CGAL's at the same sample count.
 // Then the CGAL round trip: the nefertiti control, built by layermesh, goes into a
 // Surface_mesh and must pass CGAL's does_self_intersect (false), is_closed and
@@ -182,12 +183,10 @@ struct Direction {
   uint64_t lm_samples;
 };
 
-void compare_direction(const char* label, const SurfaceMesh& a, const SurfaceMesh& b, double lm_max, double lm_mean,
-                       double lm_rms, uint64_t lm_face_samples, double e, std::size_t n) {
+void compare_direction(const char* label, const SurfaceMesh& a, const SurfaceMesh& b, double h, double t_bounded,
+                       double lm_max, double lm_max_dense, std::size_t dense_n, double lm_mean, double lm_rms,
+                       uint64_t lm_face_samples, double e, std::size_t n) {
   auto t0 = std::chrono::steady_clock::now();
-  const double h = PMP::bounded_error_Hausdorff_distance<CGAL::Sequential_tag>(a, b, e);
-  const double t_bounded = seconds_since(t0);
-  t0 = std::chrono::steady_clock::now();
   const double approx = PMP::approximate_Hausdorff_distance<CGAL::Sequential_tag>(
       a, b, CGAL::parameters::number_of_points_on_faces(n).random_seed(7));
   const double t_approx = seconds_since(t0);
@@ -215,6 +214,17 @@ void compare_direction(const char* label, const SurfaceMesh& a, const SurfaceMes
   check(lm_max <= hi + 1e-6 * e, buf);
   std::snprintf(buf, sizeof buf, "max %.6g >= h - e - slack = %.6g", lm_max, lo - slack);
   check(lm_max >= lo - slack, buf);
+  if (dense_n > 0) {
+    // The sampled maximum fell below the certified interval: the same measure with 8 times the
+    // samples shows the shortfall shrinking with the sample spacing, into the interval.
+    const double dense_slack = std::sqrt(2.0 * area / double(dense_n));
+    std::printf("    layermesh max with %zu edge + %zu face samples: %.6g; h - max = %.3g; shortfall below the interval "
+                "%.3g (slack %.3g)\n",
+                dense_n, dense_n, lm_max_dense, h - lm_max_dense, std::max(0.0, lo - lm_max_dense), dense_slack);
+    std::snprintf(buf, sizeof buf, "with %zu samples the max %.6g is inside the certified interval [%.6g, %.6g]",
+                  dense_n, lm_max_dense, lo, hi);
+    check(lm_max_dense >= lo && lm_max_dense <= hi + 1e-6 * e && lm_max_dense >= lm_max, buf);
+  }
   std::snprintf(buf, sizeof buf, "CGAL's sampled max %.6g and approximate_Hausdorff_distance %.6g <= h + e", cg.max,
                 approx);
   check(cg.max <= hi + 1e-6 * e && approx <= hi + 1e-6 * e, buf);
@@ -243,8 +253,28 @@ void compare_pair(const char* name, const SurfaceMesh& a, const SurfaceMesh& b, 
   t0 = std::chrono::steady_clock::now();
   const LmMetroReport f = lm::metro(la, lb, faces_only);
   std::printf("  lm::metro: %.1f s (vertices + edges + faces), %.1f s (faces only)\n", t_full, seconds_since(t0));
-  compare_direction("A -> B", a, b, r.forward.max, f.forward.mean, f.forward.rms, f.forward.samples, e, n);
-  compare_direction("B -> A", b, a, r.backward.max, f.backward.mean, f.backward.rms, f.backward.samples, e, n);
+  t0 = std::chrono::steady_clock::now();
+  const double h_ab = PMP::bounded_error_Hausdorff_distance<CGAL::Sequential_tag>(a, b, e);
+  const double t_ab = seconds_since(t0);
+  t0 = std::chrono::steady_clock::now();
+  const double h_ba = PMP::bounded_error_Hausdorff_distance<CGAL::Sequential_tag>(b, a, e);
+  const double t_ba = seconds_since(t0);
+  std::size_t dense_n = 0;
+  LmMetroReport dense{};
+  if (r.forward.max < h_ab - e || r.backward.max < h_ba - e) {
+    lm::MetroOptions more;
+    dense_n = 8 * n;
+    more.face_samples = dense_n;
+    t0 = std::chrono::steady_clock::now();
+    dense = lm::metro(la, lb, more);
+    std::printf("  lm::metro with %zu samples: %.1f s (a maximum fell below CGAL's interval)\n", dense_n,
+                seconds_since(t0));
+  }
+  const bool dense_ab = dense_n > 0 && r.forward.max < h_ab - e, dense_ba = dense_n > 0 && r.backward.max < h_ba - e;
+  compare_direction("A -> B", a, b, h_ab, t_ab, r.forward.max, dense.forward.max, dense_ab ? dense_n : 0,
+                    f.forward.mean, f.forward.rms, f.forward.samples, e, n);
+  compare_direction("B -> A", b, a, h_ba, t_ba, r.backward.max, dense.backward.max, dense_ba ? dense_n : 0,
+                    f.backward.mean, f.backward.rms, f.backward.samples, e, n);
 }
 
 SurfaceMesh read(const std::string& path) {
