@@ -347,6 +347,62 @@ void skeleton_from_arrays() {
   CHECK(r.status() == LM_STATUS_INVALID_ARGUMENT && r.message().find("lm_skeleton_create") != std::string::npos);
 }
 
+void skin_detail_atlas_fit() {
+  // A two-joint chain inside the unit sphere, bone-heat weights, the bind pose.
+  const shapes::Soup ctrl = shapes::sphere(6);
+  const lm::Mesh control = mesh_of(ctrl);
+  const int32_t parents[] = {-1, 0};
+  const double rotations[] = {0, 0, 0, 1, 0, 0, 0, 1};
+  const double translations[] = {0, -0.5, 0, 0, 1, 0};
+  const lm::Skeleton k = lm::Skeleton::create(parents, {}, rotations, translations);
+  CHECK(std::string(k.joint_name(1)) == "joint_1");
+  const lm::Skin skin = lm::Skin::create_automatic(k, control);
+  CHECK(skin.vertex_count() == ctrl.vertex_count());
+  std::vector<uint32_t> joints(4 * skin.vertex_count());
+  std::vector<float> weights(4 * skin.vertex_count());
+  skin.copy_weights(joints, weights);
+  bool sums = true;
+  for (std::size_t v = 0; v < skin.vertex_count(); ++v)
+    sums = sums && std::fabs(weights[4 * v] + weights[4 * v + 1] + weights[4 * v + 2] + weights[4 * v + 3] - 1) < 1e-5;
+  CHECK(sums);
+  std::vector<float> posed(3 * skin.vertex_count());
+  skin.pose(rotations, translations, LM_SKINNING_LINEAR, posed);
+  double bind_err = 0;
+  for (std::size_t i = 0; i < posed.size(); ++i) bind_err = std::max(bind_err, double(std::fabs(posed[i] - ctrl.xyz[i])));
+  CHECK(bind_err < 1e-5);  // the bind pose skins to the bind mesh
+  CHECK(skin.skeleton().joint_count() == 2 && skin.control().vertex_count() == ctrl.vertex_count());
+  // Weights from arrays: every vertex on joint 0.
+  std::vector<uint32_t> j0(4 * ctrl.vertex_count(), 0);
+  std::vector<float> w0(4 * ctrl.vertex_count(), 0.0f);
+  for (std::size_t v = 0; v < ctrl.vertex_count(); ++v) w0[4 * v] = 1.0f;
+  CHECK(lm::Skin::try_create(k, control, j0, w0).ok());
+  CHECK(lm::Skin::try_create(k, control, j0, lm::Span<const float>(w0.data(), 4)).status() == LM_STATUS_INVALID_ARGUMENT);
+  // The exact detail of a bumpy sphere over the control, animated in the bind pose.
+  const shapes::Soup fine = shapes::sphere(12, [](double x, double, double) { return 1.0 + 0.02 * x; });
+  const lm::Mesh detail_mesh = mesh_of(fine);
+  const lm::Param p = lm::Param::build(control, detail_mesh);
+  const lm::Detail detail = lm::Detail::from_param(p, detail_mesh);
+  CHECK(detail.vertex_count() == fine.vertex_count() && detail.triangle_count() == fine.triangle_count());
+  std::vector<uint32_t> dt(3 * detail.triangle_count());
+  detail.copy_triangles(dt);
+  CHECK(dt == fine.indices);
+  std::vector<float> frame(3 * detail.vertex_count());
+  detail.animate_frame(skin, rotations, translations, LM_SKINNING_DUAL_QUATERNION, frame);
+  double frame_err = 0;
+  for (std::size_t i = 0; i < frame.size(); ++i) frame_err = std::max(frame_err, double(std::fabs(frame[i] - fine.xyz[i])));
+  CHECK(frame_err < 1e-4);
+  // An atlas of the control: three UVs per triangle in [0, 1].
+  const lm::Atlas atlas = lm::Atlas::generate(control);
+  CHECK(atlas.triangle_count() == control.triangle_count() && atlas.chart_count() >= 1);
+  std::vector<float> uvs(6 * atlas.triangle_count());
+  atlas.copy_uvs(uvs);
+  CHECK(std::all_of(uvs.begin(), uvs.end(), [](float u) { return u >= 0.0f && u <= 1.0f; }));
+  // A fit of the control to the bumpy sphere (converged or not, the outputs are there).
+  lm::FitOptions fo;
+  const lm::Result<lm::Fitted> fitted = lm::try_fit_mesh(control, detail_mesh, fo);
+  CHECK(fitted.ok() && fitted->mesh.vertex_count() == control.vertex_count() && fitted->report.iterations > 0);
+}
+
 void spans_from_containers() {
   std::vector<float> v{1, 2, 3};
   const std::vector<float>& cv = v;
@@ -376,6 +432,7 @@ int main() {
   param_build_copy_rebuild();
   simplify_injective_on_a_bumpy_sphere();
   skeleton_from_arrays();
+  skin_detail_atlas_fit();
   spans_from_containers();
   if (failures) {
     std::fprintf(stderr, "cpp_wrapper: %d check(s) failed\n", failures);
