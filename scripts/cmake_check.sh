@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # CMake packaging check (run by scripts/test-all.sh):
 #   1. configure + build the root CMake project into build/cmake (Release; CMake drives cargo),
-#   2. ctest: the C ABI tests against the cargo-built library, plus the C++17 header check, and
+#   2. ctest: the C ABI tests against the cargo-built library, the C++17 header check and the
+#      C++ wrapper tests (tests/cpp, ASan + UBSan; examples/cpp/CMakeLists.txt), and
 #      again with -DLAYERMESH_STATIC=ON (tests linked against liblayermesh.a),
 #   3. cmake --install into build/install,
 #   4. a downstream find_package(layermesh) project (tests/cmake_consumer) against the INSTALLED

@@ -35,8 +35,9 @@ build_seconds=$(($(date +%s) - build_start))
 
 step "ctest -L integration"
 test_start=$(date +%s)
-(cd "$build" && ctest -L integration --output-on-failure --output-log "$build/ctest-integration.log")
-echo "cpp_integration: every test's output is in $build/ctest-integration.log"
+# -V: the examples print every figure they assert (CGAL intervals, means, hand-over times); the
+# CI log keeps them.
+(cd "$build" && ctest -L integration -V --output-on-failure)
 test_seconds=$(($(date +%s) - test_start))
 
 echo
