@@ -1,7 +1,8 @@
 // openmesh_layered: layermesh's injective control mesh and parameterisation of an OpenMesh scan,
 // through include/layermesh.hpp (docs/cpp.md walks through it with its output).
 //
-//   openmesh_layered [SCAN] [--faces N] [--out DIR] [--handover-vertices N]
+//   openmesh_layered [SCAN] [--faces N] [--out DIR] [--handover-vertices N] [--handover-runs N]
+//                    [--handover-only]
 //
 //   1. reads SCAN (default horse.ply from the data directory) with OpenMesh's IO into a
 //      TriMesh_ArrayKernelT<> and hands its points to lm_mesh_create by pointer and stride
@@ -22,7 +23,9 @@
 //      bound and the round trip (re-parameterising the rebuilt scan over the deformed control
 //      gives back every vertex's (r, alpha, beta, d));
 //   6. measures the hand-over: a generated N-vertex OpenMesh grid (default 1,000,000) given to
-//      lm::Mesh::create by pointer, against a memcpy of the same bytes (medians of 5).
+//      lm::Mesh::create by pointer, against a memcpy of the same bytes (medians of 7 runs, or
+//      --handover-runs; wall and thread CPU time). --handover-only runs this step alone (no
+//      data directory needed).
 //
 // Writes DIR/control.obj, DIR/control_deformed.obj, DIR/scan_rebuilt_deformed.obj (default DIR
 // target/cpp-examples/openmesh). Every check prints its figure and its bound; any failure
@@ -39,6 +42,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -69,6 +73,12 @@ std::string fmt(const char* f, double a, double b = 0, double c = 0) {
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+// CPU time of the calling thread (user + system: the page faults of a fresh allocation count).
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return 1e3 * double(ts.tv_sec) + 1e-6 * double(ts.tv_nsec);
 }
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -146,7 +156,7 @@ Point bend(const Point& p, const Point& c, float ymin, float yext, float angle) 
   return Point(p[0], c[1] + std::cos(a) * y - std::sin(a) * z, c[2] + std::sin(a) * y + std::cos(a) * z);
 }
 
-int handover(std::size_t target_vertices) {
+int handover(std::size_t target_vertices, int runs) {
   std::printf("\n== hand-over of a %zu-vertex OpenMesh grid to lm::Mesh::create\n", target_vertices);
   const std::size_t side = static_cast<std::size_t>(std::ceil(std::sqrt(double(target_vertices))));
   TriMesh grid;
@@ -168,24 +178,29 @@ int handover(std::size_t target_vertices) {
   const double gather_ms = ms_since(t0);
   const std::size_t pos_bytes = nv * sizeof(Point), tri_bytes = tris.size() * sizeof(uint32_t);
   std::vector<double> create_ms, c_create_ms, memcpy_ms, memcpy_new_ms;
+  std::vector<double> create_cpu, c_create_cpu, memcpy_cpu, memcpy_new_cpu;
   std::vector<char> sink(pos_bytes + tri_bytes, 1);
   std::size_t vertices_seen = 0;
   auto wrapper = [&] {
+    const double c = thread_cpu_ms();
     const auto t = std::chrono::steady_clock::now();
     {
       lm::Mesh m = lm_mesh_of(grid, tris);
       vertices_seen = m.vertex_count();
     }
     create_ms.push_back(ms_since(t));
+    create_cpu.push_back(thread_cpu_ms() - c);
   };
   auto c_call = [&] {
+    const double c = thread_cpu_ms();
     const auto t = std::chrono::steady_clock::now();
     LmMesh* raw = nullptr;
     if (lm_mesh_create(grid.points()->data(), nv, sizeof(Point), tris.data(), nf, &raw) == LM_STATUS_OK)
       lm_mesh_destroy(raw);
     c_create_ms.push_back(ms_since(t));
+    c_create_cpu.push_back(thread_cpu_ms() - c);
   };
-  for (int run = 0; run < 7; ++run) {
+  for (int run = 0; run < runs; ++run) {
     if (run % 2) {
       wrapper();
       c_call();
@@ -195,10 +210,13 @@ int handover(std::size_t target_vertices) {
     }
     // One copy of the same bytes into a warm buffer, and into a new allocation (its page
     // faults included, as the library's copy pays them).
+    double c = thread_cpu_ms();
     auto t = std::chrono::steady_clock::now();
     std::memcpy(sink.data(), grid.points(), pos_bytes);
     std::memcpy(sink.data() + pos_bytes, tris.data(), tri_bytes);
     memcpy_ms.push_back(ms_since(t));
+    memcpy_cpu.push_back(thread_cpu_ms() - c);
+    c = thread_cpu_ms();
     t = std::chrono::steady_clock::now();
     {
       std::unique_ptr<char[]> fresh(new char[pos_bytes + tri_bytes]);
@@ -208,20 +226,25 @@ int handover(std::size_t target_vertices) {
       (void)keep;
     }
     memcpy_new_ms.push_back(ms_since(t));
+    memcpy_new_cpu.push_back(thread_cpu_ms() - c);
   }
   check(vertices_seen == nv, fmt("lm::Mesh has the grid's %.0f vertices (%.0f triangles)", double(nv), double(nf)));
   std::printf("  vertices %zu, triangles %zu, positions %.1f MB + indices %.1f MB\n", nv, nf, pos_bytes / 1e6,
               tri_bytes / 1e6);
   std::printf("  gather triangle indices from OpenMesh: %.1f ms (not a copy: OpenMesh has no index array)\n", gather_ms);
-  std::printf("  lm::Mesh::create (pointer + stride %zu, create + destroy): median %.1f ms\n", sizeof(Point),
-              median(create_ms));
-  std::printf("  lm_mesh_create, C call (create + destroy):             median %.1f ms\n", median(c_create_ms));
-  std::printf("  memcpy of the same %.1f MB, warm buffer:                median %.1f ms\n",
-              (pos_bytes + tri_bytes) / 1e6, median(memcpy_ms));
-  std::printf("  new[] + memcpy of the same bytes (page faults included): median %.1f ms\n", median(memcpy_new_ms));
-  std::printf("  ratio create / memcpy: %.2f (warm), %.2f (new allocation); wrapper / C: %.3f (medians of 7)\n",
+  std::printf("  lm::Mesh::create (pointer + stride %zu, create + destroy): median %.1f ms (CPU %.1f ms)\n",
+              sizeof(Point), median(create_ms), median(create_cpu));
+  std::printf("  lm_mesh_create, C call (create + destroy):             median %.1f ms (CPU %.1f ms)\n",
+              median(c_create_ms), median(c_create_cpu));
+  std::printf("  memcpy of the same %.1f MB, warm buffer:                median %.1f ms (CPU %.1f ms)\n",
+              (pos_bytes + tri_bytes) / 1e6, median(memcpy_ms), median(memcpy_cpu));
+  std::printf("  new[] + memcpy of the same bytes (page faults included): median %.1f ms (CPU %.1f ms)\n",
+              median(memcpy_new_ms), median(memcpy_new_cpu));
+  std::printf("  ratio create / memcpy: %.2f (warm), %.2f (new allocation); CPU %.2f (warm), %.2f (new); wrapper / C: "
+              "%.3f (medians of %d)\n",
               median(create_ms) / median(memcpy_ms), median(create_ms) / median(memcpy_new_ms),
-              median(create_ms) / median(c_create_ms));
+              median(create_cpu) / median(memcpy_cpu), median(create_cpu) / median(memcpy_new_cpu),
+              median(create_ms) / median(c_create_ms), runs);
   return 0;
 }
 
@@ -231,6 +254,8 @@ int main(int argc, char** argv) {
   std::string scan_path, out_dir = "target/cpp-examples/openmesh";
   unsigned faces = 1000;
   std::size_t handover_vertices = 1000000;
+  int handover_runs = 7;
+  bool handover_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -243,10 +268,23 @@ int main(int argc, char** argv) {
     if (a == "--faces") faces = static_cast<unsigned>(std::stoul(next()));
     else if (a == "--out") out_dir = next();
     else if (a == "--handover-vertices") handover_vertices = std::stoul(next());
+    else if (a == "--handover-runs") handover_runs = std::max(1, std::stoi(next()));
+    else if (a == "--handover-only") handover_only = true;
     else if (!a.empty() && a[0] == '-') {
-      std::cerr << "usage: openmesh_layered [SCAN] [--faces N] [--out DIR] [--handover-vertices N]\n";
+      std::cerr << "usage: openmesh_layered [SCAN] [--faces N] [--out DIR] [--handover-vertices N] "
+                   "[--handover-runs N] [--handover-only]\n";
       return 2;
     } else scan_path = a;
+  }
+  if (handover_only) {
+    std::printf("%s, OpenMesh %d.%d\n", lm::version(), int(OM_GET_VER), int(OM_GET_MAJ));
+    try {
+      if (handover(std::max<std::size_t>(handover_vertices, 4), handover_runs) != 0) ++failures;
+    } catch (const lm::Error& e) {
+      std::fprintf(stderr, "openmesh_layered: %s (%s)\n", e.what(), e.status_name());
+      return 1;
+    }
+    return failures ? 1 : 0;
   }
   if (scan_path.empty()) {
     scan_path = data_dir() + "/horse.ply";
@@ -486,7 +524,7 @@ int main(int argc, char** argv) {
     std::printf("  wrote %s/{control,control_deformed,scan_rebuilt_deformed}.obj\n", out_dir.c_str());
 
     // 6. The hand-over cost.
-    if (handover_vertices > 0 && handover(handover_vertices) != 0) ++failures;
+    if (handover_vertices > 0 && handover(handover_vertices, handover_runs) != 0) ++failures;
   } catch (const lm::Error& e) {
     std::fprintf(stderr, "openmesh_layered: %s (%s)\n", e.what(), e.status_name());
     return 1;
