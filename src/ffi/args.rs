@@ -6,6 +6,8 @@ use std::path::PathBuf;
 
 use glam::{Vec2, Vec3};
 
+use crate::mesh::Mesh;
+
 use super::status::{FfiError, LM_STATUS_BUFFER_TOO_SMALL, LM_STATUS_OUT_OF_MEMORY};
 
 /// Largest element count accepted anywhere (indices are u32).
@@ -27,16 +29,21 @@ pub(crate) fn alloc<T>(count: usize, name: &str) -> Result<Vec<T>, FfiError> {
     Ok(v)
 }
 
-/// Reads `count` records of `N` floats placed `stride_bytes` apart (0 = packed).
+/// Reads `count` records of `N` floats placed `stride_bytes` apart (0 = packed) as `T`s
+/// (`make`), and says whether `accept` held for every record. Each record is screened as it is
+/// copied, into a vector allocated once (`alloc`, fallible) and filled without being
+/// zeroed first: one pass over the caller's array.
 ///
 /// # Safety
 /// When `count > 0`, `ptr` must point to `count` records of the given stride.
-unsafe fn read_f32n<const N: usize>(
+unsafe fn read_f32n<const N: usize, T>(
     ptr: *const f32,
     count: usize,
     stride_bytes: usize,
     name: &str,
-) -> Result<Vec<[f32; N]>, FfiError> {
+    make: impl Fn([f32; N]) -> T,
+    accept: impl Fn(&T) -> bool,
+) -> Result<(Vec<T>, bool), FfiError> {
     check_count(count, name)?;
     let elem = N * 4;
     let stride = if stride_bytes == 0 { elem } else { stride_bytes };
@@ -46,7 +53,7 @@ unsafe fn read_f32n<const N: usize>(
         )));
     }
     if count == 0 {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), true));
     }
     if ptr.is_null() {
         return Err(FfiError::null(name));
@@ -61,17 +68,28 @@ unsafe fn read_f32n<const N: usize>(
         )));
     }
     let mut out = alloc(count, name)?;
-    let base = ptr as *const u8;
-    for i in 0..count {
-        // SAFETY: within the caller's array (checked span), 4-byte aligned.
-        let rec = unsafe { base.add(i * stride) as *const f32 };
-        let mut v = [0f32; N];
-        for (c, x) in v.iter_mut().enumerate() {
-            *x = unsafe { rec.add(c).read() };
-        }
-        out.push(v);
+    let mut all = true;
+    let mut take = |r: [f32; N]| {
+        let v = make(r);
+        all &= accept(&v);
+        v
+    };
+    // A trusted-length iterator: `extend` writes into the reserved room without a capacity
+    // check per record.
+    if stride == elem {
+        // SAFETY: packed records: count * N floats (the checked span), 4-byte aligned.
+        let flat = unsafe { std::slice::from_raw_parts(ptr, count * N) };
+        out.extend(flat.as_chunks::<N>().0.iter().map(|&r| take(r)));
+    } else {
+        let base = ptr as *const u8;
+        out.extend((0..count).map(|i| {
+            // SAFETY: record i is within the caller's array (checked span), 4-byte aligned; only
+            // its N floats are read, never the bytes between records.
+            let rec = unsafe { base.add(i * stride) as *const f32 };
+            take(std::array::from_fn(|c| unsafe { rec.add(c).read() }))
+        }));
     }
-    Ok(out)
+    Ok((out, all))
 }
 
 /// # Safety
@@ -82,7 +100,53 @@ pub(crate) unsafe fn read_vec3s(
     stride_bytes: usize,
     name: &str,
 ) -> Result<Vec<Vec3>, FfiError> {
-    Ok(unsafe { read_f32n::<3>(ptr, count, stride_bytes, name)? }.into_iter().map(Vec3::from_array).collect())
+    Ok(unsafe { read_f32n::<3, _>(ptr, count, stride_bytes, name, Vec3::from_array, |_| true)? }.0)
+}
+
+/// Records per block of the packed copies (`read_positions_screened`,
+/// `read_triangles_screened`): 48 KB, within L2.
+const BLOCK: usize = 4096;
+
+/// `read_vec3s` that also says whether every position passed `Mesh::accepts_position` (for
+/// `Mesh::from_screened_parts`). Packed positions are copied by blocks of `BLOCK` with
+/// `memcpy` (`extend_from_slice`), each block screened from the output just after it is
+/// copied, while it is in cache: the caller's array is read from memory once, and the stores
+/// are memcpy's (a store loop into the new allocation reads every destination line first, and
+/// measured twice the time of the copy). Strided positions are screened inside the copy loop.
+///
+/// # Safety
+/// See `read_f32n`.
+pub(crate) unsafe fn read_positions_screened(
+    ptr: *const f32,
+    count: usize,
+    stride_bytes: usize,
+    name: &str,
+) -> Result<(Vec<Vec3>, bool), FfiError> {
+    let packed = stride_bytes == 0 || stride_bytes == 12;
+    if !packed || count == 0 || count > MAX_COUNT || count > isize::MAX as usize / 12 || ptr.is_null() {
+        // Strided, or an argument error (reported by read_f32n, in its order).
+        return unsafe {
+            read_f32n::<3, _>(ptr, count, stride_bytes, name, Vec3::from_array, |&p| {
+                Mesh::accepts_position(p)
+            })
+        };
+    }
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<f32>()) {
+        return Err(FfiError::invalid(format!("{name} is not 4-byte aligned")));
+    }
+    let mut out = alloc(count, name)?;
+    // Vec3 is three packed f32 (glam's scalar Vec3, repr(C), size 12, align 4).
+    const _: () = assert!(std::mem::size_of::<Vec3>() == 12 && std::mem::align_of::<Vec3>() == 4);
+    // SAFETY: the caller's `count` packed float3 records (count * 12 <= 12 * u32::MAX bytes,
+    // within the address space on 64-bit), 4-byte aligned (checked); any bits are a valid Vec3.
+    let records = unsafe { std::slice::from_raw_parts(ptr as *const Vec3, count) };
+    let mut all = true;
+    for block in records.chunks(BLOCK) {
+        let start = out.len();
+        out.extend_from_slice(block);
+        all &= Mesh::accepts_positions(&out[start..]);
+    }
+    Ok((out, all))
 }
 
 /// # Safety
@@ -93,21 +157,26 @@ pub(crate) unsafe fn read_vec2s(
     stride_bytes: usize,
     name: &str,
 ) -> Result<Vec<Vec2>, FfiError> {
-    Ok(unsafe { read_f32n::<2>(ptr, count, stride_bytes, name)? }.into_iter().map(Vec2::from_array).collect())
+    Ok(unsafe { read_f32n::<2, _>(ptr, count, stride_bytes, name, Vec2::from_array, |_| true)? }.0)
 }
 
-/// Reads `count` index triples.
+/// Reads `count` index triples, and says whether every one passed
+/// `Mesh::accepts_triangles(_, vertex_count)`. Copied by blocks of `BLOCK` with memcpy, each
+/// screened from the output just after it is copied, as `read_positions_screened` (measured
+/// faster than screening each triangle inside a store loop). Allocated once, fallibly, and
+/// never zeroed.
 ///
 /// # Safety
 /// When `count > 0`, `ptr` must point to `3 * count` uint32 values.
-pub(crate) unsafe fn read_triangles(
+pub(crate) unsafe fn read_triangles_screened(
     ptr: *const u32,
     count: usize,
     name: &str,
-) -> Result<Vec<[u32; 3]>, FfiError> {
+    vertex_count: usize,
+) -> Result<(Vec<[u32; 3]>, bool), FfiError> {
     check_count(count, name)?;
     if count == 0 {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), true));
     }
     if ptr.is_null() {
         return Err(FfiError::null(name));
@@ -118,8 +187,13 @@ pub(crate) unsafe fn read_triangles(
     let mut out = alloc(count, name)?;
     // SAFETY: caller's array of 3 * count u32 (count <= u32::MAX, so no overflow on 64-bit).
     let flat = unsafe { std::slice::from_raw_parts(ptr, count * 3) };
-    out.extend(flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
-    Ok(out)
+    let mut all = true;
+    for block in flat.as_chunks::<3>().0.chunks(BLOCK) {
+        let start = out.len();
+        out.extend_from_slice(block);
+        all &= Mesh::accepts_triangles(&out[start..], vertex_count);
+    }
+    Ok((out, all))
 }
 
 /// Reads a NUL-terminated UTF-8 path.
@@ -226,4 +300,54 @@ pub(crate) unsafe fn read_u32s(
     // SAFETY: the caller's array of n u32 (contract above), aligned (checked).
     out.extend_from_slice(unsafe { std::slice::from_raw_parts(ptr, n) });
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A strip of `n` triangles over `n + 2` vertices, more than one `BLOCK` of each.
+    fn strip(n: usize) -> (Vec<f32>, Vec<u32>) {
+        let p = (0..n + 2).flat_map(|i| [i as f32, (i % 2) as f32, 0.0]).collect();
+        let t = (0..n as u32).flat_map(|i| [i, i + 1, i + 2]).collect();
+        (p, t)
+    }
+
+    fn create(p: &[f32], count: usize, stride: usize, t: &[u32]) -> Result<Mesh, FfiError> {
+        let (p, p_ok) = unsafe { read_positions_screened(p.as_ptr(), count, stride, "positions")? };
+        let (t, t_ok) = unsafe { read_triangles_screened(t.as_ptr(), t.len() / 3, "triangles", p.len())? };
+        Ok(Mesh::from_screened_parts(p, t, p_ok && t_ok)?)
+    }
+
+    #[test]
+    fn screened_readers_match_mesh_new_across_blocks() {
+        let n = 2 * BLOCK + 5;
+        let (p, t) = strip(n);
+        let vs: Vec<Vec3> = p.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
+        let ts: Vec<[u32; 3]> = t.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        assert_eq!(create(&p, n + 2, 0, &t).unwrap(), Mesh::new(vs.clone(), ts.clone()).unwrap());
+        // The same positions 16 bytes apart (the strided copy loop).
+        let wide: Vec<f32> = p.chunks_exact(3).flat_map(|c| [c[0], c[1], c[2], -1.0]).collect();
+        assert_eq!(
+            create(&wide[..wide.len() - 1], n + 2, 16, &t).unwrap(),
+            Mesh::new(vs.clone(), ts.clone()).unwrap()
+        );
+        // An error in the second block names the same element, with the same message, as Mesh::new.
+        for (k, bad) in [(BLOCK + 7, [3, 4, 3]), (2 * BLOCK + 1, [0, 1, n as u32 + 2])] {
+            let mut t2 = t.clone();
+            t2[3 * k..3 * k + 3].copy_from_slice(&bad);
+            let mut ts2 = ts.clone();
+            ts2[k] = bad;
+            let e = create(&p, n + 2, 0, &t2).unwrap_err();
+            let want = FfiError::from(Mesh::new(vs.clone(), ts2).unwrap_err());
+            assert_eq!((e.status, e.message), (want.status, want.message));
+        }
+        for stride in [0, 12, 16] {
+            let mut p2 = if stride == 16 { wide[..wide.len() - 1].to_vec() } else { p.clone() };
+            let w = if stride == 16 { 4 } else { 3 };
+            p2[w * (BLOCK + 3) + 2] = f32::NAN;
+            let e = create(&p2, n + 2, stride, &t).unwrap_err();
+            assert_eq!(e.message, format!("positions[{}].z is not finite (NaN or Inf)", BLOCK + 3));
+        }
+    }
 }

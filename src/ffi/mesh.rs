@@ -5,8 +5,8 @@ use std::ffi::c_char;
 use glam::Vec3;
 
 use super::args::{
-    copy_out, read_path, read_triangles, read_vec2s, read_vec3s, require_aligned, require_capacity,
-    require_out, write_out,
+    copy_out, read_path, read_positions_screened, read_triangles_screened, read_vec2s, read_vec3s,
+    require_aligned, require_capacity, require_out, write_out,
 };
 use super::guard::{entry, infallible};
 use super::handle;
@@ -145,9 +145,12 @@ pub unsafe extern "C" fn lm_mesh_create(
 ) -> LmStatus {
     entry("lm_mesh_create", || {
         require_out(out_mesh, "out_mesh")?;
-        let p = unsafe { read_vec3s(positions, vertex_count, position_stride_bytes, "positions")? };
-        let t = unsafe { read_triangles(triangles, triangle_count, "triangles")? };
-        give(out_mesh, Mesh::new(p, t)?);
+        // One pass over each input: every block is validated as it is copied (args.rs).
+        let (p, p_ok) =
+            unsafe { read_positions_screened(positions, vertex_count, position_stride_bytes, "positions")? };
+        let (t, t_ok) =
+            unsafe { read_triangles_screened(triangles, triangle_count, "triangles", vertex_count)? };
+        give(out_mesh, Mesh::from_screened_parts(p, t, p_ok && t_ok)?);
         Ok(())
     })
 }
@@ -174,9 +177,12 @@ pub unsafe extern "C" fn lm_mesh_create_with_attributes(
 ) -> LmStatus {
     entry("lm_mesh_create_with_attributes", || {
         require_out(out_mesh, "out_mesh")?;
-        let p = unsafe { read_vec3s(positions, vertex_count, position_stride_bytes, "positions")? };
-        let t = unsafe { read_triangles(triangles, triangle_count, "triangles")? };
-        let mut mesh = Mesh::new(p, t)?;
+        // One pass over each input: every block is validated as it is copied (args.rs).
+        let (p, p_ok) =
+            unsafe { read_positions_screened(positions, vertex_count, position_stride_bytes, "positions")? };
+        let (t, t_ok) =
+            unsafe { read_triangles_screened(triangles, triangle_count, "triangles", vertex_count)? };
+        let mut mesh = Mesh::from_screened_parts(p, t, p_ok && t_ok)?;
         if !uvs.is_null() {
             mesh = mesh.with_uvs(unsafe { read_vec2s(uvs, vertex_count, uv_stride_bytes, "uvs")? })?;
         }

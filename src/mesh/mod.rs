@@ -51,6 +51,61 @@ impl Mesh {
         Ok(Mesh { positions, triangles, uvs: None, normals: None })
     }
 
+    /// Whether `Mesh::new` accepts position `p` (every coordinate finite). With
+    /// [`Mesh::accepts_triangles`], for readers that screen records as they copy them and then
+    /// call [`Mesh::from_screened_parts`]: one pass per array instead of a copy and a check.
+    #[inline(always)]
+    pub(crate) fn accepts_position(p: Vec3) -> bool {
+        // `&`, not `&&`: no branch per coordinate, so the copy loop stays a straight line.
+        p.x.is_finite() & p.y.is_finite() & p.z.is_finite()
+    }
+
+    /// Whether `Mesh::new` accepts every position of `ps` ([`Mesh::accepts_position`] for
+    /// each), branch-free over the slice, for readers that screen each block they have just
+    /// copied.
+    pub(crate) fn accepts_positions(ps: &[Vec3]) -> bool {
+        ps.iter().fold(true, |all, &p| all & Mesh::accepts_position(p))
+    }
+
+    /// Whether `Mesh::new` accepts every triangle of `ts` for `vertex_count` vertices (every
+    /// index in range, no index repeated). Branch-free over the slice, so that it vectorises: a
+    /// reader calls it on each block it has just copied, while the block is in cache.
+    pub(crate) fn accepts_triangles(ts: &[[u32; 3]], vertex_count: usize) -> bool {
+        let repeats =
+            |acc: u32, &[a, b, c]: &[u32; 3]| acc | u32::from(a == b) | u32::from(a == c) | u32::from(b == c);
+        match u32::try_from(vertex_count) {
+            Ok(n) => {
+                let out = |acc: u32, t: &[u32; 3]| {
+                    repeats(acc, t) | u32::from(t[0] >= n) | u32::from(t[1] >= n) | u32::from(t[2] >= n)
+                };
+                ts.iter().fold(0, out) == 0
+            }
+            // More vertices than a u32 can index: every index is in range.
+            Err(_) => ts.iter().fold(0, repeats) == 0,
+        }
+    }
+
+    /// `Mesh::new` for arrays whose reader found every record accepted by
+    /// [`Mesh::accepts_position`] and [`Mesh::accepts_triangles`] as it copied them
+    /// (`all_accepted`): only the counts are left to check. When a record was refused, this is
+    /// `Mesh::new` itself, which names the first offending element: the same rules, errors and
+    /// messages either way.
+    pub(crate) fn from_screened_parts(
+        positions: Vec<Vec3>,
+        triangles: Vec<[u32; 3]>,
+        all_accepted: bool,
+    ) -> Result<Mesh> {
+        let counts_ok = !positions.is_empty()
+            && !triangles.is_empty()
+            && positions.len() <= u32::MAX as usize
+            && triangles.len() <= u32::MAX as usize;
+        if !(all_accepted && counts_ok) {
+            return Mesh::new(positions, triangles);
+        }
+        debug_assert!(Mesh::new(positions.clone(), triangles.clone()).is_ok());
+        Ok(Mesh { positions, triangles, uvs: None, normals: None })
+    }
+
     /// A mesh whose validity its builder guarantees (indices in range and distinct, positions
     /// finite): checked in debug builds only.
     pub(crate) fn from_valid_parts(positions: Vec<Vec3>, triangles: Vec<[u32; 3]>) -> Mesh {
@@ -351,6 +406,56 @@ mod tests {
             Vec3::new(0.0, 1.0, 0.0),
         ];
         (p, vec![[0, 1, 2], [0, 2, 3]])
+    }
+
+    #[test]
+    fn screening_accepts_exactly_what_new_accepts() {
+        let (p, _) = quad();
+        let n = p.len();
+        let specials = [
+            0.0,
+            -0.0,
+            1.0,
+            f32::MIN_POSITIVE / 2.0,
+            f32::MAX,
+            f32::MIN,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ];
+        for c in 0..3 {
+            for &x in &specials {
+                let mut q = p.clone();
+                q[1][c] = x;
+                let accepted = Mesh::accepts_positions(&q);
+                assert_eq!(accepted, q.iter().all(|&v| Mesh::accepts_position(v)));
+                assert_eq!(accepted, Mesh::new(q.clone(), vec![[0, 1, 2]]).is_ok(), "{c} {x}");
+                assert_eq!(
+                    Mesh::from_screened_parts(q.clone(), vec![[0, 1, 2]], accepted),
+                    Mesh::new(q, vec![[0, 1, 2]])
+                );
+            }
+        }
+        let idx = [0, 1, 3, 4, 5, u32::MAX];
+        for &a in &idx {
+            for &b in &idx {
+                for &c in &idx {
+                    let t = vec![[0, 1, 2], [a, b, c]];
+                    let accepted = Mesh::accepts_triangles(&t, n);
+                    assert_eq!(accepted, t.iter().all(|t| Mesh::accepts_triangles(&[*t], n)));
+                    assert_eq!(accepted, Mesh::new(p.clone(), t.clone()).is_ok(), "{a} {b} {c}");
+                    assert_eq!(
+                        Mesh::from_screened_parts(p.clone(), t.clone(), accepted),
+                        Mesh::new(p.clone(), t)
+                    );
+                }
+            }
+        }
+        assert!(matches!(Mesh::from_screened_parts(p, vec![], true), Err(Error::EmptyMesh { .. })));
+        assert!(matches!(
+            Mesh::from_screened_parts(vec![], vec![[0, 1, 2]], true),
+            Err(Error::EmptyMesh { .. })
+        ));
     }
 
     #[test]
