@@ -60,11 +60,16 @@ pub fn skin_positions(
     pose: &Pose,
     method: Skinning,
 ) -> Result<Vec<DVec3>> {
-    if weights.len() != rest.len() {
+    check_weights(skeleton, weights, rest.len())?;
+    skin_checked(skeleton, weights, rest, pose, method)
+}
+
+/// One weight entry per vertex, every joint in the skeleton.
+fn check_weights(skeleton: &Skeleton, weights: &SkinWeights, vertices: usize) -> Result<()> {
+    if weights.len() != vertices {
         return Err(Error::InvalidArgument(format!(
-            "{} skin weights for {} vertices",
-            weights.len(),
-            rest.len()
+            "{} skin weights for {vertices} vertices",
+            weights.len()
         )));
     }
     if let Some(v) = weights.influences().iter().position(|inf| inf.iter().any(|(j, _)| j >= skeleton.len()))
@@ -74,7 +79,7 @@ pub fn skin_positions(
             skeleton.len()
         )));
     }
-    skin_checked(skeleton, weights, rest, pose, method)
+    Ok(())
 }
 
 /// [`skin_positions`] for weights already checked against the skeleton (lengths, joints).
@@ -149,20 +154,7 @@ pub fn unskin_linear(
     posed: &[Vec3],
     pose: &Pose,
 ) -> Result<(Vec<Vec3>, usize)> {
-    if weights.len() != posed.len() {
-        return Err(Error::InvalidArgument(format!(
-            "{} skin weights for {} vertices",
-            weights.len(),
-            posed.len()
-        )));
-    }
-    if let Some(v) = weights.influences().iter().position(|inf| inf.iter().any(|(j, _)| j >= skeleton.len()))
-    {
-        return Err(Error::InvalidArgument(format!(
-            "vertex {v} is weighted to a joint the skeleton ({} joints) does not have",
-            skeleton.len()
-        )));
-    }
+    check_weights(skeleton, weights, posed.len())?;
     let transforms = skeleton.skinning_transforms(pose)?;
     let unskinned: Vec<(DVec3, bool)> = posed
         .par_iter()
