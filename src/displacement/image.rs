@@ -592,7 +592,30 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<u16>)> {
     Ok((frame.width, frame.height, codes))
 }
 
+/// Largest EXR pixel data decoded, all channels of the largest level together: a 16384 x 16384
+/// single-channel f32 map. The header is checked first: the decoder allocates what the header
+/// claims (a fuzzed 2.6 KB file asked for more than 1 GiB).
+const MAX_EXR_PIXEL_BYTES: usize = 1 << 30;
+
 fn decode_exr(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<f32>)> {
+    let parse_error = |e: exrs::Error| Error::Parse {
+        path: name.to_string(),
+        location: "EXR header".into(),
+        message: e.to_string(),
+    };
+    let meta = exr::meta::MetaData::read_from_buffered(Cursor::new(bytes), false).map_err(parse_error)?;
+    for header in meta.headers.iter() {
+        let (w, h) = (header.layer_size.0, header.layer_size.1);
+        let sample_bytes: usize = header.channels.list.iter().map(|c| c.sample_type.bytes_per_sample()).sum();
+        let bytes = w.checked_mul(h).and_then(|n| n.checked_mul(sample_bytes));
+        if bytes.is_none_or(|b| b > MAX_EXR_PIXEL_BYTES) {
+            return Err(Error::Unsupported(format!(
+                "{name}: EXR layer of {w} x {h} with {} channels is too large (at most {MAX_EXR_PIXEL_BYTES} bytes of \
+                 samples)",
+                header.channels.list.len()
+            )));
+        }
+    }
     let image = exrs::read()
         .no_deep_data()
         .largest_resolution_level()
@@ -649,6 +672,20 @@ mod tests {
     use glam::Vec3;
 
     use super::*;
+
+    /// Fuzzing (read_map, issue 20) found a 2.6 KB EXR whose header claims a layer the decoder
+    /// allocated more than 1 GiB for; it is refused from the header now. The input is kept as a
+    /// seed of the target (fuzz/corpus/read_map/regression-exr-huge-layer).
+    #[test]
+    fn fuzzed_exr_with_a_huge_layer_is_refused_before_decoding() {
+        let data = include_bytes!("../../fuzz/corpus/read_map/regression-exr-huge-layer");
+        let side_len = (u16::from_le_bytes([data[1], data[2]]) as usize).min(data.len() - 3);
+        let (side, image) = data[3..].split_at(side_len);
+        let format = if data[0] & 1 == 0 { ImageFormat::Png16 } else { ImageFormat::Exr };
+        assert_eq!(format, ImageFormat::Exr);
+        let e = read_displacement_bytes(format, image, "fuzz", side, "fuzz.json").unwrap_err();
+        assert!(matches!(e, Error::Unsupported(_) | Error::Parse { .. }), "{e}");
+    }
     use crate::mesh::Mesh;
 
     /// A fresh directory under the system temp dir, removed on drop.
