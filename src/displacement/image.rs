@@ -675,10 +675,10 @@ mod tests {
 
     /// Fuzzing (read_map, issue 20) found a 2.6 KB EXR whose header claims a layer the decoder
     /// allocated more than 1 GiB for; it is refused from the header now. The input is kept as a
-    /// seed of the target (fuzz/corpus/read_map/regression-exr-huge-layer).
+    /// seed of the target (fuzz/corpus/read_map/seed-regression-exr-huge-layer).
     #[test]
     fn fuzzed_exr_with_a_huge_layer_is_refused_before_decoding() {
-        let data = include_bytes!("../../fuzz/corpus/read_map/regression-exr-huge-layer");
+        let data = include_bytes!("../../fuzz/corpus/read_map/seed-regression-exr-huge-layer");
         let side_len = (u16::from_le_bytes([data[1], data[2]]) as usize).min(data.len() - 3);
         let (side, image) = data[3..].split_at(side_len);
         let format = if data[0] & 1 == 0 { ImageFormat::Png16 } else { ImageFormat::Exr };
