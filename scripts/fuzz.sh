@@ -8,6 +8,8 @@
 #   bash scripts/fuzz.sh            # 30 s per target (the test command's run)
 #   bash scripts/fuzz.sh 600        # the longer run: 10 minutes per target
 #   FUZZ_TARGETS="read_obj read_ply" bash scripts/fuzz.sh 60
+#   FUZZ_SEED=0 bash scripts/fuzz.sh 600   # a random seed (the default, 1, repeats the test
+#                                          # command's mutation sequence from run to run)
 #
 # Prints one line per target (executions, corpus size, crashes) and exits non-zero if any
 # target crashed; reproduce with
@@ -39,7 +41,7 @@ for t in $targets; do
   log="target/fuzz-$t.log"
   set +e
   nice cargo +nightly fuzz run --release "$t" "$corpus" "fuzz/corpus/$t" -- \
-    -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=20 \
+    -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=20 -seed="${FUZZ_SEED:-1}" \
     -artifact_prefix="$artifacts" -print_final_stats=1 >"$log" 2>&1
   rc=$?
   set -e
