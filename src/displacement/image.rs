@@ -581,7 +581,19 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<u16>)> {
         )));
     }
     let size = reader.output_buffer_size().ok_or_else(|| bad(png::DecodingError::LimitsExceeded))?;
-    let mut buffer = vec![0; size];
+    // The header's size is the file's claim: refuse it before allocating (fuzzing found a
+    // 1.7 KB PNG asking for 100 TB), at the same bound as an EXR's samples.
+    if size > MAX_EXR_PIXEL_BYTES {
+        let (w, h) = (reader.info().width, reader.info().height);
+        return Err(Error::Unsupported(format!(
+            "{name}: PNG of {w} x {h} is too large (at most {MAX_EXR_PIXEL_BYTES} bytes of samples)"
+        )));
+    }
+    let mut buffer = Vec::new();
+    buffer
+        .try_reserve_exact(size)
+        .map_err(|_| Error::OutOfMemory(format!("{name}: {size} bytes of PNG samples")))?;
+    buffer.resize(size, 0);
     let frame = reader.next_frame(&mut buffer).map_err(bad)?;
     let row_bytes = frame.width as usize * 2;
     let codes = buffer
@@ -592,7 +604,7 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<u16>)> {
     Ok((frame.width, frame.height, codes))
 }
 
-/// Largest EXR pixel data decoded, all channels of the largest level together: a 16384 x 16384
+/// Largest image data decoded (an EXR's channels together, a PNG's rows): a 16384 x 16384
 /// single-channel f32 map. The header is checked first: the decoder allocates what the header
 /// claims (a fuzzed 2.6 KB file asked for more than 1 GiB).
 const MAX_EXR_PIXEL_BYTES: usize = 1 << 30;
@@ -673,18 +685,22 @@ mod tests {
 
     use super::*;
 
-    /// Fuzzing (read_map, issue 20) found a 2.6 KB EXR whose header claims a layer the decoder
-    /// allocated more than 1 GiB for; it is refused from the header now. The input is kept as a
-    /// seed of the target (fuzz/corpus/read_map/seed-regression-exr-huge-layer).
+    /// Fuzzing (read_map, issue 20) found a 2.6 KB EXR and a 1.7 KB PNG whose headers claim
+    /// images the decoders allocated more than 1 GiB (the PNG: 100 TB) for; both are refused
+    /// from the header now. The inputs are kept as seeds of the target
+    /// (fuzz/corpus/read_map/seed-regression-*).
     #[test]
-    fn fuzzed_exr_with_a_huge_layer_is_refused_before_decoding() {
-        let data = include_bytes!("../../fuzz/corpus/read_map/seed-regression-exr-huge-layer");
-        let side_len = (u16::from_le_bytes([data[1], data[2]]) as usize).min(data.len() - 3);
-        let (side, image) = data[3..].split_at(side_len);
-        let format = if data[0] & 1 == 0 { ImageFormat::Png16 } else { ImageFormat::Exr };
-        assert_eq!(format, ImageFormat::Exr);
-        let e = read_displacement_bytes(format, image, "fuzz", side, "fuzz.json").unwrap_err();
-        assert!(matches!(e, Error::Unsupported(_) | Error::Parse { .. }), "{e}");
+    fn fuzzed_maps_with_huge_headers_are_refused_before_decoding() {
+        for data in [
+            &include_bytes!("../../fuzz/corpus/read_map/seed-regression-exr-huge-layer")[..],
+            &include_bytes!("../../fuzz/corpus/read_map/seed-regression-png-huge-image")[..],
+        ] {
+            let side_len = (u16::from_le_bytes([data[1], data[2]]) as usize).min(data.len() - 3);
+            let (side, image) = data[3..].split_at(side_len);
+            let format = if data[0] & 1 == 0 { ImageFormat::Png16 } else { ImageFormat::Exr };
+            let e = read_displacement_bytes(format, image, "fuzz", side, "fuzz.json").unwrap_err();
+            assert!(matches!(e, Error::Unsupported(_) | Error::Parse { .. }), "{e}");
+        }
     }
     use crate::mesh::Mesh;
 
