@@ -233,6 +233,17 @@
 #define LM_PARAM_MAX_FOLD_SAMPLES 4294967296
 
 /**
+ * LmPipelineReport.path: no template; the control mesh is the injective simplification
+ * (paper 2.5).
+ */
+#define LM_PIPELINE_PATH_NO_TEMPLATE 0
+
+/**
+ * LmPipelineReport.path: a generic model was fitted to the scan (paper 2.2).
+ */
+#define LM_PIPELINE_PATH_TEMPLATE 1
+
+/**
  * LmSimplifyOptions.flags: plain quadric-error simplification through the same code, without
  * the injectivity constraint (for comparison). The parameterisation and the report's check are
  * still computed, so its violations are measured, not prevented.
@@ -1241,6 +1252,165 @@ typedef struct LmParamCheckReport {
    */
   double roundtrip_max_error;
 } LmParamCheckReport;
+
+/**
+ * Options for lm_pipeline_run. Initialise with lm_pipeline_options_default(); the fields
+ * mirror `layermesh pipeline`'s flags (docs/pipeline.md).
+ */
+typedef struct LmPipelineOptions {
+  /**
+   * sizeof(LmPipelineOptions); set by lm_pipeline_options_default().
+   */
+  uint32_t size;
+  /**
+   * Control-mesh triangles without a template (--faces); default 1000, at least 4.
+   */
+  uint32_t faces;
+  /**
+   * Displacement map width and height (--map); 0 (default) = chosen from the scan.
+   */
+  uint32_t map_size;
+  /**
+   * Highest subdivision level rebuilt (--level); default 3.
+   */
+  uint32_t level;
+  /**
+   * Metro face samples per direction and level (--metro-samples); default 200000.
+   */
+  uint64_t metro_samples;
+  /**
+   * Fold-test samples of the parameterisation check (--fold-samples); default 100000.
+   */
+  uint64_t fold_samples;
+  /**
+   * Joints of the automatic skeleton (--joints); default 6.
+   */
+  uint32_t chain_joints;
+  /**
+   * Side of the square pictures in pixels (--picture-size); default 640.
+   */
+  uint32_t picture_size;
+  /**
+   * The built-in animation cycle's length in seconds; default 2.
+   */
+  double cycle_seconds;
+  /**
+   * The built-in cycle's largest joint rotation in degrees; default 15.
+   */
+  double cycle_degrees;
+  /**
+   * The scan's up direction, for the pictures' camera (--up); default (0, 1, 0).
+   */
+  double up[3];
+  /**
+   * Animation frames pictured; default 4.
+   */
+  uint32_t animation_pictures;
+  /**
+   * Worker threads (--threads); 0 (default) = all cores. Results do not depend on it.
+   */
+  uint32_t num_threads;
+  /**
+   * The injective simplification's fold guard (--fold-guard); 0 (default) = off.
+   */
+  double fold_guard;
+  /**
+   * A skinned glTF template (--template), UTF-8 path; NULL (default) = none.
+   */
+  const char *template_path;
+  /**
+   * A motion clip, BVH or glTF (--motion), UTF-8 path; NULL (default) = none.
+   */
+  const char *motion_path;
+} LmPipelineOptions;
+
+/**
+ * The main figures of a run; the full report is `out_dir/report.json`
+ * (lm_pipeline_report_json). Sizes are in bytes.
+ */
+typedef struct LmPipelineReport {
+  /**
+   * Set to sizeof(LmPipelineReport) before the call.
+   */
+  uint32_t size;
+  /**
+   * LM_PIPELINE_PATH_*.
+   */
+  uint32_t path;
+  /**
+   * Wall time of the whole run.
+   */
+  double seconds;
+  /**
+   * The control mesh's triangles.
+   */
+  uint64_t control_triangles;
+  /**
+   * The control mesh's vertices.
+   */
+  uint64_t control_vertices;
+  /**
+   * The displacement map's width (= height).
+   */
+  uint32_t map_size;
+  /**
+   * The highest level rebuilt (levels 0..=level are in `out_dir`).
+   */
+  uint32_t level;
+  /**
+   * Metro of the highest level against the scan: samples on the scan.
+   */
+  struct LmDistanceStats forward;
+  /**
+   * Metro of the highest level against the scan: samples on the level.
+   */
+  struct LmDistanceStats backward;
+  /**
+   * max(forward.max, backward.max).
+   */
+  double hausdorff;
+  /**
+   * The scan's bounding-box diagonal (relative figures divide by it).
+   */
+  double diagonal;
+  /**
+   * The scan file as given.
+   */
+  uint64_t scan_file_bytes;
+  /**
+   * The scan as binary PLY (positions and triangles).
+   */
+  uint64_t scan_binary_ply_bytes;
+  /**
+   * control.obj.
+   */
+  uint64_t control_obj_bytes;
+  /**
+   * displacement.png (16-bit).
+   */
+  uint64_t displacement_png_bytes;
+  /**
+   * layered.glb: skeleton, skinned control mesh with its atlas, the map.
+   */
+  uint64_t layered_glb_bytes;
+  /**
+   * model.glb: layered.glb plus the animation and the level-L detail mesh.
+   */
+  uint64_t model_glb_bytes;
+  /**
+   * Files the report lists (every file written into `out_dir` but report.json and
+   * report.md themselves).
+   */
+  uint32_t file_count;
+  /**
+   * Warnings of all stages (listed in the JSON report).
+   */
+  uint32_t warning_count;
+  /**
+   * Bytes lm_pipeline_report_json needs for this run's report, terminating NUL included.
+   */
+  uint64_t report_json_bytes;
+} LmPipelineReport;
 
 /**
  * Options for lm_simplify_injective. Initialise with lm_simplify_options_default(), then set
@@ -2440,6 +2610,62 @@ LM_NODISCARD LmStatus lm_param_save(const struct LmParam *param, const char *pat
  * _INTERNAL. Thread-safe.
  */
 LM_NODISCARD LmStatus lm_param_load(const char *path, struct LmParam **out_param);
+
+/**
+ * Default options: those of `layermesh pipeline` without flags (no template, no motion,
+ * 1000 control triangles, automatic map size, level 3, all cores).
+ */
+struct LmPipelineOptions lm_pipeline_options_default(void);
+
+/**
+ * Runs the whole pipeline (docs/pipeline.md) on the scan at `scan_path` and writes the
+ * layered model, its levels, pictures, report.json and report.md into `out_dir`, as
+ * `layermesh pipeline --scan SCAN -o OUT_DIR` does.
+ *
+ * - `scan_path`: OBJ, PLY or glTF file, UTF-8 path.
+ * - `out_dir`: created; an existing directory must be empty or hold an earlier pipeline
+ *   result, which is replaced only once the new run has succeeded. A failed or cancelled run
+ *   writes nothing there.
+ * - `options`: NULL for defaults; else initialised by lm_pipeline_options_default().
+ * - `progress`: may be NULL; one fraction over the whole run. Non-zero return cancels (at the
+ *   current stage's next checkpoint).
+ * - `out_report`: may be NULL; else set `out_report->size` first. Written only on success.
+ *
+ * Errors name the stage ("stage 'load': ..."). Returns LM_STATUS_OK, _NULL_ARGUMENT,
+ * _INVALID_ARGUMENT (an option out of range, a path not UTF-8, options/report size),
+ * _UNSUPPORTED (options from a newer header), _IO (a file cannot be read, out_dir cannot be
+ * written), _PARSE (a malformed or empty scan, template or motion), _NOT_MANIFOLD (a scan the
+ * control stage cannot simplify), _OUT_OF_MEMORY, _CANCELLED, _INTERNAL. Thread-safe;
+ * reentrant (runs on distinct out_dirs).
+ */
+LM_NODISCARD
+LmStatus lm_pipeline_run(const char *scan_path,
+                         const char *out_dir,
+                         const struct LmPipelineOptions *options,
+                         LmProgressFn progress,
+                         void *user,
+                         struct LmPipelineReport *out_report);
+
+/**
+ * Reads the full report of the pipeline run in `out_dir` (its report.json: every stage's
+ * figures and warnings, Metro per level, sizes, files; the fields of `layermesh pipeline
+ * --json`) as NUL-terminated UTF-8 JSON.
+ *
+ * - `out_dir`: a directory written by lm_pipeline_run or `layermesh pipeline`.
+ * - `buffer`, `capacity`: the caller's buffer of `capacity` bytes. Pass NULL and 0 to ask for
+ *   the size only.
+ * - `out_length`: required; receives the bytes needed, terminating NUL included (on success:
+ *   a size query, or the bytes written).
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (path not UTF-8, a NULL buffer with
+ * a non-zero capacity), _IO (no report.json), _PARSE (report.json is not a pipeline report),
+ * _BUFFER_TOO_SMALL (nothing written), _INTERNAL. Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_pipeline_report_json(const char *out_dir,
+                                 char *buffer,
+                                 size_t capacity,
+                                 size_t *out_length);
 
 /**
  * Default options: injective, no stopping criterion (set one), boundary free, no locks,

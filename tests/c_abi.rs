@@ -242,6 +242,12 @@ fn c_param() {
 }
 
 #[test]
+fn c_pipeline() {
+    let exe = compile_c("pipeline", &[]);
+    run("pipeline", &exe);
+}
+
+#[test]
 fn c_simplify() {
     let exe = compile_c("simplify", &[]);
     run("simplify", &exe);
@@ -423,6 +429,7 @@ fn every_c_program_is_tested() {
             "mesh.c",
             "metro.c",
             "param.c",
+            "pipeline.c",
             "simplify.c",
             "skin.c",
             "statuses.c",

@@ -36,6 +36,7 @@ use crate::mesh::Mesh;
 use crate::skin::{Clip, GltfModel, Skeleton, SkinWeights};
 
 pub use demo_run::{DemoReport, DemoRunOptions, run_demo};
+pub(crate) use outdir::GENERATOR;
 pub use report::{LevelReport, PipelineReport, Sizes, StageReport};
 
 /// A generic model with a skeleton (paper 2.2): the mesh at its bind pose and its skin.
@@ -133,6 +134,32 @@ impl Default for PipelineOptions {
 /// Progress by stage: `fraction` in [0, 1] of the named stage.
 pub trait StageProgress: Sync {
     fn report(&self, stage: &'static str, fraction: f32);
+    /// True once the caller wants the run to stop: it then fails with [`Error::Cancelled`] at
+    /// the current stage's next checkpoint (at the latest when the stage ends), and nothing is
+    /// written to the output directory. The default never cancels.
+    fn cancelled(&self) -> bool {
+        false
+    }
+}
+
+/// The stages in the order they run (the names progress, errors and the report use).
+pub const STAGES: [&str; 9] =
+    ["load", "control", "param", "displacement", "levels", "skin", "animation", "pictures", "report"];
+
+/// Each stage's share of a whole run, in [`STAGES`] order: rough estimates (the control, param,
+/// displacement and levels stages dominate); they only shape one overall progress bar.
+const STAGE_WEIGHTS: [f32; 9] = [0.02, 0.25, 0.15, 0.15, 0.15, 0.05, 0.13, 0.08, 0.02];
+
+/// The whole run's fraction done when `stage` is `fraction` done: monotone over the stages in
+/// order, exactly 1.0 when the last stage ends.
+pub fn overall_fraction(stage: &str, fraction: f32) -> f32 {
+    let Some(i) = STAGES.iter().position(|s| *s == stage) else { return 0.0 };
+    let total: f32 = STAGE_WEIGHTS.iter().sum();
+    if i + 1 == STAGES.len() && fraction >= 1.0 {
+        return 1.0;
+    }
+    let before: f32 = STAGE_WEIGHTS[..i].iter().sum();
+    ((before + STAGE_WEIGHTS[i] * fraction.clamp(0.0, 1.0)) / total).min(1.0)
 }
 
 impl<F: Fn(&'static str, f32) + Sync> StageProgress for F {

@@ -86,16 +86,19 @@ impl Runner<'_> {
     ) -> PipelineResult<T> {
         let start = Instant::now();
         let sink = self.progress;
+        let cancelled = move || sink.is_some_and(|s| s.cancelled());
         let progress = move |x: f32| {
             if let Some(s) = sink {
                 s.report(name, x.clamp(0.0, 1.0));
             }
-            ControlFlow::Continue(())
+            if cancelled() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
         };
-        let _ = progress(0.0);
+        let stop =
+            |flow: ControlFlow<()>| if flow.is_break() { Err(at(name)(Error::Cancelled)) } else { Ok(()) };
+        stop(progress(0.0))?;
         let mut report = StageReport::new(name);
         let out = f(&mut report, &progress).map_err(at(name))?;
-        let _ = progress(1.0);
+        stop(progress(1.0))?;
         report.seconds = start.elapsed().as_secs_f64();
         self.stages.push(report);
         Ok(out)

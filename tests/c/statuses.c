@@ -197,6 +197,7 @@ int main(void) {
         IN_SMALL_ADDRESS_SPACE(P(lm_skin_load, "st_endless.glb", 0, &sout, NULL));
         IN_SMALL_ADDRESS_SPACE(P(lm_displacement_read_size, "st_endless.png", &w, &h));
         IN_SMALL_ADDRESS_SPACE(P(lm_displacement_read, "st_endless.png", control, big, 4, &aout));
+        IN_SMALL_ADDRESS_SPACE(P(lm_pipeline_run, "st_endless.obj", "st_pipe_oom", NULL, NULL, NULL, NULL));
         remove("st_endless.obj");
         remove("st_endless.lmp");
         remove("st_endless.bvh");
@@ -578,6 +579,50 @@ int main(void) {
         P(lm_export_gltf, "st.glb", gs, NULL, NULL, atlas, big, 64, 64);  /* atlas of another mesh */
         lm_skin_destroy(gs);
         lm_mesh_destroy(gm);
+    }
+    {
+        /* The pipeline on the bumpy sphere (288 triangles) with small settings. */
+        LmPipelineOptions plo = lm_pipeline_options_default(), plo_bad;
+        LmPipelineReport plr;
+        unsigned char raw[sizeof(LmPipelineOptions) + 8];
+        char jbuf[8];
+        size_t jlen = 0;
+        memset(&plr, 0, sizeof plr);
+        plr.size = sizeof plr;
+        plo.faces = 100;
+        plo.map_size = 64;
+        plo.level = 1;
+        plo.metro_samples = 1000;
+        plo.fold_samples = 500;
+        plo.picture_size = 64;
+        plo.animation_pictures = 1;
+        CHECK_OK(lm_mesh_save(detail, "st_pipe_scan.obj"));
+        P(lm_pipeline_run, "st_pipe_scan.obj", "st_pipe_out", &plo, NULL, NULL, &plr);
+        P(lm_pipeline_run, NULL, "st_pipe_x", &plo, NULL, NULL, &plr);
+        plo_bad = plo;
+        plo_bad.size = 4;
+        P(lm_pipeline_run, "st_pipe_scan.obj", "st_pipe_x", &plo_bad, NULL, NULL, &plr);
+        memset(raw, 0, sizeof raw);
+        plo_bad = plo;
+        plo_bad.size = (uint32_t)sizeof raw;
+        memcpy(raw, &plo_bad, sizeof plo_bad);
+        P(lm_pipeline_run, "st_pipe_scan.obj", "st_pipe_x", (const LmPipelineOptions *)(const void *)raw, NULL, NULL, &plr);
+        P(lm_pipeline_run, "missing.obj", "st_pipe_x", &plo, NULL, NULL, &plr);
+        P(lm_pipeline_run, "st_bad.obj", "st_pipe_x", &plo, NULL, NULL, &plr);
+        write_text("st_pipe_fin.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nv 0 -1 0\nf 1 2 3\nf 1 2 4\nf 1 2 5\n");
+        P(lm_pipeline_run, "st_pipe_fin.obj", "st_pipe_x", &plo, NULL, NULL, &plr); /* an edge of 3 triangles */
+        P(lm_pipeline_run, "st_pipe_scan.obj", "st_pipe_x", &plo, cancel_now, NULL, &plr);
+        P(lm_pipeline_report_json, "st_pipe_out", NULL, 0, &jlen);
+        P(lm_pipeline_report_json, NULL, NULL, 0, &jlen);
+        P(lm_pipeline_report_json, "st_pipe_out", NULL, 8, &jlen);
+        P(lm_pipeline_report_json, "st_pipe_none", jbuf, sizeof jbuf, &jlen);
+        write_text("report.json", "{\"generator\": \"another tool\"}");
+        P(lm_pipeline_report_json, ".", jbuf, sizeof jbuf, &jlen);
+        remove("report.json");
+        P(lm_pipeline_report_json, "st_pipe_out", jbuf, sizeof jbuf, &jlen);
+        remove("st_pipe_fin.obj");
+        remove("st_pipe_scan.obj");
+        CHECK(system("rm -rf st_pipe_out") == 0);
     }
     P(lm_skin_load, "st.glb", 0, &sout, NULL);
     lm_skin_destroy(sout);
