@@ -152,6 +152,8 @@ fn core_options(o: &LmPipelineOptions) -> Result<PipelineOptions, FfiError> {
             o.fold_guard
         )));
     }
+    // PipelineOptions::map_step (the PNG's quantisation step, landing on main in parallel) is
+    // not in this tree yet: append it to LmPipelineOptions as `map_step` when it arrives.
     Ok(PipelineOptions {
         faces: o.faces as usize,
         map_size: o.map_size,
