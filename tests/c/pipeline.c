@@ -132,6 +132,17 @@ static int same_file(const char *a, const char *b) {
     return same;
 }
 
+/* The number after `"key": ` at or after `from` in pretty-printed JSON; NAN if absent. The
+ * report prints the shortest round-trip form, so the value is the report's double exactly. */
+static double json_number(const char *from, const char *key) {
+    char pat[64];
+    const char *at;
+    if (from == NULL) return NAN;
+    snprintf(pat, sizeof pat, "\"%s\": ", key);
+    at = strstr(from, pat);
+    return at == NULL ? NAN : strtod(at + strlen(pat), NULL);
+}
+
 static void write_text(const char *path, const char *text) {
     FILE *f = fopen(path, "wb");
     if (f != NULL) {
@@ -289,6 +300,28 @@ static void test_run(const LmMesh *scan) {
             CHECK(file != NULL && flen + 1 == need && strcmp(file, buf) == 0);
             CHECK(strstr(buf, "\"generator\":\"layermesh pipeline") != NULL || strstr(buf, "\"generator\": \"layermesh pipeline") != NULL);
             CHECK(strstr(buf, "\"stages\"") != NULL && strstr(buf, "\"levels\"") != NULL);
+            /* The struct's figures are the JSON's: sizes, and the top level's Metro. */
+            {
+                const char *sizes = strstr(buf, "\"sizes\": {"), *levels = strstr(buf, "\"levels\": [");
+                const char *top = levels == NULL ? NULL : strstr(levels, "\"level\": 1,");
+                const char *fwd = top == NULL ? NULL : strstr(top, "\"forward\": {");
+                const char *bwd = top == NULL ? NULL : strstr(top, "\"backward\": {");
+                CHECK(sizes != NULL && top != NULL && fwd != NULL && bwd != NULL);
+                CHECK(json_number(sizes, "control_obj") == (double)r.control_obj_bytes);
+                CHECK(json_number(sizes, "displacement_png") == (double)r.displacement_png_bytes);
+                CHECK(json_number(sizes, "layered_glb") == (double)r.layered_glb_bytes);
+                CHECK(json_number(sizes, "model_glb") == (double)r.model_glb_bytes);
+                CHECK(json_number(sizes, "scan_binary_ply") == (double)r.scan_binary_ply_bytes);
+                CHECK(json_number(sizes, "scan_file") == (double)r.scan_file_bytes);
+                CHECK(json_number(top, "hausdorff") == r.hausdorff);
+                CHECK(json_number(top, "diagonal") == r.diagonal);
+                CHECK(json_number(fwd, "mean") == r.forward.mean && json_number(fwd, "max") == r.forward.max);
+                CHECK(json_number(fwd, "rms") == r.forward.rms);
+                CHECK(json_number(fwd, "samples") == (double)r.forward.samples);
+                CHECK(json_number(bwd, "mean") == r.backward.mean && json_number(bwd, "max") == r.backward.max);
+                CHECK(json_number(bwd, "samples") == (double)r.backward.samples);
+                CHECK(strstr(buf, "\"path\": \"no template\"") != NULL);
+            }
             free(file);
             free(buf);
         }
