@@ -412,6 +412,12 @@ static void test_errors(void) {
     o.size = 4;
     CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_INVALID_ARGUMENT, "options->size");
     o = small_options();
+    path_in(p, sizeof p, "missing.glb");
+    o.template_path = p;
+    CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_IO, "missing.glb");
+    o.template_path = scan_path; /* an OBJ is not a skinned glTF */
+    CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_PARSE, "stage 'load'");
+    o = small_options();
     path_in(p, sizeof p, "missing.bvh");
     o.motion_path = p;
     CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_IO, "stage 'load'");
