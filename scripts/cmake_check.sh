@@ -20,6 +20,8 @@ prefix=$root/build/install
 moved=$root/build/install-relocated
 consumers=$root/build/cmake_consumer
 jobs=$(nproc 2>/dev/null || echo 2)
+# cargo's target directory for the library (the test command points it at the one it has built)
+cargo_dir=${LAYERMESH_CARGO_TARGET_DIR:-$build/cargo}
 
 step() { printf '\n==== cmake_check: %s\n' "$*"; }
 fail() {
@@ -64,7 +66,8 @@ check_cmake_consumer_tree() {
 }
 
 step "configure $build"
-cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_INSTALL_PREFIX="$prefix"
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_INSTALL_PREFIX="$prefix" \
+  -DLAYERMESH_CARGO_TARGET_DIR="$cargo_dir"
 
 step "build (cargo build --release --lib, C tests)"
 cmake --build "$build" --parallel "$jobs"
@@ -83,7 +86,7 @@ run_ctest "$build"
 
 step "ctest with -DLAYERMESH_STATIC=ON (C tests linked against liblayermesh.a; same cargo output)"
 cmake -S "$root" -B "$build-static" -DCMAKE_BUILD_TYPE=Release -DLAYERMESH_STATIC=ON \
-  -DLAYERMESH_CARGO_TARGET_DIR="$build/cargo"
+  -DLAYERMESH_CARGO_TARGET_DIR="$cargo_dir"
 cmake --build "$build-static" --parallel "$jobs"
 [ -z "$(resolved_layermesh "$build-static/layermesh_c_mesh")" ] || fail "the static build's tests load liblayermesh.so"
 run_ctest "$build-static"

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Runs every cargo-fuzz target in fuzz/ for SECONDS each (default 30), one after another, under
+# Runs every cargo-fuzz target in fuzz/ for SECONDS each (default 30), FUZZ_JOBS at a time
+# (default: the number of cores; each libFuzzer process uses one), under
 # AddressSanitizer (cargo-fuzz's default), with libFuzzer's malloc limit so that an allocation
 # sized by the input beyond 1 GiB counts as a crash. Installs cargo-fuzz if missing (needs the
 # nightly toolchain). The committed seeds (fuzz/corpus/<target>/seed-*) are read; new corpus
@@ -32,13 +33,11 @@ start=$(date +%s)
 nice cargo +nightly fuzz build --release >/dev/null
 echo "fuzz.sh: targets built in $(( $(date +%s) - start )) s"
 
-failed=0
-summary=()
-for t in $targets; do
-  corpus="target/fuzz-corpus/$t"
-  artifacts="target/fuzz-artifacts/$t/"
+# One target: its log, its summary line (target/fuzz-TARGET.summary) and exit 1 if it failed.
+fuzz_one() {
+  local t=$1 corpus="target/fuzz-corpus/$1" artifacts="target/fuzz-artifacts/$1/" log="target/fuzz-$1.log"
+  local rc execs crashes entries line
   mkdir -p "$corpus" "$artifacts" "fuzz/corpus/$t"
-  log="target/fuzz-$t.log"
   set +e
   nice cargo +nightly fuzz run --release "$t" "$corpus" "fuzz/corpus/$t" -- \
     -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=20 -seed="${FUZZ_SEED:-1}" \
@@ -49,13 +48,30 @@ for t in $targets; do
   crashes=$(find "$artifacts" -type f \( -name 'crash-*' -o -name 'oom-*' -o -name 'timeout-*' -o -name 'leak-*' \) | wc -l)
   entries=$(find "$corpus" -type f | wc -l)
   line="$t: ${execs:-?} executions in ${seconds} s, corpus $entries, exit $rc, artifacts $crashes"
-  summary+=("$line")
+  echo "$line" >"target/fuzz-$t.summary"
   echo "fuzz.sh: $line"
   if [ "$rc" -ne 0 ] || [ "$crashes" -ne 0 ]; then
-    failed=1
     tail -40 "$log" >&2
+    return 1
   fi
+}
+
+jobs_at_once="${FUZZ_JOBS:-$(nproc 2>/dev/null || echo 1)}"
+pids=()
+for t in $targets; do
+  while [ "$(jobs -rp | wc -l)" -ge "$jobs_at_once" ]; do sleep 1; done
+  rm -f "target/fuzz-$t.summary"
+  fuzz_one "$t" &
+  pids+=($!)
 done
-printf '\nfuzz.sh summary (%s s per target, %s s in all):\n' "$seconds" "$(( $(date +%s) - start ))"
+failed=0
+for pid in "${pids[@]}"; do
+  wait "$pid" || failed=1
+done
+summary=()
+for t in $targets; do
+  summary+=("$(cat "target/fuzz-$t.summary" 2>/dev/null || echo "$t: no summary")")
+done
+printf '\nfuzz.sh summary (%s s per target, %s at a time, %s s in all):\n' "$seconds" "$jobs_at_once" "$(( $(date +%s) - start ))"
 printf '  %s\n' "${summary[@]}"
 exit $failed

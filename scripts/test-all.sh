@@ -4,7 +4,18 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-step() { printf '\n==== %s\n' "$*"; }
+# Each step prints the seconds the previous one took, so CI logs show where the time goes.
+run_start=$(date +%s)
+step_start=$run_start
+step_name=""
+step() {
+  local now
+  now=$(date +%s)
+  [ -z "$step_name" ] || printf '==== %s: %d s (total %d s)\n' "$step_name" $((now - step_start)) $((now - run_start))
+  step_name="$*"
+  step_start=$now
+  printf '\n==== %s\n' "$*"
+}
 
 step "system packages"
 need=()
@@ -66,6 +77,10 @@ LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q -s tests/pyth
 step "glTF exports: Khronos validator (npm) and Blender headless import"
 bash scripts/export_checks.sh
 
+# Both CMake scripts drive cargo into the target directory built above, so the library is not
+# compiled a second time (they run one after the other, never beside another cargo).
+export LAYERMESH_CARGO_TARGET_DIR="$PWD/target"
+
 step "cmake build, install, find_package and pkg-config consumers"
 bash scripts/cmake_check.sh
 
@@ -73,3 +88,4 @@ step "C++ wrapper, OpenMesh and CGAL examples (ctest -L integration)"
 bash scripts/cpp_integration.sh
 
 step "all checks passed"
+printf 'in %d s\n' $(($(date +%s) - run_start))

@@ -1132,6 +1132,8 @@ fn pipeline_errors_name_the_stage_and_write_nothing() {
     assert!(err.contains("pipeline-sphere.obj"), "{err}");
     let err = pipeline_fails(&["--scan", s(&scan), "--map", "8", "-o", o], "options");
     assert!(err.contains("map size"), "{err}");
+    let err = pipeline_fails(&["--scan", s(&scan), "--map-step", "0.01", "-o", o], "options");
+    assert!(err.contains("map step") && err.contains("0.01"), "{err}");
     let err = pipeline_fails(&["--scan", s(&scan), "--faces", "2", "-o", o], "options");
     assert!(err.contains("faces"), "{err}");
     assert!(!out.exists(), "no output directory after failed runs");

@@ -49,8 +49,8 @@ Usage:
                       [--frames FIRST:END] [--step N] [--dqs] [--auto-weights]
                       [--no-detail-mesh] [--threads N] [--json]
   layermesh pipeline --scan SCAN -o OUTDIR [--template MODEL.glb] [--motion CLIP.bvh|CLIP.glb]
-                      [--faces N] [--map N] [--level L] [--metro-samples N] [--fold-samples N]
-                      [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]
+                      [--faces N] [--map N] [--map-step REL] [--level L] [--metro-samples N]
+                      [--fold-samples N] [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]
                       [--threads N] [--json]
   layermesh demo [-o OUTDIR] [--quick] [--scan-triangles N] [--picture-size N] [--threads N]
                       [--json]
@@ -108,7 +108,8 @@ pipeline  the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). 
        --template the injective simplification makes the control mesh (--faces, default
        1000); with a skinned glTF template it is aligned, posed by its skeleton and fitted.
        Then the parameterisation, the displacement map (--map N x N; default 0 chooses N
-       from the scan's sampling), the model rebuilt at levels 0..L (--level, default 3),
+       from the scan's sampling; --map-step: the 16-bit PNG's quantisation step relative to
+       the diagonal, default 8e-6, 0 for the finest), the model rebuilt at levels 0..L (--level, default 3),
        measured with metro
        (--metro-samples per direction, default 200000), skin weights (the template's, or bone
        heat on an automatic --joints chain, default 6), the animation (--motion retargeted,
@@ -220,6 +221,7 @@ const VALUED: &[&str] = &[
     "--detail",
     "--displacement",
     "--map",
+    "--map-step",
     "--scale",
     "--frames",
     "--step",
@@ -1687,7 +1689,9 @@ fn animate_cmd(args: &Args) -> Result<(), String> {
         let detail = Detail::from_image(&control.mesh, &atlas, &img.values, img.width, img.height, level)
             .map_err(|e| e.to_string())?;
         detail_kind = json!({"displacement": d, "level": level});
-        map_data = Some((atlas, img));
+        // A PNG's own step, so that the export holds the same codes.
+        let step = read.quantisation.map_or(0.0, |q| q.scale);
+        map_data = Some((atlas, img, step));
         Some(detail)
     } else {
         None
@@ -1764,11 +1768,12 @@ fn animate_cmd(args: &Args) -> Result<(), String> {
     })
     .map_err(|e| e.to_string())??;
 
-    let map_layer = map_data.as_ref().map(|(atlas, img)| MapLayer {
+    let map_layer = map_data.as_ref().map(|(atlas, img, step)| MapLayer {
         atlas,
         values: &img.values,
         width: img.width,
         height: img.height,
+        step: *step,
     });
     let with_detail = layered.detail.is_some() && !args.has("--no-detail-mesh");
     let bytes = layered
@@ -1855,6 +1860,7 @@ impl StageBars {
 fn pipeline_options(args: &Args, mut o: PipelineOptions) -> Result<PipelineOptions, String> {
     o.faces = args.number::<usize>("--faces")?.unwrap_or(o.faces);
     o.map_size = args.number::<u32>("--map")?.unwrap_or(o.map_size);
+    o.map_step = args.number::<f64>("--map-step")?.unwrap_or(o.map_step);
     o.level = args.number::<u32>("--level")?.unwrap_or(o.level);
     o.metro_samples = args.number::<u64>("--metro-samples")?.unwrap_or(o.metro_samples);
     o.fold_samples = args.number::<u64>("--fold-samples")?.unwrap_or(o.fold_samples);
@@ -1936,6 +1942,7 @@ fn pipeline_cmd(args: &Args) -> Result<(), String> {
         "--motion",
         "--faces",
         "--map",
+        "--map-step",
         "--level",
         "--metro-samples",
         "--fold-samples",

@@ -141,6 +141,16 @@ pub fn sidecar_path(image_path: &Path) -> PathBuf {
 /// one keeps the reported step on the scale of the value rather than a meaningless 0. Panics if
 /// `mask` is not one entry per value.
 pub fn quantisation_for(values: &[f32], mask: Option<&[u8]>) -> Quantisation {
+    quantisation_with_step(values, mask, 0.0)
+}
+
+/// As [`quantisation_for`], with a step of at least `min_step` (d units; 0 or less, or not
+/// finite, for the finest step the 16 bits allow). A coarser step leaves the low bits of the
+/// codes at zero where they would hold noise far below the error that matters, which is what
+/// makes the PNG compress (about 1 bit per texel less per doubling of the step); the rounding
+/// error stays at most `min_step / 2`. The offset is a multiple of the step, so the codes of
+/// neighbouring images of one surface agree.
+pub fn quantisation_with_step(values: &[f32], mask: Option<&[u8]>, min_step: f64) -> Quantisation {
     if let Some(m) = mask {
         assert_eq!(m.len(), values.len(), "quantisation_for: one mask entry per value");
     }
@@ -154,10 +164,16 @@ pub fn quantisation_for(values: &[f32], mask: Option<&[u8]>) -> Quantisation {
     if min > max {
         return Quantisation::new(2f64.powi(-16), 0.0);
     }
-    if max == min {
-        return Quantisation::new(min.abs().max(1.0) * 2f64.powi(-16), min);
+    let full_range = Quantisation::new((max - min) / MAX_CODE, min);
+    if !(min_step.is_finite() && min_step > full_range.scale) {
+        if max == min {
+            return Quantisation::new(min.abs().max(1.0) * 2f64.powi(-16), min);
+        }
+        return full_range;
     }
-    Quantisation::new((max - min) / MAX_CODE, min)
+    let aligned = (min / min_step).floor() * min_step;
+    let offset = if (max - aligned) / min_step <= MAX_CODE { aligned } else { min };
+    Quantisation::new(min_step, offset)
 }
 
 /// Writes `image` to `path` (format from the extension) and its sidecar `<path>.json` with the
@@ -171,10 +187,22 @@ pub fn write_displacement(
     atlas: &Atlas,
     mask: Option<&[u8]>,
 ) -> Result<WrittenImage> {
+    write_displacement_with_step(path, image, atlas, mask, 0.0)
+}
+
+/// As [`write_displacement`], with a PNG quantisation step of at least `min_step` (see
+/// [`quantisation_with_step`]; an EXR stores d exactly and ignores it).
+pub fn write_displacement_with_step(
+    path: &Path,
+    image: &DisplacementImage,
+    atlas: &Atlas,
+    mask: Option<&[u8]>,
+    min_step: f64,
+) -> Result<WrittenImage> {
     let format = ImageFormat::from_path(path)?;
     check_for_writing(image, atlas, mask)?;
     let quantisation = match format {
-        ImageFormat::Png16 => Some(quantisation_for(&image.values, mask)),
+        ImageFormat::Png16 => Some(quantisation_with_step(&image.values, mask, min_step)),
         ImageFormat::Exr => None,
     };
     let name = path.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
@@ -828,6 +856,47 @@ mod tests {
         let (read_min, read_max) = min_max(&read.image.values);
         assert_eq!(read_min, min);
         assert!((read_max - max).abs() <= max.abs() * 1e-7);
+    }
+
+    #[test]
+    fn a_coarser_step_rounds_within_half_of_it_and_compresses() {
+        // Smooth detail plus noise far below the step: what a baked scan map holds.
+        let mut image = smooth(128, 96);
+        let mut state = 12345u64;
+        for d in &mut image.values {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            *d += ((state >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2e-7;
+        }
+        let (min, max) = min_max(&image.values);
+        let finest = quantisation_for(&image.values, None);
+        assert_eq!(quantisation_with_step(&image.values, None, 0.0), finest);
+        // A step finer than the range allows is the finest step.
+        assert_eq!(quantisation_with_step(&image.values, None, finest.scale / 2.0), finest);
+
+        let atlas = strip_atlas(2);
+        let dir = TempDir::new();
+        let mut last_bytes = u64::MAX;
+        for step in [finest.scale, 1e-6, 4e-6, 1.6e-5] {
+            let q = quantisation_with_step(&image.values, None, step);
+            assert!(q.scale >= step, "step {step}: scale {}", q.scale);
+            if step > finest.scale {
+                assert_eq!(q.scale, step);
+                let k = q.offset / step;
+                assert!((k - k.round()).abs() < 1e-9, "offset {} is not a multiple of {step}", q.offset);
+                assert!(q.offset <= min && (max - q.offset) / step <= 65535.0);
+            }
+            let path = dir.path(&format!("step-{step}.png"));
+            let written = write_displacement_with_step(&path, &image, &atlas, None, step).unwrap();
+            assert_eq!(written.quantisation, Some(q));
+            let read = read_displacement(&path).unwrap();
+            assert_within_step(&read.image.values, &image.values, q);
+            // Independent of the code: every value read is within step/2 of the one written.
+            for (r, w) in read.image.values.iter().zip(&image.values) {
+                assert!(f64::from((r - w).abs()) <= q.scale / 2.0 + 1e-9, "{r} vs {w} at step {step}");
+            }
+            assert!(written.image_bytes < last_bytes, "step {step}: {} bytes", written.image_bytes);
+            last_bytes = written.image_bytes;
+        }
     }
 
     #[test]

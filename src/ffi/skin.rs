@@ -906,7 +906,7 @@ pub unsafe extern "C" fn lm_export_gltf(
             (false, false) => {
                 let a = unsafe { handle::borrow(atlas, "atlas")? };
                 let values = unsafe { image_values(map_values, map_width, map_height)? };
-                Some(MapLayer { atlas: &a.atlas, values, width: map_width, height: map_height })
+                Some(MapLayer { atlas: &a.atlas, values, width: map_width, height: map_height, step: 0.0 })
             }
             _ => return Err(FfiError::invalid("atlas and map_values must be both NULL or both given")),
         };

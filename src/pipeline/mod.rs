@@ -82,6 +82,9 @@ pub struct Inputs<'a> {
     pub motion: Option<&'a Motion>,
 }
 
+/// [`PipelineOptions::map_step`]'s default.
+pub const DEFAULT_MAP_STEP: f64 = 8e-6;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct PipelineOptions {
     /// Control-mesh triangles without a template (the injective simplification's target).
@@ -89,6 +92,12 @@ pub struct PipelineOptions {
     /// Displacement map width and height; 0 (the default) chooses it from the scan: one texel
     /// about the scan's median edge length, a power of two in 256..=4096.
     pub map_size: u32,
+    /// The 16-bit PNG's quantisation step, relative to the scan's diagonal (0 = the finest step
+    /// the value range allows). The default 8e-6 rounds by at most 4e-6 of the diagonal, 4 % of
+    /// the 1e-4 the level-3 error is held to, and makes the map a quarter smaller than the finest
+    /// step (docs/displacement.md). The levels, `layered.glb` and `model.glb` use the rounded
+    /// values; the EXR keeps them exact.
+    pub map_step: f64,
     /// Highest subdivision level rebuilt (levels 0..=level).
     pub level: u32,
     /// Metro face samples (and as many edge samples) per direction and level.
@@ -116,6 +125,7 @@ impl Default for PipelineOptions {
         PipelineOptions {
             faces: 1000,
             map_size: 0,
+            map_step: DEFAULT_MAP_STEP,
             level: 3,
             metro_samples: 200_000,
             fold_samples: 100_000,

@@ -9,7 +9,9 @@ use serde_json::json;
 
 use super::report::{LevelReport, PipelineReport, Sizes, StageReport};
 use super::{Inputs, PipelineOptions, PipelineResult, StageProgress, Template, at};
-use crate::displacement::image::{DisplacementImage, write_displacement};
+use crate::displacement::image::{
+    DisplacementImage, quantisation_with_step, write_displacement, write_displacement_with_step,
+};
 use crate::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
 use crate::error::{Error, Result};
 use crate::fit::{FitData, FitOptions, PreAlign, Similarity};
@@ -29,6 +31,9 @@ pub(crate) fn check_options(o: &PipelineOptions) -> Result<()> {
     }
     if o.map_size != 0 && !(16..=16384).contains(&o.map_size) {
         return bad(format!("the map size must be 0 (automatic) or in 16..=16384, got {}", o.map_size));
+    }
+    if !(o.map_step.is_finite() && (0.0..=1e-3).contains(&o.map_step)) {
+        return bad(format!("the map step must be in 0..=1e-3 of the diagonal, got {}", o.map_step));
     }
     if o.level > crate::displacement::MAX_LEVEL {
         return bad(format!("the level must be at most {}, got {}", crate::displacement::MAX_LEVEL, o.level));
@@ -203,6 +208,7 @@ pub(crate) fn run_all(
                 Detail::from_image(&control, &atlas, &map.values, map.width, map.height, options.level)?,
             )?;
         let (clip, template_clip) = clip_for(inputs, &layered.skeleton, carry.as_ref(), options, r)?;
+        let step = options.map_step * scan.bbox_diagonal();
         let reference = match (inputs.template, template_clip.as_ref()) {
             (Some(t), Some(clip)) => Some(super::tearing::Reference {
                 mesh: &t.mesh,
@@ -212,7 +218,7 @@ pub(crate) fn run_all(
             }),
             _ => None,
         };
-        let sizes = animate(&layered, &clip, reference.as_ref(), &atlas, &map, &mut files, r, p)?;
+        let sizes = animate(&layered, &clip, reference.as_ref(), &atlas, &map, step, &mut files, r, p)?;
         Ok((layered, clip, sizes))
     })?;
     let level_mesh = levels.last().map(|(m, _)| m);
@@ -649,9 +655,21 @@ fn bake(
         Some(&part(p, 0.0, 0.9)),
     )?;
     let b = &baked.report;
-    let image = DisplacementImage { width: size, height: size, values: baked.values };
-    let png = write_displacement(&files.path("displacement.png"), &image, &atlas, Some(&baked.mask))?;
+    let mut image = DisplacementImage { width: size, height: size, values: baked.values };
     let exr = write_displacement(&files.path("displacement.exr"), &image, &atlas, Some(&baked.mask))?;
+    let step = options.map_step * scan.bbox_diagonal();
+    let png = write_displacement_with_step(
+        &files.path("displacement.png"),
+        &image,
+        &atlas,
+        Some(&baked.mask),
+        step,
+    )?;
+    // What follows (levels, exports) sees the map as the PNG holds it.
+    let q = quantisation_with_step(&image.values, Some(&baked.mask), step);
+    for (d, _) in image.values.iter_mut().zip(&baked.mask).filter(|(_, m)| **m != 0) {
+        *d = q.value(q.code(*d));
+    }
     for f in ["displacement.png", "displacement.png.json", "displacement.exr", "displacement.exr.json"] {
         files.written(f)?;
     }
@@ -665,6 +683,7 @@ fn bake(
     r.set("min_d", b.min_d);
     r.set("max_d", b.max_d);
     r.set("quantisation_step", png.quantisation.map(|q| q.scale));
+    r.set("quantisation_step_relative", png.quantisation.map(|q| q.scale / scan.bbox_diagonal()));
     r.set("png_bytes", png.image_bytes);
     r.set("exr_bytes", exr.image_bytes);
     if b.coverage_fraction() < 0.9 {
@@ -883,13 +902,14 @@ fn animate(
     reference: Option<&super::tearing::Reference>,
     atlas: &Atlas,
     map: &DisplacementImage,
+    step: f64,
     files: &mut Files,
     r: &mut StageReport,
     p: &dyn Progress,
 ) -> Result<((u64, u64, u64), Option<usize>)> {
     clip.check(&layered.skeleton)?;
     let _ = p.report(0.2);
-    let layer = MapLayer { atlas, values: &map.values, width: map.width, height: map.height };
+    let layer = MapLayer { atlas, values: &map.values, width: map.width, height: map.height, step };
     let model = layered.to_glb(&LayeredExport { clip: Some(clip), map: Some(layer), detail: true })?;
     let layers = layered.to_glb(&LayeredExport { clip: None, map: Some(layer), detail: false })?;
     let bare = layered.to_glb(&LayeredExport::default())?.len() as u64;

@@ -69,6 +69,21 @@ fn a_small_sphere_runs_end_to_end_without_a_template() {
     assert_eq!(report.path, "no template");
     assert!(report.stage("control").unwrap().number("triangles").unwrap() <= 80.0);
     assert_eq!(report.stage("param").unwrap().number("mapped_fraction"), Some(1.0));
+    // The PNG is quantised with the default step of the diagonal; the EXR keeps the exact bake.
+    let step = report.stage("displacement").unwrap().number("quantisation_step_relative").unwrap();
+    assert!((step / super::DEFAULT_MAP_STEP - 1.0).abs() < 1e-9, "{step}");
+    let png = crate::displacement::image::read_displacement(&out.join("displacement.png")).unwrap();
+    let exr = crate::displacement::image::read_displacement(&out.join("displacement.exr")).unwrap();
+    let q = png.quantisation.unwrap();
+    assert!((q.scale / (step * scan.bbox_diagonal()) - 1.0).abs() < 1e-9);
+    // Empty texels are 0 in the EXR and code 0 in the PNG; the others round.
+    let inside: Vec<(f32, f32)> = (png.image.values.iter().zip(&exr.image.values))
+        .filter(|(_, e)| **e != 0.0)
+        .map(|(p, e)| (*p, *e))
+        .collect();
+    assert!(inside.len() > png.image.values.len() / 4, "{} texels in range", inside.len());
+    let off = inside.iter().map(|(p, e)| f64::from((p - e).abs())).fold(0.0, f64::max);
+    assert!(off <= q.scale / 2.0 * 1.001 && off > 0.0, "{off} vs step {}", q.scale);
     // Level 1 halves the control's edges: the chord error of the flat pieces falls about 4x
     // (measured 0.0116 of the radius after about 0.04 at level 0).
     let last = report.levels.last().unwrap();
@@ -182,6 +197,8 @@ fn bad_options_stop_before_anything_runs() {
     for (o, words) in [
         (PipelineOptions { faces: 2, ..small_options() }, "faces"),
         (PipelineOptions { map_size: 8, ..small_options() }, "map size"),
+        (PipelineOptions { map_step: -1e-6, ..small_options() }, "map step"),
+        (PipelineOptions { map_step: f64::INFINITY, ..small_options() }, "map step"),
         (PipelineOptions { level: 9, ..small_options() }, "level"),
         (PipelineOptions { cycle_seconds: f64::NAN, ..small_options() }, "cycle length"),
     ] {

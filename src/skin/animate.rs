@@ -287,6 +287,9 @@ pub struct MapLayer<'a> {
     pub values: &'a [f32],
     pub width: u32,
     pub height: u32,
+    /// The PNG's quantisation step at least (d units; 0 = the finest the value range allows;
+    /// see [`crate::displacement::image::quantisation_with_step`]).
+    pub step: f64,
 }
 
 /// What [`LayeredModel::to_glb`] writes besides the skeleton and the skinned control mesh.
@@ -331,7 +334,7 @@ impl LayeredModel {
                         map.values[i]
                     )));
                 }
-                let q = crate::displacement::image::quantisation_for(map.values, None);
+                let q = crate::displacement::image::quantisation_with_step(map.values, None, map.step);
                 let png = crate::displacement::image::encode_png(&image, None, q, "displacement")?;
                 (mesh, self.weights.select(&vertices), Some((png, q)))
             }

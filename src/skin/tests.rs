@@ -526,7 +526,7 @@ fn an_exported_layered_model_reloads_with_the_same_data() {
     let clip = &model.clips[0];
     let export = LayeredExport {
         clip: Some(clip),
-        map: Some(MapLayer { atlas: &atlas, values: &image, width: 256, height: 256 }),
+        map: Some(MapLayer { atlas: &atlas, values: &image, width: 256, height: 256, step: 0.0 }),
         detail: true,
     };
     let bytes = layered.to_glb(&export).unwrap();
