@@ -47,6 +47,11 @@
 
 
 /**
+ * [`PipelineOptions::map_step`]'s default.
+ */
+#define DEFAULT_MAP_STEP 8e-6
+
+/**
  * Bake mask bit (lm_displacement_bake, lm_displacement_bake_faces): the sample is owned by a
  * control triangle, i.e. baked: every chart and gutter texel, every per-face sample. A mask of
  * 0 is an empty texel (value 0).
@@ -159,6 +164,13 @@
  * and its metro fields 0).
  */
 #define LM_FIT_NO_METRO 8
+
+/**
+ * LmFitOptions.flags: end with the paper's fit, without the last stage that moves the
+ * vertices along the data's normals until the data lie on the fitted surface (by default 10
+ * point-to-plane steps; docs/fit.md).
+ */
+#define LM_FIT_NO_REFINE 16
 
 /**
  * LmMetroOptions.flags: sample every referenced vertex.

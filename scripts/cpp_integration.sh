@@ -3,7 +3,8 @@
 #   1. configure the root CMake project into build/cpp-integration (Release) with
 #      LAYERMESH_BUILD_EXAMPLES=ON and LAYERMESH_REQUIRE_EXAMPLES=ON (OpenMesh, CGAL, Eigen and
 #      clang++ must be installed: apt-get install libcgal-dev libopenmesh-dev libeigen3-dev clang);
-#   2. build: the Rust library (cargo, reusing cmake_check's target directory build/cmake/cargo
+#   2. build: the Rust library (cargo, reusing cmake_check's target directory: the test command
+#      points both at its own target/; alone they share build/cmake/cargo
 #      unless LAYERMESH_CARGO_TARGET_DIR says otherwise; the two never run at the same time),
 #      the wrapper tests (g++ and clang++, ASan + UBSan), openmesh_layered, cgal_metro (one
 #      release build of each CGAL translation unit), simplify_peers and metro_overhead;

@@ -42,7 +42,7 @@ Usage:
                       [--no-similarity-steps] [--no-vertex-slack] [--shape-weight W]
                       [--data-weight W] [--landmark-weight W] [--initial-sigma S]
                       [--final-sigma S] [--anneal-rate R] [--iterations N] [--tolerance T]
-                      [--weld-template] [--as-points] [--no-metro] [--threads N] [--json]
+                      [--refine N] [--weld-template] [--as-points] [--no-metro] [--threads N] [--json]
   layermesh animate --model MODEL.glb --motion CLIP.bvh|CLIP.glb -o OUT.glb [--clip N]
                       [--control CONTROL] [--detail DETAIL --param P.lmp]
                       [--displacement DISP --level K] [--map MAP.txt] [--scale S]
@@ -144,7 +144,9 @@ const FIT_HELP: &str = "\
     template's edge length and DATA's point spacing), times --anneal-rate (default \
     @ANNEAL_RATE@) per level; the last level runs up to --iterations (default @ITERATIONS@) and \
     converges when the RMS vertex move is at most --tolerance (default @TOLERANCE@) x DATA's \
-    diagonal. --no-vertex-slack: template vertices must match. --weld-template merges coincident \
+    diagonal. --refine N: steps of the last stage, which moves the vertices along DATA's \
+    normals until DATA lies on the fitted surface (default @REFINE@; 0 ends with the paper's \
+    fit). --no-vertex-slack: template vertices must match. --weld-template merges coincident \
     template vertices for the fit (glTF models come split at UV seams); FITTED still has \
     TEMPLATE's vertices as read. FITTED (.obj or .ply) is measured with metro against DATA \
     (--no-metro skips it). If the fit does not converge, FITTED is written all the same, a \
@@ -159,7 +161,8 @@ fn usage() -> String {
         .replace("@LANDMARK_WEIGHT@", &d.landmark_weight.to_string())
         .replace("@ANNEAL_RATE@", &d.anneal_rate.to_string())
         .replace("@ITERATIONS@", &d.final_iterations.to_string())
-        .replace("@TOLERANCE@", &format!("{:e}", d.tolerance));
+        .replace("@TOLERANCE@", &format!("{:e}", d.tolerance))
+        .replace("@REFINE@", &d.refine_iterations.to_string());
     let mut lines = vec![String::from("fit   ")];
     for word in fit.split_whitespace() {
         let line = lines.last_mut().expect("one line");
@@ -214,6 +217,7 @@ const VALUED: &[&str] = &[
     "--anneal-rate",
     "--iterations",
     "--tolerance",
+    "--refine",
     "--model",
     "--motion",
     "--clip",
@@ -1202,6 +1206,7 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
         "--anneal-rate",
         "--iterations",
         "--tolerance",
+        "--refine",
         "--weld-template",
         "--as-points",
         "--no-metro",
@@ -1227,6 +1232,7 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
         (args.number::<f64>("--initial-sigma")?, args.number::<f64>("--final-sigma")?);
     let anneal_rate = args.number::<f64>("--anneal-rate")?.unwrap_or(d.anneal_rate);
     let tolerance = args.number::<f64>("--tolerance")?.unwrap_or(d.tolerance);
+    let refine_iterations = args.number::<u32>("--refine")?.unwrap_or(d.refine_iterations);
     let as_points = args.has("--as-points");
 
     let template_read = load(pt)?;
@@ -1290,6 +1296,7 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
         anneal_rate,
         final_iterations,
         tolerance,
+        refine_iterations,
         metro: if args.has("--no-metro") { None } else { d.metro.clone() },
         ..d
     };
@@ -1363,6 +1370,10 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
             "fallback_corners": r.fallback_corners,
             "degenerate_frames": r.degenerate_frames,
             "cg_iterations": r.cg_iterations,
+            "refine": {
+                "iterations": r.refine.iterations, "points_used": r.refine.points_used,
+                "plane_rms_before": r.refine.plane_rms_before, "plane_rms_after": r.refine.plane_rms_after,
+            },
             "metro": r.metro.as_ref().map(|m| metro_json(out, pd, m, r.seconds_metro)),
             "seconds": r.seconds,
             "seconds_by_phase": {

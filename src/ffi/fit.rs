@@ -51,8 +51,15 @@ pub const LM_FIT_NO_VERTEX_SLACK: u32 = 4;
 /// LmFitOptions.flags: skip the Metro error of the result (the report's has_metro is then 0
 /// and its metro fields 0).
 pub const LM_FIT_NO_METRO: u32 = 8;
-const FIT_KNOWN_FLAGS: u32 =
-    LM_FIT_NO_SIMILARITY_STEPS | LM_FIT_NO_SHAPE_ANNEALING | LM_FIT_NO_VERTEX_SLACK | LM_FIT_NO_METRO;
+/// LmFitOptions.flags: end with the paper's fit, without the last stage that moves the
+/// vertices along the data's normals until the data lie on the fitted surface (by default 10
+/// point-to-plane steps; docs/fit.md).
+pub const LM_FIT_NO_REFINE: u32 = 16;
+const FIT_KNOWN_FLAGS: u32 = LM_FIT_NO_SIMILARITY_STEPS
+    | LM_FIT_NO_SHAPE_ANNEALING
+    | LM_FIT_NO_VERTEX_SLACK
+    | LM_FIT_NO_METRO
+    | LM_FIT_NO_REFINE;
 
 /// Options for lm_fit and lm_fit_mesh. Initialise with lm_fit_options_default(). Every length
 /// is in data units.
@@ -261,7 +268,8 @@ pub extern "C" fn lm_fit_options_default() -> LmFitOptions {
         flags: flag(!d.similarity_steps, LM_FIT_NO_SIMILARITY_STEPS)
             | flag(!d.anneal_shape_weight, LM_FIT_NO_SHAPE_ANNEALING)
             | flag(!d.vertex_slack, LM_FIT_NO_VERTEX_SLACK)
-            | flag(d.metro.is_none(), LM_FIT_NO_METRO),
+            | flag(d.metro.is_none(), LM_FIT_NO_METRO)
+            | flag(d.refine_iterations == 0, LM_FIT_NO_REFINE),
         matching: match d.matching {
             Matching::Rpm => LM_FIT_MATCHING_RPM,
             Matching::ClosestPoint => LM_FIT_MATCHING_CLOSEST_POINT,
@@ -486,6 +494,12 @@ unsafe fn read_fit_options(
         normal_agreement: o.normal_agreement,
         gradient_steps: o.gradient_steps,
         gradient_step: o.gradient_step,
+        refine_iterations: if o.flags & LM_FIT_NO_REFINE == 0 {
+            FitOptions::default().refine_iterations
+        } else {
+            0
+        },
+        refine_stiffness: FitOptions::default().refine_stiffness,
         metro,
     };
     Ok((core, threads, o))
@@ -817,6 +831,10 @@ mod tests {
         o.flags = LM_FIT_NO_METRO;
         let (c, _, _) = unsafe { read_fit_options(&o, &m) }.unwrap();
         assert!(c.metro.is_none() && c.similarity_steps && c.anneal_shape_weight && c.vertex_slack);
+        assert_eq!(c.refine_iterations, FitOptions::default().refine_iterations);
+        o.flags = LM_FIT_NO_REFINE;
+        let (c, _, _) = unsafe { read_fit_options(&o, &m) }.unwrap();
+        assert_eq!(c.refine_iterations, 0);
     }
 
     #[test]
@@ -828,7 +846,7 @@ mod tests {
             assert!(e.message.contains(text), "{}", e.message);
         };
         let d = lm_fit_options_default;
-        fails(&LmFitOptions { flags: 16, ..d() }, LM_STATUS_INVALID_ARGUMENT, "unknown bits 0x10");
+        fails(&LmFitOptions { flags: 32, ..d() }, LM_STATUS_INVALID_ARGUMENT, "unknown bits 0x20");
         fails(&LmFitOptions { matching: 2, ..d() }, LM_STATUS_INVALID_ARGUMENT, "options->matching 2");
         fails(&LmFitOptions { solver: 2, ..d() }, LM_STATUS_INVALID_ARGUMENT, "options->solver 2");
         fails(&LmFitOptions { prealign: 2, ..d() }, LM_STATUS_INVALID_ARGUMENT, "options->prealign 2");

@@ -17,6 +17,7 @@ pub(crate) mod align;
 mod frames;
 mod matching;
 pub mod pose;
+mod refine;
 mod solve;
 #[cfg(test)]
 mod tests;
@@ -37,6 +38,8 @@ pub use pose::{PoseOptions, PoseReport, pose_to_data};
 
 use matching::{Assignment, DataSet, Level, MatchParams};
 use solve::{LinearSolver, SolveWeights, Springs};
+
+pub use refine::RefineReport;
 
 /// How template vertices are matched to data.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -130,6 +133,14 @@ pub struct FitOptions {
     /// Gradient descent: steps per assignment and step length (1 = to the targets' mean).
     pub gradient_steps: u32,
     pub gradient_step: f64,
+    /// Steps of the last stage, which moves the vertices along the data's normals until the
+    /// data lie on the fitted surface, not only its vertices (point-to-plane; see `refine`).
+    /// 0 ends with the paper's fit. Measured on the horse's 2,500-triangle control, perturbed
+    /// and fitted back: Metro mean 2.3x a quadric simplification's without it, 0.9x with 10.
+    pub refine_iterations: u32,
+    /// The refinement's regulariser, relative to a vertex's normal stiffness: larger keeps the
+    /// vertices closer to where the fit put them.
+    pub refine_stiffness: f64,
     /// Metro sampling for the report; None skips it. The default takes 50,000 face and 50,000
     /// edge samples per direction plus the vertices (a mesh's own default, 10 samples per
     /// triangle of the larger mesh, would cost more than the fit on a large scan).
@@ -162,6 +173,8 @@ impl Default for FitOptions {
             normal_agreement: 0.0,
             gradient_steps: 10,
             gradient_step: 0.5,
+            refine_iterations: 10,
+            refine_stiffness: 0.1,
             metro: Some(MetroOptions {
                 face_samples: Some(50_000),
                 edge_samples: Some(50_000),
@@ -275,6 +288,8 @@ pub struct FitReport {
     /// Matched pairs at the last level.
     pub pairs: usize,
     pub drift: Drift,
+    /// The last stage (point-to-plane refinement); zeros when it did not run.
+    pub refine: RefineReport,
     /// Metro between the fitted mesh (a) and the data (b): for point data, forward distances go
     /// from the fitted surface's samples to the nearest data point and backward ones from every
     /// data point to the fitted surface.
@@ -360,8 +375,10 @@ pub fn fit(
     if *sigmas.last().unwrap() > final_sigma {
         sigmas.push(final_sigma);
     }
-    let planned: u64 =
-        (sigmas.len() as u64 - 1) * options.iterations_per_level as u64 + options.final_iterations as u64 + 1;
+    let planned: u64 = (sigmas.len() as u64 - 1) * options.iterations_per_level as u64
+        + options.final_iterations as u64
+        + options.refine_iterations as u64
+        + 1;
     let tracker = Tracker::new(progress, planned);
 
     let normal_agreement = (options.normal_agreement > -1.0).then_some(options.normal_agreement);
@@ -471,6 +488,25 @@ pub fn fit(
         }
     }
 
+    let frozen: Vec<bool> = fixed.iter().zip(&excluded).map(|(f, e)| *f || *e).collect();
+    let refine_params = refine::RefineParams {
+        triangles: template.triangles(),
+        points: &data.points,
+        normals: data.normals.as_deref(),
+        frozen: &frozen,
+        iterations: options.refine_iterations,
+        reach: options.support * final_sigma,
+        stiffness: options.refine_stiffness,
+        max_step: final_sigma,
+    };
+    let t0 = Instant::now();
+    let refine = if options.refine_iterations > 0 {
+        refine::refine_to_data_planes(&mut x, &refine_params, &|| tracker.advance(1))?
+    } else {
+        RefineReport::default()
+    };
+    seconds_solving += t0.elapsed().as_secs_f64();
+
     let data_energy: f64 =
         assignments.iter().zip(&x).map(|(a, &xi)| a.weight * xi.distance_squared(a.target) + a.spread).sum();
     let landmark_sq: Vec<f64> =
@@ -512,6 +548,7 @@ pub fn fit(
         points_used: last_stats.0,
         pairs: last_stats.1,
         drift,
+        refine,
         metro,
         fallback_corners: param.fallback_corners,
         degenerate_frames: param.degenerate_frames,
@@ -638,6 +675,12 @@ fn check_options(o: &FitOptions, n: usize) -> Result<()> {
     }
     if !(o.anneal_rate > 0.0 && o.anneal_rate < 1.0) {
         return Err(Error::InvalidArgument(format!("anneal_rate must be in (0, 1), got {}", o.anneal_rate)));
+    }
+    if !(o.refine_stiffness.is_finite() && o.refine_stiffness > 0.0) {
+        return Err(Error::InvalidArgument(format!(
+            "refine_stiffness must be finite and > 0, got {}",
+            o.refine_stiffness
+        )));
     }
     if !(o.support.is_finite() && o.support > 0.0) {
         return Err(Error::InvalidArgument(format!("support must be finite and > 0, got {}", o.support)));

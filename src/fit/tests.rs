@@ -348,26 +348,90 @@ fn outliers_and_holes_in_the_data_do_not_break_the_fit() {
     let template = misaligned(&truth, 20.0, 0.1, 1.1, 0.01);
     for (name, pts, bound) in [("hole", holed, 5e-3), ("outliers", noisy, 2.5e-3)] {
         let data = FitData::from_points(&pts).unwrap();
-        let (fitted, report) = fit(&template, &data, &FitOptions::default(), None).unwrap();
-        let m =
-            crate::metro::metro(&fitted, &data_mesh, &crate::metro::MetroOptions::default(), None).unwrap();
-        eprintln!(
-            "{name}: metro to the clean surface {:.3e}/{:.3e}, drift {:.3e}",
-            m.forward.mean / diag,
-            m.backward.mean / diag,
-            report.drift.rms
+        // The paper's fit, then the default with the point-to-plane refinement after it: the
+        // refinement must not undo the robustness (it only moves vertices with data in reach).
+        let mut means = Vec::new();
+        for refine_iterations in [0, FitOptions::default().refine_iterations] {
+            let options = FitOptions { refine_iterations, ..Default::default() };
+            let (fitted, report) = fit(&template, &data, &options, None).unwrap();
+            let m = crate::metro::metro(&fitted, &data_mesh, &crate::metro::MetroOptions::default(), None)
+                .unwrap();
+            eprintln!(
+                "{name}, refine {refine_iterations}: metro to the clean surface {:.3e}/{:.3e}, drift {:.3e}",
+                m.forward.mean / diag,
+                m.backward.mean / diag,
+                report.drift.rms
+            );
+            assert!(m.forward.mean < bound * diag && m.backward.mean < bound * diag, "{name}: {m:?}");
+            // Fitting the data's finer lumps bends the template's frames: drift rises with the
+            // refinement (measured 0.049 -> 0.053 with the hole, 0.065 -> 0.091 with outliers).
+            let drift_bound = if refine_iterations == 0 { 0.08 } else { 0.12 };
+            assert!(report.drift.rms < drift_bound, "{name}: drift {:?}", report.drift);
+            // Vertices over the hole are carried by the shape term onto the missing surface.
+            let worst = fitted
+                .positions()
+                .iter()
+                .filter(|p| p.z > 0.6)
+                .map(|p| surface.closest_point(p.as_dvec3()).unwrap().distance() / diag)
+                .fold(0.0, f64::max);
+            assert!(worst < 0.05, "{name}: a vertex over the hole is {worst} of the diagonal off");
+            means.push((m.forward.mean, m.backward.mean));
+        }
+        assert!(
+            means[1].0 < means[0].0 && means[1].1 < means[0].1,
+            "{name}: refinement did not help: {means:?}"
         );
-        assert!(m.forward.mean < bound * diag && m.backward.mean < bound * diag, "{name}: {m:?}");
-        assert!(report.drift.rms < 0.08, "{name}: drift {:?}", report.drift);
-        // Vertices over the hole are carried by the shape term onto the missing surface.
-        let worst = fitted
-            .positions()
-            .iter()
-            .filter(|p| p.z > 0.6)
-            .map(|p| surface.closest_point(p.as_dvec3()).unwrap().distance() / diag)
-            .fold(0.0, f64::max);
-        assert!(worst < 0.05, "{name}: a vertex over the hole is {worst} of the diagonal off");
     }
+}
+
+/// A quadric simplification of `scan` to `triangles`, perturbed as the issue describes, fitted
+/// back with and without the refinement: (quadric, paper's fit, default fit) Metro means, each
+/// the average of both directions, relative to the diagonal.
+fn fit_against_quadric(scan: &Mesh, triangles: usize) -> (f64, f64, f64) {
+    let qem = crate::simplify::SimplifyOptions {
+        target_triangles: Some(triangles),
+        injective: false,
+        metro: None,
+        fold_samples: 0,
+        ..Default::default()
+    };
+    let (control, _, _) = crate::simplify::injective(scan, &qem, None).unwrap();
+    let diag = scan.bbox_diagonal();
+    let metro_options = FitOptions::default().metro.unwrap();
+    let mean = |m: &Mesh| {
+        let r = crate::metro::metro(m, scan, &metro_options, None).unwrap();
+        (r.forward.mean + r.backward.mean) / 2.0 / diag
+    };
+    // 25 degrees, 15 % of the diagonal, 10 % larger, a 3 % bend.
+    let template = misaligned(&control, 25.0, 0.15, 1.10, 0.03);
+    let data = FitData::from_mesh(scan);
+    let fitted = |refine_iterations| {
+        let options = FitOptions { refine_iterations, metro: None, ..Default::default() };
+        let (m, r) = fit(&template, &data, &options, None).unwrap();
+        assert!(r.converged);
+        assert_eq!(m.triangles(), control.triangles());
+        if refine_iterations > 0 {
+            assert!(r.refine.plane_rms_after < 0.5 * r.refine.plane_rms_before, "{:?}", r.refine);
+        }
+        mean(&m)
+    };
+    (mean(&control), fitted(0), fitted(FitOptions::default().refine_iterations))
+}
+
+#[test]
+fn the_refined_fit_is_as_close_as_a_quadric_simplification() {
+    // Generated: the lumpy shape at 20,480 triangles, its 1,000-triangle quadric control.
+    let (quadric, paper, refined) = fit_against_quadric(&lumpy(5), 1000);
+    eprintln!("lumpy: quadric {quadric:.3e}, paper's fit {paper:.3e}, refined {refined:.3e}");
+    assert!(refined <= 1.5 * quadric && refined < paper, "lumpy: {quadric} {paper} {refined}");
+    // A real scan: the horse's 2,500-triangle control (measured 3.55e-4 quadric, 8.1e-4 for
+    // the paper's fit, 3.1e-4 refined).
+    let Some(dir) = crate::mesh::io::test_data_dir() else { return };
+    let (scan, _) = crate::mesh::io::load(&dir.join("horse.ply")).unwrap();
+    let (quadric, paper, refined) = fit_against_quadric(&scan, 2500);
+    eprintln!("horse: quadric {quadric:.3e}, paper's fit {paper:.3e}, refined {refined:.3e}");
+    assert!(paper > 1.5 * quadric, "the paper's fit is already close: {quadric} {paper}");
+    assert!(refined <= 1.5 * quadric, "horse: {quadric} {paper} {refined}");
 }
 
 #[test]

@@ -746,7 +746,7 @@ static void test_bad_arguments(void) {
     BAD_OPTION(matching, 2, "options->matching 2 is not an LM_FIT_MATCHING_* value");
     BAD_OPTION(solver, 7, "options->solver 7 is not an LM_FIT_SOLVER_* value");
     BAD_OPTION(prealign, 3, "options->prealign 3 is not an LM_FIT_PREALIGN_* value");
-    BAD_OPTION(flags, 16, "options->flags has unknown bits 0x10");
+    BAD_OPTION(flags, 32, "options->flags has unknown bits 0x20");
     BAD_OPTION(num_threads, LM_MAX_THREADS + 1, "num_threads");
     BAD_OPTION(metro_face_samples, (uint64_t)LM_METRO_MAX_SAMPLES + 1, "options->metro_face_samples");
     BAD_OPTION(metro_edge_samples, (uint64_t)LM_METRO_MAX_SAMPLES + 1, "options->metro_edge_samples");
