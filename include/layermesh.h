@@ -47,11 +47,6 @@
 
 
 /**
- * [`PipelineOptions::map_step`]'s default.
- */
-#define DEFAULT_MAP_STEP 8e-6
-
-/**
  * Bake mask bit (lm_displacement_bake, lm_displacement_bake_faces): the sample is owned by a
  * control triangle, i.e. baked: every chart and gutter texel, every per-face sample. A mask of
  * 0 is an empty texel (value 0).

@@ -83,7 +83,7 @@ pub struct Inputs<'a> {
 }
 
 /// [`PipelineOptions::map_step`]'s default.
-pub const DEFAULT_MAP_STEP: f64 = 8e-6;
+pub(crate) const DEFAULT_MAP_STEP: f64 = 8e-6;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PipelineOptions {
