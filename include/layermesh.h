@@ -161,6 +161,13 @@
 #define LM_FIT_NO_METRO 8
 
 /**
+ * LmFitOptions.flags: end with the paper's fit, without the last stage that moves the
+ * vertices along the data's normals until the data lie on the fitted surface (by default 10
+ * point-to-plane steps; docs/fit.md).
+ */
+#define LM_FIT_NO_REFINE 16
+
+/**
  * LmMetroOptions.flags: sample every referenced vertex.
  */
 #define LM_METRO_SAMPLE_VERTICES 1

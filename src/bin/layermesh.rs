@@ -42,15 +42,15 @@ Usage:
                       [--no-similarity-steps] [--no-vertex-slack] [--shape-weight W]
                       [--data-weight W] [--landmark-weight W] [--initial-sigma S]
                       [--final-sigma S] [--anneal-rate R] [--iterations N] [--tolerance T]
-                      [--weld-template] [--as-points] [--no-metro] [--threads N] [--json]
+                      [--refine N] [--weld-template] [--as-points] [--no-metro] [--threads N] [--json]
   layermesh animate --model MODEL.glb --motion CLIP.bvh|CLIP.glb -o OUT.glb [--clip N]
                       [--control CONTROL] [--detail DETAIL --param P.lmp]
                       [--displacement DISP --level K] [--map MAP.txt] [--scale S]
                       [--frames FIRST:END] [--step N] [--dqs] [--auto-weights]
                       [--no-detail-mesh] [--threads N] [--json]
   layermesh pipeline --scan SCAN -o OUTDIR [--template MODEL.glb] [--motion CLIP.bvh|CLIP.glb]
-                      [--faces N] [--map N] [--level L] [--metro-samples N] [--fold-samples N]
-                      [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]
+                      [--faces N] [--map N] [--map-step REL] [--level L] [--metro-samples N]
+                      [--fold-samples N] [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]
                       [--threads N] [--json]
   layermesh demo [-o OUTDIR] [--quick] [--scan-triangles N] [--picture-size N] [--threads N]
                       [--json]
@@ -108,7 +108,8 @@ pipeline  the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). 
        --template the injective simplification makes the control mesh (--faces, default
        1000); with a skinned glTF template it is aligned, posed by its skeleton and fitted.
        Then the parameterisation, the displacement map (--map N x N; default 0 chooses N
-       from the scan's sampling), the model rebuilt at levels 0..L (--level, default 3),
+       from the scan's sampling; --map-step: the 16-bit PNG's quantisation step relative to
+       the diagonal, default 8e-6, 0 for the finest), the model rebuilt at levels 0..L (--level, default 3),
        measured with metro
        (--metro-samples per direction, default 200000), skin weights (the template's, or bone
        heat on an automatic --joints chain, default 6), the animation (--motion retargeted,
@@ -143,7 +144,9 @@ const FIT_HELP: &str = "\
     template's edge length and DATA's point spacing), times --anneal-rate (default \
     @ANNEAL_RATE@) per level; the last level runs up to --iterations (default @ITERATIONS@) and \
     converges when the RMS vertex move is at most --tolerance (default @TOLERANCE@) x DATA's \
-    diagonal. --no-vertex-slack: template vertices must match. --weld-template merges coincident \
+    diagonal. --refine N: steps of the last stage, which moves the vertices along DATA's \
+    normals until DATA lies on the fitted surface (default @REFINE@; 0 ends with the paper's \
+    fit). --no-vertex-slack: template vertices must match. --weld-template merges coincident \
     template vertices for the fit (glTF models come split at UV seams); FITTED still has \
     TEMPLATE's vertices as read. FITTED (.obj or .ply) is measured with metro against DATA \
     (--no-metro skips it). If the fit does not converge, FITTED is written all the same, a \
@@ -158,7 +161,8 @@ fn usage() -> String {
         .replace("@LANDMARK_WEIGHT@", &d.landmark_weight.to_string())
         .replace("@ANNEAL_RATE@", &d.anneal_rate.to_string())
         .replace("@ITERATIONS@", &d.final_iterations.to_string())
-        .replace("@TOLERANCE@", &format!("{:e}", d.tolerance));
+        .replace("@TOLERANCE@", &format!("{:e}", d.tolerance))
+        .replace("@REFINE@", &d.refine_iterations.to_string());
     let mut lines = vec![String::from("fit   ")];
     for word in fit.split_whitespace() {
         let line = lines.last_mut().expect("one line");
@@ -213,6 +217,7 @@ const VALUED: &[&str] = &[
     "--anneal-rate",
     "--iterations",
     "--tolerance",
+    "--refine",
     "--model",
     "--motion",
     "--clip",
@@ -220,6 +225,7 @@ const VALUED: &[&str] = &[
     "--detail",
     "--displacement",
     "--map",
+    "--map-step",
     "--scale",
     "--frames",
     "--step",
@@ -1200,6 +1206,7 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
         "--anneal-rate",
         "--iterations",
         "--tolerance",
+        "--refine",
         "--weld-template",
         "--as-points",
         "--no-metro",
@@ -1225,6 +1232,7 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
         (args.number::<f64>("--initial-sigma")?, args.number::<f64>("--final-sigma")?);
     let anneal_rate = args.number::<f64>("--anneal-rate")?.unwrap_or(d.anneal_rate);
     let tolerance = args.number::<f64>("--tolerance")?.unwrap_or(d.tolerance);
+    let refine_iterations = args.number::<u32>("--refine")?.unwrap_or(d.refine_iterations);
     let as_points = args.has("--as-points");
 
     let template_read = load(pt)?;
@@ -1288,6 +1296,7 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
         anneal_rate,
         final_iterations,
         tolerance,
+        refine_iterations,
         metro: if args.has("--no-metro") { None } else { d.metro.clone() },
         ..d
     };
@@ -1361,6 +1370,10 @@ fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
             "fallback_corners": r.fallback_corners,
             "degenerate_frames": r.degenerate_frames,
             "cg_iterations": r.cg_iterations,
+            "refine": {
+                "iterations": r.refine.iterations, "points_used": r.refine.points_used,
+                "plane_rms_before": r.refine.plane_rms_before, "plane_rms_after": r.refine.plane_rms_after,
+            },
             "metro": r.metro.as_ref().map(|m| metro_json(out, pd, m, r.seconds_metro)),
             "seconds": r.seconds,
             "seconds_by_phase": {
@@ -1687,7 +1700,9 @@ fn animate_cmd(args: &Args) -> Result<(), String> {
         let detail = Detail::from_image(&control.mesh, &atlas, &img.values, img.width, img.height, level)
             .map_err(|e| e.to_string())?;
         detail_kind = json!({"displacement": d, "level": level});
-        map_data = Some((atlas, img));
+        // A PNG's own step, so that the export holds the same codes.
+        let step = read.quantisation.map_or(0.0, |q| q.scale);
+        map_data = Some((atlas, img, step));
         Some(detail)
     } else {
         None
@@ -1764,11 +1779,12 @@ fn animate_cmd(args: &Args) -> Result<(), String> {
     })
     .map_err(|e| e.to_string())??;
 
-    let map_layer = map_data.as_ref().map(|(atlas, img)| MapLayer {
+    let map_layer = map_data.as_ref().map(|(atlas, img, step)| MapLayer {
         atlas,
         values: &img.values,
         width: img.width,
         height: img.height,
+        step: *step,
     });
     let with_detail = layered.detail.is_some() && !args.has("--no-detail-mesh");
     let bytes = layered
@@ -1855,6 +1871,7 @@ impl StageBars {
 fn pipeline_options(args: &Args, mut o: PipelineOptions) -> Result<PipelineOptions, String> {
     o.faces = args.number::<usize>("--faces")?.unwrap_or(o.faces);
     o.map_size = args.number::<u32>("--map")?.unwrap_or(o.map_size);
+    o.map_step = args.number::<f64>("--map-step")?.unwrap_or(o.map_step);
     o.level = args.number::<u32>("--level")?.unwrap_or(o.level);
     o.metro_samples = args.number::<u64>("--metro-samples")?.unwrap_or(o.metro_samples);
     o.fold_samples = args.number::<u64>("--fold-samples")?.unwrap_or(o.fold_samples);
@@ -1936,6 +1953,7 @@ fn pipeline_cmd(args: &Args) -> Result<(), String> {
         "--motion",
         "--faces",
         "--map",
+        "--map-step",
         "--level",
         "--metro-samples",
         "--fold-samples",
