@@ -1329,6 +1329,11 @@ typedef struct LmPipelineOptions {
    * A motion clip, BVH or glTF (--motion), UTF-8 path; NULL (default) = none.
    */
   const char *motion_path;
+  /**
+   * The 16-bit PNG's quantisation step relative to the scan's diagonal (--map-step), in
+   * 0..=1e-3; default 8e-6; 0 = the finest step the value range allows.
+   */
+  double map_step;
 } LmPipelineOptions;
 
 /**

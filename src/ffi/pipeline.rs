@@ -61,6 +61,9 @@ pub struct LmPipelineOptions {
     pub template_path: *const c_char,
     /// A motion clip, BVH or glTF (--motion), UTF-8 path; NULL (default) = none.
     pub motion_path: *const c_char,
+    /// The 16-bit PNG's quantisation step relative to the scan's diagonal (--map-step), in
+    /// 0..=1e-3; default 8e-6; 0 = the finest step the value range allows.
+    pub map_step: f64,
 }
 
 unsafe impl Versioned for LmPipelineOptions {
@@ -141,6 +144,7 @@ pub extern "C" fn lm_pipeline_options_default() -> LmPipelineOptions {
         fold_guard: 0.0,
         template_path: std::ptr::null(),
         motion_path: std::ptr::null(),
+        map_step: d.map_step,
     }
 }
 
@@ -152,8 +156,6 @@ fn core_options(o: &LmPipelineOptions) -> Result<PipelineOptions, FfiError> {
             o.fold_guard
         )));
     }
-    // PipelineOptions::map_step (the PNG's quantisation step, landing on main in parallel) is
-    // not in this tree yet: append it to LmPipelineOptions as `map_step` when it arrives.
     Ok(PipelineOptions {
         faces: o.faces as usize,
         map_size: o.map_size,
@@ -167,6 +169,7 @@ fn core_options(o: &LmPipelineOptions) -> Result<PipelineOptions, FfiError> {
         up: o.up,
         animation_pictures: o.animation_pictures as usize,
         fold_guard: (o.fold_guard > 0.0).then_some(o.fold_guard),
+        map_step: o.map_step,
     })
 }
 
@@ -413,6 +416,7 @@ mod tests {
         assert_eq!(o.animation_pictures as usize, d.animation_pictures);
         assert_eq!((o.num_threads, o.fold_guard), (0, 0.0));
         assert!(d.fold_guard.is_none() && o.template_path.is_null() && o.motion_path.is_null());
+        assert_eq!(o.map_step, d.map_step);
     }
 
     #[test]
@@ -430,9 +434,11 @@ mod tests {
             up: [0.0, 0.0, 1.0],
             animation_pictures: 2,
             fold_guard: 1.25,
+            map_step: 2e-5,
             ..lm_pipeline_options_default()
         };
         let c = core_options(&o).unwrap();
+        assert_eq!(c.map_step, 2e-5);
         assert_eq!((c.faces, c.map_size, c.level, c.picture_size), (11, 128, 2, 66));
         assert_eq!((c.metro_samples, c.fold_samples, c.chain_joints), (33, 44, 5));
         assert_eq!((c.cycle_seconds, c.cycle_degrees, c.up), (1.5, 20.0, [0.0, 0.0, 1.0]));

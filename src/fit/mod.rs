@@ -488,7 +488,11 @@ pub fn fit(
         }
     }
 
-    let frozen: Vec<bool> = fixed.iter().zip(&excluded).map(|(f, e)| *f || *e).collect();
+    // Landmarked vertices stay where their springs put them: the user placed them.
+    let mut frozen: Vec<bool> = fixed.iter().zip(&excluded).map(|(f, e)| *f || *e).collect();
+    for l in &options.landmarks {
+        frozen[l.vertex as usize] = true;
+    }
     let refine_params = refine::RefineParams {
         triangles: template.triangles(),
         points: &data.points,

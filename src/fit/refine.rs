@@ -42,7 +42,7 @@ pub(crate) struct RefineParams<'a> {
     pub points: &'a [DVec3],
     /// Unit data normals (zero = unknown); None uses the face's own normal.
     pub normals: Option<&'a [DVec3]>,
-    /// Vertices that do not move (fixed) or are not attracted by the data (excluded).
+    /// Vertices that do not move: fixed, excluded (not attracted by the data) or landmarked.
     pub frozen: &'a [bool],
     pub iterations: u32,
     /// Data points farther than this from the surface are ignored (outliers, other parts).

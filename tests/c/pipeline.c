@@ -173,6 +173,7 @@ static void test_options_default(void) {
     CHECK(o.up[0] == 0.0 && o.up[1] == 1.0 && o.up[2] == 0.0);
     CHECK(o.cycle_seconds == 2.0 && o.cycle_degrees == 15.0);
     CHECK(o.fold_guard == 0.0);
+    CHECK(o.map_step == 8e-6);
     CHECK(o.template_path == NULL && o.motion_path == NULL);
     CHECK(LM_PIPELINE_PATH_NO_TEMPLATE == 0 && LM_PIPELINE_PATH_TEMPLATE == 1);
 }
@@ -408,6 +409,9 @@ static void test_errors(void) {
     o = small_options();
     o.fold_guard = -1.0;
     CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_INVALID_ARGUMENT, "fold_guard");
+    o = small_options();
+    o.map_step = 0.01;
+    CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_INVALID_ARGUMENT, "map step");
     o = small_options();
     o.size = 4;
     CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_INVALID_ARGUMENT, "options->size");
