@@ -8,6 +8,7 @@ pub mod displacement;
 pub mod error;
 pub mod files;
 pub mod fit;
+pub mod hull;
 pub mod mesh;
 
 pub use error::{Error, Result};

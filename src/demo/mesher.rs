@@ -67,13 +67,13 @@ pub fn mesh_implicit_culled(
 
 /// A tetrahedron edge inside the cube: the lower corner and the direction bits (corner_hi =
 /// corner_lo | dir).
-type CubeEdge = (u8, u8);
+pub(crate) type CubeEdge = (u8, u8);
 
 /// For each of the six tetrahedra and each of the 16 inside/outside patterns of its corners,
 /// the triangles as triples of cube edges, oriented outward.
-struct Cases {
-    tets: [[u8; 4]; 6],
-    tris: Vec<Vec<[CubeEdge; 3]>>,
+pub(crate) struct Cases {
+    pub(crate) tets: [[u8; 4]; 6],
+    pub(crate) tris: Vec<Vec<[CubeEdge; 3]>>,
 }
 
 /// Corner `c` of the unit cube (bit 0 = x, bit 1 = y, bit 2 = z).
@@ -88,7 +88,7 @@ fn edge_of(a: u8, b: u8) -> CubeEdge {
 }
 
 impl Cases {
-    fn derive() -> Cases {
+    pub(crate) fn derive() -> Cases {
         // The path 0 -> a -> a|b -> 7 along the axes in each of the 3! orders.
         let mut tets = [[0u8; 4]; 6];
         let orders = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]];
