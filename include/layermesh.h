@@ -161,6 +161,17 @@
 #define LM_FIT_NO_METRO 8
 
 /**
+ * LmHullOptions.outside: a point that projects outside a view's image, or lies behind its
+ * camera, is kept by that view (it has no evidence there; conservative, the default).
+ */
+#define LM_HULL_OUTSIDE_KEEP 0
+
+/**
+ * LmHullOptions.outside: outside a view's image is background; the view carves it.
+ */
+#define LM_HULL_OUTSIDE_CARVE 1
+
+/**
  * LmMetroOptions.flags: sample every referenced vertex.
  */
 #define LM_METRO_SAMPLE_VERTICES 1
@@ -876,6 +887,159 @@ typedef struct LmFitReport {
   double seconds_solving;
   double seconds_metro;
 } LmFitReport;
+
+/**
+ * Options for lm_visual_hull. Initialise with lm_hull_options_default().
+ */
+typedef struct LmHullOptions {
+  /**
+   * sizeof(LmHullOptions); set by lm_hull_options_default().
+   */
+  uint32_t size;
+  /**
+   * Voxel cells along the longest side of the region; 8..=2048, default 256.
+   */
+  uint32_t resolution;
+  /**
+   * LM_HULL_OUTSIDE_KEEP (default) or LM_HULL_OUTSIDE_CARVE.
+   */
+  uint32_t outside;
+  /**
+   * Laplacian smoothing rounds that never leave the hull; 0 (default) = none, at most 1000.
+   */
+  uint32_t smoothing_iterations;
+  /**
+   * Worker threads; 0 (default) = all cores. Results do not depend on it.
+   */
+  uint32_t num_threads;
+  /**
+   * A mask value above this is foreground; 0..=254, default 0.
+   */
+  uint32_t mask_threshold;
+  /**
+   * 1: carve the box `bounds`; 0 (default): the region every view sees its silhouette in.
+   */
+  uint32_t use_bounds;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved0;
+  /**
+   * xmin, ymin, zmin, xmax, ymax, zmax (with use_bounds = 1): finite, min < max.
+   */
+  double bounds[6];
+} LmHullOptions;
+
+/**
+ * One calibrated view in OpenCV's convention: a world point X is at camera coordinates
+ * c = R X + t, the camera looks along +z, and the pixel is K (x, y, 1) with (x, y) =
+ * (c.x / c.z, c.y / c.z) after the distortion; pixel (0, 0) is the centre of the top-left
+ * pixel. Checked per view: finite entries; K upper triangular with last row 0 0 1, focal
+ * lengths > 0, the principal point inside the image; R orthonormal (to 1e-6) with det +1.
+ */
+typedef struct LmCamera {
+  /**
+   * sizeof(LmCamera); every element of a cameras array has the same size.
+   */
+  uint32_t size;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved0;
+  /**
+   * Intrinsics, row-major: fx, s, cx, 0, fy, cy, 0, 0, 1.
+   */
+  double k[9];
+  /**
+   * World-to-camera rotation, row-major.
+   */
+  double r[9];
+  /**
+   * World-to-camera translation.
+   */
+  double t[3];
+  /**
+   * OpenCV's k1, k2, p1, p2, k3; all 0 for none.
+   */
+  double distortion[5];
+} LmCamera;
+
+/**
+ * A silhouette: `height` rows of `width` 8-bit mask values, row 0 at the top, rows
+ * `stride_bytes` apart (0 = packed, i.e. `width`). A pixel is foreground when its value
+ * exceeds LmHullOptions.mask_threshold (default 0: any non-zero value). Borrowed for the call
+ * and not modified.
+ */
+typedef struct LmImage {
+  /**
+   * sizeof(LmImage); every element of a silhouettes array has the same size.
+   */
+  uint32_t size;
+  uint32_t width;
+  uint32_t height;
+  /**
+   * Reserved; must be 0.
+   */
+  uint32_t reserved0;
+  size_t stride_bytes;
+  const uint8_t *pixels;
+} LmImage;
+
+/**
+ * Result of lm_visual_hull. The seconds_* fields are measured times: the only fields that vary
+ * between runs.
+ */
+typedef struct LmHullReport {
+  /**
+   * Set to sizeof(LmHullReport) before the call.
+   */
+  uint32_t size;
+  /**
+   * LM_HULL_OUTSIDE_* used.
+   */
+  uint32_t outside;
+  uint64_t views;
+  uint64_t resolution;
+  /**
+   * Voxel centres per axis.
+   */
+  uint64_t grid[3];
+  double voxel_size;
+  /**
+   * The carved region: xmin, ymin, zmin, xmax, ymax, zmax.
+   */
+  double bounds[6];
+  /**
+   * Voxel centres inside the hull.
+   */
+  uint64_t voxels_occupied;
+  /**
+   * Octree nodes classified (a leaf is one voxel centre).
+   */
+  uint64_t voxels_visited;
+  /**
+   * The hull's vertex and triangle counts.
+   */
+  uint64_t vertices;
+  uint64_t triangles;
+  /**
+   * Foreground pixels over all silhouettes.
+   */
+  uint64_t silhouette_pixels;
+  /**
+   * The hull's rendered projection against each silhouette (intersection over union of the
+   * pixels): the smallest and the mean over the views.
+   */
+  double min_reprojection_iou;
+  double mean_reprojection_iou;
+  /**
+   * Seconds of the carving, the surface (and smoothing), the reprojection, the whole call.
+   */
+  double seconds_carve;
+  double seconds_surface;
+  double seconds_reprojection;
+  double seconds_total;
+} LmHullReport;
 
 /**
  * What a file loader did beyond building the mesh (see lm_mesh_load_with_report).
@@ -2018,6 +2182,49 @@ LmStatus lm_fit_mesh(const struct LmMesh *template_mesh,
                      void *user,
                      struct LmMesh **out_fitted,
                      struct LmFitReport *out_report);
+
+/**
+ * Default options: resolution 256, LM_HULL_OUTSIDE_KEEP, no smoothing, all cores, mask
+ * threshold 0 (non-zero is foreground), the region every view sees.
+ */
+struct LmHullOptions lm_hull_options_default(void);
+
+/**
+ * The visual hull of `view_count` calibrated silhouettes (docs/hull.md): conservative carving
+ * on an adaptive octree at options->resolution cells along the longest side of the region
+ * (options->bounds, or the region every view sees its silhouette in), then marching
+ * tetrahedra with every vertex placed on the silhouette boundaries. The mesh is closed,
+ * manifold and outward oriented; it contains every point that projects into every silhouette.
+ *
+ * - `cameras`, `silhouettes`: `view_count` each (view i is cameras[i] with silhouettes[i]);
+ *   borrowed for the call, not modified. At least 2 views; each camera valid for its image
+ *   (see LmCamera), each silhouette with a foreground pixel. Errors name the view
+ *   ("views[i]: K is singular ...", "views[i]: the silhouette is empty ...").
+ * - `options`: from lm_hull_options_default(), or NULL for the defaults.
+ * - `progress`, `user`: optional progress callback (NULL = none) and its argument; a non-zero
+ *   return cancels.
+ * - `out_hull`: required; receives the hull (free with lm_mesh_destroy).
+ * - `out_report`: may be NULL; else set its `size` first.
+ *
+ * Outputs are written only on success; on failure or cancel *out_hull and *out_report are
+ * untouched. Deterministic: bit-identical outputs for any num_threads (the report's seconds_*
+ * aside).
+ *
+ * Returns LM_STATUS_OK, _NULL_ARGUMENT (cameras, silhouettes, a pixels pointer, out_hull),
+ * _INVALID_ARGUMENT (fewer than 2 views, a camera or silhouette as above, a size of 0 or a
+ * stride smaller than the width, options out of range, reserved fields, struct sizes, views
+ * that no region is common to), _UNSUPPORTED (structs from a newer header), _CANCELLED,
+ * _OUT_OF_MEMORY, _INTERNAL. Thread-safe; reentrant.
+ */
+LM_NODISCARD
+LmStatus lm_visual_hull(const struct LmCamera *cameras,
+                        const struct LmImage *silhouettes,
+                        size_t view_count,
+                        const struct LmHullOptions *options,
+                        LmProgressFn progress,
+                        void *user,
+                        struct LmMesh **out_hull,
+                        struct LmHullReport *out_report);
 
 /**
  * Creates a mesh from positions and triangles, validating it.

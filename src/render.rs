@@ -255,6 +255,55 @@ pub fn heat_colours(values: &[f64], min: f64, max: f64) -> Vec<[u8; 3]> {
     values.iter().map(|&v| heat_colour(if span > 0.0 { (v - min) / span } else { 0.0 })).collect()
 }
 
+/// The silhouette of `mesh` in a calibrated view: `project` maps a world point to pixel
+/// coordinates (pixel (0, 0) is the centre of the top-left pixel; None behind the camera), and a
+/// pixel is foreground (true) when its centre lies in the projection of some triangle, edges
+/// included. Triangles with a corner behind the camera are skipped. Row-major, row 0 at the top.
+pub fn silhouette(
+    mesh: &Mesh,
+    project: &(dyn Fn(DVec3) -> Option<glam::DVec2> + Sync),
+    width: u32,
+    height: u32,
+) -> Result<Vec<bool>> {
+    if width == 0 || height == 0 || width > 65536 || height > 65536 {
+        return Err(Error::InvalidArgument(format!(
+            "image size {width} x {height} must be in 1..=65536 each"
+        )));
+    }
+    let (w, h) = (width as usize, height as usize);
+    let mut mask = Vec::new();
+    mask.try_reserve_exact(w * h)
+        .map_err(|_| Error::OutOfMemory(format!("a silhouette of {width} x {height}")))?;
+    mask.resize(w * h, false);
+    let screen: Vec<Option<glam::DVec2>> = mesh.positions().iter().map(|p| project(p.as_dvec3())).collect();
+    for tri in mesh.triangles() {
+        let [Some(a), Some(b), Some(c)] = tri.map(|v| screen[v as usize]) else { continue };
+        let area = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
+        if area == 0.0 || !area.is_finite() {
+            continue;
+        }
+        let x0 = a.x.min(b.x).min(c.x).ceil().max(0.0);
+        let x1 = a.x.max(b.x).max(c.x).floor().min(w as f64 - 1.0);
+        let y0 = a.y.min(b.y).min(c.y).ceil().max(0.0);
+        let y1 = a.y.max(b.y).max(c.y).floor().min(h as f64 - 1.0);
+        if x0 > x1 || y0 > y1 {
+            continue;
+        }
+        for y in y0 as usize..=y1 as usize {
+            let py = y as f64;
+            for x in x0 as usize..=x1 as usize {
+                let px = x as f64;
+                let wa = ((b.x - px) * (c.y - py) - (b.y - py) * (c.x - px)) / area;
+                let wb = ((c.x - px) * (a.y - py) - (c.y - py) * (a.x - px)) / area;
+                if wa >= 0.0 && wb >= 0.0 && wa + wb <= 1.0 {
+                    mask[x + w * y] = true;
+                }
+            }
+        }
+    }
+    Ok(mask)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -334,51 +383,4 @@ mod tests {
         );
         assert_eq!(heat_colours(&[0.0, 1.0], 0.0, 1.0), vec![heat_colour(0.0), heat_colour(1.0)]);
     }
-}
-
-/// The silhouette of `mesh` in a calibrated view: `project` maps a world point to pixel
-/// coordinates (pixel (0, 0) is the centre of the top-left pixel; None behind the camera), and a
-/// pixel is foreground (true) when its centre lies in the projection of some triangle, edges
-/// included. Triangles with a corner behind the camera are skipped. Row-major, row 0 at the top.
-pub fn silhouette(
-    mesh: &Mesh,
-    project: &(dyn Fn(DVec3) -> Option<glam::DVec2> + Sync),
-    width: u32,
-    height: u32,
-) -> Result<Vec<bool>> {
-    if width == 0 || height == 0 || width > 65536 || height > 65536 {
-        return Err(Error::InvalidArgument(format!("image size {width} x {height} must be in 1..=65536 each")));
-    }
-    let (w, h) = (width as usize, height as usize);
-    let mut mask = Vec::new();
-    mask.try_reserve_exact(w * h)
-        .map_err(|_| Error::OutOfMemory(format!("a silhouette of {width} x {height}")))?;
-    mask.resize(w * h, false);
-    let screen: Vec<Option<glam::DVec2>> = mesh.positions().iter().map(|p| project(p.as_dvec3())).collect();
-    for tri in mesh.triangles() {
-        let [Some(a), Some(b), Some(c)] = tri.map(|v| screen[v as usize]) else { continue };
-        let area = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
-        if area == 0.0 || !area.is_finite() {
-            continue;
-        }
-        let x0 = a.x.min(b.x).min(c.x).ceil().max(0.0);
-        let x1 = a.x.max(b.x).max(c.x).floor().min(w as f64 - 1.0);
-        let y0 = a.y.min(b.y).min(c.y).ceil().max(0.0);
-        let y1 = a.y.max(b.y).max(c.y).floor().min(h as f64 - 1.0);
-        if x0 > x1 || y0 > y1 {
-            continue;
-        }
-        for y in y0 as usize..=y1 as usize {
-            let py = y as f64;
-            for x in x0 as usize..=x1 as usize {
-                let px = x as f64;
-                let wa = ((b.x - px) * (c.y - py) - (b.y - py) * (c.x - px)) / area;
-                let wb = ((c.x - px) * (a.y - py) - (c.y - py) * (a.x - px)) / area;
-                if wa >= 0.0 && wb >= 0.0 && wa + wb <= 1.0 {
-                    mask[x + w * y] = true;
-                }
-            }
-        }
-    }
-    Ok(mask)
 }

@@ -224,6 +224,12 @@ fn c_hostile() {
 }
 
 #[test]
+fn c_hull() {
+    let exe = compile_c("hull", &[]);
+    run("hull", &exe);
+}
+
+#[test]
 fn c_mesh() {
     let exe = compile_c("mesh", &[]);
     run("mesh", &exe);
@@ -420,6 +426,7 @@ fn every_c_program_is_tested() {
             "displacement.c",
             "fit.c",
             "hostile.c",
+            "hull.c",
             "mesh.c",
             "metro.c",
             "param.c",

@@ -1182,3 +1182,118 @@ fn pipeline_json_reports_every_stage_and_level() {
     assert_eq!(written["levels"], v["levels"]);
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// A sphere's silhouettes in four generated views, as a rig file in `dir`.
+fn sphere_rig(dir: &std::path::Path) -> PathBuf {
+    use layermesh::hull::{rig, testdata};
+    std::fs::create_dir_all(dir).unwrap();
+    let sphere = layermesh::demo::mesher::mesh_implicit(
+        &|p: glam::DVec3| p.length() - 0.5,
+        glam::DVec3::splat(-0.6),
+        glam::DVec3::splat(0.6),
+        0.03,
+    )
+    .unwrap();
+    let cameras = testdata::rig_around(&sphere, &testdata::ring(4), 200, 160);
+    let silhouettes = testdata::render_silhouettes(&sphere, &cameras, 200, 160).unwrap();
+    rig::write_rig(dir, &cameras, &silhouettes).unwrap()
+}
+
+#[test]
+fn hull_json_has_the_documented_keys_and_a_closed_mesh() {
+    let dir = tmp("hull-rig");
+    let rig = sphere_rig(&dir);
+    let out = tmp("hull.ply");
+    let _ = std::fs::remove_file(&out);
+    let v = json(
+        &bin()
+            .args([
+                "hull",
+                rig.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "--resolution",
+                "64",
+                "--json",
+            ])
+            .output()
+            .unwrap(),
+    );
+    for key in ["vertices", "triangles", "voxels_occupied", "views", "resolution", "seconds", "bounds"] {
+        assert!(!v[key].is_null(), "no '{key}' in {v}");
+    }
+    assert_eq!(v["resolution"], 64);
+    let views = v["views"].as_array().unwrap();
+    assert_eq!(views.len(), 4);
+    for view in views {
+        assert!(view["silhouette_pixels"].as_u64().unwrap() > 1000);
+        assert!(view["reprojection_iou"].as_f64().unwrap() > 0.95, "{view}");
+    }
+    let hull = layermesh::mesh::io::load(&out).unwrap().0;
+    assert_eq!(hull.vertex_count() as u64, v["vertices"].as_u64().unwrap());
+    let t = layermesh::mesh::topology(&hull);
+    assert!(t.boundary_edges == 0 && t.non_manifold_edges == 0 && t.consistently_oriented, "{t:?}");
+    assert_eq!(v["bounds"].as_array().unwrap().len(), 6);
+}
+
+#[test]
+fn hull_errors_name_the_view_and_write_nothing() {
+    let dir = tmp("hull-bad");
+    let rig = sphere_rig(&dir);
+    let good: serde_json::Value = serde_json::from_slice(&std::fs::read(&rig).unwrap()).unwrap();
+    // An all-background image and a 100 x 100 one (the rig's K has its principal point at
+    // (99.5, 79.5) of 200 x 160).
+    let png = |name: &str, w: u32, h: u32, value: u8| {
+        let mut bytes = Vec::new();
+        let mut e = png::Encoder::new(&mut bytes, w, h);
+        e.set_color(png::ColorType::Grayscale);
+        let mut writer = e.write_header().unwrap();
+        writer.write_image_data(&vec![value; (w * h) as usize]).unwrap();
+        writer.finish().unwrap();
+        std::fs::write(dir.join(name), bytes).unwrap();
+    };
+    png("empty.png", 200, 160, 0);
+    png("small.png", 60, 60, 255);
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(Edit, [&str; 2])> = vec![
+        (Box::new(|r| r["views"][3]["image"] = "missing.png".into()), ["views[3]", "missing.png"]),
+        (
+            Box::new(|r| {
+                r["views"][2].as_object_mut().unwrap().retain(|k, _| k != "width" && k != "height");
+                r["views"][2]["image"] = "small.png".into();
+            }),
+            ["views[2]", "principal point"],
+        ),
+        (Box::new(|r| r["views"][1]["K"][1][1] = 0.0.into()), ["views[1]", "singular"]),
+        (Box::new(|r| r["views"][0]["R"][2][0] = 0.5.into()), ["views[0]", "not orthonormal"]),
+        (Box::new(|r| r["views"][2]["image"] = "empty.png".into()), ["views[2]", "empty"]),
+        (Box::new(|r| r["views"].as_array_mut().unwrap().truncate(1)), ["at least 2 views", "got 1"]),
+    ];
+    let out = tmp("hull-bad.ply");
+    let _ = std::fs::remove_file(&out);
+    for (edit, wants) in &cases {
+        let mut text = good.clone();
+        edit(&mut text);
+        let bad = dir.join("bad.json");
+        std::fs::write(&bad, text.to_string()).unwrap();
+        let r = bin().args(["hull", bad.to_str().unwrap(), "-o", out.to_str().unwrap()]).output().unwrap();
+        assert!(!r.status.success());
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(wants.iter().all(|w| err.contains(w)), "{wants:?}: {err}");
+        assert!(!out.exists(), "{wants:?}: {} was written", out.display());
+    }
+    for (flag, value, want) in [
+        ("--bounds", "1,2,3", "six comma-separated"),
+        ("--outside", "maybe", "keep"),
+        ("--resolution", "2", "resolution"),
+        ("--threshold", "2", "threshold"),
+    ] {
+        let r = bin()
+            .args(["hull", rig.to_str().unwrap(), "-o", out.to_str().unwrap(), flag, value])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success() && err.contains(want), "{flag} {value}: {err}");
+        assert!(!out.exists());
+    }
+}

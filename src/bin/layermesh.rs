@@ -52,6 +52,8 @@ Usage:
                       [--faces N] [--map N] [--level L] [--metro-samples N] [--fold-samples N]
                       [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]
                       [--threads N] [--json]
+  layermesh hull RIG.json -o HULL.ply [--resolution N] [--bounds XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX]
+                      [--threshold T] [--outside keep|carve] [--smooth N] [--threads N] [--json]
   layermesh demo [-o OUTDIR] [--quick] [--scan-triangles N] [--picture-size N] [--threads N]
                       [--json]
   layermesh --version | --help
@@ -116,6 +118,15 @@ pipeline  the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). 
        pictures (--up: the scan's up axis for the camera, default y) and
        report.json/report.md. A stage that fails stops the run with its name
        and cause; OUTDIR is only written when every stage succeeded.
+hull   the visual hull of calibrated silhouettes (paper section 4; docs/hull.md): RIG.json lists
+       the views (OpenCV K, R, t or a 3x4 P, optional distortion; image paths relative to the
+       rig file). A pixel is foreground when its value (grey, the largest of R, G, B, or the
+       alpha) exceeds --threshold (a fraction of the range, default 0.5). Conservative carving
+       on an octree of --resolution cells along the longest side (default 256) of --bounds
+       (default: the region every view sees its silhouette in); --outside: what a view says of
+       a point outside its image or behind it (keep, the default, or carve). The surface is
+       closed, manifold and outward oriented, its vertices on the silhouette boundaries;
+       --smooth N rounds of smoothing that never leave the hull. Writes HULL (.obj or .ply).
 demo   the pipeline on a procedural character (a detailed scan of about --scan-triangles,
        default 300000, and a generic model with a skeleton), both without and with the
        template; results in OUTDIR (default layermesh-demo). --quick: a reduced size.
@@ -230,6 +241,11 @@ const VALUED: &[&str] = &[
     "--picture-size",
     "--scan-triangles",
     "--up",
+    "--resolution",
+    "--bounds",
+    "--threshold",
+    "--outside",
+    "--smooth",
 ];
 
 fn parse_args(raw: &[String]) -> Result<Args, String> {
@@ -1064,6 +1080,107 @@ fn bake_cmd(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
+fn hull_cmd(args: &Args) -> Result<(), String> {
+    use layermesh::hull::{HullOptions, OutsideRule, rig, visual_hull};
+    args.only(&[
+        "--json",
+        "-o",
+        "--resolution",
+        "--bounds",
+        "--threshold",
+        "--outside",
+        "--smooth",
+        "--threads",
+    ])?;
+    let [rig_path] = args.positional.as_slice() else {
+        return Err("hull takes exactly one RIG.json".into());
+    };
+    let out = args.value("-o").ok_or("hull needs -o HULL.ply")?;
+    let bounds = match args.value("--bounds") {
+        None => None,
+        Some(b) => {
+            let v: Vec<f64> = b
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| format!("--bounds: '{b}' is not six comma-separated numbers"))?;
+            Some(
+                <[f64; 6]>::try_from(v)
+                    .map_err(|_| format!("--bounds: '{b}' is not six comma-separated numbers"))?,
+            )
+        }
+    };
+    let outside = match args.value("--outside") {
+        None | Some("keep") => OutsideRule::Keep,
+        Some("carve") => OutsideRule::Carve,
+        Some(o) => return Err(format!("--outside: '{o}' is not 'keep' or 'carve'")),
+    };
+    let d = HullOptions::default();
+    let options = HullOptions {
+        resolution: args.number::<u32>("--resolution")?.unwrap_or(d.resolution),
+        bounds,
+        outside,
+        smoothing_iterations: args.number::<u32>("--smooth")?.unwrap_or(0),
+        num_threads: args.number::<usize>("--threads")?.unwrap_or(0),
+    };
+    let threshold = args.number::<f64>("--threshold")?.unwrap_or(0.5);
+    let start = Instant::now();
+    let (_, cameras, silhouettes) =
+        rig::load_views(Path::new(rig_path), threshold).map_err(|e| e.to_string())?;
+    let load_seconds = start.elapsed().as_secs_f64();
+    let bar = Bar::new("hull");
+    let progress = |f: f32| bar.report(f);
+    let (hull, report) = visual_hull(&cameras, &silhouettes, &options, Some(&progress))
+        .map_err(|e| format!("{e}; nothing was written"))?;
+    mesh::io::save(&hull, Path::new(out)).map_err(|e| e.to_string())?;
+    if args.has("--json") {
+        let mut v = report.to_json();
+        v["rig"] = json!(rig_path);
+        v["output"] = json!(out);
+        v["load_seconds"] = json!(load_seconds);
+        println!("{v}");
+    } else {
+        let b = report.bounds;
+        println!(
+            "hull {rig_path} -> {out}  ({} views, {:.3} s, images read in {load_seconds:.3} s)",
+            report.views, report.seconds
+        );
+        println!(
+            "  grid                {} x {} x {} (resolution {}, voxel {:.6}), bounds [{:.4}, {:.4}, {:.4}] - [{:.4}, {:.4}, {:.4}]",
+            report.grid[0],
+            report.grid[1],
+            report.grid[2],
+            report.resolution,
+            report.voxel_size,
+            b[0],
+            b[1],
+            b[2],
+            b[3],
+            b[4],
+            b[5]
+        );
+        println!(
+            "  carving             {} voxels occupied, {} octree nodes visited in {:.3} s ({:.3e} per second), outside rule {}",
+            report.voxels_occupied,
+            report.voxels_visited,
+            report.carve_seconds,
+            report.voxels_visited_per_second(),
+            report.outside.name()
+        );
+        println!(
+            "  surface             {} vertices, {} triangles in {:.3} s",
+            report.vertices, report.triangles, report.surface_seconds
+        );
+        for (i, v) in report.per_view.iter().enumerate() {
+            println!(
+                "  view {i:<3}            {} silhouette pixels, reprojection IoU {:.5}",
+                v.silhouette_pixels, v.reprojection_iou
+            );
+        }
+    }
+    Ok(())
+}
+
 fn rebuild_cmd(args: &Args) -> Result<(), String> {
     args.only(&["--json", "-o", "--level", "--against", "--threads"])?;
     let [pc, pdisp] = args.positional.as_slice() else {
@@ -1488,6 +1605,7 @@ fn main() -> ExitCode {
         "fit" => parse_args(&raw[1..]).and_then(|a| fit_cmd(&a)),
         "animate" => parse_args(&raw[1..]).and_then(|a| animate_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "pipeline" => parse_args(&raw[1..]).and_then(|a| pipeline_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "hull" => parse_args(&raw[1..]).and_then(|a| hull_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "demo" => parse_args(&raw[1..]).and_then(|a| demo_cmd(&a)).map(|()| ExitCode::SUCCESS),
         other => Err(format!("unknown command '{other}' (try --help)")),
     };

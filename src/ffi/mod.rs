@@ -10,6 +10,7 @@ pub mod displacement;
 pub mod fit;
 pub mod guard;
 pub mod handle;
+pub mod hull;
 pub mod mesh;
 pub mod metro;
 pub mod options;
@@ -19,6 +20,7 @@ pub mod skin;
 pub mod status;
 pub mod version;
 
+pub use hull::*;
 pub use mesh::*;
 pub use metro::*;
 pub use param::*;

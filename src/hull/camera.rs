@@ -187,6 +187,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)] // P's entries by row and column, as written in a book
     fn projection_matrix_decomposes_to_the_camera_that_made_it() {
         let k = [[800.0, 0.5, 320.0], [0.0, 790.0, 240.0], [0.0, 0.0, 1.0]];
         let (r, t) = look_at(DVec3::new(1.0, 2.0, 3.0), DVec3::ZERO, DVec3::Y);
@@ -200,7 +201,13 @@ mod tests {
             p[i][3] = -2.5 * (km * DVec3::from_array(t))[i];
         }
         let back = Camera::from_projection(p).unwrap();
-        for (a, b) in back.k.iter().flatten().chain(back.r.iter().flatten()).zip(k.iter().flatten().chain(r.iter().flatten())) {
+        for (a, b) in back
+            .k
+            .iter()
+            .flatten()
+            .chain(back.r.iter().flatten())
+            .zip(k.iter().flatten().chain(r.iter().flatten()))
+        {
             assert!((a - b).abs() < 1e-9, "{back:?} against {cam:?}");
         }
         let x = DVec3::new(0.1, -0.2, 0.3);

@@ -91,7 +91,13 @@ pub struct HullOptions {
 
 impl Default for HullOptions {
     fn default() -> Self {
-        HullOptions { resolution: 256, bounds: None, outside: OutsideRule::Keep, smoothing_iterations: 0, num_threads: 0 }
+        HullOptions {
+            resolution: 256,
+            bounds: None,
+            outside: OutsideRule::Keep,
+            smoothing_iterations: 0,
+            num_threads: 0,
+        }
     }
 }
 
@@ -107,7 +113,10 @@ impl HullOptions {
             return bad(format!("bounds {b:?} must be finite with min < max on every axis"));
         }
         if self.smoothing_iterations > MAX_SMOOTHING {
-            return bad(format!("smoothing_iterations {} exceeds {MAX_SMOOTHING}", self.smoothing_iterations));
+            return bad(format!(
+                "smoothing_iterations {} exceeds {MAX_SMOOTHING}",
+                self.smoothing_iterations
+            ));
         }
         if self.num_threads > crate::parallel::MAX_THREADS {
             return bad(format!("num_threads {} exceeds {}", self.num_threads, crate::parallel::MAX_THREADS));
@@ -142,18 +151,26 @@ pub struct HullReport {
     pub triangles: usize,
     pub per_view: Vec<ViewReport>,
     pub seconds: f64,
-    /// Seconds of the carving alone (octree + labels), of the isosurface, and of the reprojection.
+    /// Seconds of the carving (summed-area tables, bounds, octree, labels), of the isosurface
+    /// (and smoothing), and of the reprojection measure; `seconds` is the whole call.
     pub carve_seconds: f64,
     pub surface_seconds: f64,
+    pub reprojection_seconds: f64,
 }
 
 impl HullReport {
+    /// Octree nodes classified per second of carving.
+    pub fn voxels_visited_per_second(&self) -> f64 {
+        self.voxels_visited as f64 / self.carve_seconds.max(1e-9)
+    }
+
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
             "vertices": self.vertices,
             "triangles": self.triangles,
             "voxels_occupied": self.voxels_occupied,
             "voxels_visited": self.voxels_visited,
+            "voxels_visited_per_second": self.voxels_visited_per_second(),
             "views": self.per_view.iter().map(|v| serde_json::json!({
                 "silhouette_pixels": v.silhouette_pixels,
                 "reprojection_iou": v.reprojection_iou,
@@ -166,6 +183,7 @@ impl HullReport {
             "seconds": self.seconds,
             "carve_seconds": self.carve_seconds,
             "surface_seconds": self.surface_seconds,
+            "reprojection_seconds": self.reprojection_seconds,
         })
     }
 }
@@ -241,7 +259,9 @@ fn hull_impl(
     }
     tracker.advance(30)?;
     let surface_seconds = t1.elapsed().as_secs_f64();
+    let t2 = Instant::now();
     let per_view = views.reprojection(&mesh)?;
+    let reprojection_seconds = t2.elapsed().as_secs_f64();
     tracker.finish()?;
     let report = HullReport {
         views: cameras.len(),
@@ -258,6 +278,7 @@ fn hull_impl(
         seconds: start.elapsed().as_secs_f64(),
         carve_seconds,
         surface_seconds,
+        reprojection_seconds,
     };
     Ok((mesh, report))
 }

@@ -62,7 +62,9 @@ fn parse_view(v: &Value, base: &Path) -> std::result::Result<RigView, String> {
         let k = numbers(get("K")?, 3, 3, "K")?;
         let r = numbers(get("R")?, 3, 3, "R")?;
         let t = vector(get("t")?, 3, "t")?;
-        let m = |a: &Vec<Vec<f64>>| -> [[f64; 3]; 3] { std::array::from_fn(|i| std::array::from_fn(|j| a[i][j])) };
+        let m = |a: &Vec<Vec<f64>>| -> [[f64; 3]; 3] {
+            std::array::from_fn(|i| std::array::from_fn(|j| a[i][j]))
+        };
         Camera::new(m(&k), m(&r), [t[0], t[1], t[2]])
     };
     let mut camera = camera;
@@ -102,7 +104,10 @@ pub fn parse_rig(text: &str, name: &str, base: &Path) -> Result<Rig> {
         .map(|(i, v)| parse_view(v, base).map_err(|m| parse(format!("views[{i}]"), m)))
         .collect::<Result<Vec<_>>>()?;
     if views.len() < 2 {
-        return Err(parse("views".into(), format!("a visual hull needs at least 2 views, got {}", views.len())));
+        return Err(parse(
+            "views".into(),
+            format!("a visual hull needs at least 2 views, got {}", views.len()),
+        ));
     }
     Ok(Rig { views, units })
 }
@@ -110,8 +115,11 @@ pub fn parse_rig(text: &str, name: &str, base: &Path) -> Result<Rig> {
 pub fn read_rig(path: &Path) -> Result<Rig> {
     let bytes = crate::files::read(path)?;
     let name = path.display().to_string();
-    let text = std::str::from_utf8(&bytes)
-        .map_err(|e| Error::Parse { path: name.clone(), location: "text".into(), message: e.to_string() })?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| Error::Parse {
+        path: name.clone(),
+        location: "text".into(),
+        message: e.to_string(),
+    })?;
     parse_rig(text, &name, path.parent().unwrap_or(Path::new(".")))
 }
 
@@ -122,17 +130,25 @@ pub fn decode_silhouette(bytes: &[u8], name: &str, threshold: f64) -> Result<Sil
     if !(0.0..1.0).contains(&threshold) {
         return Err(Error::InvalidArgument(format!("threshold {threshold} must be in [0, 1)")));
     }
-    let bad = |e: png::DecodingError| Error::Parse { path: name.into(), location: "PNG data".into(), message: e.to_string() };
+    let bad = |e: png::DecodingError| Error::Parse {
+        path: name.into(),
+        location: "PNG data".into(),
+        message: e.to_string(),
+    };
     let mut decoder = png::Decoder::new(Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::EXPAND);
     let mut reader = decoder.read_info().map_err(bad)?;
     let (w, h) = (reader.info().width, reader.info().height);
     if w as u64 * h as u64 > MAX_IMAGE_PIXELS {
-        return Err(Error::Unsupported(format!("{name}: a {w} x {h} image is too large (at most {MAX_IMAGE_PIXELS} pixels)")));
+        return Err(Error::Unsupported(format!(
+            "{name}: a {w} x {h} image is too large (at most {MAX_IMAGE_PIXELS} pixels)"
+        )));
     }
     let size = reader.output_buffer_size().ok_or_else(|| bad(png::DecodingError::LimitsExceeded))?;
     let mut buffer = Vec::new();
-    buffer.try_reserve_exact(size).map_err(|_| Error::OutOfMemory(format!("{name}: {size} bytes of PNG samples")))?;
+    buffer
+        .try_reserve_exact(size)
+        .map_err(|_| Error::OutOfMemory(format!("{name}: {size} bytes of PNG samples")))?;
     buffer.resize(size, 0);
     let frame = reader.next_frame(&mut buffer).map_err(bad)?;
     let (colour, depth) = (frame.color_type, frame.bit_depth);
@@ -165,12 +181,16 @@ pub fn load_views(path: &Path, threshold: f64) -> Result<(Rig, Vec<Camera>, Vec<
     let name = path.display();
     let mut silhouettes = Vec::with_capacity(rig.views.len());
     for (i, v) in rig.views.iter().enumerate() {
-        let at = |m: String| Error::InvalidArgument(format!("{name}: views[{i}] ({}): {m}", v.image.display()));
+        let at =
+            |m: String| Error::InvalidArgument(format!("{name}: views[{i}] ({}): {m}", v.image.display()));
         let bytes = crate::files::read(&v.image).map_err(|e| match e {
-            Error::Io { message, .. } => Error::Io { path: format!("{name}: views[{i}] ({})", v.image.display()), message },
+            Error::Io { message, .. } => {
+                Error::Io { path: format!("{name}: views[{i}] ({})", v.image.display()), message }
+            }
             other => other,
         })?;
-        let s = decode_silhouette(&bytes, &v.image.display().to_string(), threshold).map_err(|e| at(e.to_string()))?;
+        let s = decode_silhouette(&bytes, &v.image.display().to_string(), threshold)
+            .map_err(|e| at(e.to_string()))?;
         if let Some((w, h)) = v.size
             && (w, h) != (s.width, s.height)
         {
@@ -198,7 +218,10 @@ pub fn write_rig(dir: &Path, cameras: &[Camera], silhouettes: &[Silhouette]) -> 
     for (i, (c, s)) in cameras.iter().zip(silhouettes).enumerate() {
         let file = format!("cam{i}.png");
         let mut bytes = Vec::new();
-        let io = |e: png::EncodingError| Error::Io { path: file.clone(), message: format!("cannot encode PNG: {e}") };
+        let io = |e: png::EncodingError| Error::Io {
+            path: file.clone(),
+            message: format!("cannot encode PNG: {e}"),
+        };
         {
             let mut encoder = png::Encoder::new(&mut bytes, s.width, s.height);
             encoder.set_color(png::ColorType::Grayscale);

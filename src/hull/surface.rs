@@ -22,6 +22,27 @@ fn inside(views: &Views, grid: &Grid, p: DVec3) -> bool {
     grid.contains(p) && views.inside(p)
 }
 
+/// Whether the point as stored in a mesh (f32) is inside the hull: the test every output
+/// vertex passes, so rounding never puts one outside.
+fn stored_inside(views: &Views, grid: &Grid, p: DVec3) -> bool {
+    inside(views, grid, p.as_vec3().as_dvec3())
+}
+
+/// `q`, or when its stored (f32) position is outside, the point nearest `q` towards `anchor`
+/// (inside) whose stored position is inside, found in doubling steps.
+fn stored_inside_towards(views: &Views, grid: &Grid, q: DVec3, anchor: DVec3) -> glam::Vec3 {
+    if stored_inside(views, grid, q) {
+        return q.as_vec3();
+    }
+    for s in 0..=40 {
+        let c = q + (anchor - q) * 0.5f64.powi(40 - s);
+        if stored_inside(views, grid, c) {
+            return c.as_vec3();
+        }
+    }
+    anchor.as_vec3()
+}
+
 /// The position of padded grid node (i, j, k): voxel centre (i - 1, j - 1, k - 1).
 fn node(grid: &Grid, i: usize, j: usize, k: usize) -> DVec3 {
     grid.lo + (DVec3::new(i as f64, j as f64, k as f64) - 0.5) * grid.h
@@ -49,7 +70,11 @@ fn layer(grid: &Grid, cases: &Cases, labels: &[u8], k: usize) -> Vec<[u64; 3]> {
                 continue;
             }
             let key = |c: u8, dir: u8| {
-                let idx = grid.padded_index(i + (c & 1) as usize, j + ((c >> 1) & 1) as usize, k + ((c >> 2) & 1) as usize);
+                let idx = grid.padded_index(
+                    i + (c & 1) as usize,
+                    j + ((c >> 1) & 1) as usize,
+                    k + ((c >> 2) & 1) as usize,
+                );
                 idx as u64 * 8 + dir as u64
             };
             for (t, tet) in cases.tets.iter().enumerate() {
@@ -68,11 +93,17 @@ fn layer(grid: &Grid, cases: &Cases, labels: &[u8], k: usize) -> Vec<[u64; 3]> {
 pub fn isosurface(views: &Views, grid: &Grid, labels: &[u8], tracker: &Tracker) -> Result<Mesh> {
     let m = grid.padded();
     let cases = Cases::derive();
-    let layers: Vec<Vec<[u64; 3]>> = (0..m[2] - 1).into_par_iter().map(|k| layer(grid, &cases, labels, k)).collect();
+    let layers: Vec<Vec<[u64; 3]>> =
+        (0..m[2] - 1).into_par_iter().map(|k| layer(grid, &cases, labels, k)).collect();
     tracker.check()?;
     let count: usize = layers.iter().map(|l| l.len()).sum();
     if count == 0 {
-        return Err(Error::EmptyMesh { vertices: 0, triangles: 0 });
+        // Not the caller's mesh that is empty: no part of the region is in every silhouette.
+        return Err(Error::InvalidArgument(
+            "the hull is empty: no voxel centre of the bounds projects into every silhouette (check the \
+             calibration and the bounds)"
+                .into(),
+        ));
     }
     ensure_allocatable(count * 3 * 8 * 3, "the hull's surface")?;
     let tris: Vec<[u64; 3]> = layers.into_iter().flatten().collect();
@@ -90,7 +121,8 @@ pub fn isosurface(views: &Views, grid: &Grid, labels: &[u8], tracker: &Tracker) 
         .map(|&key| {
             let (idx, dir) = (key / 8, key % 8);
             let (i, j, k) = ((idx % mx) as usize, ((idx / mx) % my) as usize, (idx / (mx * my)) as usize);
-            let (bi, bj, bk) = (i + (dir & 1) as usize, j + ((dir >> 1) & 1) as usize, k + ((dir >> 2) & 1) as usize);
+            let (bi, bj, bk) =
+                (i + (dir & 1) as usize, j + ((dir >> 1) & 1) as usize, k + ((dir >> 2) & 1) as usize);
             let (a, b) = (node(grid, i, j, k), node(grid, bi, bj, bk));
             let a_in = labels[grid.padded_index(i, j, k)] != 0;
             let (from, to) = if a_in { (a, b) } else { (b, a) };
@@ -104,7 +136,7 @@ pub fn isosurface(views: &Views, grid: &Grid, labels: &[u8], tracker: &Tracker) 
                 }
             }
             let t = t_in.clamp(EDGE_CLAMP, 1.0 - EDGE_CLAMP);
-            (from + t * (to - from)).as_vec3()
+            stored_inside_towards(views, grid, from + t * (to - from), from)
         })
         .collect();
     Mesh::new(positions, triangles)
@@ -137,16 +169,16 @@ pub fn smooth(views: &Views, grid: &Grid, mesh: &Mesh, iterations: u32) -> Resul
                 }
                 let avg = nb.iter().map(|&u| p[u as usize]).sum::<DVec3>() / nb.len() as f64;
                 let (old, new) = (p[v], p[v] + 0.5 * (avg - p[v]));
-                if inside(views, grid, new) {
+                if stored_inside(views, grid, new) {
                     return new;
                 }
-                if !inside(views, grid, old) {
+                if !stored_inside(views, grid, old) {
                     return old;
                 }
                 let (mut t_in, mut t_out) = (0.0, 1.0);
                 for _ in 0..BISECTIONS {
                     let t = 0.5 * (t_in + t_out);
-                    if inside(views, grid, old + t * (new - old)) {
+                    if stored_inside(views, grid, old + t * (new - old)) {
                         t_in = t;
                     } else {
                         t_out = t;

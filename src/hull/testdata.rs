@@ -42,7 +42,8 @@ pub fn rig_around(mesh: &Mesh, angles: &[(f64, f64)], width: u32, height: u32) -
 
 /// The paper's studio (section 4): five cameras in front at different heights and angles and
 /// one behind looking down.
-pub const PAPER_RIG: [(f64, f64); 6] = [(-60.0, 5.0), (-30.0, 20.0), (0.0, -5.0), (30.0, 25.0), (60.0, 10.0), (180.0, 45.0)];
+pub const PAPER_RIG: [(f64, f64); 6] =
+    [(-60.0, 5.0), (-30.0, 20.0), (0.0, -5.0), (30.0, 25.0), (60.0, 10.0), (180.0, 45.0)];
 
 /// `n` cameras on a ring at 10 degrees elevation.
 pub fn ring(n: usize) -> Vec<(f64, f64)> {
@@ -50,7 +51,12 @@ pub fn ring(n: usize) -> Vec<(f64, f64)> {
 }
 
 /// The silhouettes of `mesh` in each view.
-pub fn render_silhouettes(mesh: &Mesh, cameras: &[Camera], width: u32, height: u32) -> Result<Vec<Silhouette>> {
+pub fn render_silhouettes(
+    mesh: &Mesh,
+    cameras: &[Camera],
+    width: u32,
+    height: u32,
+) -> Result<Vec<Silhouette>> {
     cameras
         .par_iter()
         .map(|c| {

@@ -344,6 +344,55 @@ int main(void) {
         P(lm_simplify_injective, detail, (const LmSimplifyOptions *)(void *)buf, NULL, NULL, &m, &pout, &sr);
     }
 
+    /* --- lm_visual_hull: a 16 x 16 square seen from +z and from +x --- */
+    {
+        static unsigned char sq[32 * 32];
+        LmCamera hc[2];
+        LmImage hi[2];
+        LmHullOptions ho = lm_hull_options_default(), ho_new;
+        LmHullReport hr;
+        int i, y;
+        memset(hc, 0, sizeof hc);
+        memset(hi, 0, sizeof hi);
+        for (y = 8; y < 24; y++) memset(&sq[32 * y + 8], 255, 16);
+        for (i = 0; i < 2; i++) {
+            hc[i].size = (uint32_t)sizeof hc[i];
+            hc[i].k[0] = 40.0, hc[i].k[2] = 15.5, hc[i].k[4] = 40.0, hc[i].k[5] = 15.5, hc[i].k[8] = 1.0;
+            hc[i].t[2] = 3.0;
+            hi[i].size = (uint32_t)sizeof hi[i];
+            hi[i].width = hi[i].height = 32;
+            hi[i].pixels = sq;
+        }
+        hc[0].r[0] = 1.0, hc[0].r[4] = -1.0, hc[0].r[8] = -1.0; /* at (0, 0, 3) looking down -z */
+        hc[1].r[2] = -1.0, hc[1].r[4] = -1.0, hc[1].r[6] = -1.0; /* at (3, 0, 0) looking down -x */
+        hr.size = (uint32_t)sizeof hr;
+        ho.resolution = 16;
+        P(lm_visual_hull, hc, hi, 2, &ho, NULL, NULL, &m, &hr);
+        lm_mesh_destroy(m);
+        m = NULL;
+        P(lm_visual_hull, NULL, hi, 2, &ho, NULL, NULL, &m, &hr);
+        P(lm_visual_hull, hc, hi, 1, &ho, NULL, NULL, &m, &hr);
+        P(lm_visual_hull, hc, hi, 2, &ho, cancel_now, NULL, &m, &hr);
+        ho_new = ho;
+        {
+            unsigned char buf[sizeof(LmHullOptions) + 16];
+            memset(buf, 1, sizeof buf);
+            ho_new.size = sizeof ho + 8;
+            memcpy(buf, &ho_new, sizeof ho_new);
+            P(lm_visual_hull, hc, hi, 2, (const LmHullOptions *)(void *)buf, NULL, NULL, &m, &hr);
+        }
+        if (getenv("LM_UNDER_VALGRIND") == NULL && getenv("LM_UNDER_ASAN") == NULL) {
+            /* 2048 cells along each side of a cube: 8.6 GB of labels in 1 GiB of address space.
+             * A thread count not used before (its pool is made in the child). */
+            ho.resolution = 2048;
+            ho.use_bounds = 1;
+            ho.bounds[0] = ho.bounds[1] = ho.bounds[2] = -1.0;
+            ho.bounds[3] = ho.bounds[4] = ho.bounds[5] = 1.0;
+            ho.num_threads = 5;
+            IN_SMALL_ADDRESS_SPACE(P(lm_visual_hull, hc, hi, 2, &ho, NULL, NULL, &m, &hr));
+        }
+    }
+
     /* --- atlas and displacement --- */
     ao.width = 64;
     ao.height = 64;
