@@ -127,7 +127,7 @@ static void test_sphere(void) {
     CHECK(r.voxels_occupied > 0 && r.voxels_visited > r.voxels_occupied / 64);
     CHECK(r.grid[0] >= 1 && r.grid[0] <= 64 && r.grid[1] <= 64 && r.grid[2] <= 64);
     CHECK(r.voxel_size > 0.0 && r.bounds[0] < -RADIUS && r.bounds[3] > RADIUS);
-    CHECK(r.min_reprojection_iou >= 0.95 && r.min_reprojection_iou <= r.mean_reprojection_iou);
+    CHECK(r.min_reprojection_iou >= 0.99 && r.min_reprojection_iou <= r.mean_reprojection_iou);
     CHECK(r.mean_reprojection_iou <= 1.0);
     CHECK(r.silhouette_pixels > 0);
     CHECK(r.seconds_total >= r.seconds_carve && r.seconds_carve >= 0.0);
