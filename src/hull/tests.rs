@@ -117,9 +117,10 @@ fn point_triangle_distance(p: DVec3, [a, b, c]: [DVec3; 3]) -> f64 {
     seg(a, b).min(seg(b, c)).min(seg(c, a))
 }
 
-/// The largest distance from a sample of the true surface's vertices to the inside of the hull
-/// (0 when every sample is inside), by brute force.
-fn outside_distance(truth: &Mesh, hull: &Mesh, every: usize) -> f64 {
+/// The largest distance from a sample of about `count` of the true surface's vertices (an even
+/// stride) to the inside of the hull (0 when every sample is inside), by brute force.
+fn outside_distance(truth: &Mesh, hull: &Mesh, count: usize) -> f64 {
+    let every = truth.vertex_count().div_ceil(count).max(1);
     let sample: Vec<u32> = (0..truth.vertex_count() as u32).step_by(every).collect();
     sample
         .into_par_iter()
@@ -142,7 +143,7 @@ fn sphere_hull_contains_the_sphere_and_reprojects_to_its_silhouettes() {
     let (cameras, silhouettes) = views_of(&truth, &PAPER_RIG);
     let (mesh, report) = hull(&cameras, &silhouettes, 256);
     assert_closed_manifold_oriented(&mesh);
-    let gap = outside_distance(&truth, &mesh, 7);
+    let gap = outside_distance(&truth, &mesh, 600);
     assert!(
         gap <= report.voxel_size,
         "a sphere point lies {gap} outside the hull (voxel {})",
@@ -168,7 +169,7 @@ fn hulls_of_non_convex_shapes_contain_them() {
         let (cameras, silhouettes) = views_of(&truth, &angles);
         let (mesh, report) = hull(&cameras, &silhouettes, 256);
         assert_closed_manifold_oriented(&mesh);
-        let gap = outside_distance(&truth, &mesh, 5);
+        let gap = outside_distance(&truth, &mesh, 600);
         assert!(
             gap <= report.voxel_size,
             "{name}: a true point lies {gap} outside (voxel {})",
@@ -266,7 +267,7 @@ fn outside_rule_keep_is_conservative_and_carve_cuts_what_a_view_does_not_see() {
     let (carve, _) = run(OutsideRule::Carve);
     assert_closed_manifold_oriented(&keep);
     assert_closed_manifold_oriented(&carve);
-    let gap = outside_distance(&truth, &keep, 7);
+    let gap = outside_distance(&truth, &keep, 600);
     assert!(
         gap <= report.voxel_size,
         "keep: a sphere point lies {gap} outside (voxel {})",
