@@ -12,39 +12,7 @@
 #include <sys/stat.h>
 #include <sys/types.h>
 
-#define MAX_CALLS 4096
-
-typedef struct Recorder {
-    float fractions[MAX_CALLS];
-    int calls;
-    float cancel_above; /* return non-zero once fraction > cancel_above (>= 2 = never) */
-    int cancelled;
-    int calls_after_cancel;
-    void *self;
-    int wrong_user;
-} Recorder;
-
-static void recorder_init(Recorder *r, float cancel_above) {
-    memset(r, 0, sizeof *r);
-    r->cancel_above = cancel_above;
-    r->self = r;
-}
-
-static int record_progress(void *user, float fraction) {
-    Recorder *r = (Recorder *)user;
-    if (r == NULL || r->self != r) {
-        if (r) r->wrong_user++;
-        return 0;
-    }
-    if (r->cancelled) r->calls_after_cancel++;
-    if (r->calls < MAX_CALLS) r->fractions[r->calls] = fraction;
-    r->calls++;
-    if (fraction > r->cancel_above) {
-        r->cancelled = 1;
-        return 1;
-    }
-    return 0;
-}
+#include "recorder.h"
 
 static char tmp[64];
 static char scan_path[256];
@@ -187,12 +155,12 @@ static void test_run(const LmMesh *scan) {
     float *p = positions_of(scan);
     size_t nv = lm_mesh_vertex_count(scan), i;
     double lo[3] = {1e30, 1e30, 1e30}, hi[3] = {-1e30, -1e30, -1e30}, diag;
-    int k, monotone = 1, on_disk;
+    int k, on_disk;
     struct stat st;
 
     path_in(out1, sizeof out1, "out1");
     path_in(out2, sizeof out2, "out2");
-    recorder_init(&rec, 2.0f);
+    recorder_init(&rec);
     o.num_threads = 1;
     CHECK_OK(lm_pipeline_run(scan_path, out1, &o, record_progress, &rec, &r));
     CHECK_EQ_U64(r.size, sizeof r);
@@ -274,12 +242,8 @@ static void test_run(const LmMesh *scan) {
     /* Progress: one monotone fraction over the whole run, ending at exactly 1.0. */
     CHECK(rec.calls >= 5 && rec.calls <= MAX_CALLS);
     CHECK_EQ_I64(rec.wrong_user, 0);
-    for (k = 1; k < rec.calls && k < MAX_CALLS; k++) {
-        if (rec.fractions[k] < rec.fractions[k - 1]) monotone = 0;
-    }
-    CHECK(monotone);
+    CHECK(recorder_monotone_ending_at_one(&rec));
     CHECK(rec.calls > 0 && rec.fractions[0] >= 0.0f && rec.fractions[0] < 0.1f);
-    CHECK(rec.calls > 0 && rec.calls <= MAX_CALLS && rec.fractions[rec.calls - 1] == 1.0f);
 
     /* The full report as JSON: size query, too small, exact fit, equal to report.json. */
     {
@@ -359,7 +323,8 @@ static void test_cancel(void) {
     path_in(fresh, sizeof fresh, "cancelled");
     tmp_entries = count_entries(tmp);
 
-    recorder_init(&rec, 0.3f);
+    recorder_init(&rec);
+    rec.cancel_above = 0.3f;
     FILL_REPORT(r);
     CHECK_STATUS(lm_pipeline_run(scan_path, fresh, &o, record_progress, &rec, &r), LM_STATUS_CANCELLED, "stage '");
     CHECK(rec.cancelled);
@@ -371,7 +336,8 @@ static void test_cancel(void) {
     snprintf(before, sizeof before, "%s/report.json", out1);
     json_before = read_file(before, &blen);
     files_before = count_files(out1);
-    recorder_init(&rec, 0.5f);
+    recorder_init(&rec);
+    rec.cancel_above = 0.5f;
     FILL_REPORT(r);
     CHECK_STATUS(lm_pipeline_run(scan_path, out1, &o, record_progress, &rec, &r), LM_STATUS_CANCELLED, "nothing was written");
     CHECK(REPORT_UNTOUCHED(r));
