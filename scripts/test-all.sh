@@ -48,6 +48,17 @@ cargo clippy --release --all-targets -- -D warnings
 step "build"
 cargo build --release
 
+# Both CMake scripts drive cargo into the target directory just built, so the library is not
+# compiled a second time; they run before `cargo test`, whose build of the library (with the
+# dev-dependencies' features unified in) would make theirs recompile it (76 s measured).
+export LAYERMESH_CARGO_TARGET_DIR="$PWD/target"
+
+step "cmake build, install, find_package and pkg-config consumers"
+bash scripts/cmake_check.sh
+
+step "C++ wrapper, OpenMesh and CGAL examples (ctest -L integration)"
+bash scripts/cpp_integration.sh
+
 step "rust tests, C ABI tests under valgrind, header drift"
 LM_VALGRIND=1 cargo test --release
 
@@ -76,16 +87,6 @@ LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q -s tests/pyth
 
 step "glTF exports: Khronos validator (npm) and Blender headless import"
 bash scripts/export_checks.sh
-
-# Both CMake scripts drive cargo into the target directory built above, so the library is not
-# compiled a second time (they run one after the other, never beside another cargo).
-export LAYERMESH_CARGO_TARGET_DIR="$PWD/target"
-
-step "cmake build, install, find_package and pkg-config consumers"
-bash scripts/cmake_check.sh
-
-step "C++ wrapper, OpenMesh and CGAL examples (ctest -L integration)"
-bash scripts/cpp_integration.sh
 
 step "all checks passed"
 printf 'in %d s\n' $(($(date +%s) - run_start))

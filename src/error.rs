@@ -68,6 +68,15 @@ pub fn ensure_allocatable(bytes: usize, what: &str) -> Result<()> {
     })
 }
 
+/// `len` zero bytes, allocated fallibly: Err(OutOfMemory) naming `what` when they cannot be
+/// had (a decoder's buffer sized by a file's header).
+pub fn zeroed_bytes(len: usize, what: &str) -> Result<Vec<u8>> {
+    let mut buffer = Vec::new();
+    buffer.try_reserve_exact(len).map_err(|_| Error::OutOfMemory(format!("{what}: {len} bytes")))?;
+    buffer.resize(len, 0);
+    Ok(buffer)
+}
+
 const AXES: [&str; 3] = ["x", "y", "z"];
 
 impl fmt::Display for Error {

@@ -617,11 +617,7 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<u16>)> {
             "{name}: PNG of {w} x {h} is too large (at most {MAX_EXR_PIXEL_BYTES} bytes of samples)"
         )));
     }
-    let mut buffer = Vec::new();
-    buffer
-        .try_reserve_exact(size)
-        .map_err(|_| Error::OutOfMemory(format!("{name}: {size} bytes of PNG samples")))?;
-    buffer.resize(size, 0);
+    let mut buffer = crate::error::zeroed_bytes(size, &format!("{name}: PNG samples"))?;
     let frame = reader.next_frame(&mut buffer).map_err(bad)?;
     let row_bytes = frame.width as usize * 2;
     let codes = buffer

@@ -145,11 +145,7 @@ pub fn decode_silhouette(bytes: &[u8], name: &str, threshold: f64) -> Result<Sil
         )));
     }
     let size = reader.output_buffer_size().ok_or_else(|| bad(png::DecodingError::LimitsExceeded))?;
-    let mut buffer = Vec::new();
-    buffer
-        .try_reserve_exact(size)
-        .map_err(|_| Error::OutOfMemory(format!("{name}: {size} bytes of PNG samples")))?;
-    buffer.resize(size, 0);
+    let mut buffer = crate::error::zeroed_bytes(size, &format!("{name}: PNG samples"))?;
     let frame = reader.next_frame(&mut buffer).map_err(bad)?;
     let (colour, depth) = (frame.color_type, frame.bit_depth);
     let channels = colour.samples();
