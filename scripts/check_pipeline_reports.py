@@ -17,7 +17,8 @@ BOUNDS = {
     "no-template": (6e-4, 6e-4, 1e-3),  # quick demo, level 2: 3.3e-4 / 2.7e-4 / 4.7e-4
     "template": (3e-4, 3e-4, 5e-4),  # quick demo, level 2: 1.4e-4 / 1.0e-4 / 2.1e-4
     "horse": (3e-4, 3e-4, 4e-4),  # horse.ply, 504 faces, level 3: 1.3e-4 / 1.1e-4 / 2.0e-4
-    # SMPL + CesiumMan, level 3, automatic 256 map: 2.4e-4 / 1.3e-3 / 8.3e-4 (2048: 1.0e-4)
+    # SMPL + CesiumMan, level 3, automatic 256 map, refined fit: 1.8e-4 / 1.3e-3 / 4.0e-4
+    # (before the fit's refinement: 2.4e-4 / 1.3e-3 / 8.3e-4)
     "smpl": (5e-4, 3e-3, 1.6e-3),
 }
 
