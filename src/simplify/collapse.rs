@@ -95,18 +95,34 @@ struct Candidate {
     stamps: [u32; 2],
 }
 
-impl PartialEq for Candidate {
+/// A queue entry: the candidate's key, without its placement (recomputed when popped, from the
+/// same state as the stamps show), so that the heap's sift moves 24 bytes an entry, not 56.
+#[derive(Clone, Copy, Debug)]
+struct Queued {
+    cost: f64,
+    keep: u32,
+    gone: u32,
+    stamps: [u32; 2],
+}
+
+impl Candidate {
+    fn queued(&self) -> Queued {
+        Queued { cost: self.cost, keep: self.keep, gone: self.gone, stamps: self.stamps }
+    }
+}
+
+impl PartialEq for Queued {
     fn eq(&self, o: &Self) -> bool {
         self.cmp(o) == Ordering::Equal
     }
 }
-impl Eq for Candidate {}
-impl PartialOrd for Candidate {
+impl Eq for Queued {}
+impl PartialOrd for Queued {
     fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
         Some(self.cmp(o))
     }
 }
-impl Ord for Candidate {
+impl Ord for Queued {
     /// Reversed, so the max-heap pops the cheapest (ties to the smaller vertex pair).
     fn cmp(&self, o: &Self) -> Ordering {
         o.cost.total_cmp(&self.cost).then((o.keep, o.gone).cmp(&(self.keep, self.gone)))
@@ -243,14 +259,23 @@ pub fn injective(
     let mut skipped_for_error = false;
     let mut grid_size = constraint.as_ref().map_or(0.0, |c| c.cell_size());
     let mut reported = 0u64;
-    for pass in 0.. {
-        let mut heap = work.all_candidates();
+    // Per vertex, 1 + the last pass in which an applied collapse changed a triangle around it.
+    let mut touched = vec![0u32; mesh.vertex_count()];
+    for pass in 0u32.. {
+        // The first pass tries every edge at its optimal placement, the second every edge
+        // again with the alternatives too. Later passes retry only the edges next to a
+        // collapse applied in the pass before: elsewhere the patch a collapse would change is
+        // as it was, and so (but for points mapped from farther away) is the verdict. This is
+        // what lets a blocked run stop soon after it stops making progress.
+        let mut heap = work.all_candidates((pass >= 2).then_some((&touched[..], pass)));
         let applied_before = applied;
         while work.alive_triangles > limits.target {
-            let Some(c) = heap.pop() else { break };
-            if work.stamp[c.keep as usize] != c.stamps[0] || work.stamp[c.gone as usize] != c.stamps[1] {
+            let Some(q) = heap.pop() else { break };
+            if work.stamp[q.keep as usize] != q.stamps[0] || work.stamp[q.gone as usize] != q.stamps[1] {
                 continue;
             }
+            // Neither end changed since it was queued: the same candidate.
+            let Some(c) = work.candidate(q.keep, q.gone) else { continue };
             if c.error > limits.max_error {
                 skipped_for_error = true;
                 continue;
@@ -274,8 +299,11 @@ pub fn injective(
                 Ok(()) => {
                     applied += 1;
                     max_collapse_error = max_collapse_error.max(c.error);
+                    for v in work.two_ring(c.keep) {
+                        touched[v as usize] = pass + 1;
+                    }
                     for e in work.candidates_around(c.keep) {
-                        heap.push(e);
+                        heap.push(e.queued());
                     }
                     // Keep the grid's cells near the triangles' size as they grow.
                     if let Some(k) = constraint.as_mut()
@@ -549,20 +577,48 @@ impl Work {
         alts
     }
 
-    fn all_candidates(&self) -> BinaryHeap<Candidate> {
+    /// The vertices of the triangles around v's ring: those whose triangles a collapse onto v
+    /// changed.
+    fn two_ring(&self, v: u32) -> Vec<u32> {
+        let mut out: Vec<u32> = self
+            .neighbours(v)
+            .into_iter()
+            .chain([v])
+            .flat_map(|w| self.vtris[w as usize].iter().flat_map(|&t| self.tris[t as usize]))
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Every edge's candidate, or with `recent = Some((touched, pass))` only the edges with a
+    /// vertex in whose closed 1-ring some vertex was touched in pass `pass - 1`.
+    fn all_candidates(&self, recent: Option<(&[u32], u32)>) -> BinaryHeap<Queued> {
+        let dirty: Option<Vec<bool>> = recent.map(|(touched, pass)| {
+            (0..self.pos.len() as u32)
+                .map(|v| {
+                    touched[v as usize] >= pass
+                        || self.vtris[v as usize]
+                            .iter()
+                            .any(|&t| self.tris[t as usize].iter().any(|&w| touched[w as usize] >= pass))
+                })
+                .collect()
+        });
         let mut edges = Vec::new();
         for t in 0..self.tris.len() {
             if self.alive[t] {
                 let tri = self.tris[t];
                 for k in 0..3 {
                     let (a, b) = (tri[k], tri[(k + 1) % 3]);
-                    edges.push((a.min(b), a.max(b)));
+                    if dirty.as_ref().is_none_or(|d| d[a as usize] || d[b as usize]) {
+                        edges.push((a.min(b), a.max(b)));
+                    }
                 }
             }
         }
         edges.sort_unstable();
         edges.dedup();
-        edges.into_iter().filter_map(|(a, b)| self.candidate(a, b)).collect()
+        edges.into_iter().filter_map(|(a, b)| self.candidate(a, b)).map(|c| c.queued()).collect()
     }
 
     fn candidates_around(&self, v: u32) -> Vec<Candidate> {
@@ -681,7 +737,7 @@ impl Work {
             self.update_corners(t);
         }
         if let Some(k) = constraint {
-            match k.evaluate(&old, &new, &self.corners) {
+            match k.evaluate(&old, &new, &self.corners, c.p) {
                 Ok(changed) => k.apply(&old, &new, &self.corners, &changed),
                 Err(f) => {
                     self.undo(undo, keep);

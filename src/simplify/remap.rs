@@ -106,38 +106,130 @@ fn triangle_box(c: &Corners) -> (DVec3, DVec3) {
     (c.v[0].min(c.v[1]).min(c.v[2]), c.v[0].max(c.v[1]).max(c.v[2]))
 }
 
-fn box_distance(lo: DVec3, hi: DVec3, x: DVec3) -> f64 {
-    (lo - x).max(x - hi).max(DVec3::ZERO).length()
+/// Triangle slots with their boxes side by side: a point's search tests every box of a patch
+/// but solves on few of its triangles, so the pruning loop touches boxes only (48 bytes a slot)
+/// and reads a triangle's corners when its box is within reach.
+struct Slots {
+    t: Vec<u32>,
+    lo: Vec<DVec3>,
+    hi: Vec<DVec3>,
+    /// A small grid over the slots' boxes (`Slots::indexed`), for the patches that many points
+    /// search: late in a run a patch holds thousands of points and tens of triangles.
+    index: Option<LocalGrid>,
 }
 
-/// A triangle slot with its corners and box, copied together for the inner loops.
-struct Boxed {
-    t: u32,
-    c: Corners,
-    pre: Prepared,
-    lo: DVec3,
-    hi: DVec3,
+/// The slots (indices into a `Slots`) overlapping each cell of a uniform grid (CSR).
+struct LocalGrid {
+    grid: Grid,
+    start: Vec<u32>,
+    ids: Vec<u32>,
 }
 
-impl Boxed {
-    fn new(t: u32, corners: &[Corners]) -> Boxed {
-        let c = corners[t as usize];
-        let (lo, hi) = triangle_box(&c);
-        Boxed { t, c, pre: Prepared::new(&c), lo, hi }
+/// Below this many slots a point tests every box (measured on the horse: the index pays from
+/// about a dozen).
+const INDEXED_SLOTS: usize = 12;
+
+impl Slots {
+    fn new(ts: &[u32], corners: &[Corners]) -> Slots {
+        let (lo, hi) = ts.iter().map(|&t| triangle_box(&corners[t as usize])).unzip();
+        Slots { t: ts.to_vec(), lo, hi, index: None }
     }
 
-    /// Is the triangle farther than r from x? (Its box first, as a cheap lower bound.)
-    fn farther_than(&self, x: DVec3, r: f64) -> bool {
-        let c = &self.c;
-        box_distance(self.lo, self.hi, x) > r
-            || x.distance(closest_point_on_triangle(x, c.v[0], c.v[1], c.v[2]).0) > r
+    /// Slots outside the patch under test, whose stored boxes are current.
+    fn stored(ts: &[u32], boxes: &[(DVec3, DVec3)]) -> Slots {
+        let (lo, hi) = ts.iter().map(|&t| boxes[t as usize]).unzip();
+        Slots { t: ts.to_vec(), lo, hi, index: None }
     }
+
+    /// `new` with the local grid (about four cells a slot along the patch's longest side).
+    fn indexed(ts: &[u32], corners: &[Corners]) -> Slots {
+        let mut s = Slots::new(ts, corners);
+        if s.len() < INDEXED_SLOTS {
+            return s;
+        }
+        let (lo, hi) = s.bounds();
+        let per_axis = ((4 * s.len()) as f64).cbrt().ceil();
+        let grid = Grid::new(lo, hi, (hi - lo).max_element() / per_axis, 4096);
+        let mut start = vec![0u32; grid.cells() + 1];
+        for k in 0..s.len() {
+            grid.for_cells(grid.range(s.lo[k], s.hi[k]), |c| start[c + 1] += 1);
+        }
+        for c in 0..grid.cells() {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut ids = vec![0u32; start[grid.cells()] as usize];
+        for k in 0..s.len() {
+            grid.for_cells(grid.range(s.lo[k], s.hi[k]), |c| {
+                ids[fill[c] as usize] = k as u32;
+                fill[c] += 1;
+            });
+        }
+        s.index = Some(LocalGrid { grid, start, ids });
+        s
+    }
+
+    fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// The slots whose boxes may lie within r of x, ascending: all of them without an index
+    /// (a superset either way; the caller's distance test decides).
+    fn near(&self, x: DVec3, r: f64, out: &mut Vec<usize>) {
+        out.clear();
+        match &self.index {
+            None => out.extend(0..self.len()),
+            Some(g) => {
+                let range = g.grid.range(x - DVec3::splat(r), x + DVec3::splat(r));
+                g.grid.for_cells(range, |c| {
+                    out.extend(
+                        g.ids[g.start[c] as usize..g.start[c + 1] as usize].iter().map(|&k| k as usize),
+                    )
+                });
+                out.sort_unstable();
+                out.dedup();
+            }
+        }
+    }
+
+    /// The union of the boxes.
+    fn bounds(&self) -> (DVec3, DVec3) {
+        let lo = self.lo.iter().fold(DVec3::splat(f64::INFINITY), |a, b| a.min(*b));
+        let hi = self.hi.iter().fold(DVec3::splat(f64::NEG_INFINITY), |a, b| a.max(*b));
+        (lo, hi)
+    }
+}
+
+/// The squared distance from x to the box [lo, hi].
+#[inline]
+fn box_distance2(lo: DVec3, hi: DVec3, x: DVec3) -> f64 {
+    (lo - x).max(x - hi).max(DVec3::ZERO).length_squared()
 }
 
 /// Points above this many per evaluation are re-mapped in parallel (measured: below a few
 /// hundred, waking the pool costs more than the work).
 const PARALLEL_POINTS: usize = 1024;
 const MAX_CELLS: usize = 1 << 18;
+
+/// The first stage of an evaluation re-maps this many points nearest the collapse, the
+/// second eight times as many, the third the rest.
+const STAGE_POINTS: usize = 64;
+
+/// Per-evaluation marks (`Injectivity::evaluate`), all clear between evaluations.
+#[derive(Default)]
+struct Marks {
+    /// Triangle slots of the old patch.
+    in_old: Vec<bool>,
+    /// Per point: 1 + its index in the evaluation's changed list (0 = unchanged).
+    changed_at: Vec<u32>,
+    /// Per point: to be re-mapped, answer not final yet.
+    pending: Vec<bool>,
+    /// Per original triangle: tested.
+    checked: Vec<bool>,
+    /// The points and original triangles marked, to clear.
+    points: Vec<u32>,
+    tris: Vec<u32>,
+}
 
 pub(crate) struct Injectivity {
     points: Vec<DVec3>,
@@ -164,6 +256,10 @@ pub(crate) struct Injectivity {
     /// Triangle slots per cell (by triangle box) and each slot's cell range.
     tri_cells: Vec<Vec<u32>>,
     tri_range: Vec<Option<[[usize; 2]; 3]>>,
+    /// Each slot's box, as inserted (current for every slot outside a patch under test).
+    tri_box: Vec<(DVec3, DVec3)>,
+    /// Marks for one evaluation, clear between evaluations.
+    marks: Marks,
     /// Constrained points sorted by cell (CSR).
     point_start: Vec<u32>,
     point_ids: Vec<u32>,
@@ -179,7 +275,7 @@ impl Injectivity {
         tol: f64,
         fold_guard: Option<f64>,
     ) -> Injectivity {
-        let n = points.len();
+        let (n, orig_count) = (points.len(), orig.len());
         let (orig_start, orig_of) = vertex_rings(&orig, n);
         let unmapped =
             PointParam { triangle: 0, alpha: 0.0, beta: 0.0, d: 0.0, status: PointStatus::Outside };
@@ -201,6 +297,15 @@ impl Injectivity {
             grid: Grid::new(DVec3::ZERO, DVec3::ONE, 1.0, 1),
             tri_cells: Vec::new(),
             tri_range: vec![None; corners.len()],
+            tri_box: vec![(DVec3::ZERO, DVec3::ZERO); corners.len()],
+            marks: Marks {
+                in_old: vec![false; corners.len()],
+                changed_at: vec![0; n],
+                pending: vec![false; n],
+                checked: vec![false; orig_count],
+                points: Vec::new(),
+                tris: Vec::new(),
+            },
             point_start: Vec::new(),
             point_ids: Vec::new(),
         };
@@ -213,15 +318,17 @@ impl Injectivity {
             .map(|i| {
                 let x = s.points[i];
                 let mut best = None;
-                for &t in s.triangles_of(i as u32) {
-                    s.consider(x, &Boxed::new(t, corners), &mut best);
+                let own = Slots::stored(s.triangles_of(i as u32), &s.tri_box);
+                for k in 0..own.len() {
+                    s.consider(x, &own, k, corners, &mut best);
                 }
                 let b = best?;
                 let r = DVec3::splat(s.reach(b.d));
                 let mut near = Vec::new();
                 s.triangles_near(x - r, x + r, &[], &mut near);
-                for &t in &near {
-                    s.consider(x, &Boxed::new(t, corners), &mut best);
+                let near = Slots::stored(&near, &s.tri_box);
+                for k in 0..near.len() {
+                    s.consider(x, &near, k, corners, &mut best);
                 }
                 best
             })
@@ -319,6 +426,7 @@ impl Injectivity {
         let cells = &mut self.tri_cells;
         self.grid.for_cells(r, |i| cells[i].push(t));
         self.tri_range[t as usize] = Some(r);
+        self.tri_box[t as usize] = (lo, hi);
     }
 
     fn remove_triangle(&mut self, t: u32) {
@@ -364,13 +472,29 @@ impl Injectivity {
         d.abs() * (1.0 + 4.0 * self.tol) + 1e-12 * self.limit
     }
 
-    fn consider(&self, x: DVec3, b: &Boxed, best: &mut Option<PointParam>) {
+    /// Solves x on slot `k` of `slots` unless its box or its triangle lies beyond the reach
+    /// of the current best answer (squared distances: the reach's slack covers the rounding).
+    #[inline]
+    fn consider(
+        &self,
+        x: DVec3,
+        slots: &Slots,
+        k: usize,
+        corners: &[Corners],
+        best: &mut Option<PointParam>,
+    ) {
+        let t = slots.t[k];
+        let c = &corners[t as usize];
         let within = best.map_or(self.limit, |b| self.reach(b.d));
-        if best.is_some() && b.farther_than(x, within) {
-            return;
+        if best.is_some() {
+            let r2 = within * within;
+            if box_distance2(slots.lo[k], slots.hi[k], x) > r2
+                || x.distance_squared(closest_point_on_triangle(x, c.v[0], c.v[1], c.v[2]).0) > r2
+            {
+                return;
+            }
         }
-        let t = b.t;
-        solve_prepared(x, &b.c, &b.pre, self.limit, within, self.tol, |alpha, beta, d| {
+        solve_prepared(x, c, &Prepared::new(c), self.limit, within, self.tol, |alpha, beta, d| {
             if better(d, t, best) {
                 *best = Some(PointParam { triangle: t, alpha, beta, d, status: PointStatus::Mapped });
             }
@@ -379,18 +503,21 @@ impl Injectivity {
 
     /// The best answer of a point mapped into the old patch over the new patch, and whether
     /// unchanged triangles could still beat it. None if no new patch normal-volume holds it.
-    fn remap_inside(&self, i: u32, patch: &[Boxed]) -> Option<(PointParam, bool)> {
+    fn remap_inside(&self, i: u32, patch: &Slots, corners: &[Corners]) -> Option<(PointParam, bool)> {
         let x = self.points[i as usize];
         let was = self.assign[i as usize];
         let mut best = None;
         // The old triangle first (if it survives) for a tight bound.
-        if let Ok(k) = patch.binary_search_by_key(&was.triangle, |b| b.t) {
-            self.consider(x, &patch[k], &mut best);
+        let own = patch.t.binary_search(&was.triangle).ok();
+        if let Some(k) = own {
+            self.consider(x, patch, k, corners, &mut best);
         }
-        if best.is_some() {
-            for b in patch {
-                if b.t != was.triangle {
-                    self.consider(x, b, &mut best);
+        if let Some(b) = best {
+            let mut near = Vec::new();
+            patch.near(x, self.reach(b.d), &mut near);
+            for k in near {
+                if Some(k) != own {
+                    self.consider(x, patch, k, corners, &mut best);
                 }
             }
         } else {
@@ -399,11 +526,11 @@ impl Injectivity {
             // order, but for points within the barycentric slack of an edge at |d| near 0,
             // where the reach bound can prune a neighbour in one order and not in another.
             let mut order: Vec<(f64, usize)> =
-                patch.iter().enumerate().map(|(k, b)| (box_distance(b.lo, b.hi, x), k)).collect();
+                (0..patch.len()).map(|k| (box_distance2(patch.lo[k], patch.hi[k], x), k)).collect();
             order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             for (_, k) in order {
-                if patch[k].t != was.triangle {
-                    self.consider(x, &patch[k], &mut best);
+                if Some(k) != own {
+                    self.consider(x, patch, k, corners, &mut best);
                 }
             }
         }
@@ -413,43 +540,85 @@ impl Injectivity {
 
     /// The new answer of a point mapped outside the patch, if a new patch normal-volume beats
     /// its current one.
-    fn remap_outside(&self, i: u32, patch: &[Boxed]) -> Option<PointParam> {
+    fn remap_outside(&self, i: u32, patch: &Slots, corners: &[Corners]) -> Option<PointParam> {
         let x = self.points[i as usize];
         let was = self.assign[i as usize];
         let mut best = Some(was);
-        for b in patch {
-            self.consider(x, b, &mut best);
+        let mut near = Vec::new();
+        patch.near(x, self.reach(was.d), &mut near);
+        for k in near {
+            self.consider(x, patch, k, corners, &mut best);
         }
         best.filter(|b| b.triangle != was.triangle)
     }
 
     /// Tests a collapse: `old` are the triangle slots whose normal-volumes changed or vanished
     /// (ascending), `new` the surviving ones among them (ascending), `corners` the mesh after
-    /// the collapse. Returns every point whose answer changes, with its new answer.
+    /// the collapse, `focus` where it moved a vertex to. Returns every point whose answer
+    /// changes, with its new answer, by point.
     pub fn evaluate(
+        &mut self,
+        old: &[u32],
+        new: &[u32],
+        corners: &[Corners],
+        focus: DVec3,
+    ) -> Result<Vec<(u32, PointParam)>, Failure> {
+        let mut marks = std::mem::take(&mut self.marks);
+        let mut in_old = std::mem::take(&mut marks.in_old);
+        for &t in old {
+            in_old[t as usize] = true;
+        }
+        let result = self.evaluate_marked(old, new, corners, focus, &in_old, &mut marks);
+        for &t in old {
+            in_old[t as usize] = false;
+        }
+        marks.in_old = in_old;
+        for i in marks.points.drain(..) {
+            marks.changed_at[i as usize] = 0;
+            marks.pending[i as usize] = false;
+        }
+        for t in marks.tris.drain(..) {
+            marks.checked[t as usize] = false;
+        }
+        self.marks = marks;
+        result
+    }
+
+    /// `evaluate` with the old patch marked in `in_old`; leaves its other marks listed
+    /// in `marks.points` and `marks.tris` for the caller to clear.
+    ///
+    /// Most collapses late in a run are refused, and each of those would re-map thousands of
+    /// points, so the points are settled in stages, nearest `focus` first (where a collapse
+    /// fails), and every original triangle is tested as soon as its three answers are final:
+    /// a refused collapse usually stops in the first stage. Accept or refuse, the verdict is
+    /// the one all the points together give; only which failure is counted can differ.
+    fn evaluate_marked(
         &self,
         old: &[u32],
         new: &[u32],
         corners: &[Corners],
+        focus: DVec3,
+        in_old: &[bool],
+        marks: &mut Marks,
     ) -> Result<Vec<(u32, PointParam)>, Failure> {
-        let mut inside: Vec<u32> =
-            old.iter().flat_map(|&t| self.bucket[t as usize].iter().copied()).collect();
-        inside.sort_unstable();
-        let patch: Vec<Boxed> = new.iter().map(|&t| Boxed::new(t, corners)).collect();
+        let mut inside: Vec<(f64, u32)> = old
+            .iter()
+            .flat_map(|&t| self.bucket[t as usize].iter())
+            .map(|&i| (self.points[i as usize].distance_squared(focus), i))
+            .collect();
+        inside.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let inside: Vec<u32> = inside.into_iter().map(|(_, i)| i).collect();
+        let patch = Slots::indexed(new, corners);
         // Candidates from elsewhere: within reach of the new patch's box.
-        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-        for b in &patch {
-            lo = lo.min(b.lo);
-            hi = hi.max(b.hi);
-        }
+        let (lo, hi) = patch.bounds();
         let mut outside = Vec::new();
         if !new.is_empty() {
             let pad = DVec3::splat(self.reach(self.wide_d));
             let range = self.grid.range(lo - pad, hi + pad);
             let in_reach = |i: u32| {
                 let a = &self.assign[i as usize];
-                old.binary_search(&a.triangle).is_err()
-                    && box_distance(lo, hi, self.points[i as usize]) <= self.reach(a.d)
+                let r = self.reach(a.d);
+                !in_old[a.triangle as usize] && box_distance2(lo, hi, self.points[i as usize]) <= r * r
             };
             self.grid.for_cells(range, |c| {
                 let ids = &self.point_ids[self.point_start[c] as usize..self.point_start[c + 1] as usize];
@@ -459,84 +628,50 @@ impl Injectivity {
             outside.sort_unstable();
             outside.dedup();
         }
-        let map_inside = |&i: &u32| self.remap_inside(i, &patch);
-        let inside_results: Vec<Option<(PointParam, bool)>> = if inside.len() >= PARALLEL_POINTS {
-            inside.par_iter().map(map_inside).collect()
-        } else {
-            inside.iter().map(map_inside).collect()
-        };
-        let mut changed = Vec::with_capacity(inside.len());
-        let mut contested = Vec::new();
-        for (&i, r) in inside.iter().zip(inside_results) {
-            let (p, open) = r.ok_or(Failure::Unmappable)?;
-            if open {
-                contested.push(changed.len());
-            }
-            changed.push((i, p));
+        for &i in inside.iter().chain(&outside) {
+            marks.pending[i as usize] = true;
+            marks.points.push(i);
         }
-        // Answers unchanged triangles may still beat: every unchanged triangle within reach
-        // of one of them, found once for all.
-        if !contested.is_empty() {
-            let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-            for &k in &contested {
-                let (i, p) = changed[k];
-                let r = DVec3::splat(self.reach(p.d));
-                lo = lo.min(self.points[i as usize] - r);
-                hi = hi.max(self.points[i as usize] + r);
+        // A point mapped into the old patch: its best over the new patch and, when that is
+        // worse than its old answer, over the unchanged triangles within its reach.
+        let map_inside = |&i: &u32| {
+            let (p, open) = self.remap_inside(i, &patch, corners)?;
+            Some(if open { self.settle(i, p, in_old, corners) } else { p })
+        };
+        let mut changed: Vec<(u32, PointParam)> = Vec::with_capacity(inside.len());
+        let mut start = 0;
+        for end in [STAGE_POINTS, 8 * STAGE_POINTS, usize::MAX] {
+            let stage = &inside[start..end.min(inside.len())];
+            if stage.is_empty() {
+                break;
             }
-            let mut ids = Vec::new();
-            self.triangles_near(lo, hi, old, &mut ids);
-            let near: Vec<Boxed> = ids.iter().map(|&t| Boxed::new(t, corners)).collect();
-            let settle = |&k: &usize| {
-                let (i, p) = changed[k];
-                let x = self.points[i as usize];
-                let mut best = Some(p);
-                for b in &near {
-                    self.consider(x, b, &mut best);
-                }
-                best.unwrap_or(p)
-            };
-            let settled: Vec<PointParam> = if contested.len() >= PARALLEL_POINTS {
-                contested.par_iter().map(settle).collect()
+            start += stage.len();
+            let results: Vec<Option<PointParam>> = if stage.len() >= PARALLEL_POINTS {
+                stage.par_iter().map(map_inside).collect()
             } else {
-                contested.iter().map(settle).collect()
+                stage.iter().map(map_inside).collect()
             };
-            for (&k, p) in contested.iter().zip(settled) {
-                changed[k].1 = p;
+            for (&i, r) in stage.iter().zip(results) {
+                changed.push((i, r.ok_or(Failure::Unmappable)?));
+                marks.changed_at[i as usize] = changed.len() as u32;
+                marks.pending[i as usize] = false;
             }
+            self.check_final(stage, &changed, corners, marks)?;
         }
-        let outside_results: Vec<Option<PointParam>> = if outside.len() >= PARALLEL_POINTS {
-            outside.par_iter().map(|&i| self.remap_outside(i, &patch)).collect()
+        let results: Vec<Option<PointParam>> = if outside.len() >= PARALLEL_POINTS {
+            outside.par_iter().map(|&i| self.remap_outside(i, &patch, corners)).collect()
         } else {
-            outside.iter().map(|&i| self.remap_outside(i, &patch)).collect()
+            outside.iter().map(|&i| self.remap_outside(i, &patch, corners)).collect()
         };
-        changed.extend(outside.iter().zip(outside_results).filter_map(|(&i, r)| r.map(|p| (i, p))));
-        changed.sort_unstable_by_key(|c| c.0);
-        // Every original triangle touching a changed point must pass.
-        let mut tris: Vec<u32> = changed
-            .iter()
-            .flat_map(|&(i, _)| self.triangles_of(i).iter().copied())
-            .filter(|&t| !self.excluded[t as usize])
-            .collect();
-        tris.sort_unstable();
-        tris.dedup();
-        let param = |v: u32| match changed.binary_search_by_key(&v, |c| c.0) {
-            Ok(k) => changed[k].1,
-            Err(_) => self.assign[v as usize],
-        };
-        // Eq 10 first, whichever triangle shows it (the bits are OR-ed, so any order gives
-        // the same answer).
-        let flags = |&t: &u32| self.flags(t as usize, &param, corners);
-        let any = if tris.len() >= 2 * PARALLEL_POINTS {
-            tris.par_iter().map(flags).reduce(|| 0, |a, b| a | b)
-        } else {
-            tris.iter().map(flags).fold(0, |a, b| a | b)
-        };
-        if any & crate::param::TriangleFlags::EQ10 != 0 {
-            return Err(Failure::Eq10);
-        } else if any != 0 {
-            return Err(Failure::MappedFlip);
+        for (&i, r) in outside.iter().zip(results) {
+            if let Some(p) = r {
+                changed.push((i, p));
+                marks.changed_at[i as usize] = changed.len() as u32;
+            }
+            marks.pending[i as usize] = false;
         }
+        let moved: Vec<u32> = changed.iter().map(|c| c.0).collect();
+        self.check_final(&moved, &changed, corners, marks)?;
         // The fold guard: no normal-volume of the patch folds within the offsets its points use.
         if let Some(k) = self.fold_guard {
             let band = k * changed
@@ -547,7 +682,71 @@ impl Injectivity {
                 return Err(Failure::Fold);
             }
         }
+        changed.sort_unstable_by_key(|c| c.0);
         Ok(changed)
+    }
+
+    /// A contested answer `p` of point i against the unchanged triangles within its reach
+    /// (one query a point: late in a run the contested points of a patch spread over much of
+    /// the mesh, and one query for all of them would test each against most triangles).
+    fn settle(&self, i: u32, p: PointParam, in_old: &[bool], corners: &[Corners]) -> PointParam {
+        let x = self.points[i as usize];
+        let r = DVec3::splat(self.reach(p.d));
+        let mut near = Vec::with_capacity(32);
+        self.grid.for_cells(self.grid.range(x - r, x + r), |c| {
+            near.extend(self.tri_cells[c].iter().copied().filter(|&t| !in_old[t as usize]))
+        });
+        near.sort_unstable();
+        near.dedup();
+        let near = Slots::stored(&near, &self.tri_box);
+        let mut best = Some(p);
+        for j in 0..near.len() {
+            self.consider(x, &near, j, corners, &mut best);
+        }
+        best.unwrap_or(p)
+    }
+
+    /// Tests the original triangles around `points` whose three answers are final (no vertex
+    /// pending) and not yet tested: eq 10 first, whichever triangle shows it (the bits are
+    /// OR-ed, so any order gives the same answer).
+    fn check_final(
+        &self,
+        points: &[u32],
+        changed: &[(u32, PointParam)],
+        corners: &[Corners],
+        marks: &mut Marks,
+    ) -> Result<(), Failure> {
+        let mut tris = Vec::new();
+        for &i in points {
+            for &t in self.triangles_of(i) {
+                let ready = !self.excluded[t as usize]
+                    && !marks.checked[t as usize]
+                    && self.orig[t as usize].iter().all(|&v| !marks.pending[v as usize]);
+                if ready {
+                    marks.checked[t as usize] = true;
+                    marks.tris.push(t);
+                    tris.push(t);
+                }
+            }
+        }
+        let changed_at = &marks.changed_at;
+        let param = |v: u32| match changed_at[v as usize] {
+            0 => self.assign[v as usize],
+            k => changed[k as usize - 1].1,
+        };
+        let flags = |&t: &u32| self.flags(t as usize, &param, corners);
+        let any = if tris.len() >= 2 * PARALLEL_POINTS {
+            tris.par_iter().map(flags).reduce(|| 0, |a, b| a | b)
+        } else {
+            tris.iter().map(flags).fold(0, |a, b| a | b)
+        };
+        if any & crate::param::TriangleFlags::EQ10 != 0 {
+            Err(Failure::Eq10)
+        } else if any != 0 {
+            Err(Failure::MappedFlip)
+        } else {
+            Ok(())
+        }
     }
 
     /// Applies an accepted collapse: the new answers, and the new patch's triangles in the grid.
