@@ -229,6 +229,8 @@ struct Marks {
     /// The points and original triangles marked, to clear.
     points: Vec<u32>,
     tris: Vec<u32>,
+    /// Original triangles around settled points that wait for a pending vertex (kept empty).
+    waiting: Vec<u32>,
 }
 
 pub(crate) struct Injectivity {
@@ -305,6 +307,7 @@ impl Injectivity {
                 checked: vec![false; orig_count],
                 points: Vec::new(),
                 tris: Vec::new(),
+                waiting: Vec::new(),
             },
             point_start: Vec::new(),
             point_ids: Vec::new(),
@@ -580,6 +583,7 @@ impl Injectivity {
         for t in marks.tris.drain(..) {
             marks.checked[t as usize] = false;
         }
+        marks.waiting.clear();
         self.marks = marks;
         result
     }
@@ -670,8 +674,14 @@ impl Injectivity {
             }
             marks.pending[i as usize] = false;
         }
-        let moved: Vec<u32> = changed.iter().map(|c| c.0).collect();
+        // What is left: the triangles around the outside points that moved, and those around
+        // inside points that waited for an outside point.
+        let moved: Vec<u32> = changed[inside.len()..].iter().map(|c| c.0).collect();
+        let mut waiting = std::mem::take(&mut marks.waiting);
         self.check_final(&moved, &changed, corners, marks)?;
+        let tested = self.check_triangles(waiting.drain(..), &changed, corners, marks);
+        marks.waiting = waiting;
+        tested?;
         // The fold guard: no normal-volume of the patch folds within the offsets its points use.
         if let Some(k) = self.fold_guard {
             let band = k * changed
@@ -707,8 +717,7 @@ impl Injectivity {
     }
 
     /// Tests the original triangles around `points` whose three answers are final (no vertex
-    /// pending) and not yet tested: eq 10 first, whichever triangle shows it (the bits are
-    /// OR-ed, so any order gives the same answer).
+    /// pending) and not yet tested; lists in `marks.waiting` those with a vertex pending.
     fn check_final(
         &self,
         points: &[u32],
@@ -716,17 +725,38 @@ impl Injectivity {
         corners: &[Corners],
         marks: &mut Marks,
     ) -> Result<(), Failure> {
-        let mut tris = Vec::new();
+        let mut ready = Vec::new();
         for &i in points {
             for &t in self.triangles_of(i) {
-                let ready = !self.excluded[t as usize]
-                    && !marks.checked[t as usize]
-                    && self.orig[t as usize].iter().all(|&v| !marks.pending[v as usize]);
-                if ready {
-                    marks.checked[t as usize] = true;
-                    marks.tris.push(t);
-                    tris.push(t);
+                if self.excluded[t as usize] || marks.checked[t as usize] {
+                    continue;
                 }
+                if self.orig[t as usize].iter().any(|&v| marks.pending[v as usize]) {
+                    marks.waiting.push(t);
+                } else {
+                    ready.push(t);
+                }
+            }
+        }
+        self.check_triangles(ready.into_iter(), changed, corners, marks)
+    }
+
+    /// Tests the original triangles `tris` not yet tested (all their answers final): eq 10
+    /// first, whichever triangle shows it (the bits are OR-ed, so any order gives the same
+    /// answer).
+    fn check_triangles(
+        &self,
+        tris: impl Iterator<Item = u32>,
+        changed: &[(u32, PointParam)],
+        corners: &[Corners],
+        marks: &mut Marks,
+    ) -> Result<(), Failure> {
+        let mut todo = Vec::new();
+        for t in tris {
+            if !marks.checked[t as usize] {
+                marks.checked[t as usize] = true;
+                marks.tris.push(t);
+                todo.push(t);
             }
         }
         let changed_at = &marks.changed_at;
@@ -735,10 +765,10 @@ impl Injectivity {
             k => changed[k as usize - 1].1,
         };
         let flags = |&t: &u32| self.flags(t as usize, &param, corners);
-        let any = if tris.len() >= 2 * PARALLEL_POINTS {
-            tris.par_iter().map(flags).reduce(|| 0, |a, b| a | b)
+        let any = if todo.len() >= 2 * PARALLEL_POINTS {
+            todo.par_iter().map(flags).reduce(|| 0, |a, b| a | b)
         } else {
-            tris.iter().map(flags).fold(0, |a, b| a | b)
+            todo.iter().map(flags).fold(0, |a, b| a | b)
         };
         if any & crate::param::TriangleFlags::EQ10 != 0 {
             Err(Failure::Eq10)
