@@ -669,7 +669,9 @@ fn bake(
         step,
     )?;
     // What follows (levels, exports) sees the map as the PNG holds it.
-    let q = quantisation_with_step(&image.values, Some(&baked.mask), step);
+    // (A .png path is always written quantised; the fallback is never taken.)
+    let q =
+        png.quantisation.unwrap_or_else(|| quantisation_with_step(&image.values, Some(&baked.mask), step));
     for (d, _) in image.values.iter_mut().zip(&baked.mask).filter(|(_, m)| **m != 0) {
         *d = q.value(q.code(*d));
     }
