@@ -39,7 +39,7 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 
 step "python packages"
-python3 -m pip install --quiet --disable-pip-version-check numpy pytest pymeshlab
+python3 -m pip install --quiet --disable-pip-version-check numpy pytest pymeshlab trimesh
 
 step "format and lints"
 cargo fmt --all -- --check
@@ -58,6 +58,15 @@ bash scripts/cmake_check.sh
 
 step "C++ wrapper, OpenMesh and CGAL examples (ctest -L integration)"
 bash scripts/cpp_integration.sh
+
+# The Python package is installed here, not after cargo test, for the reason the CMake steps
+# run first: its setup.py runs `cargo build --release --lib` into the same target/, which the
+# feature-unified library build of `cargo test` would make recompile. The installed package
+# holds its own copy of the library; its tests run after the other pytest step below.
+step "python package: pip install ./bindings/python"
+t0=$(date +%s)
+python3 -m pip install --quiet --disable-pip-version-check ./bindings/python
+echo "pip install ./bindings/python took $(( $(date +%s) - t0 )) s"
 
 step "rust tests, C ABI tests under valgrind, header drift"
 LM_VALGRIND=1 cargo test --release
@@ -84,6 +93,11 @@ echo "sanitizers took $(( $(date +%s) - t0 )) s"
 
 step "metro cross-check against pymeshlab"
 LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q -s tests/python
+
+step "python package tests (bindings/python/tests; installed before cargo test)"
+t0=$(date +%s)
+LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q bindings/python/tests
+echo "python package tests took $(( $(date +%s) - t0 )) s"
 
 step "glTF exports: Khronos validator (npm) and Blender headless import"
 bash scripts/export_checks.sh

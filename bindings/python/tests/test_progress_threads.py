@@ -105,9 +105,11 @@ def test_gil_is_released(low, horse):
     busy_during = not done.is_set()
     th.join()
     assert busy_during and result["r"].forward.samples > 400_000
-    # A held GIL would leave the main thread a few 5 ms switch intervals at most: a rate near 0.
+    # A held GIL would stop the main thread for the whole call (tried with ctypes.PyDLL: it
+    # even deadlocks, a worker's progress callback waiting for the GIL); 10 % of the rate
+    # alone leaves room for a machine loaded by other work.
     if (os.cpu_count() or 1) >= 2:
-        assert during > 0.5 * alone, (during, alone)
+        assert during > 0.1 * alone, (during, alone)
 
 
 def test_concurrent_calls_match_serial(low, horse):
