@@ -146,13 +146,17 @@ def _index_array(a: Any, name: str, width: Optional[int]) -> np.ndarray:
         raise _InvalidArgument(f"{name} must have shape (m, {width}), got {arr.shape}")
     if arr.dtype.kind not in "iu":
         raise _InvalidArgument(f"{name} must be an integer array, got {arr.dtype}")
-    if arr.size:
-        lo = arr.min()
+    # Only the checks the dtype needs: uint32 and narrower unsigned input can hold no bad
+    # value, so the fast path does not read the array in Python at all.
+    signed = arr.dtype.kind == "i"
+    wide = arr.dtype.itemsize > 4 or (arr.dtype.kind == "u" and arr.dtype.itemsize > 4)
+    if arr.size and (signed or wide):
+        lo = arr.min() if signed else 0
         if lo < 0:
             flat = int(np.argmax(arr.reshape(-1) < 0))
             where = f"[{flat}]" if width is None else f"[{flat // width}] corner {flat % width}"
             raise _InvalidMesh(f"{name}{where} is {int(arr.reshape(-1)[flat])}: indices must be >= 0")
-        hi = arr.max()
+        hi = arr.max() if wide else 0
         if hi > 0xFFFFFFFF:
             raise _InvalidMesh(f"{name} holds {int(hi)}, above the largest uint32 index")
     if arr.dtype == np.int32 and arr.dtype.isnative and arr.flags.c_contiguous:
