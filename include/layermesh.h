@@ -179,6 +179,37 @@
 #define LM_HULL_OUTSIDE_CARVE 1
 
 /**
+ * lm_mesh_create_typed `position_type`: float (32-bit) coordinates.
+ */
+#define LM_POSITIONS_F32 0
+
+/**
+ * lm_mesh_create_typed `position_type`: double coordinates, rounded to float (the mesh stores
+ * float); a finite value beyond float's range is an error, not an infinity.
+ */
+#define LM_POSITIONS_F64 1
+
+/**
+ * lm_mesh_create_typed `index_type`: uint32_t indices.
+ */
+#define LM_INDICES_U32 0
+
+/**
+ * lm_mesh_create_typed `index_type`: int32_t indices (negative ones are errors).
+ */
+#define LM_INDICES_I32 1
+
+/**
+ * lm_mesh_create_typed `index_type`: uint64_t indices (above UINT32_MAX is an error).
+ */
+#define LM_INDICES_U64 2
+
+/**
+ * lm_mesh_create_typed `index_type`: int64_t indices (negative or above UINT32_MAX: an error).
+ */
+#define LM_INDICES_I64 3
+
+/**
  * LmMetroOptions.flags: sample every referenced vertex.
  */
 #define LM_METRO_SAMPLE_VERTICES 1
@@ -2603,6 +2634,38 @@ LmStatus lm_mesh_weld(const struct LmMesh *mesh,
                       uint32_t *out_remap,
                       size_t remap_capacity,
                       struct LmWeldReport *out_report);
+
+/**
+ * As lm_mesh_create, for positions and indices of other types and layouts, read in place
+ * (numpy arrays, Python's buffers, other libraries' vertex structs):
+ * - `positions`: `vertex_count` records of 3 coordinates of `position_type`
+ *   (LM_POSITIONS_F32 or LM_POSITIONS_F64), `position_stride_bytes` apart (0 = packed, else a
+ *   multiple of the coordinate size that is at least 3 coordinates); aligned for the type;
+ *   copied (doubles rounded to float).
+ * - `triangles`: `triangle_count` records of 3 indices of `index_type` (LM_INDICES_U32, _I32,
+ *   _U64, _I64), `triangle_stride_bytes` apart (0 = packed, else a multiple of the index size
+ *   that is at least 3 indices); aligned for the type; copied.
+ * - `out_mesh`: receives a new handle on success (free with lm_mesh_destroy); untouched on
+ *   failure.
+ *
+ * The mesh equals lm_mesh_create's of the same values converted to float and uint32_t.
+ * Returns LM_STATUS_OK; LM_STATUS_NULL_ARGUMENT (a NULL pointer, named in the message);
+ * LM_STATUS_INVALID_ARGUMENT (an unknown type, a bad stride, a misaligned pointer, a count
+ * above 2^32-1, a NaN/Inf coordinate or a double beyond float's range: "positions[7].y is not
+ * finite"); LM_STATUS_INVALID_MESH (no vertices or triangles, a negative index or one out of
+ * range: "triangles[12] corner 2 is -1: indices must be >= 0", a triangle repeating a vertex);
+ * LM_STATUS_OUT_OF_MEMORY; LM_STATUS_INTERNAL. Thread-safe.
+ */
+LM_NODISCARD
+LmStatus lm_mesh_create_typed(const void *positions,
+                              uint32_t position_type,
+                              size_t vertex_count,
+                              size_t position_stride_bytes,
+                              const void *triangles,
+                              uint32_t index_type,
+                              size_t triangle_count,
+                              size_t triangle_stride_bytes,
+                              struct LmMesh **out_mesh);
 
 /**
  * Default options: vertex, edge and face sampling (10 face and 10 edge samples per triangle

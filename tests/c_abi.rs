@@ -236,6 +236,12 @@ fn c_mesh() {
 }
 
 #[test]
+fn c_mesh_typed() {
+    let exe = compile_c("mesh_typed", &[]);
+    run("mesh_typed", &exe);
+}
+
+#[test]
 fn c_metro() {
     let exe = compile_c("metro", &[]);
     run("metro", &exe);

@@ -507,3 +507,189 @@ pub unsafe extern "C" fn lm_mesh_weld(
         Ok(())
     })
 }
+
+/// lm_mesh_create_typed `position_type`: float (32-bit) coordinates.
+pub const LM_POSITIONS_F32: u32 = 0;
+
+/// lm_mesh_create_typed `position_type`: double coordinates, rounded to float (the mesh stores
+/// float); a finite value beyond float's range is an error, not an infinity.
+pub const LM_POSITIONS_F64: u32 = 1;
+
+/// lm_mesh_create_typed `index_type`: uint32_t indices.
+pub const LM_INDICES_U32: u32 = 0;
+
+/// lm_mesh_create_typed `index_type`: int32_t indices (negative ones are errors).
+pub const LM_INDICES_I32: u32 = 1;
+
+/// lm_mesh_create_typed `index_type`: uint64_t indices (above UINT32_MAX is an error).
+pub const LM_INDICES_U64: u32 = 2;
+
+/// lm_mesh_create_typed `index_type`: int64_t indices (negative or above UINT32_MAX: an error).
+pub const LM_INDICES_I64: u32 = 3;
+
+/// Reads `count` records of `N` values of type `S`, `stride_bytes` apart (0 = packed; else a
+/// multiple of S's size that holds a record), through `convert` (record index, values).
+///
+/// # Safety
+/// When `count > 0` and `ptr` is not NULL, `ptr` must point to `count` such records.
+unsafe fn read_typed<S: Copy, T, const N: usize>(
+    ptr: *const std::ffi::c_void,
+    count: usize,
+    stride_bytes: usize,
+    name: &str,
+    mut convert: impl FnMut(usize, [S; N]) -> Result<T, FfiError>,
+) -> Result<Vec<T>, FfiError> {
+    if count > u32::MAX as usize {
+        return Err(FfiError::invalid(format!("{name} count {count} exceeds the limit {}", u32::MAX)));
+    }
+    let size = std::mem::size_of::<S>();
+    let elem = N * size;
+    let stride = if stride_bytes == 0 { elem } else { stride_bytes };
+    if stride < elem || stride % size != 0 {
+        return Err(FfiError::invalid(format!(
+            "{name} stride_bytes {stride_bytes} is invalid: must be 0 (packed) or a multiple of {size} that is at least {elem}"
+        )));
+    }
+    if count == 0 {
+        return Ok(Vec::new());
+    }
+    if ptr.is_null() {
+        return Err(FfiError::null(name));
+    }
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<S>()) {
+        return Err(FfiError::invalid(format!("{name} is not {}-byte aligned", std::mem::align_of::<S>())));
+    }
+    let span = (count - 1).checked_mul(stride).and_then(|s| s.checked_add(elem));
+    if span.is_none_or(|s| s > isize::MAX as usize) {
+        return Err(FfiError::invalid(format!(
+            "{name}: {count} records of stride {stride} overflow the address space"
+        )));
+    }
+    let mut out = super::args::alloc(count, name)?;
+    let base = ptr as *const u8;
+    for i in 0..count {
+        // SAFETY: record i lies within the caller's array (checked span) and is aligned for S
+        // (aligned base, stride a multiple of S's size); only its N values are read.
+        let rec = unsafe { base.add(i * stride) as *const S };
+        let values: [S; N] = std::array::from_fn(|c| unsafe { rec.add(c).read() });
+        out.push(convert(i, values)?);
+    }
+    Ok(out)
+}
+
+/// One index of a typed triangle array as u32, or the INVALID_MESH error naming it.
+fn index_u32<I: Copy + TryInto<u32> + std::fmt::Display + PartialOrd + Default>(
+    v: I,
+    name: &str,
+    triangle: usize,
+    corner: usize,
+) -> Result<u32, FfiError> {
+    v.try_into().map_err(|_| {
+        let why = if v < I::default() { "indices must be >= 0" } else { "above the largest uint32_t index" };
+        FfiError::new(
+            super::status::LM_STATUS_INVALID_MESH,
+            format!("{name}[{triangle}] corner {corner} is {v}: {why}"),
+        )
+    })
+}
+
+/// As lm_mesh_create, for positions and indices of other types and layouts, read in place
+/// (numpy arrays, Python's buffers, other libraries' vertex structs):
+/// - `positions`: `vertex_count` records of 3 coordinates of `position_type`
+///   (LM_POSITIONS_F32 or LM_POSITIONS_F64), `position_stride_bytes` apart (0 = packed, else a
+///   multiple of the coordinate size that is at least 3 coordinates); aligned for the type;
+///   copied (doubles rounded to float).
+/// - `triangles`: `triangle_count` records of 3 indices of `index_type` (LM_INDICES_U32, _I32,
+///   _U64, _I64), `triangle_stride_bytes` apart (0 = packed, else a multiple of the index size
+///   that is at least 3 indices); aligned for the type; copied.
+/// - `out_mesh`: receives a new handle on success (free with lm_mesh_destroy); untouched on
+///   failure.
+///
+/// The mesh equals lm_mesh_create's of the same values converted to float and uint32_t.
+/// Returns LM_STATUS_OK; LM_STATUS_NULL_ARGUMENT (a NULL pointer, named in the message);
+/// LM_STATUS_INVALID_ARGUMENT (an unknown type, a bad stride, a misaligned pointer, a count
+/// above 2^32-1, a NaN/Inf coordinate or a double beyond float's range: "positions[7].y is not
+/// finite"); LM_STATUS_INVALID_MESH (no vertices or triangles, a negative index or one out of
+/// range: "triangles[12] corner 2 is -1: indices must be >= 0", a triangle repeating a vertex);
+/// LM_STATUS_OUT_OF_MEMORY; LM_STATUS_INTERNAL. Thread-safe.
+#[must_use]
+#[unsafe(no_mangle)]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn lm_mesh_create_typed(
+    positions: *const std::ffi::c_void,
+    position_type: u32,
+    vertex_count: usize,
+    position_stride_bytes: usize,
+    triangles: *const std::ffi::c_void,
+    index_type: u32,
+    triangle_count: usize,
+    triangle_stride_bytes: usize,
+    out_mesh: *mut *mut LmMesh,
+) -> LmStatus {
+    entry("lm_mesh_create_typed", || {
+        require_out(out_mesh, "out_mesh")?;
+        let name = "positions";
+        let p: Vec<Vec3> = match position_type {
+            LM_POSITIONS_F32 => unsafe {
+                read_typed::<f32, _, 3>(positions, vertex_count, position_stride_bytes, name, |_, r| {
+                    Ok(Vec3::from_array(r))
+                })?
+            },
+            LM_POSITIONS_F64 => unsafe {
+                read_typed::<f64, _, 3>(positions, vertex_count, position_stride_bytes, name, |i, r| {
+                    let v = Vec3::new(r[0] as f32, r[1] as f32, r[2] as f32);
+                    if !Mesh::accepts_position(v) {
+                        let c = (0..3).find(|&c| !v[c].is_finite()).unwrap_or(0);
+                        return Err(FfiError::invalid(format!(
+                            "{name}[{i}].{} is not finite as a float ({:e})",
+                            ["x", "y", "z"][c],
+                            r[c]
+                        )));
+                    }
+                    Ok(v)
+                })?
+            },
+            other => {
+                return Err(FfiError::invalid(format!(
+                    "position_type {other} is not LM_POSITIONS_F32 (0) or LM_POSITIONS_F64 (1)"
+                )));
+            }
+        };
+        let name = "triangles";
+        let (n, s) = (triangle_count, triangle_stride_bytes);
+        let t: Vec<[u32; 3]> = unsafe {
+            match index_type {
+                LM_INDICES_U32 => read_typed::<u32, _, 3>(triangles, n, s, name, |_, r| Ok(r))?,
+                LM_INDICES_I32 => read_typed::<i32, _, 3>(triangles, n, s, name, |i, r| {
+                    Ok([
+                        index_u32(r[0], name, i, 0)?,
+                        index_u32(r[1], name, i, 1)?,
+                        index_u32(r[2], name, i, 2)?,
+                    ])
+                })?,
+                LM_INDICES_U64 => read_typed::<u64, _, 3>(triangles, n, s, name, |i, r| {
+                    Ok([
+                        index_u32(r[0], name, i, 0)?,
+                        index_u32(r[1], name, i, 1)?,
+                        index_u32(r[2], name, i, 2)?,
+                    ])
+                })?,
+                LM_INDICES_I64 => read_typed::<i64, _, 3>(triangles, n, s, name, |i, r| {
+                    Ok([
+                        index_u32(r[0], name, i, 0)?,
+                        index_u32(r[1], name, i, 1)?,
+                        index_u32(r[2], name, i, 2)?,
+                    ])
+                })?,
+                other => {
+                    return Err(FfiError::invalid(format!(
+                        "index_type {other} is not LM_INDICES_U32 (0), _I32 (1), _U64 (2) or _I64 (3)"
+                    )));
+                }
+            }
+        };
+        let ok = Mesh::accepts_positions(&p) && Mesh::accepts_triangles(&t, vertex_count);
+        give(out_mesh, Mesh::from_screened_parts(p, t, ok)?);
+        Ok(())
+    })
+}

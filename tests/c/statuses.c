@@ -128,6 +128,12 @@ int main(void) {
     P(lm_mesh_create_with_attributes, NULL, 3, 0, NULL, 0, NULL, 0, tri_t, 1, &m);
     P(lm_mesh_create_with_attributes, tri_p, 3, 0, NULL, 0, NULL, 0, bad_t, 1, &m);
     P(lm_mesh_create_with_attributes, tri_p, (size_t)UINT32_MAX, 0, NULL, 0, NULL, 0, tri_t, 1, &m);
+    P(lm_mesh_create_typed, tri_p, LM_POSITIONS_F32, 3, 0, tri_t, LM_INDICES_U32, 1, 0, &m);
+    lm_mesh_destroy(m);
+    P(lm_mesh_create_typed, NULL, LM_POSITIONS_F32, 3, 0, tri_t, LM_INDICES_U32, 1, 0, &m);
+    P(lm_mesh_create_typed, nan_p, LM_POSITIONS_F32, 3, 0, tri_t, LM_INDICES_U32, 1, 0, &m);
+    P(lm_mesh_create_typed, tri_p, LM_POSITIONS_F32, 3, 0, bad_t, LM_INDICES_U32, 1, 0, &m);
+    P(lm_mesh_create_typed, tri_p, LM_POSITIONS_F32, (size_t)UINT32_MAX, 0, tri_t, LM_INDICES_U32, 1, 0, &m);
     P(lm_mesh_copy_positions, detail, big, 3 * nv);
     P(lm_mesh_copy_positions, NULL, big, 3 * nv);
     P(lm_mesh_copy_positions, detail, (float *)(void *)((char *)big + 1), 3 * nv);
