@@ -75,15 +75,21 @@ def main():
     i = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None, :]).reshape(-1).astype(np.uint32)
     tris = np.concatenate([np.stack([i, i + n, i + 1], 1), np.stack([i + 1, i + n, i + n + 1], 1)])
     print(f"(b) Mesh.from_arrays: {n * n} vertices, {len(tris)} triangles (uint32), {args.runs * 3} runs")
-    for name, v in (("float32", v32), ("float64", v64), ("float32 rows of an (n, 4) array", None)):
-        if v is None:
-            wide = np.zeros((n * n, 4), np.float32)
-            wide[:, :3] = v32
-            v = wide[:, :3]
+    wide = np.zeros((n * n, 4), np.float32)
+    wide[:, :3] = v32
+    tris64 = tris.astype(np.int64)
+    cases = (
+        ("float32", v32, tris),
+        ("float64", v64, tris),
+        ("float32 rows of an (n, 4) array", wide[:, :3], tris),
+        ("float64, int64 triangles", v64, tris64),
+        ("float64 Fortran order (copied)", np.asfortranarray(v64), tris),
+    )
+    for name, v, t in cases:
         ts = []
         for _ in range(args.runs * 3):
             t0 = time.perf_counter()
-            m = lm.Mesh.from_arrays(v, tris)
+            m = lm.Mesh.from_arrays(v, t)
             ts.append(time.perf_counter() - t0)
             del m
         print(f"    {name:32s} median {statistics.median(ts) * 1e3:.1f} ms  (min {min(ts) * 1e3:.1f}, "

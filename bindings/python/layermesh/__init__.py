@@ -134,6 +134,60 @@ def _float3(a: Any, name: str) -> Tuple[np.ndarray, int]:
         return np.ascontiguousarray(arr, dtype=np.float32), 0
 
 
+def _records(arr: np.ndarray, types: Dict[Any, int]) -> Optional[Tuple[int, int]]:
+    """(type code, row stride) when `arr`'s rows of 3 can go to lm_mesh_create_typed in place:
+    a native dtype it takes, values adjacent within a row, any positive aligned row stride."""
+    dt = arr.dtype
+    code = types.get(dt.newbyteorder("=")) if dt.isnative else None
+    size = dt.itemsize
+    if (
+        code is None
+        or arr.shape[0] == 0
+        or arr.strides[1] != size
+        or arr.strides[0] < 3 * size
+        or arr.strides[0] % size != 0
+        or arr.ctypes.data % size != 0
+    ):
+        return None
+    return code, arr.strides[0]
+
+
+_POSITION_TYPES = {np.dtype(np.float32): _abi.LM_POSITIONS_F32, np.dtype(np.float64): _abi.LM_POSITIONS_F64}
+_INDEX_TYPES = {
+    np.dtype(np.uint32): _abi.LM_INDICES_U32,
+    np.dtype(np.int32): _abi.LM_INDICES_I32,
+    np.dtype(np.uint64): _abi.LM_INDICES_U64,
+    np.dtype(np.int64): _abi.LM_INDICES_I64,
+}
+
+
+def _typed_vertices(a: Any) -> Tuple[np.ndarray, int, int]:
+    arr = np.asarray(a)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise _InvalidArgument(f"vertices must have shape (n, 3), got {arr.shape}")
+    if arr.dtype.kind not in "fiu":
+        raise _InvalidArgument(f"vertices must be a float array (float32 or float64), got {arr.dtype}")
+    r = _records(arr, _POSITION_TYPES)
+    if r is None:  # another dtype or layout: one packed copy (float64 keeps the values exact)
+        wide = arr.dtype.kind != "f" or arr.dtype.itemsize > 4
+        arr = np.ascontiguousarray(arr, dtype=np.float64 if wide else np.float32)
+        r = (_POSITION_TYPES[arr.dtype], 0) if arr.shape[0] else (_abi.LM_POSITIONS_F32, 0)
+    return arr, r[0], r[1]
+
+
+def _typed_triangles(a: Any) -> Tuple[np.ndarray, int, int]:
+    arr = np.asarray(a)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise _InvalidArgument(f"triangles must have shape (m, 3), got {arr.shape}")
+    if arr.dtype.kind not in "iu":
+        raise _InvalidArgument(f"triangles must be an integer array, got {arr.dtype}")
+    r = _records(arr, _INDEX_TYPES)
+    if r is None:  # one packed copy, in a type that holds every value (C checks the range)
+        arr = np.ascontiguousarray(arr, dtype=np.int64 if arr.dtype.kind == "i" else np.uint64)
+        r = (_INDEX_TYPES[arr.dtype], 0)
+    return arr, r[0], r[1]
+
+
 def _index_array(a: Any, name: str, width: Optional[int]) -> np.ndarray:
     """A C-contiguous uint32 array of indices (shape (m, width), or 1-D when width is None):
     uint32 and non-negative int32 input as it is, other integer types range-checked and
@@ -230,18 +284,22 @@ class Mesh(_Handle):
     ) -> "Mesh":
         """A mesh from an (n, 3) float array and an (m, 3) integer array.
 
-        float32 vertices are read in place through their row stride (no copy in Python, any
-        row stride such as a column slice of an (n, 6) array); float64 or other layouts are
-        converted once. uint32 and int32 C-contiguous triangles are read in place; other
-        integer types are range-checked and converted. The library validates and copies:
-        NaN/Inf coordinates raise InvalidArgument, out-of-range indices InvalidMesh (naming
-        the element)."""
-        v, stride = _float3(vertices, "vertices")
-        t = _index_array(triangles, "triangles", 3)
+        float32 or float64 vertices and uint32, int32, uint64 or int64 triangles are read in
+        place through their row stride (no copy in Python: C-contiguous arrays, column slices
+        of wider arrays, every other row, ...; lm_mesh_create_typed); other dtypes and layouts
+        (Fortran order, reversed columns) are copied once first. The library validates and
+        copies, rounding doubles to float: NaN/Inf coordinates (or doubles beyond float's
+        range) raise InvalidArgument, negative or out-of-range indices InvalidMesh, each
+        naming the element."""
         out = _out()
         if uvs is None and normals is None:
-            _ffi.call("lm_mesh_create", _addr(v), v.shape[0], stride, _addr(t), t.shape[0], byref(out))
+            v, vtype, vstride = _typed_vertices(vertices)
+            t, ttype, tstride = _typed_triangles(triangles)
+            _ffi.call("lm_mesh_create_typed", _addr(v), vtype, v.shape[0], vstride, _addr(t), ttype, t.shape[0],
+                      tstride, byref(out))
         else:
+            v, stride = _float3(vertices, "vertices")
+            t = _index_array(triangles, "triangles", 3)
             uv = None
             if uvs is not None:
                 uv = _f32(uvs, "uvs", 2)

@@ -29,6 +29,12 @@ LM_FIT_NO_METRO = 8
 LM_FIT_NO_REFINE = 16
 LM_HULL_OUTSIDE_KEEP = 0
 LM_HULL_OUTSIDE_CARVE = 1
+LM_POSITIONS_F32 = 0
+LM_POSITIONS_F64 = 1
+LM_INDICES_U32 = 0
+LM_INDICES_I32 = 1
+LM_INDICES_U64 = 2
+LM_INDICES_I64 = 3
 LM_METRO_SAMPLE_VERTICES = 1
 LM_METRO_SAMPLE_FACES = 2
 LM_METRO_SAMPLE_EDGES = 4
@@ -661,6 +667,7 @@ FUNCTIONS = {
     'lm_mesh_save': (c_int32, [c_void_p, c_char_p], ['mesh', 'path']),
     'lm_mesh_topology': (c_int32, [c_void_p, POINTER(LmTopologyReport)], ['mesh', 'out_report']),
     'lm_mesh_weld': (c_int32, [c_void_p, c_double, POINTER(c_void_p), c_void_p, c_size_t, POINTER(LmWeldReport)], ['mesh', 'tolerance', 'out_mesh', 'out_remap', 'remap_capacity', 'out_report']),
+    'lm_mesh_create_typed': (c_int32, [c_void_p, c_uint32, c_size_t, c_size_t, c_void_p, c_uint32, c_size_t, c_size_t, POINTER(c_void_p)], ['positions', 'position_type', 'vertex_count', 'position_stride_bytes', 'triangles', 'index_type', 'triangle_count', 'triangle_stride_bytes', 'out_mesh']),
     'lm_metro_options_default': (LmMetroOptions, [], []),
     'lm_metro': (c_int32, [c_void_p, c_void_p, POINTER(LmMetroOptions), POINTER(LmMetroReport)], ['a', 'b', 'options', 'out_report']),
     'lm_param_options_default': (LmParamOptions, [], []),

@@ -35,17 +35,36 @@ def test_index_dtypes(dtype):
     np.testing.assert_array_equal(m.triangles, TET_T)
 
 
-def test_float32_rows_with_a_stride_are_read_in_place():
+def test_strided_arrays_are_read_in_place():
+    """No copy in Python: the row stride goes to lm_mesh_create_typed."""
     big = np.zeros((4, 7), np.float32)
     big[:, 2:5] = TET_V
     view = big[:, 2:5]
-    arr, stride = lm._float3(view, "vertices")
-    assert arr is view and stride == 28  # no copy: the row stride goes to C
-    m = lm.Mesh.from_arrays(view, TET_T)
+    arr, code, stride = lm._typed_vertices(view)
+    assert arr is view and code == lm._abi.LM_POSITIONS_F32 and stride == 28
+    np.testing.assert_array_equal(lm.Mesh.from_arrays(view, TET_T).vertices, TET_V)
+    big64 = np.zeros((8, 5))
+    big64[::2, 1:4] = TET_V
+    view64 = big64[::2, 1:4]  # every other row of a column slice
+    arr, code, stride = lm._typed_vertices(view64)
+    assert arr is view64 and code == lm._abi.LM_POSITIONS_F64 and stride == 80
+    faces = np.zeros((4, 4), np.int64)
+    faces[:, :3] = TET_T
+    tview = faces[:, :3]
+    arr, code, stride = lm._typed_triangles(tview)
+    assert arr is tview and code == lm._abi.LM_INDICES_I64 and stride == 32
+    m = lm.Mesh.from_arrays(view64, tview)
     np.testing.assert_array_equal(m.vertices, TET_V)
-    # int32 C-contiguous triangles are reinterpreted, not copied
-    t32 = TET_T.astype(np.int32)
-    assert np.shares_memory(lm._index_array(t32, "t", 3), t32)
+    np.testing.assert_array_equal(m.triangles, TET_T)
+    for dt, code in ((np.uint32, 0), (np.int32, 1), (np.uint64, 2), (np.int64, 3)):
+        t = TET_T.astype(dt)
+        assert lm._typed_triangles(t)[0] is t and lm._typed_triangles(t)[1] == code
+
+
+def test_float64_rounds_as_numpy_does():
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(4, 3)) * 1e3
+    np.testing.assert_array_equal(lm.Mesh.from_arrays(v, TET_T).vertices, v.astype(np.float32))
 
 
 @pytest.mark.parametrize(
@@ -100,10 +119,10 @@ def test_nan_and_inf_are_named():
         lm.Mesh.from_arrays(v, TET_T)
     assert "positions[2].y is not finite" in str(e.value)
     assert e.value.status == 2 and e.value.status_name == "LM_STATUS_INVALID_ARGUMENT"
-    assert e.value.function == "lm_mesh_create"
+    assert e.value.function == "lm_mesh_create_typed"
     v64 = TET_V.astype(np.float64)
     v64[3, 2] = 1e300  # above float32's range: inf once converted
-    with pytest.raises(lm.InvalidArgument, match=r"positions\[3\]\.z is not finite"):
+    with pytest.raises(lm.InvalidArgument, match=r"positions\[3\]\.z is not finite as a float \(1e300\)"):
         lm.Mesh.from_arrays(v64, TET_T)
 
 
@@ -114,7 +133,7 @@ def test_out_of_range_indices():
         lm.Mesh.from_arrays(TET_V, t)
     t = TET_T.astype(np.int64)
     t[1, 0] = -1
-    with pytest.raises(lm.InvalidMesh, match=r"triangles\[1\] corner 0 is -1"):
+    with pytest.raises(lm.InvalidMesh, match=r"triangles\[1\] corner 0 is -1: indices must be >= 0"):
         lm.Mesh.from_arrays(TET_V, t)
     t[1, 0] = 2**33
     with pytest.raises(lm.InvalidMesh, match="above the largest uint32"):
