@@ -528,7 +528,10 @@ pub const LM_INDICES_U64: u32 = 2;
 pub const LM_INDICES_I64: u32 = 3;
 
 /// Reads `count` records of `N` values of type `S`, `stride_bytes` apart (0 = packed; else a
-/// multiple of S's size that holds a record), through `convert` (record index, values).
+/// multiple of S's size that holds a record), each through `convert`, which also says whether
+/// the record is acceptable. Returns the values and the index of the first unacceptable record.
+/// A trusted-length `extend` (no capacity check per record, no branch on the flag), so the
+/// packed case is one vectorisable pass, as read_positions_screened's.
 ///
 /// # Safety
 /// When `count > 0` and `ptr` is not NULL, `ptr` must point to `count` such records.
@@ -537,8 +540,8 @@ unsafe fn read_typed<S: Copy, T, const N: usize>(
     count: usize,
     stride_bytes: usize,
     name: &str,
-    mut convert: impl FnMut(usize, [S; N]) -> Result<T, FfiError>,
-) -> Result<Vec<T>, FfiError> {
+    convert: impl Fn([S; N]) -> (T, bool),
+) -> Result<(Vec<T>, Option<usize>), FfiError> {
     if count > u32::MAX as usize {
         return Err(FfiError::invalid(format!("{name} count {count} exceeds the limit {}", u32::MAX)));
     }
@@ -551,7 +554,7 @@ unsafe fn read_typed<S: Copy, T, const N: usize>(
         )));
     }
     if count == 0 {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), None));
     }
     if ptr.is_null() {
         return Err(FfiError::null(name));
@@ -566,31 +569,47 @@ unsafe fn read_typed<S: Copy, T, const N: usize>(
         )));
     }
     let mut out = super::args::alloc(count, name)?;
+    let mut all = true;
+    let mut take = |r: [S; N]| {
+        let (v, ok) = convert(r);
+        all &= ok;
+        v
+    };
     let base = ptr as *const u8;
-    for i in 0..count {
-        // SAFETY: record i lies within the caller's array (checked span) and is aligned for S
-        // (aligned base, stride a multiple of S's size); only its N values are read.
+    // SAFETY (both reads): record i lies within the caller's array (checked span) and is
+    // aligned for S (aligned base, stride a multiple of S's size); only its N values are read.
+    let record = |i: usize| -> [S; N] {
         let rec = unsafe { base.add(i * stride) as *const S };
-        let values: [S; N] = std::array::from_fn(|c| unsafe { rec.add(c).read() });
-        out.push(convert(i, values)?);
+        std::array::from_fn(|c| unsafe { rec.add(c).read() })
+    };
+    if stride == elem {
+        let flat = unsafe { std::slice::from_raw_parts(ptr as *const S, count * N) };
+        out.extend(flat.as_chunks::<N>().0.iter().map(|&r| take(r)));
+    } else {
+        out.extend((0..count).map(|i| take(record(i))));
     }
-    Ok(out)
+    let first_bad = if all { None } else { (0..count).find(|&i| !convert(record(i)).1) };
+    Ok((out, first_bad))
 }
 
-/// One index of a typed triangle array as u32, or the INVALID_MESH error naming it.
-fn index_u32<I: Copy + TryInto<u32> + std::fmt::Display + PartialOrd + Default>(
-    v: I,
-    name: &str,
-    triangle: usize,
-    corner: usize,
-) -> Result<u32, FfiError> {
-    v.try_into().map_err(|_| {
-        let why = if v < I::default() { "indices must be >= 0" } else { "above the largest uint32_t index" };
-        FfiError::new(
-            super::status::LM_STATUS_INVALID_MESH,
-            format!("{name}[{triangle}] corner {corner} is {v}: {why}"),
-        )
-    })
+/// The size in bytes of one index of an LM_INDICES_* type (a valid one).
+fn typed_index_size(index_type: u32) -> usize {
+    if index_type >= LM_INDICES_U64 { 8 } else { 4 }
+}
+
+/// Index `c` of the record at `rec`, of LM_INDICES_* type `index_type` (a valid one), widened.
+///
+/// # Safety
+/// `rec` must point to a record of 3 such indices, aligned for the type.
+unsafe fn typed_index_read(rec: *const u8, index_type: u32, c: usize) -> i128 {
+    unsafe {
+        match index_type {
+            LM_INDICES_U32 => i128::from(rec.cast::<u32>().add(c).read()),
+            LM_INDICES_I32 => i128::from(rec.cast::<i32>().add(c).read()),
+            LM_INDICES_U64 => i128::from(rec.cast::<u64>().add(c).read()),
+            _ => i128::from(rec.cast::<i64>().add(c).read()),
+        }
+    }
 }
 
 /// As lm_mesh_create, for positions and indices of other types and layouts, read in place
@@ -629,26 +648,33 @@ pub unsafe extern "C" fn lm_mesh_create_typed(
     entry("lm_mesh_create_typed", || {
         require_out(out_mesh, "out_mesh")?;
         let name = "positions";
-        let p: Vec<Vec3> = match position_type {
+        let (p, p_ok) = match position_type {
+            // float records: lm_mesh_create's own reader (memcpy by blocks when packed).
             LM_POSITIONS_F32 => unsafe {
-                read_typed::<f32, _, 3>(positions, vertex_count, position_stride_bytes, name, |_, r| {
-                    Ok(Vec3::from_array(r))
-                })?
+                read_positions_screened(positions as *const f32, vertex_count, position_stride_bytes, name)?
             },
-            LM_POSITIONS_F64 => unsafe {
-                read_typed::<f64, _, 3>(positions, vertex_count, position_stride_bytes, name, |i, r| {
-                    let v = Vec3::new(r[0] as f32, r[1] as f32, r[2] as f32);
-                    if !Mesh::accepts_position(v) {
-                        let c = (0..3).find(|&c| !v[c].is_finite()).unwrap_or(0);
-                        return Err(FfiError::invalid(format!(
-                            "{name}[{i}].{} is not finite as a float ({:e})",
-                            ["x", "y", "z"][c],
-                            r[c]
-                        )));
-                    }
-                    Ok(v)
-                })?
-            },
+            LM_POSITIONS_F64 => {
+                let (p, bad) = unsafe {
+                    read_typed::<f64, _, 3>(positions, vertex_count, position_stride_bytes, name, |r| {
+                        let v = Vec3::new(r[0] as f32, r[1] as f32, r[2] as f32);
+                        (v, Mesh::accepts_position(v))
+                    })?
+                };
+                if let Some(i) = bad {
+                    let v = p[i];
+                    let c = (0..3).find(|&c| !v[c].is_finite()).unwrap_or(0);
+                    // The double as given (NaN, inf, or beyond float's range).
+                    let given = unsafe {
+                        let stride = if position_stride_bytes == 0 { 24 } else { position_stride_bytes };
+                        (positions as *const u8).add(i * stride).cast::<f64>().add(c).read()
+                    };
+                    return Err(FfiError::invalid(format!(
+                        "{name}[{i}].{} is not finite as a float ({given:e})",
+                        ["x", "y", "z"][c]
+                    )));
+                }
+                (p, true)
+            }
             other => {
                 return Err(FfiError::invalid(format!(
                     "position_type {other} is not LM_POSITIONS_F32 (0) or LM_POSITIONS_F64 (1)"
@@ -657,29 +683,24 @@ pub unsafe extern "C" fn lm_mesh_create_typed(
         };
         let name = "triangles";
         let (n, s) = (triangle_count, triangle_stride_bytes);
-        let t: Vec<[u32; 3]> = unsafe {
+        let (t, bad): (Vec<[u32; 3]>, Option<usize>) = unsafe {
             match index_type {
-                LM_INDICES_U32 => read_typed::<u32, _, 3>(triangles, n, s, name, |_, r| Ok(r))?,
-                LM_INDICES_I32 => read_typed::<i32, _, 3>(triangles, n, s, name, |i, r| {
-                    Ok([
-                        index_u32(r[0], name, i, 0)?,
-                        index_u32(r[1], name, i, 1)?,
-                        index_u32(r[2], name, i, 2)?,
-                    ])
+                // packed uint32: lm_mesh_create's own reader.
+                LM_INDICES_U32 if s == 0 || s == 12 => {
+                    let (t, ok) = read_triangles_screened(triangles as *const u32, n, name, vertex_count)?;
+                    (t, if ok { None } else { Some(usize::MAX) })
+                }
+                LM_INDICES_U32 => read_typed::<u32, _, 3>(triangles, n, s, name, |r| (r, true))?,
+                // Branch-free range tests (the OR of the three is in range iff each is), so the
+                // packed loops vectorise.
+                LM_INDICES_I32 => read_typed::<i32, _, 3>(triangles, n, s, name, |[a, b, c]| {
+                    ([a as u32, b as u32, c as u32], (a | b | c) >= 0)
                 })?,
-                LM_INDICES_U64 => read_typed::<u64, _, 3>(triangles, n, s, name, |i, r| {
-                    Ok([
-                        index_u32(r[0], name, i, 0)?,
-                        index_u32(r[1], name, i, 1)?,
-                        index_u32(r[2], name, i, 2)?,
-                    ])
+                LM_INDICES_U64 => read_typed::<u64, _, 3>(triangles, n, s, name, |[a, b, c]| {
+                    ([a as u32, b as u32, c as u32], (a | b | c) <= u64::from(u32::MAX))
                 })?,
-                LM_INDICES_I64 => read_typed::<i64, _, 3>(triangles, n, s, name, |i, r| {
-                    Ok([
-                        index_u32(r[0], name, i, 0)?,
-                        index_u32(r[1], name, i, 1)?,
-                        index_u32(r[2], name, i, 2)?,
-                    ])
+                LM_INDICES_I64 => read_typed::<i64, _, 3>(triangles, n, s, name, |[a, b, c]| {
+                    ([a as u32, b as u32, c as u32], ((a | b | c) as u64) <= u64::from(u32::MAX))
                 })?,
                 other => {
                     return Err(FfiError::invalid(format!(
@@ -688,7 +709,22 @@ pub unsafe extern "C" fn lm_mesh_create_typed(
                 }
             }
         };
-        let ok = Mesh::accepts_positions(&p) && Mesh::accepts_triangles(&t, vertex_count);
+        if let Some(i) = bad.filter(|&i| i != usize::MAX) {
+            // Name the first index that does not fit a uint32_t, as the caller gave it.
+            let stride = if s == 0 { 3 * typed_index_size(index_type) } else { s };
+            let rec = unsafe { (triangles as *const u8).add(i * stride) };
+            let values: [i128; 3] = std::array::from_fn(|c| unsafe { typed_index_read(rec, index_type, c) });
+            let c = values.iter().position(|&v| !(0..=u32::MAX as i128).contains(&v)).unwrap_or(0);
+            let why = if values[c] < 0 { "indices must be >= 0" } else { "above the largest uint32_t index" };
+            return Err(FfiError::new(
+                super::status::LM_STATUS_INVALID_MESH,
+                format!("{name}[{i}] corner {c} is {}: {why}", values[c]),
+            ));
+        }
+        // Packed uint32 triangles were screened by their reader (the sentinel says if not).
+        let screened = index_type == LM_INDICES_U32 && (s == 0 || s == 12);
+        let t_ok = bad.is_none() && (screened || Mesh::accepts_triangles(&t, vertex_count));
+        let ok = p_ok && t_ok;
         give(out_mesh, Mesh::from_screened_parts(p, t, ok)?);
         Ok(())
     })
