@@ -49,6 +49,12 @@ def test_bake_and_rebuild_equal_cli(small, small_path, c500, tmp_path):
     back, _ = lm.read_displacement(png, control)
     used = mask != 0
     assert np.abs(back[used] - image[used]).max() <= step / 2 * 1.01 + 1e-9
+    # the same atlas from its corner UVs; the detail layer of the image at level 2
+    again = lm.Atlas.from_corner_uvs(control, atlas.uvs)
+    np.testing.assert_array_equal(again.charts, atlas.charts)
+    layer = lm.Detail.from_image(control, atlas, image, 2)
+    assert (layer.vertex_count, layer.triangle_count) == (rebuilt.vertex_count, rebuilt.triangle_count)
+    np.testing.assert_array_equal(layer.triangles, rebuilt.triangles)
     with pytest.raises(lm.InvalidArgument):
         lm.rebuild(control, atlas, image, 7)
     with pytest.raises(lm.InvalidAtlas):
@@ -100,6 +106,10 @@ def test_skin_motion_animate_export(tmp_path):
     frame = lm.animate_frame(skin, detail, r, t)
     diag = control.topology().diagonal
     assert np.abs(frame - posed).max() < 1e-4 * diag
+    # the same weights given back through lm_skin_create skin the same way
+    again = lm.Skin.create(skel, control, joints, weights)
+    assert again.repairs.renormalized == 0
+    np.testing.assert_allclose(again.pose(r, t), posed, atol=1e-6 * diag)
     dq = lm.animate_frame(skin, detail, r, t, method="dqs")
     assert not np.array_equal(dq, frame)
     out = tmp_path / "py.glb"

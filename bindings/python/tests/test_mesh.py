@@ -218,3 +218,22 @@ def test_pymeshlab_round_trip(low):
     back = lm.Mesh.from_pymeshlab(ms)
     np.testing.assert_array_equal(back.vertices, low.vertices)
     np.testing.assert_array_equal(back.triangles, low.triangles)
+
+
+def test_attributes_round_trip(tmp_path):
+    uv = np.array([[0, 0], [1, 0], [0, 1], [0.5, 0.5]], np.float64)
+    nrm = TET_V - TET_V.mean(axis=0)
+    m = lm.Mesh.from_arrays(TET_V, TET_T, uvs=uv, normals=nrm)
+    np.testing.assert_array_equal(m.uvs, uv.astype(np.float32))
+    np.testing.assert_array_equal(m.normals, nrm)
+    p = tmp_path / "a.obj"
+    m.save(p)
+    back = lm.Mesh.load(p)
+    np.testing.assert_array_equal(back.uvs, m.uvs)
+    assert lm.Mesh.from_arrays(TET_V, TET_T).uvs is None
+    with pytest.raises(lm.InvalidArgument, match="uvs must have shape"):
+        lm.Mesh.from_arrays(TET_V, TET_T, uvs=uv[:3])
+    bad = uv.copy()
+    bad[1, 1] = np.inf
+    with pytest.raises(lm.InvalidArgument, match="not finite"):
+        lm.Mesh.from_arrays(TET_V, TET_T, uvs=bad)
