@@ -440,6 +440,7 @@ fn every_c_program_is_tested() {
             "hostile.c",
             "hull.c",
             "mesh.c",
+            "mesh_typed.c",
             "metro.c",
             "param.c",
             "pipeline.c",

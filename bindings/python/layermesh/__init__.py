@@ -29,6 +29,7 @@ from ._reports import to_dataclass as _to_dc
 
 __all__ = [
     "Error",
+    "LayermeshError",
     "Mesh",
     "Param",
     "Atlas",
@@ -82,6 +83,8 @@ for _s in (
     _dc = _dataclass_for(_s)
     globals()[_dc.__name__] = _dc
     __all__.append(_dc.__name__)
+
+LayermeshError = Error  # the name docs/DESIGN used; `layermesh.Error` is the same class
 
 _lib = _ffi.lib
 _InvalidArgument = STATUS_CLASSES[_abi.LM_STATUS_INVALID_ARGUMENT]
