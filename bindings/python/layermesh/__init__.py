@@ -84,7 +84,7 @@ for _s in (
     globals()[_dc.__name__] = _dc
     __all__.append(_dc.__name__)
 
-LayermeshError = Error  # the name docs/DESIGN used; `layermesh.Error` is the same class
+LayermeshError = Error  # the name in the design notes; the same class as layermesh.Error
 
 _lib = _ffi.lib
 _InvalidArgument = STATUS_CLASSES[_abi.LM_STATUS_INVALID_ARGUMENT]
