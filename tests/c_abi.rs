@@ -236,6 +236,12 @@ fn c_mesh() {
 }
 
 #[test]
+fn c_mesh_typed() {
+    let exe = compile_c("mesh_typed", &[]);
+    run("mesh_typed", &exe);
+}
+
+#[test]
 fn c_metro() {
     let exe = compile_c("metro", &[]);
     run("metro", &exe);
@@ -434,6 +440,7 @@ fn every_c_program_is_tested() {
             "hostile.c",
             "hull.c",
             "mesh.c",
+            "mesh_typed.c",
             "metro.c",
             "param.c",
             "pipeline.c",

@@ -507,3 +507,225 @@ pub unsafe extern "C" fn lm_mesh_weld(
         Ok(())
     })
 }
+
+/// lm_mesh_create_typed `position_type`: float (32-bit) coordinates.
+pub const LM_POSITIONS_F32: u32 = 0;
+
+/// lm_mesh_create_typed `position_type`: double coordinates, rounded to float (the mesh stores
+/// float); a finite value beyond float's range is an error, not an infinity.
+pub const LM_POSITIONS_F64: u32 = 1;
+
+/// lm_mesh_create_typed `index_type`: uint32_t indices.
+pub const LM_INDICES_U32: u32 = 0;
+
+/// lm_mesh_create_typed `index_type`: int32_t indices (negative ones are errors).
+pub const LM_INDICES_I32: u32 = 1;
+
+/// lm_mesh_create_typed `index_type`: uint64_t indices (above UINT32_MAX is an error).
+pub const LM_INDICES_U64: u32 = 2;
+
+/// lm_mesh_create_typed `index_type`: int64_t indices (negative or above UINT32_MAX: an error).
+pub const LM_INDICES_I64: u32 = 3;
+
+/// Reads `count` records of `N` values of type `S`, `stride_bytes` apart (0 = packed; else a
+/// multiple of S's size that holds a record), each through `convert`, which also says whether
+/// the record is acceptable. Returns the values and the index of the first unacceptable record.
+/// A trusted-length `extend` (no capacity check per record, no branch on the flag), so the
+/// packed case is one vectorisable pass, as read_positions_screened's.
+///
+/// # Safety
+/// When `count > 0` and `ptr` is not NULL, `ptr` must point to `count` such records.
+unsafe fn read_typed<S: Copy, T, const N: usize>(
+    ptr: *const std::ffi::c_void,
+    count: usize,
+    stride_bytes: usize,
+    name: &str,
+    convert: impl Fn([S; N]) -> (T, bool),
+) -> Result<(Vec<T>, Option<usize>), FfiError> {
+    if count > u32::MAX as usize {
+        return Err(FfiError::invalid(format!("{name} count {count} exceeds the limit {}", u32::MAX)));
+    }
+    let size = std::mem::size_of::<S>();
+    let elem = N * size;
+    let stride = if stride_bytes == 0 { elem } else { stride_bytes };
+    if stride < elem || stride % size != 0 {
+        return Err(FfiError::invalid(format!(
+            "{name} stride_bytes {stride_bytes} is invalid: must be 0 (packed) or a multiple of {size} that is at least {elem}"
+        )));
+    }
+    if count == 0 {
+        return Ok((Vec::new(), None));
+    }
+    if ptr.is_null() {
+        return Err(FfiError::null(name));
+    }
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<S>()) {
+        return Err(FfiError::invalid(format!("{name} is not {}-byte aligned", std::mem::align_of::<S>())));
+    }
+    let span = (count - 1).checked_mul(stride).and_then(|s| s.checked_add(elem));
+    if span.is_none_or(|s| s > isize::MAX as usize) {
+        return Err(FfiError::invalid(format!(
+            "{name}: {count} records of stride {stride} overflow the address space"
+        )));
+    }
+    let mut out = super::args::alloc(count, name)?;
+    let mut all = true;
+    let mut take = |r: [S; N]| {
+        let (v, ok) = convert(r);
+        all &= ok;
+        v
+    };
+    let base = ptr as *const u8;
+    // SAFETY (both reads): record i lies within the caller's array (checked span) and is
+    // aligned for S (aligned base, stride a multiple of S's size); only its N values are read.
+    let record = |i: usize| -> [S; N] {
+        let rec = unsafe { base.add(i * stride) as *const S };
+        std::array::from_fn(|c| unsafe { rec.add(c).read() })
+    };
+    if stride == elem {
+        let flat = unsafe { std::slice::from_raw_parts(ptr as *const S, count * N) };
+        out.extend(flat.as_chunks::<N>().0.iter().map(|&r| take(r)));
+    } else {
+        out.extend((0..count).map(|i| take(record(i))));
+    }
+    let first_bad = if all { None } else { (0..count).find(|&i| !convert(record(i)).1) };
+    Ok((out, first_bad))
+}
+
+/// The size in bytes of one index of an LM_INDICES_* type (a valid one).
+fn typed_index_size(index_type: u32) -> usize {
+    if index_type >= LM_INDICES_U64 { 8 } else { 4 }
+}
+
+/// Index `c` of the record at `rec`, of LM_INDICES_* type `index_type` (a valid one), widened.
+///
+/// # Safety
+/// `rec` must point to a record of 3 such indices, aligned for the type.
+unsafe fn typed_index_read(rec: *const u8, index_type: u32, c: usize) -> i128 {
+    unsafe {
+        match index_type {
+            LM_INDICES_U32 => i128::from(rec.cast::<u32>().add(c).read()),
+            LM_INDICES_I32 => i128::from(rec.cast::<i32>().add(c).read()),
+            LM_INDICES_U64 => i128::from(rec.cast::<u64>().add(c).read()),
+            _ => i128::from(rec.cast::<i64>().add(c).read()),
+        }
+    }
+}
+
+/// As lm_mesh_create, for positions and indices of other types and layouts, read in place
+/// (numpy arrays, Python's buffers, other libraries' vertex structs):
+/// - `positions`: `vertex_count` records of 3 coordinates of `position_type`
+///   (LM_POSITIONS_F32 or LM_POSITIONS_F64), `position_stride_bytes` apart (0 = packed, else a
+///   multiple of the coordinate size that is at least 3 coordinates); aligned for the type;
+///   copied (doubles rounded to float).
+/// - `triangles`: `triangle_count` records of 3 indices of `index_type` (LM_INDICES_U32, _I32,
+///   _U64, _I64), `triangle_stride_bytes` apart (0 = packed, else a multiple of the index size
+///   that is at least 3 indices); aligned for the type; copied.
+/// - `out_mesh`: receives a new handle on success (free with lm_mesh_destroy); untouched on
+///   failure.
+///
+/// The mesh equals lm_mesh_create's of the same values converted to float and uint32_t.
+/// Returns LM_STATUS_OK; LM_STATUS_NULL_ARGUMENT (a NULL pointer, named in the message);
+/// LM_STATUS_INVALID_ARGUMENT (an unknown type, a bad stride, a misaligned pointer, a count
+/// above 2^32-1, a NaN/Inf coordinate or a double beyond float's range: "positions[7].y is not
+/// finite"); LM_STATUS_INVALID_MESH (no vertices or triangles, a negative index or one out of
+/// range: "triangles[12] corner 2 is -1: indices must be >= 0", a triangle repeating a vertex);
+/// LM_STATUS_OUT_OF_MEMORY; LM_STATUS_INTERNAL. Thread-safe.
+#[must_use]
+#[unsafe(no_mangle)]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn lm_mesh_create_typed(
+    positions: *const std::ffi::c_void,
+    position_type: u32,
+    vertex_count: usize,
+    position_stride_bytes: usize,
+    triangles: *const std::ffi::c_void,
+    index_type: u32,
+    triangle_count: usize,
+    triangle_stride_bytes: usize,
+    out_mesh: *mut *mut LmMesh,
+) -> LmStatus {
+    entry("lm_mesh_create_typed", || {
+        require_out(out_mesh, "out_mesh")?;
+        let name = "positions";
+        let (p, p_ok) = match position_type {
+            // float records: lm_mesh_create's own reader (memcpy by blocks when packed).
+            LM_POSITIONS_F32 => unsafe {
+                read_positions_screened(positions as *const f32, vertex_count, position_stride_bytes, name)?
+            },
+            LM_POSITIONS_F64 => {
+                let (p, bad) = unsafe {
+                    read_typed::<f64, _, 3>(positions, vertex_count, position_stride_bytes, name, |r| {
+                        let v = Vec3::new(r[0] as f32, r[1] as f32, r[2] as f32);
+                        (v, Mesh::accepts_position(v))
+                    })?
+                };
+                if let Some(i) = bad {
+                    let v = p[i];
+                    let c = (0..3).find(|&c| !v[c].is_finite()).unwrap_or(0);
+                    // The double as given (NaN, inf, or beyond float's range).
+                    let given = unsafe {
+                        let stride = if position_stride_bytes == 0 { 24 } else { position_stride_bytes };
+                        (positions as *const u8).add(i * stride).cast::<f64>().add(c).read()
+                    };
+                    return Err(FfiError::invalid(format!(
+                        "{name}[{i}].{} is not finite as a float ({given:e})",
+                        ["x", "y", "z"][c]
+                    )));
+                }
+                (p, true)
+            }
+            other => {
+                return Err(FfiError::invalid(format!(
+                    "position_type {other} is not LM_POSITIONS_F32 (0) or LM_POSITIONS_F64 (1)"
+                )));
+            }
+        };
+        let name = "triangles";
+        let (n, s) = (triangle_count, triangle_stride_bytes);
+        let (t, bad): (Vec<[u32; 3]>, Option<usize>) = unsafe {
+            match index_type {
+                // packed uint32: lm_mesh_create's own reader.
+                LM_INDICES_U32 if s == 0 || s == 12 => {
+                    let (t, ok) = read_triangles_screened(triangles as *const u32, n, name, vertex_count)?;
+                    (t, if ok { None } else { Some(usize::MAX) })
+                }
+                LM_INDICES_U32 => read_typed::<u32, _, 3>(triangles, n, s, name, |r| (r, true))?,
+                // Branch-free range tests (the OR of the three is in range iff each is), so the
+                // packed loops vectorise.
+                LM_INDICES_I32 => read_typed::<i32, _, 3>(triangles, n, s, name, |[a, b, c]| {
+                    ([a as u32, b as u32, c as u32], (a | b | c) >= 0)
+                })?,
+                LM_INDICES_U64 => read_typed::<u64, _, 3>(triangles, n, s, name, |[a, b, c]| {
+                    ([a as u32, b as u32, c as u32], (a | b | c) <= u64::from(u32::MAX))
+                })?,
+                LM_INDICES_I64 => read_typed::<i64, _, 3>(triangles, n, s, name, |[a, b, c]| {
+                    ([a as u32, b as u32, c as u32], ((a | b | c) as u64) <= u64::from(u32::MAX))
+                })?,
+                other => {
+                    return Err(FfiError::invalid(format!(
+                        "index_type {other} is not LM_INDICES_U32 (0), _I32 (1), _U64 (2) or _I64 (3)"
+                    )));
+                }
+            }
+        };
+        if let Some(i) = bad.filter(|&i| i != usize::MAX) {
+            // Name the first index that does not fit a uint32_t, as the caller gave it.
+            let stride = if s == 0 { 3 * typed_index_size(index_type) } else { s };
+            let rec = unsafe { (triangles as *const u8).add(i * stride) };
+            let values: [i128; 3] = std::array::from_fn(|c| unsafe { typed_index_read(rec, index_type, c) });
+            let c = values.iter().position(|&v| !(0..=u32::MAX as i128).contains(&v)).unwrap_or(0);
+            let why = if values[c] < 0 { "indices must be >= 0" } else { "above the largest uint32_t index" };
+            return Err(FfiError::new(
+                super::status::LM_STATUS_INVALID_MESH,
+                format!("{name}[{i}] corner {c} is {}: {why}", values[c]),
+            ));
+        }
+        // Packed uint32 triangles were screened by their reader (the sentinel says if not).
+        let screened = index_type == LM_INDICES_U32 && (s == 0 || s == 12);
+        let t_ok = bad.is_none() && (screened || Mesh::accepts_triangles(&t, vertex_count));
+        let ok = p_ok && t_ok;
+        give(out_mesh, Mesh::from_screened_parts(p, t, ok)?);
+        Ok(())
+    })
+}
