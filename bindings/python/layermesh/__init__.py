@@ -23,6 +23,7 @@ import numpy as np
 
 from . import _abi, _ffi
 from ._ffi import STATUS_CLASSES, Error
+from ._reports import REPORTS as _REPORTS
 from ._reports import dataclass_for as _dataclass_for
 from ._reports import new as _new
 from ._reports import to_dataclass as _to_dc
@@ -62,24 +63,7 @@ for _cls in STATUS_CLASSES.values():
     __all__.append(_cls.__name__)
 
 # Report dataclasses (MetroReport, SimplifyReport, ...): the C structs' field names.
-for _s in (
-    _abi.LmAtlasReport,
-    _abi.LmBakeReport,
-    _abi.LmDistanceStats,
-    _abi.LmFitReport,
-    _abi.LmHullReport,
-    _abi.LmLoadReport,
-    _abi.LmMetroReport,
-    _abi.LmParamCheckReport,
-    _abi.LmParamReport,
-    _abi.LmPipelineReport,
-    _abi.LmSimplifyReport,
-    _abi.LmTopologyReport,
-    _abi.LmWeightRepairs,
-    _abi.LmWeldReport,
-    _abi.LmSimilarity,
-    _abi.LmFitDrift,
-):
+for _s in _REPORTS + [_abi.LmSimilarity, _abi.LmFitDrift]:
     _dc = _dataclass_for(_s)
     globals()[_dc.__name__] = _dc
     __all__.append(_dc.__name__)
