@@ -744,13 +744,13 @@ _PIPELINE_ALIASES = {"threads": "num_threads", "template": "template_path", "mot
                      "map": "map_size", "joints": "chain_joints"}
 
 
-def pipeline(scan: PathLike, out_dir: PathLike, *, progress: Progress = None, **options: Any) -> Tuple[Any, dict]:
+def pipeline(scan: PathLike, out_dir: PathLike, *, progress: Progress = None, **options: Any) -> Any:
     """Runs the whole pipeline (``layermesh pipeline --scan SCAN -o OUT_DIR``). `options` are
     LmPipelineOptions fields (faces, map_size, level, metro_samples, fold_samples,
     chain_joints, picture_size, cycle_seconds, cycle_degrees, up, animation_pictures,
     num_threads, fold_guard, template_path, motion_path, map_step; also threads, template,
-    motion, map, joints). Returns (PipelineReport, the full report.json as a dict, which
-    is what ``layermesh pipeline --json`` prints)."""
+    motion, map, joints). Returns the PipelineReport (the C struct's fields); its ``.json``
+    is the full report.json as a dict, which is what ``layermesh pipeline --json`` prints."""
     o = _lib.lm_pipeline_options_default()
     names = {n for n, _ in _abi.LmPipelineOptions._fields_} - {"size"}
     keep = []
@@ -771,7 +771,10 @@ def pipeline(scan: PathLike, out_dir: PathLike, *, progress: Progress = None, **
     _ffi.call("lm_pipeline_report_json", out_b, None, 0, byref(n))
     buf = ctypes.create_string_buffer(n.value)
     _ffi.call("lm_pipeline_report_json", out_b, buf, n.value, byref(n))
-    return _to_dc(rep), _json.loads(buf.value.decode("utf-8"))
+    report = _to_dc(rep)
+    # The dataclass is frozen (a report is a value); the full report rides along on it.
+    object.__setattr__(report, "json", _json.loads(buf.value.decode("utf-8")))
+    return report
 
 
 # ---------------------------------------------------------------------------------------------

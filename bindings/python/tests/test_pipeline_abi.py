@@ -18,7 +18,8 @@ FLAGS = ["--faces", 300, "--level", 1, "--metro-samples", 20_000, "--fold-sample
 
 def test_pipeline_equals_cli(small_path, tmp_path):
     seen = []
-    rep, js = lm.pipeline(small_path, tmp_path / "py", progress=seen.append, **OPTS)
+    rep = lm.pipeline(small_path, tmp_path / "py", progress=seen.append, **OPTS)
+    js = rep.json
     ref = cli_json("pipeline", "--scan", small_path, "-o", tmp_path / "cli", *FLAGS)
     assert seen[-1] == 1.0
     assert rep.path == lm._abi.LM_PIPELINE_PATH_NO_TEMPLATE and js["path"] == ref["path"] == "no template"
