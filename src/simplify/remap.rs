@@ -173,23 +173,25 @@ impl Slots {
         self.t.len()
     }
 
-    /// The slots whose boxes may lie within r of x, ascending: all of them without an index
-    /// (a superset either way; the caller's distance test decides).
-    fn near(&self, x: DVec3, r: f64, out: &mut Vec<usize>) {
-        out.clear();
-        match &self.index {
-            None => out.extend(0..self.len()),
-            Some(g) => {
-                let range = g.grid.range(x - DVec3::splat(r), x + DVec3::splat(r));
-                g.grid.for_cells(range, |c| {
-                    out.extend(
-                        g.ids[g.start[c] as usize..g.start[c + 1] as usize].iter().map(|&k| k as usize),
-                    )
-                });
-                out.sort_unstable();
-                out.dedup();
-            }
+    /// Calls `f` with the slots whose boxes may lie within r of x, ascending: all of them
+    /// without an index (a superset either way; `f`'s distance test decides).
+    fn for_near(&self, x: DVec3, r: f64, mut f: impl FnMut(usize)) {
+        let Some(g) = &self.index else {
+            return (0..self.len()).for_each(f);
+        };
+        let range = g.grid.range(x - DVec3::splat(r), x + DVec3::splat(r));
+        let cell = |c: usize| &g.ids[g.start[c] as usize..g.start[c + 1] as usize];
+        if range.iter().all(|[a, b]| a == b) {
+            // One cell (most points: their reach is small): its list is ascending already.
+            let c = g.grid.index(range[0][0], range[1][0], range[2][0]);
+            return cell(c).iter().for_each(|&k| f(k as usize));
         }
+        with_scratch(|near| {
+            g.grid.for_cells(range, |c| near.extend_from_slice(cell(c)));
+            near.sort_unstable();
+            near.dedup();
+            near.iter().for_each(|&k| f(k as usize));
+        });
     }
 
     /// The union of the boxes.
@@ -198,6 +200,22 @@ impl Slots {
         let hi = self.hi.iter().fold(DVec3::splat(f64::NEG_INFINITY), |a, b| a.max(*b));
         (lo, hi)
     }
+}
+
+thread_local! {
+    /// A candidate list per thread, reused by every point's search (cleared before use).
+    static SCRATCH: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with this thread's scratch list, empty. A nested call (none today) gets a fresh one.
+fn with_scratch<R>(f: impl FnOnce(&mut Vec<u32>) -> R) -> R {
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut list) => {
+            list.clear();
+            f(&mut list)
+        }
+        Err(_) => f(&mut Vec::new()),
+    })
 }
 
 /// The squared distance from x to the box [lo, hi].
@@ -475,8 +493,7 @@ impl Injectivity {
         d.abs() * (1.0 + 4.0 * self.tol) + 1e-12 * self.limit
     }
 
-    /// Solves x on slot `k` of `slots` unless its box or its triangle lies beyond the reach
-    /// of the current best answer (squared distances: the reach's slack covers the rounding).
+    /// Solves x on slot `k` of `slots` (see `consider_box`).
     #[inline]
     fn consider(
         &self,
@@ -486,12 +503,26 @@ impl Injectivity {
         corners: &[Corners],
         best: &mut Option<PointParam>,
     ) {
-        let t = slots.t[k];
+        self.consider_box(x, slots.t[k], (slots.lo[k], slots.hi[k]), corners, best)
+    }
+
+    /// Solves x on triangle slot t, whose box is `bounds`, unless the box or the triangle lies
+    /// beyond the reach of the current best answer (squared distances: the reach's slack
+    /// covers the rounding).
+    #[inline]
+    fn consider_box(
+        &self,
+        x: DVec3,
+        t: u32,
+        (lo, hi): (DVec3, DVec3),
+        corners: &[Corners],
+        best: &mut Option<PointParam>,
+    ) {
         let c = &corners[t as usize];
         let within = best.map_or(self.limit, |b| self.reach(b.d));
         if best.is_some() {
             let r2 = within * within;
-            if box_distance2(slots.lo[k], slots.hi[k], x) > r2
+            if box_distance2(lo, hi, x) > r2
                 || x.distance_squared(closest_point_on_triangle(x, c.v[0], c.v[1], c.v[2]).0) > r2
             {
                 return;
@@ -516,13 +547,11 @@ impl Injectivity {
             self.consider(x, patch, k, corners, &mut best);
         }
         if let Some(b) = best {
-            let mut near = Vec::new();
-            patch.near(x, self.reach(b.d), &mut near);
-            for k in near {
+            patch.for_near(x, self.reach(b.d), |k| {
                 if Some(k) != own {
                     self.consider(x, patch, k, corners, &mut best);
                 }
-            }
+            });
         } else {
             // The point left its triangle: its new one is most likely the nearest, and once
             // that one holds it the bound prunes the rest. The minimum does not depend on the
@@ -547,11 +576,7 @@ impl Injectivity {
         let x = self.points[i as usize];
         let was = self.assign[i as usize];
         let mut best = Some(was);
-        let mut near = Vec::new();
-        patch.near(x, self.reach(was.d), &mut near);
-        for k in near {
-            self.consider(x, patch, k, corners, &mut best);
-        }
+        patch.for_near(x, self.reach(was.d), |k| self.consider(x, patch, k, corners, &mut best));
         best.filter(|b| b.triangle != was.triangle)
     }
 
@@ -702,17 +727,17 @@ impl Injectivity {
     fn settle(&self, i: u32, p: PointParam, in_old: &[bool], corners: &[Corners]) -> PointParam {
         let x = self.points[i as usize];
         let r = DVec3::splat(self.reach(p.d));
-        let mut near = Vec::with_capacity(32);
-        self.grid.for_cells(self.grid.range(x - r, x + r), |c| {
-            near.extend(self.tri_cells[c].iter().copied().filter(|&t| !in_old[t as usize]))
-        });
-        near.sort_unstable();
-        near.dedup();
-        let near = Slots::stored(&near, &self.tri_box);
         let mut best = Some(p);
-        for j in 0..near.len() {
-            self.consider(x, &near, j, corners, &mut best);
-        }
+        with_scratch(|near| {
+            self.grid.for_cells(self.grid.range(x - r, x + r), |c| {
+                near.extend(self.tri_cells[c].iter().copied().filter(|&t| !in_old[t as usize]))
+            });
+            near.sort_unstable();
+            near.dedup();
+            for &t in near.iter() {
+                self.consider_box(x, t, self.tri_box[t as usize], corners, &mut best);
+            }
+        });
         best.unwrap_or(p)
     }
 
