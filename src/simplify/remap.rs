@@ -74,8 +74,10 @@ impl Grid {
     }
 
     fn coord(&self, p: DVec3, axis: usize) -> usize {
-        let c = ((p[axis] - self.lo[axis]) * self.inv_h).floor();
-        if c.is_nan() || c < 0.0 { 0 } else { (c as usize).min(self.dims[axis] - 1) }
+        // For c >= 0 the cast truncates, which is floor; below 0 (and NaN) the cell is 0. (No
+        // `floor` call: without SSE4.1 it is a libm call, 2 % of a run.)
+        let c = (p[axis] - self.lo[axis]) * self.inv_h;
+        if c > 0.0 { (c as usize).min(self.dims[axis] - 1) } else { 0 }
     }
 
     /// Cell coordinate ranges (inclusive) covering [lo, hi].
