@@ -118,7 +118,7 @@ def main():
         r = json.loads(text)
         results[threads] = (wall, control)
         print(
-            f"layermesh injective, {threads} threads: {wall:.2f} s wall (setup {r['seconds_by_phase']['setup']:.2f}, "
+            f"layermesh injective, {threads} thread{'s' if threads > 1 else ''}: {wall:.2f} s wall (setup {r['seconds_by_phase']['setup']:.2f}, "
             f"collapse {r['seconds_by_phase']['collapse']:.2f}), peak {peak:.0f} MiB, "
             f"{r['triangles']} triangles, stop {r['stop']}, mapped {r['mapped_fraction']:.4f}, "
             f"violations {r['violations']} (the input's own {r['initial_violations']}); / CGAL {wall / cgal:.2f}x (goal <= 3)"
