@@ -9,9 +9,7 @@ use serde_json::json;
 
 use super::report::{LevelReport, PipelineReport, Sizes, StageReport};
 use super::{Inputs, PipelineOptions, PipelineResult, StageProgress, Template, at};
-use crate::displacement::image::{
-    DisplacementImage, quantisation_with_step, write_displacement, write_displacement_with_step,
-};
+use crate::displacement::image::{DisplacementImage, write_displacement, write_displacement_with_step};
 use crate::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
 use crate::error::{Error, Result};
 use crate::fit::{FitData, FitOptions, PreAlign, Similarity};
@@ -668,12 +666,12 @@ fn bake(
         Some(&baked.mask),
         step,
     )?;
-    // What follows (levels, exports) sees the map as the PNG holds it.
-    // (A .png path is always written quantised; the fallback is never taken.)
-    let q =
-        png.quantisation.unwrap_or_else(|| quantisation_with_step(&image.values, Some(&baked.mask), step));
-    for (d, _) in image.values.iter_mut().zip(&baked.mask).filter(|(_, m)| **m != 0) {
-        *d = q.value(q.code(*d));
+    // What follows (levels, exports) sees the map as the PNG holds it, rounded with the PNG
+    // writer's own quantisation.
+    if let Some(q) = png.quantisation {
+        for (d, _) in image.values.iter_mut().zip(&baked.mask).filter(|(_, m)| **m != 0) {
+            *d = q.value(q.code(*d));
+        }
     }
     for f in ["displacement.png", "displacement.png.json", "displacement.exr", "displacement.exr.json"] {
         files.written(f)?;

@@ -348,7 +348,7 @@ impl Injectivity {
                 let b = best?;
                 let r = DVec3::splat(s.reach(b.d));
                 let mut near = Vec::new();
-                s.triangles_near(x - r, x + r, &[], &mut near);
+                s.triangles_near(x - r, x + r, &mut near);
                 let near = Slots::stored(&near, &s.tri_box);
                 for k in 0..near.len() {
                     s.consider(x, &near, k, corners, &mut best);
@@ -481,14 +481,13 @@ impl Injectivity {
         }
     }
 
-    /// Triangles whose boxes overlap [lo, hi], ascending, excluding those in `skip`.
-    fn triangles_near(&self, lo: DVec3, hi: DVec3, skip: &[u32], out: &mut Vec<u32>) {
+    /// Triangles whose boxes overlap [lo, hi], ascending.
+    fn triangles_near(&self, lo: DVec3, hi: DVec3, out: &mut Vec<u32>) {
         out.clear();
         let range = self.grid.range(lo, hi);
         self.grid.for_cells(range, |i| out.extend(&self.tri_cells[i]));
         out.sort_unstable();
         out.dedup();
-        out.retain(|t| skip.binary_search(t).is_err());
     }
 
     fn reach(&self, d: f64) -> f64 {
@@ -508,7 +507,7 @@ impl Injectivity {
         self.consider_box(x, slots.t[k], (slots.lo[k], slots.hi[k]), corners, best)
     }
 
-    /// Solves x on triangle slot t, whose box is `bounds`, unless the box or the triangle lies
+    /// Solves x on triangle slot t, whose box is (lo, hi), unless the box or the triangle lies
     /// beyond the reach of the current best answer (squared distances: the reach's slack
     /// covers the rounding).
     #[inline]
