@@ -69,12 +69,26 @@ pub fn ensure_allocatable(bytes: usize, what: &str) -> Result<()> {
 }
 
 /// `len` zero bytes, allocated fallibly: Err(OutOfMemory) naming `what` when they cannot be
-/// had (a decoder's buffer sized by a file's header).
+/// had (a decoder's buffer sized by a file's header). The zeros come from the allocator
+/// (`alloc_zeroed`, fresh pages from the system for large sizes), so a buffer a truncated file
+/// never fills costs no memory: writing zeros into a 1 GiB buffer per fuzzed header took the
+/// fuzzer past its 2 GiB resident limit.
 pub fn zeroed_bytes(len: usize, what: &str) -> Result<Vec<u8>> {
-    let mut buffer = Vec::new();
-    buffer.try_reserve_exact(len).map_err(|_| Error::OutOfMemory(format!("{what}: {len} bytes")))?;
-    buffer.resize(len, 0);
-    Ok(buffer)
+    if len == 0 {
+        return Ok(Vec::new());
+    }
+    let failed = || Error::OutOfMemory(format!("{what}: {len} bytes"));
+    let layout = std::alloc::Layout::array::<u8>(len).map_err(|_| failed())?;
+    // SAFETY: the layout has a nonzero size; a non-null block from the global allocator with
+    // the layout of `len` bytes, all zero (initialised), is what Vec<u8>::from_raw_parts takes
+    // with length and capacity `len`.
+    unsafe {
+        let block = std::alloc::alloc_zeroed(layout);
+        if block.is_null() {
+            return Err(failed());
+        }
+        Ok(Vec::from_raw_parts(block, len, len))
+    }
 }
 
 const AXES: [&str; 3] = ["x", "y", "z"];

@@ -264,7 +264,9 @@ pub fn read_displacement_bytes(
         ImageFormat::Png16 => {
             let (w, h, codes) = decode_png(bytes, name)?;
             let q = Quantisation::new(side.scale, side.offset);
-            (w, h, codes.into_iter().map(|c| q.value(c)).collect())
+            let mut values = fallible_vec(codes.len(), name)?;
+            values.extend(codes.into_iter().map(|c| q.value(c)));
+            (w, h, values)
         }
         ImageFormat::Exr => {
             let (w, h, mut values) = decode_exr(bytes, name)?;
@@ -608,30 +610,48 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<u16>)> {
             depth as u8
         )));
     }
-    let size = reader.output_buffer_size().ok_or_else(|| bad(png::DecodingError::LimitsExceeded))?;
+    let (w, h) = (reader.info().width, reader.info().height);
     // The header's size is the file's claim: refuse it before allocating (fuzzing found a
-    // 1.7 KB PNG asking for 100 TB), at the same bound as an EXR's samples.
-    if size > MAX_EXR_PIXEL_BYTES {
-        let (w, h) = (reader.info().width, reader.info().height);
-        return Err(Error::Unsupported(format!(
-            "{name}: PNG of {w} x {h} is too large (at most {MAX_EXR_PIXEL_BYTES} bytes of samples)"
-        )));
-    }
+    // 1.7 KB PNG asking for 100 TB).
+    check_texels(w as usize, h as usize, name, "PNG")?;
+    let size = reader.output_buffer_size().ok_or_else(|| bad(png::DecodingError::LimitsExceeded))?;
     let mut buffer = crate::error::zeroed_bytes(size, &format!("{name}: PNG samples"))?;
     let frame = reader.next_frame(&mut buffer).map_err(bad)?;
     let row_bytes = frame.width as usize * 2;
-    let codes = buffer
-        .chunks_exact(frame.line_size)
-        .take(frame.height as usize)
-        .flat_map(|row| row[..row_bytes].chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])))
-        .collect();
+    let mut codes = fallible_vec(frame.width as usize * frame.height as usize, name)?;
+    for row in buffer.chunks_exact(frame.line_size).take(frame.height as usize) {
+        codes.extend(row[..row_bytes].chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])));
+    }
     Ok((frame.width, frame.height, codes))
 }
 
-/// Largest image data decoded (an EXR's channels together, a PNG's rows): a 16384 x 16384
-/// single-channel f32 map. The header is checked first: the decoder allocates what the header
-/// claims (a fuzzed 2.6 KB file asked for more than 1 GiB).
+/// Most texels a map read from a file may have: 16384 x 16384, 1 GiB of f32 values (the
+/// pipeline's largest map). The decoders allocate what a header claims before reading any
+/// data, so the claim is checked first: fuzzing found a 1.7 KB PNG asking for 100 TB, a 2.6 KB
+/// EXR asking for more than 1 GiB, and an EXR of 16-bit samples whose 1 GiB claim became 2 GiB
+/// as f32.
+pub const MAX_READ_TEXELS: usize = 1 << 28;
+
+/// Largest sample data an EXR layer may claim (its channels together), also 1 GiB.
 const MAX_EXR_PIXEL_BYTES: usize = 1 << 30;
+
+fn check_texels(width: usize, height: usize, name: &str, format: &str) -> Result<()> {
+    if width.checked_mul(height).is_none_or(|n| n > MAX_READ_TEXELS) {
+        return Err(Error::Unsupported(format!(
+            "{name}: {format} of {width} x {height} is too large to read (at most {MAX_READ_TEXELS} texels, \
+             16384 x 16384)"
+        )));
+    }
+    Ok(())
+}
+
+/// An empty vector with room for `len` values, allocated fallibly (the length comes from a
+/// file's header).
+fn fallible_vec<T>(len: usize, name: &str) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(len).map_err(|_| Error::OutOfMemory(format!("{name}: {len} samples")))?;
+    Ok(v)
+}
 
 fn decode_exr(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<f32>)> {
     let parse_error = |e: exrs::Error| Error::Parse {
@@ -643,6 +663,7 @@ fn decode_exr(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<f32>)> {
     for header in meta.headers.iter() {
         let (w, h) = (header.layer_size.0, header.layer_size.1);
         let sample_bytes: usize = header.channels.list.iter().map(|c| c.sample_type.bytes_per_sample()).sum();
+        check_texels(w, h, name, "EXR layer")?;
         let bytes = w.checked_mul(h).and_then(|n| n.checked_mul(sample_bytes));
         if bytes.is_none_or(|b| b > MAX_EXR_PIXEL_BYTES) {
             return Err(Error::Unsupported(format!(
@@ -689,7 +710,11 @@ fn decode_exr(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<f32>)> {
     }
     let values = match channel.sample_data {
         exrs::FlatSamples::F32(v) => v,
-        exrs::FlatSamples::F16(v) => v.into_iter().map(exrs::f16::to_f32).collect(),
+        exrs::FlatSamples::F16(v) => {
+            let mut values = fallible_vec(v.len(), name)?;
+            values.extend(v.into_iter().map(exrs::f16::to_f32));
+            values
+        }
         exrs::FlatSamples::U32(_) => return Err(unsupported("holds u32 samples")),
     };
     let (width, height) = (layer.size.0, layer.size.1);
@@ -726,6 +751,96 @@ mod tests {
             assert!(matches!(e, Error::Unsupported(_) | Error::Parse { .. }), "{e}");
         }
     }
+
+    /// An EXR of one 16-bit channel "Y", one tile of `width` x `height`, no compression, whose
+    /// offset table points past the end: a header with no pixel data.
+    fn exr_header_only(width: i32, height: i32) -> Vec<u8> {
+        fn attribute(out: &mut Vec<u8>, name: &str, kind: &str, value: &[u8]) {
+            for s in [name, kind] {
+                out.extend_from_slice(s.as_bytes());
+                out.push(0);
+            }
+            out.extend_from_slice(&(value.len() as i32).to_le_bytes());
+            out.extend_from_slice(value);
+        }
+        let le = |v: &[i32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let mut out = vec![0x76, 0x2f, 0x31, 0x01];
+        out.extend_from_slice(&(2u32 | 0x200).to_le_bytes()); // version 2, single-part tiled
+        let mut channels = b"Y\0".to_vec();
+        channels.extend_from_slice(&1i32.to_le_bytes()); // HALF
+        channels.extend_from_slice(&[0, 0, 0, 0]); // pLinear, reserved
+        channels.extend_from_slice(&le(&[1, 1])); // x and y sampling
+        channels.push(0);
+        attribute(&mut out, "channels", "chlist", &channels);
+        attribute(&mut out, "compression", "compression", &[0]);
+        let window = le(&[0, 0, width - 1, height - 1]);
+        attribute(&mut out, "dataWindow", "box2i", &window);
+        attribute(&mut out, "displayWindow", "box2i", &window);
+        attribute(&mut out, "lineOrder", "lineOrder", &[0]);
+        attribute(&mut out, "pixelAspectRatio", "float", &1f32.to_le_bytes());
+        attribute(&mut out, "screenWindowCenter", "v2f", &[0; 8]);
+        attribute(&mut out, "screenWindowWidth", "float", &1f32.to_le_bytes());
+        let mut tiles = le(&[width, height]);
+        tiles.push(0); // one level
+        attribute(&mut out, "tiles", "tiledesc", &tiles);
+        out.push(0);
+        out.extend_from_slice(&(1u64 << 40).to_le_bytes()); // the one tile's offset
+        out
+    }
+
+    /// A 16-bit greyscale PNG whose header claims `width` x `height` and whose data is one
+    /// texel's: a 1 x 1 PNG with the IHDR size (and its CRC) rewritten.
+    fn png_header_only(width: u32, height: u32) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut encoder = png::Encoder::new(&mut out, 1, 1);
+        encoder.set_color(png::ColorType::Grayscale);
+        encoder.set_depth(png::BitDepth::Sixteen);
+        encoder.write_header().unwrap().write_image_data(&[0, 0]).unwrap();
+        // Signature (8), IHDR length (4), then "IHDR" and its 13 bytes, covered by the CRC.
+        out[16..20].copy_from_slice(&width.to_be_bytes());
+        out[20..24].copy_from_slice(&height.to_be_bytes());
+        let crc = out[12..29].iter().fold(!0u32, |mut crc, &b| {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 == 1 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+            }
+            crc
+        });
+        out[29..33].copy_from_slice(&(!crc).to_be_bytes());
+        out
+    }
+
+    /// The CI fuzz run of read_map ran out of memory (libFuzzer's 1 GiB malloc limit) on a
+    /// header whose 16-bit samples fitted the old 1 GiB bound and became 2 GiB as f32. Now a
+    /// map read from a file is bounded by texels, 16384 x 16384, whatever its sample type;
+    /// the largest map that passes is refused only by the missing data.
+    #[test]
+    fn headers_claiming_more_than_16384_squared_texels_are_refused_before_allocating() {
+        let read = |format: ImageFormat, image: &[u8], w: u32, h: u32| {
+            let side = format!(
+                r#"{{"format":"layermesh-displacement","version":1,"encoding":"{}","width":{w},"height":{h},
+                    "scale":1.0,"offset":0.0,"triangles":1,"uvs":[0,0,1,0,0,1],"charts":[0]}}"#,
+                format.encoding()
+            );
+            read_displacement_bytes(format, image, "map", side.as_bytes(), "map.json")
+        };
+        for (w, h) in [(16384, 16385), (16384, 32768), (65536, 65536)] {
+            for (format, image) in [
+                (ImageFormat::Exr, exr_header_only(w as i32, h as i32)),
+                (ImageFormat::Png16, png_header_only(w, h)),
+            ] {
+                let e = read(format, &image, w, h).unwrap_err();
+                assert!(matches!(&e, Error::Unsupported(m) if m.contains("too large to read")), "{w} x {h}: {e}");
+            }
+        }
+        // At the bound the header passes and the PNG fails for want of data, not of size.
+        let e = read(ImageFormat::Png16, &png_header_only(16384, 16384), 16384, 16384).unwrap_err();
+        assert!(matches!(e, Error::Parse { .. }), "{e}");
+        // The hand-built EXR header is valid: a small one fails for its missing data only.
+        let e = read(ImageFormat::Exr, &exr_header_only(4, 3), 4, 3).unwrap_err();
+        assert!(matches!(&e, Error::Parse { message, .. } if message.contains("missing bytes")), "{e}");
+    }
+
     use crate::mesh::Mesh;
 
     /// A fresh directory under the system temp dir, removed on drop.
