@@ -2,7 +2,8 @@
 # Runs every cargo-fuzz target in fuzz/ for SECONDS each (default 30), FUZZ_JOBS at a time
 # (default: the number of cores; each libFuzzer process uses one), under
 # AddressSanitizer (cargo-fuzz's default), with libFuzzer's malloc limit so that an allocation
-# sized by the input beyond 1 GiB counts as a crash. Installs cargo-fuzz if missing (needs the
+# sized by the input beyond 1 GiB counts as a crash (libFuzzer fails an allocation of exactly
+# the limit, and a 16384 x 16384 f32 map, the largest a file may claim, is exactly 1 GiB). Installs cargo-fuzz if missing (needs the
 # nightly toolchain). The committed seeds (fuzz/corpus/<target>/seed-*) are read; new corpus
 # entries go to target/fuzz-corpus/<target>, crashes to target/fuzz-artifacts/<target>/.
 #
@@ -40,7 +41,7 @@ fuzz_one() {
   mkdir -p "$corpus" "$artifacts" "fuzz/corpus/$t"
   set +e
   nice cargo +nightly fuzz run --release "$t" "$corpus" "fuzz/corpus/$t" -- \
-    -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=20 -seed="${FUZZ_SEED:-1}" \
+    -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=1025 -timeout=20 -seed="${FUZZ_SEED:-1}" \
     -artifact_prefix="$artifacts" -print_final_stats=1 >"$log" 2>&1
   rc=$?
   set -e
