@@ -99,6 +99,13 @@ t0=$(date +%s)
 LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q bindings/python/tests
 echo "python package tests took $(( $(date +%s) - t0 )) s"
 
+# The add-on zip carries the package installed above (and its library); the test runs both
+# operators on nefertiti-lowres in headless Blender and measures them against the library.
+step "Blender add-on: zip, install, both operators, Metro against the rebuild"
+t0=$(date +%s)
+bash bindings/blender/tests/run.sh
+echo "blender add-on test took $(( $(date +%s) - t0 )) s"
+
 step "glTF exports: Khronos validator (npm) and Blender headless import"
 bash scripts/export_checks.sh
 

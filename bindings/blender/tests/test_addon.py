@@ -131,14 +131,25 @@ except RuntimeError as e:
     check("is not manifold" in str(e), f"the library's message was not reported: {e}")
 check(len(bpy.data.objects) == n_objects, "a failed operator left an object")
 
-# 4. The evaluated mesh against the scan, next to the library's rebuild of the same map.
-dg = bpy.context.evaluated_depsgraph_get()
-ev = lay.evaluated_get(dg)
-ev_v, ev_t = mesh_arrays(ev.to_mesh())
-ev.to_mesh_clear()
-evaluated = lm.Mesh.from_arrays(ev_v, ev_t)
-control = lm.Mesh.from_arrays(*mesh_arrays(me))
+# 4. Saved and opened again: the map must come from the .blend (the operator's PNG is gone).
+lay_name = lay.name
 with tempfile.TemporaryDirectory() as tmp:
+    blend = os.path.join(tmp, "layered.blend")
+    check(bpy.ops.wm.save_as_mainfile(filepath=blend) == {"FINISHED"}, "save failed")
+    check(bpy.ops.wm.open_mainfile(filepath=blend) == {"FINISHED"}, "open failed")
+    lay = bpy.data.objects[lay_name]
+    me = lay.data
+    img = lay.modifiers["Displace"].texture.image
+    sidecar = bpy.data.texts[f"{lay_name}.displacement.json"]
+    check(img.packed_file is not None and tuple(img.size) == (SIZE, SIZE), "the packed image did not survive a save")
+
+    # 5. The evaluated mesh against the scan, next to the library's rebuild of the same map.
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = lay.evaluated_get(dg)
+    ev_v, ev_t = mesh_arrays(ev.to_mesh())
+    ev.to_mesh_clear()
+    evaluated = lm.Mesh.from_arrays(ev_v, ev_t)
+    control = lm.Mesh.from_arrays(*mesh_arrays(me))
     png = os.path.join(tmp, "displacement.png")
     with open(png, "wb") as f:
         f.write(img.packed_file.data)
