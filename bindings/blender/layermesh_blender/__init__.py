@@ -178,6 +178,8 @@ class LAYERMESH_OT_layered_model(_LayermeshOperator, bpy.types.Operator):
             img.name = f"{name}.displacement"
             img.colorspace_settings.name = "Non-Color"  # codes, not colours
             img.pack()
+            # Not the temporary file: where Unpack writes it, next to the .blend.
+            img.filepath_raw = f"//{name}.displacement.png"
         # The sidecar (scale, offset, atlas) kept in the .blend too, for the library's tools.
         text = bpy.data.texts.new(f"{name}.displacement.json")
         text.write(sidecar)

@@ -110,6 +110,7 @@ sub, disp = lay.modifiers
 check(sub.subdivision_type == "SIMPLE" and sub.levels == LEVEL and sub.render_levels == LEVEL, "subdivision settings")
 img = disp.texture.image
 check(img.packed_file is not None and img.packed_file.size > 0, "displacement image not packed")
+check(img.filepath_raw == f"//{lay.name}.displacement.png", f"image path {img.filepath_raw}")
 check(tuple(img.size) == (SIZE, SIZE) and img.colorspace_settings.name == "Non-Color", "image size or colour space")
 check(disp.texture_coords == "UV" and disp.uv_layer == "layermesh" and disp.direction == "CUSTOM_NORMAL", "displace")
 sidecar = bpy.data.texts.get(f"{lay.name}.displacement.json")
