@@ -6,7 +6,7 @@ bl_info = {
     "author": "layermesh",
     "version": (0, 1, 0),
     "blender": (3, 4, 0),
-    "location": "View3D > Object > layermesh",
+    "location": "View3D > Object menu, and Sidebar > layermesh",
     "description": "Injective decimation and layered models (control mesh + displacement map) of scans",
     "category": "Object",
 }
@@ -86,6 +86,9 @@ def _run(wm, lo, hi, fn):
 
 
 class _LayermeshOperator:
+    """What both operators share: the simplification options, poll, and execute with progress
+    and the library's errors reported; each defines make()."""
+
     bl_options = {"REGISTER", "UNDO"}
 
     faces: IntProperty(name="Target faces", description="Triangles of the control mesh", default=1000, min=4)
@@ -206,13 +209,27 @@ class LAYERMESH_OT_layered_model(_LayermeshOperator, bpy.types.Operator):
         self.report({"INFO"}, f"{control.triangle_count} triangles, {self.size}x{self.size} map")
 
 
+class LAYERMESH_PT_panel(bpy.types.Panel):
+    """The two operators in the 3D viewport's sidebar (N), tab "layermesh"."""
+
+    bl_label = "layermesh"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "layermesh"
+
+    def draw(self, context):
+        col = self.layout.column()
+        col.operator(LAYERMESH_OT_injective_decimate.bl_idname)
+        col.operator(LAYERMESH_OT_layered_model.bl_idname)
+
+
 def _menu(self, context):
     self.layout.separator()
     self.layout.operator(LAYERMESH_OT_injective_decimate.bl_idname)
     self.layout.operator(LAYERMESH_OT_layered_model.bl_idname)
 
 
-_classes = (LAYERMESH_OT_injective_decimate, LAYERMESH_OT_layered_model)
+_classes = (LAYERMESH_OT_injective_decimate, LAYERMESH_OT_layered_model, LAYERMESH_PT_panel)
 
 
 def register():

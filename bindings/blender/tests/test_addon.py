@@ -64,6 +64,7 @@ check(bpy.ops.preferences.addon_install(filepath=zip_path, overwrite=True) == {"
 check(bpy.ops.preferences.addon_enable(module="layermesh_blender") == {"FINISHED"}, "addon_enable failed")
 addon = sys.modules["layermesh_blender"]
 check(os.path.realpath(addon.__file__).startswith(os.path.realpath(scripts)), f"installed at {addon.__file__}")
+check(hasattr(bpy.types, "LAYERMESH_PT_panel"), "the sidebar panel is not registered")
 lm = addon._layermesh()
 print(f"add-on {addon.__file__}, layermesh {lm.__file__}, library {lm.LIBRARY_PATH}")
 
