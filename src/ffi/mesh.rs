@@ -568,13 +568,7 @@ unsafe fn read_typed<S: Copy, T, const N: usize>(
             "{name}: {count} records of stride {stride} overflow the address space"
         )));
     }
-    let mut out = super::args::alloc(count, name)?;
-    let mut all = true;
-    let mut take = |r: [S; N]| {
-        let (v, ok) = convert(r);
-        all &= ok;
-        v
-    };
+    let mut out: Vec<T> = super::args::alloc(count, name)?;
     let base = ptr as *const u8;
     // SAFETY (both reads): record i lies within the caller's array (checked span) and is
     // aligned for S (aligned base, stride a multiple of S's size); only its N values are read.
@@ -582,12 +576,27 @@ unsafe fn read_typed<S: Copy, T, const N: usize>(
         let rec = unsafe { base.add(i * stride) as *const S };
         std::array::from_fn(|c| unsafe { rec.add(c).read() })
     };
+    // Written through the spare capacity with the verdict in a local: accumulated through a
+    // closure passed to Vec::extend, it went to memory on every record and kept the loop from
+    // vectorising (int64 triangles: 41 % of lm_mesh_create_typed).
+    let mut all = true;
+    let spare = &mut out.spare_capacity_mut()[..count];
     if stride == elem {
         let flat = unsafe { std::slice::from_raw_parts(ptr as *const S, count * N) };
-        out.extend(flat.as_chunks::<N>().0.iter().map(|&r| take(r)));
+        for (slot, &r) in spare.iter_mut().zip(flat.as_chunks::<N>().0) {
+            let (v, ok) = convert(r);
+            all &= ok;
+            slot.write(v);
+        }
     } else {
-        out.extend((0..count).map(|i| take(record(i))));
+        for (i, slot) in spare.iter_mut().enumerate() {
+            let (v, ok) = convert(record(i));
+            all &= ok;
+            slot.write(v);
+        }
     }
+    // SAFETY: the loop above wrote all `count` slots (alloc reserved at least that many).
+    unsafe { out.set_len(count) };
     let first_bad = if all { None } else { (0..count).find(|&i| !convert(record(i)).1) };
     Ok((out, first_bad))
 }
@@ -683,6 +692,7 @@ pub unsafe extern "C" fn lm_mesh_create_typed(
         };
         let name = "triangles";
         let (n, s) = (triangle_count, triangle_stride_bytes);
+        let accepts = |r: [u64; 3]| Mesh::accepts_wide_triangle(r, vertex_count);
         let (t, bad): (Vec<[u32; 3]>, Option<usize>) = unsafe {
             match index_type {
                 // packed uint32: lm_mesh_create's own reader.
@@ -690,17 +700,19 @@ pub unsafe extern "C" fn lm_mesh_create_typed(
                     let (t, ok) = read_triangles_screened(triangles as *const u32, n, name, vertex_count)?;
                     (t, if ok { None } else { Some(usize::MAX) })
                 }
-                LM_INDICES_U32 => read_typed::<u32, _, 3>(triangles, n, s, name, |r| (r, true))?,
-                // Branch-free range tests (the OR of the three is in range iff each is), so the
-                // packed loops vectorise.
-                LM_INDICES_I32 => read_typed::<i32, _, 3>(triangles, n, s, name, |[a, b, c]| {
-                    ([a as u32, b as u32, c as u32], (a | b | c) >= 0)
+                // The other types are screened as they are read, widened to u64, with Mesh's
+                // own rule (branch-free, so that the packed loops vectorise).
+                LM_INDICES_U32 => {
+                    read_typed::<u32, _, 3>(triangles, n, s, name, |r| (r, accepts(r.map(u64::from))))?
+                }
+                LM_INDICES_I32 => read_typed::<i32, _, 3>(triangles, n, s, name, |r| {
+                    (r.map(|i| i as u32), accepts(r.map(|i| i64::from(i) as u64)))
                 })?,
-                LM_INDICES_U64 => read_typed::<u64, _, 3>(triangles, n, s, name, |[a, b, c]| {
-                    ([a as u32, b as u32, c as u32], (a | b | c) <= u64::from(u32::MAX))
-                })?,
-                LM_INDICES_I64 => read_typed::<i64, _, 3>(triangles, n, s, name, |[a, b, c]| {
-                    ([a as u32, b as u32, c as u32], ((a | b | c) as u64) <= u64::from(u32::MAX))
+                LM_INDICES_U64 => {
+                    read_typed::<u64, _, 3>(triangles, n, s, name, |r| (r.map(|i| i as u32), accepts(r)))?
+                }
+                LM_INDICES_I64 => read_typed::<i64, _, 3>(triangles, n, s, name, |r| {
+                    (r.map(|i| i as u32), accepts(r.map(|i| i as u64)))
                 })?,
                 other => {
                     return Err(FfiError::invalid(format!(
@@ -710,22 +722,20 @@ pub unsafe extern "C" fn lm_mesh_create_typed(
             }
         };
         if let Some(i) = bad.filter(|&i| i != usize::MAX) {
-            // Name the first index that does not fit a uint32_t, as the caller gave it.
+            // The first refused triangle: an index that does not fit a uint32_t is named here,
+            // as the caller gave it; otherwise Mesh::new names it (out of range or repeated).
             let stride = if s == 0 { 3 * typed_index_size(index_type) } else { s };
             let rec = unsafe { (triangles as *const u8).add(i * stride) };
             let values: [i128; 3] = std::array::from_fn(|c| unsafe { typed_index_read(rec, index_type, c) });
-            let c = values.iter().position(|&v| !(0..=u32::MAX as i128).contains(&v)).unwrap_or(0);
-            let why = if values[c] < 0 { "indices must be >= 0" } else { "above the largest uint32_t index" };
-            return Err(FfiError::new(
-                super::status::LM_STATUS_INVALID_MESH,
-                format!("{name}[{i}] corner {c} is {}: {why}", values[c]),
-            ));
+            if let Some(c) = values.iter().position(|&v| !(0..=u32::MAX as i128).contains(&v)) {
+                let why = if values[c] < 0 { "indices must be >= 0" } else { "above the largest uint32_t index" };
+                return Err(FfiError::new(
+                    super::status::LM_STATUS_INVALID_MESH,
+                    format!("{name}[{i}] corner {c} is {}: {why}", values[c]),
+                ));
+            }
         }
-        // Packed uint32 triangles were screened by their reader (the sentinel says if not).
-        let screened = index_type == LM_INDICES_U32 && (s == 0 || s == 12);
-        let t_ok = bad.is_none() && (screened || Mesh::accepts_triangles(&t, vertex_count));
-        let ok = p_ok && t_ok;
-        give(out_mesh, Mesh::from_screened_parts(p, t, ok)?);
+        give(out_mesh, Mesh::from_screened_parts(p, t, p_ok && bad.is_none())?);
         Ok(())
     })
 }

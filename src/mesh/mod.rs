@@ -67,6 +67,13 @@ impl Mesh {
         ps.iter().fold(true, |all, &p| all & Mesh::accepts_position(p))
     }
 
+    /// [`Mesh::accepts_triangles`] for one triangle whose indices a reader has widened to u64
+    /// (a negative one wraps far above any count), for arrays of wider index types.
+    pub(crate) fn accepts_wide_triangle([a, b, c]: [u64; 3], vertex_count: usize) -> bool {
+        let n = vertex_count as u64;
+        (a < n) & (b < n) & (c < n) & (a != b) & (a != c) & (b != c)
+    }
+
     /// Whether `Mesh::new` accepts every triangle of `ts` for `vertex_count` vertices (every
     /// index in range, no index repeated). Branch-free over the slice, so that it vectorises: a
     /// reader calls it on each block it has just copied, while the block is in cache.
@@ -443,6 +450,8 @@ mod tests {
                     let t = vec![[0, 1, 2], [a, b, c]];
                     let accepted = Mesh::accepts_triangles(&t, n);
                     assert_eq!(accepted, t.iter().all(|t| Mesh::accepts_triangles(&[*t], n)));
+                    let wide = t.iter().all(|t| Mesh::accepts_wide_triangle(t.map(u64::from), n));
+                    assert_eq!(accepted, wide, "{a} {b} {c}");
                     assert_eq!(accepted, Mesh::new(p.clone(), t.clone()).is_ok(), "{a} {b} {c}");
                     assert_eq!(
                         Mesh::from_screened_parts(p.clone(), t.clone(), accepted),

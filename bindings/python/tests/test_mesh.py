@@ -144,6 +144,31 @@ def test_out_of_range_indices():
         lm.Mesh.from_arrays(TET_V, t)
 
 
+@pytest.mark.parametrize("dtype", [np.uint32, np.int32, np.uint64, np.int64])
+@pytest.mark.parametrize("strided", [False, True])
+def test_each_index_type_is_screened_with_the_mesh_rule(dtype, strided):
+    """Every index type is screened as it is read (the packed loops fused with the range
+    and repeat tests): the first refused triangle is named, whatever comes after it."""
+
+    def tris(t):
+        t = np.asarray(t, dtype)
+        if strided:  # every other row of a taller array
+            t = np.repeat(t, 2, axis=0)[::2]
+        return t
+
+    assert lm.Mesh.from_arrays(TET_V, tris(TET_T)).triangle_count == 4
+    t = TET_T.astype(np.int64)
+    t[2] = [3, 0, 3]
+    with pytest.raises(lm.InvalidMesh, match=r"triangles\[2\] uses vertex 3 more than once"):
+        lm.Mesh.from_arrays(TET_V, tris(t))
+    t[3, 1] = 2**32 - 1 if dtype in (np.uint32, np.uint64, np.int64) else 2**31 - 1
+    with pytest.raises(lm.InvalidMesh, match=r"triangles\[2\] uses vertex 3 more than once"):
+        lm.Mesh.from_arrays(TET_V, tris(t))
+    t[2] = TET_T[2]
+    with pytest.raises(lm.InvalidMesh, match=r"triangles\[3\] corner 1 references vertex"):
+        lm.Mesh.from_arrays(TET_V, tris(t))
+
+
 def test_one_million_vertices():
     rng = np.random.default_rng(1)
     v = rng.random((1_000_000, 3), dtype=np.float32)
