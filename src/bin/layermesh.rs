@@ -3,9 +3,11 @@
 use std::collections::HashSet;
 use std::io::IsTerminal;
 use std::ops::ControlFlow;
-use std::path::Path;
+use std::panic::AssertUnwindSafe;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::{DVec3, Vec3};
@@ -15,7 +17,10 @@ use layermesh::fit::{FitData, FitOptions, FitReport, Landmark, Matching, PreAlig
 use layermesh::mesh::{self, Mesh};
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use layermesh::param::{CheckOptions, Param, ParamOptions};
-use layermesh::pipeline::{PipelineOptions, PipelineReport};
+use layermesh::pipeline::{
+    Inputs, Motion, PipelineOptions, PipelineReport, PipelineResult, StageProgress, Template, load_motion,
+    load_scan, load_template, run,
+};
 use layermesh::simplify::{SimplifyOptions, StopReason};
 use serde_json::{Value, json};
 
@@ -52,6 +57,7 @@ Usage:
                       [--faces N] [--map N] [--map-step REL] [--level L] [--metro-samples N]
                       [--fold-samples N] [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]
                       [--threads N] [--json]
+  layermesh batch DIR -o OUTDIR [--jobs N] [the pipeline's options but --scan] [--json]
   layermesh hull RIG.json -o HULL.ply [--resolution N] [--bounds XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX]
                       [--threshold T] [--outside keep|carve] [--smooth N] [--threads N] [--json]
   layermesh demo [-o OUTDIR] [--quick] [--scan-triangles N] [--picture-size N] [--threads N]
@@ -119,6 +125,14 @@ pipeline  the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). 
        pictures (--up: the scan's up axis for the camera, default y) and
        report.json/report.md. A stage that fails stops the run with its name
        and cause; OUTDIR is only written when every stage succeeded.
+batch  the pipeline on every scan in DIR (its .obj, .ply, .gltf and .glb files, in name order,
+       not recursive), each into OUTDIR/<file stem> (a stem already taken gets -2, -3, ...),
+       with the pipeline's options (--template and --motion apply to every scan; keep them out
+       of DIR). --jobs N scans run at a time (default 1: each run already uses every thread)
+       and share one pool of --threads workers (default all cores); the results do not depend
+       on either. A failing scan is reported and the others go on. A line per finished scan on
+       stderr; OUTDIR/batch.json lists every scan (status ok or failed, error, stage, seconds,
+       output directory); the exit status is 1 when any scan failed (see docs/batch.md).
 hull   the visual hull of calibrated silhouettes (paper section 4; docs/hull.md): RIG.json lists
        the views (OpenCV K, R, t or a 3x4 P, optional distortion; image paths relative to the
        rig file). A pixel is foreground when its value (grey, the largest of R, G, B, or the
@@ -252,6 +266,7 @@ const VALUED: &[&str] = &[
     "--threshold",
     "--outside",
     "--smooth",
+    "--jobs",
 ];
 
 fn parse_args(raw: &[String]) -> Result<Args, String> {
@@ -1618,6 +1633,7 @@ fn main() -> ExitCode {
         "fit" => parse_args(&raw[1..]).and_then(|a| fit_cmd(&a)),
         "animate" => parse_args(&raw[1..]).and_then(|a| animate_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "pipeline" => parse_args(&raw[1..]).and_then(|a| pipeline_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "batch" => parse_args(&raw[1..]).and_then(|a| batch_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "hull" => parse_args(&raw[1..]).and_then(|a| hull_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "demo" => parse_args(&raw[1..]).and_then(|a| demo_cmd(&a)).map(|()| ExitCode::SUCCESS),
         other => Err(format!("unknown command '{other}' (try --help)")),
@@ -2061,26 +2077,53 @@ fn report_json(report: &PipelineReport) -> Value {
     v
 }
 
+/// The options `pipeline` and `batch` share: what [`pipeline_options`] and
+/// [`load_template_motion`] read, `--threads` and `--json`.
+const PIPELINE_FLAGS: &[&str] = &[
+    "--template",
+    "--motion",
+    "--faces",
+    "--map",
+    "--map-step",
+    "--level",
+    "--metro-samples",
+    "--fold-samples",
+    "--fold-guard",
+    "--joints",
+    "--picture-size",
+    "--up",
+    "--threads",
+    "--json",
+];
+
+/// `--template` and `--motion`, loaded.
+fn load_template_motion(args: &Args) -> PipelineResult<(Option<Template>, Option<Motion>)> {
+    let template = args.value("--template").map(|t| load_template(Path::new(t))).transpose()?;
+    let motion = args.value("--motion").map(|m| load_motion(Path::new(m))).transpose()?;
+    Ok((template, motion))
+}
+
+/// The pipeline on a loaded scan (`scan_path` names it in the report) into `out`.
+fn run_loaded(
+    scan_path: &str,
+    (scan, bytes): (Mesh, u64),
+    extras: &(Option<Template>, Option<Motion>),
+    options: &PipelineOptions,
+    out: &Path,
+    progress: Option<&dyn StageProgress>,
+) -> PipelineResult<PipelineReport> {
+    let inputs = Inputs {
+        scan: &scan,
+        scan_name: scan_path,
+        scan_bytes: Some(bytes),
+        template: extras.0.as_ref(),
+        motion: extras.1.as_ref(),
+    };
+    run(&inputs, options, out, progress)
+}
+
 fn pipeline_cmd(args: &Args) -> Result<(), String> {
-    use layermesh::pipeline::{Inputs, load_motion, load_scan, load_template, run};
-    args.only(&[
-        "--json",
-        "-o",
-        "--scan",
-        "--template",
-        "--motion",
-        "--faces",
-        "--map",
-        "--map-step",
-        "--level",
-        "--metro-samples",
-        "--fold-samples",
-        "--fold-guard",
-        "--joints",
-        "--picture-size",
-        "--up",
-        "--threads",
-    ])?;
+    args.only(&[PIPELINE_FLAGS, &["-o", "--scan"]].concat())?;
     if !args.positional.is_empty() {
         return Err(format!("pipeline takes options only, found '{}'", args.positional[0]));
     }
@@ -2091,17 +2134,9 @@ fn pipeline_cmd(args: &Args) -> Result<(), String> {
     let bars = StageBars::new();
     let progress = |stage: &'static str, f: f32| bars.report(stage, f);
     let report = layermesh::parallel::with_threads(threads, || {
-        let (scan, bytes) = load_scan(Path::new(scan_path))?;
-        let template = args.value("--template").map(|t| load_template(Path::new(t))).transpose()?;
-        let motion = args.value("--motion").map(|m| load_motion(Path::new(m))).transpose()?;
-        let inputs = Inputs {
-            scan: &scan,
-            scan_name: scan_path,
-            scan_bytes: Some(bytes),
-            template: template.as_ref(),
-            motion: motion.as_ref(),
-        };
-        run(&inputs, &options, Path::new(out), Some(&progress))
+        let scan = load_scan(Path::new(scan_path))?;
+        let extras = load_template_motion(args)?;
+        run_loaded(scan_path, scan, &extras, &options, Path::new(out), Some(&progress))
     })
     .map_err(|e| e.to_string())?
     .map_err(|e| format!("{e}; nothing was written to {out}"))?;
@@ -2109,6 +2144,172 @@ fn pipeline_cmd(args: &Args) -> Result<(), String> {
         println!("{}", report_json(&report));
     } else {
         print_pipeline(&report, "");
+    }
+    Ok(())
+}
+
+/// The scan files of a batch directory (mesh extensions, not hidden, not recursive) in name
+/// order.
+fn batch_scans(dir: &Path) -> Result<Vec<PathBuf>, String> {
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| format!("{}: cannot read directory: {e}", dir.display()))?;
+    let mut scans = Vec::new();
+    for entry in entries {
+        let path = entry.map_err(|e| format!("{}: cannot read directory: {e}", dir.display()))?.path();
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+        if !name.starts_with('.') && ["obj", "ply", "gltf", "glb"].contains(&ext.as_str()) && path.is_file() {
+            scans.push(path);
+        }
+    }
+    scans.sort();
+    Ok(scans)
+}
+
+/// Each scan's output directory name, in order: its file stem, or stem-2, stem-3, ... when an
+/// earlier scan has it (horse.obj and horse.ply go to horse and horse-2).
+fn batch_names(scans: &[PathBuf]) -> Vec<String> {
+    let mut taken = HashSet::new();
+    scans
+        .iter()
+        .map(|p| {
+            let stem = p.file_stem().map_or("scan".into(), |s| s.to_string_lossy().into_owned());
+            let mut name = stem.clone();
+            let mut k = 2;
+            while !taken.insert(name.clone()) {
+                name = format!("{stem}-{k}");
+                k += 1;
+            }
+            name
+        })
+        .collect()
+}
+
+/// What a panic carried, for a failed scan's error message.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    match (panic.downcast_ref::<&str>(), panic.downcast_ref::<String>()) {
+        (Some(s), _) => s.to_string(),
+        (_, Some(s)) => s.clone(),
+        _ => "unknown panic".into(),
+    }
+}
+
+/// `batch DIR -o OUT`: the pipeline on every scan in DIR, `--jobs` at a time; OUT/batch.json.
+fn batch_cmd(args: &Args) -> Result<(), String> {
+    args.only(&[PIPELINE_FLAGS, &["-o", "--jobs"]].concat())?;
+    let [dir] = args.positional.as_slice() else {
+        return Err("batch takes one directory of scans: layermesh batch DIR -o OUTDIR".into());
+    };
+    let out = args.value("-o").ok_or("batch needs -o OUTDIR")?;
+    let options = pipeline_options(args, PipelineOptions::default())?;
+    options.check().map_err(|e| e.to_string())?;
+    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let jobs = args.number::<usize>("--jobs")?.unwrap_or(1);
+    if jobs == 0 {
+        return Err("--jobs must be at least 1".into());
+    }
+    let scans = batch_scans(Path::new(dir))?;
+    if scans.is_empty() {
+        return Err(format!("{dir}: no scan files (.obj, .ply, .gltf, .glb) in it"));
+    }
+    let names = batch_names(&scans);
+    let extras = layermesh::parallel::with_threads(threads, || load_template_motion(args))
+        .map_err(|e| e.to_string())?
+        .map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(out).map_err(|e| format!("{out}: cannot create directory: {e}"))?;
+
+    eprintln!("batch: {} scans in {dir}, {jobs} at a time", scans.len());
+    let start = Instant::now();
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let records: Vec<Mutex<Value>> = scans.iter().map(|_| Mutex::new(Value::Null)).collect();
+    let one_scan = |i: usize| {
+        let scan = scans[i].display().to_string();
+        let scan_out = Path::new(out).join(&names[i]);
+        let t0 = Instant::now();
+        let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
+            layermesh::parallel::with_threads(threads, || {
+                let loaded = load_scan(&scans[i])?;
+                run_loaded(&scan, loaded, &extras, &options, &scan_out, None)
+            })
+        }));
+        let seconds = t0.elapsed().as_secs_f64();
+        let (stage, error) = match result {
+            Ok(Ok(Ok(_))) => (None, None),
+            Ok(Ok(Err(e))) => (Some(e.stage), Some(e.to_string())),
+            Ok(Err(e)) => (None, Some(e.to_string())),
+            Err(panic) => (None, Some(format!("internal error: {}", panic_message(&*panic)))),
+        };
+        let done = finished.fetch_add(1, Ordering::Relaxed) + 1;
+        let n = scans.len();
+        match &error {
+            None => eprintln!("batch: [{done}/{n}] {scan}: ok in {seconds:.2} s -> {}", scan_out.display()),
+            Some(e) => eprintln!("batch: [{done}/{n}] {scan}: failed after {seconds:.2} s: {e}"),
+        }
+        let status = if error.is_none() { "ok" } else { "failed" };
+        *records[i].lock().unwrap_or_else(|e| e.into_inner()) = json!({
+            "scan": scan, "status": status, "stage": stage, "error": error, "seconds": seconds,
+            "out_dir": scan_out.display().to_string(),
+        });
+    };
+    std::thread::scope(|s| {
+        for _ in 0..jobs.min(scans.len()) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= scans.len() {
+                        break;
+                    }
+                    one_scan(i);
+                }
+            });
+        }
+    });
+
+    let records: Vec<Value> =
+        records.into_iter().map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
+    let failed = records.iter().filter(|r| r["status"] != "ok").count();
+    let summary = json!({
+        "generator": format!("layermesh batch {}", env!("CARGO_PKG_VERSION")),
+        "dir": dir, "out_dir": out, "jobs": jobs, "threads": threads,
+        "scans": records, "ok": scans.len() - failed, "failed": failed,
+        "seconds": start.elapsed().as_secs_f64(),
+    });
+    let path = Path::new(out).join("batch.json");
+    let staged = Path::new(out).join(".batch.json.partial");
+    let text = serde_json::to_string_pretty(&summary).expect("JSON values serialise");
+    std::fs::write(&staged, text + "\n")
+        .and_then(|()| std::fs::rename(&staged, &path))
+        .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+    if args.has("--json") {
+        println!("{summary}");
+    } else {
+        for r in summary["scans"].as_array().expect("scans") {
+            let (status, seconds, scan) = (&r["status"], r["seconds"].as_f64().unwrap_or(0.0), &r["scan"]);
+            match r["error"].as_str() {
+                None => println!(
+                    "{:<6} {seconds:8.2} s  {} -> {}",
+                    status.as_str().unwrap_or(""),
+                    scan.as_str().unwrap_or(""),
+                    r["out_dir"].as_str().unwrap_or("")
+                ),
+                Some(e) => println!(
+                    "{:<6} {seconds:8.2} s  {}: {e}",
+                    status.as_str().unwrap_or(""),
+                    scan.as_str().unwrap_or("")
+                ),
+            }
+        }
+        println!(
+            "{} scans, {} ok, {failed} failed, in {:.2} s; summary in {}",
+            scans.len(),
+            scans.len() - failed,
+            summary["seconds"].as_f64().unwrap_or(0.0),
+            path.display()
+        );
+    }
+    if failed > 0 {
+        return Err(format!("{failed} of {} scans failed (see {})", scans.len(), path.display()));
     }
     Ok(())
 }

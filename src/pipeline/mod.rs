@@ -141,6 +141,14 @@ impl Default for PipelineOptions {
     }
 }
 
+impl PipelineOptions {
+    /// The checks [`run`] starts with (errors name the stage `options`), for a caller that runs
+    /// many scans with the same options and would rather refuse bad ones once.
+    pub fn check(&self) -> PipelineResult<()> {
+        stages::check_options(self).map_err(at("options"))
+    }
+}
+
 /// Progress by stage: `fraction` in [0, 1] of the named stage.
 pub trait StageProgress: Sync {
     fn report(&self, stage: &'static str, fraction: f32);
