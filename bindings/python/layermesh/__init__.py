@@ -744,13 +744,9 @@ _PIPELINE_ALIASES = {"threads": "num_threads", "template": "template_path", "mot
                      "map": "map_size", "joints": "chain_joints"}
 
 
-def pipeline(scan: PathLike, out_dir: PathLike, *, progress: Progress = None, **options: Any) -> Any:
-    """Runs the whole pipeline (``layermesh pipeline --scan SCAN -o OUT_DIR``). `options` are
-    LmPipelineOptions fields (faces, map_size, level, metro_samples, fold_samples,
-    chain_joints, picture_size, cycle_seconds, cycle_degrees, up, animation_pictures,
-    num_threads, fold_guard, template_path, motion_path, map_step; also threads, template,
-    motion, map, joints). Returns the PipelineReport (the C struct's fields); its ``.json``
-    is the full report.json as a dict, which is what ``layermesh pipeline --json`` prints."""
+def _pipeline_options(options: Dict[str, Any]) -> Tuple[Any, list]:
+    """pipeline()'s keyword options as an LmPipelineOptions, and the byte strings it points to
+    (keep them alive for the call). Unknown names raise InvalidArgument."""
     o = _lib.lm_pipeline_options_default()
     names = {n for n, _ in _abi.LmPipelineOptions._fields_} - {"size"}
     keep = []
@@ -764,6 +760,17 @@ def pipeline(scan: PathLike, out_dir: PathLike, *, progress: Progress = None, **
         elif k == "up":
             v = (c_double * 3)(*[float(x) for x in v])
         setattr(o, k, v)
+    return o, keep
+
+
+def pipeline(scan: PathLike, out_dir: PathLike, *, progress: Progress = None, **options: Any) -> Any:
+    """Runs the whole pipeline (``layermesh pipeline --scan SCAN -o OUT_DIR``). `options` are
+    LmPipelineOptions fields (faces, map_size, level, metro_samples, fold_samples,
+    chain_joints, picture_size, cycle_seconds, cycle_degrees, up, animation_pictures,
+    num_threads, fold_guard, template_path, motion_path, map_step; also threads, template,
+    motion, map, joints). Returns the PipelineReport (the C struct's fields); its ``.json``
+    is the full report.json as a dict, which is what ``layermesh pipeline --json`` prints."""
+    o, _keep = _pipeline_options(options)
     rep = _new(_abi.LmPipelineReport)
     scan_b, out_b = _path(scan), _path(out_dir)
     _ffi.run("lm_pipeline_run", progress, lambda fn: (scan_b, out_b, byref(o), fn, None, byref(rep)))
@@ -1259,3 +1266,6 @@ def export_gltf(
     img = None if displacement is None else _f32(displacement, "displacement", 2)
     h, w = (0, 0) if img is None else img.shape
     _ffi.call("lm_export_gltf", _path(path), skin, detail, motion, atlas, _addr(img), w, h)
+
+
+from . import batch  # noqa: E402  (layermesh.batch.run; imports Dask only when given a client)
