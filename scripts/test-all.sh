@@ -39,7 +39,7 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 
 step "python packages"
-python3 -m pip install --quiet --disable-pip-version-check numpy pytest pymeshlab trimesh
+python3 -m pip install --quiet --disable-pip-version-check numpy pytest pymeshlab trimesh dask distributed
 
 step "format and lints"
 cargo fmt --all -- --check
@@ -94,7 +94,7 @@ echo "sanitizers took $(( $(date +%s) - t0 )) s"
 step "metro cross-check against pymeshlab"
 LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q -s tests/python
 
-step "python package tests (bindings/python/tests; installed before cargo test)"
+step "python package tests (bindings/python/tests, with layermesh.batch on a Dask LocalCluster; installed before cargo test)"
 t0=$(date +%s)
 LAYERMESH_BIN="$PWD/target/release/layermesh" python3 -m pytest -q bindings/python/tests
 echo "python package tests took $(( $(date +%s) - t0 )) s"
