@@ -1,7 +1,8 @@
 """layermesh.batch.run: three scans and a corrupt one on a Dask LocalCluster with 2 worker
 processes, and in the local process pool, against serial layermesh.pipeline runs: the same
 reports (but for wall times) and byte-identical files; the corrupt scan is a failure record
-with the library's message and loses nothing else."""
+with the library's message, and on Dask a task whose worker dies is a KilledWorker record;
+neither loses anything else."""
 import json
 import logging
 import os
@@ -56,8 +57,10 @@ def serial(scans, tmp_path_factory):
     return {s: (d, lm.pipeline(s, d, **OPTS).json) for s, d in zip(scans[:3], dirs)}
 
 
-def check(results, scans, serial, out):
-    assert [r.scan for r in results] == scans  # input order, whatever finished first
+def check(results, scans, serial, out, killed=0):
+    """The first three results equal the serial runs, the fourth is the corrupt scan's
+    failure; `killed` more are tasks whose worker died."""
+    assert [r.scan for r in results[:4]] == scans  # input order, whatever finished first
     for r in results[:3]:
         assert r.ok and r.error is None and r.seconds > 0, r
         ref_dir, ref = serial[r.scan]
@@ -71,22 +74,45 @@ def check(results, scans, serial, out):
     assert "broken.ply" in bad.error and "element vertex has no property x" in bad.error, bad.error
     assert not os.path.exists(bad.out_dir)
     summary = json.load(open(os.path.join(out, "batch.json")))
-    assert (summary["ok"], summary["failed"]) == (3, 1)
+    assert (summary["ok"], summary["failed"]) == (3, 1 + killed)
     assert [(s["scan"], s["status"], s["out_dir"]) for s in summary["scans"]] == [
         (r.scan, "ok" if r.ok else "failed", r.out_dir) for r in results]
     assert summary["scans"][3]["error"] == bad.error and summary["scans"][3]["stage"] == "load"
 
 
+class Sabotaged:
+    """A Dask client whose task for `doomed` kills its worker process instead of running, once
+    every task submitted before it has finished (so its death takes no other task with it:
+    a result it held is recomputed elsewhere)."""
+
+    def __init__(self, client, doomed):
+        self.client, self.doomed, self.scheduler, self.submitted = client, doomed, client.scheduler, []
+
+    def submit(self, fn, scan, *args, **kwargs):
+        if scan == self.doomed:
+            return self.client.submit(lambda *earlier: os._exit(1), *self.submitted, **kwargs)
+        self.submitted.append(self.client.submit(fn, scan, *args, **kwargs))
+        return self.submitted[-1]
+
+
 def test_batch_on_a_dask_local_cluster_equals_serial_runs(scans, serial, tmp_path):
+    import dask
     import distributed  # a test dependency (scripts/test-all.sh installs dask and distributed)
 
+    doomed = str(tmp_path / "doomed.obj")  # its task kills its worker: a KilledWorker result
     seen = []
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                  silence_logs=logging.ERROR) as cluster, distributed.Client(cluster) as client:
-        results = lm.batch.run(scans, tmp_path, client=client, progress=seen.append, **OPTS)
+    # No retries: the doomed task fails at its worker's first death.
+    config = {"distributed.scheduler.allowed-failures": 0}
+    with dask.config.set(config), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                     silence_logs=logging.CRITICAL) as cluster, \
+            distributed.Client(cluster) as client:
         assert len(set(client.run(os.getpid).values())) == 2  # two worker processes
-    check(results, scans, serial, tmp_path)
-    assert sorted(r.scan for r in seen) == sorted(scans)
+        results = lm.batch.run(scans + [doomed], tmp_path / "out", client=Sabotaged(client, doomed),
+                               progress=seen.append, **OPTS)
+    check(results, scans, serial, tmp_path / "out", killed=1)
+    assert results[4].error_type == "KilledWorker" and results[4].report is None, results[4]
+    assert sorted(r.scan for r in seen) == sorted(scans + [doomed])
 
 
 def test_batch_in_a_process_pool_equals_serial_runs(scans, serial, tmp_path):
