@@ -98,7 +98,7 @@ def run(
     and layermesh must be installed on every worker. Without one the scans run in a local
     process pool of `max_workers` processes (default: as many as cores, at most one per scan;
     started with "spawn": a forked child would inherit the library's thread pools without
-    their threads).
+    their threads; so a script calling this must do it under ``if __name__ == "__main__":``).
 
     `pipeline_options` go to :func:`layermesh.pipeline` unchanged (faces, map_size, level,
     up, template, motion, threads, ...). Threads: the results do not depend on them. In the
