@@ -2194,6 +2194,38 @@ fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
     }
 }
 
+/// How one scan of a batch ended.
+struct BatchRecord {
+    scan: String,
+    out_dir: String,
+    seconds: f64,
+    /// The stage that failed (None outside a stage) and the message; None when it succeeded.
+    failure: Option<(Option<&'static str>, String)>,
+}
+
+impl BatchRecord {
+    /// The scan's entry in batch.json.
+    fn json(&self) -> Value {
+        let (stage, error) = match &self.failure {
+            Some((stage, error)) => (*stage, Some(error)),
+            None => (None, None),
+        };
+        let status = if self.failure.is_none() { "ok" } else { "failed" };
+        json!({
+            "scan": self.scan, "status": status, "stage": stage, "error": error,
+            "seconds": self.seconds, "out_dir": self.out_dir,
+        })
+    }
+
+    /// "SCAN: ok in 1.23 s -> OUT/a" or "SCAN: failed after 0.01 s: stage 'load': ...".
+    fn line(&self) -> String {
+        match &self.failure {
+            None => format!("{}: ok in {:.2} s -> {}", self.scan, self.seconds, self.out_dir),
+            Some((_, error)) => format!("{}: failed after {:.2} s: {error}", self.scan, self.seconds),
+        }
+    }
+}
+
 /// `batch DIR -o OUT`: the pipeline on every scan in DIR, `--jobs` at a time; OUT/batch.json.
 fn batch_cmd(args: &Args) -> Result<(), String> {
     args.only(&[PIPELINE_FLAGS, &["-o", "--jobs"]].concat())?;
@@ -2220,38 +2252,29 @@ fn batch_cmd(args: &Args) -> Result<(), String> {
 
     eprintln!("batch: {} scans in {dir}, {jobs} at a time", scans.len());
     let start = Instant::now();
-    let next = AtomicUsize::new(0);
-    let finished = AtomicUsize::new(0);
-    let records: Vec<Mutex<Value>> = scans.iter().map(|_| Mutex::new(Value::Null)).collect();
-    let one_scan = |i: usize| {
+    let run_one = |i: usize| {
         let scan = scans[i].display().to_string();
         let scan_out = Path::new(out).join(&names[i]);
         let t0 = Instant::now();
+        // Every scan's jobs share the pool of `threads` workers (one pool per count).
         let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
             layermesh::parallel::with_threads(threads, || {
                 let loaded = load_scan(&scans[i])?;
                 run_loaded(&scan, loaded, &extras, &options, &scan_out, None)
             })
         }));
-        let seconds = t0.elapsed().as_secs_f64();
-        let (stage, error) = match result {
-            Ok(Ok(Ok(_))) => (None, None),
-            Ok(Ok(Err(e))) => (Some(e.stage), Some(e.to_string())),
-            Ok(Err(e)) => (None, Some(e.to_string())),
-            Err(panic) => (None, Some(format!("internal error: {}", panic_message(&*panic)))),
+        let failure = match result {
+            Ok(Ok(Ok(_))) => None,
+            Ok(Ok(Err(e))) => Some((Some(e.stage), e.to_string())),
+            Ok(Err(e)) => Some((None, e.to_string())),
+            Err(panic) => Some((None, format!("internal error: {}", panic_message(&*panic)))),
         };
-        let done = finished.fetch_add(1, Ordering::Relaxed) + 1;
-        let n = scans.len();
-        match &error {
-            None => eprintln!("batch: [{done}/{n}] {scan}: ok in {seconds:.2} s -> {}", scan_out.display()),
-            Some(e) => eprintln!("batch: [{done}/{n}] {scan}: failed after {seconds:.2} s: {e}"),
-        }
-        let status = if error.is_none() { "ok" } else { "failed" };
-        *records[i].lock().unwrap_or_else(|e| e.into_inner()) = json!({
-            "scan": scan, "status": status, "stage": stage, "error": error, "seconds": seconds,
-            "out_dir": scan_out.display().to_string(),
-        });
+        let seconds = t0.elapsed().as_secs_f64();
+        BatchRecord { scan, out_dir: scan_out.display().to_string(), seconds, failure }
     };
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let records: Vec<Mutex<Option<BatchRecord>>> = scans.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|s| {
         for _ in 0..jobs.min(scans.len()) {
             s.spawn(|| {
@@ -2260,20 +2283,26 @@ fn batch_cmd(args: &Args) -> Result<(), String> {
                     if i >= scans.len() {
                         break;
                     }
-                    one_scan(i);
+                    let record = run_one(i);
+                    let done = finished.fetch_add(1, Ordering::Relaxed) + 1;
+                    eprintln!("batch: [{done}/{}] {}", scans.len(), record.line());
+                    *records[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(record);
                 }
             });
         }
     });
+    let records: Vec<BatchRecord> = records
+        .into_iter()
+        .map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner()).expect("every scan ran"))
+        .collect();
 
-    let records: Vec<Value> =
-        records.into_iter().map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
-    let failed = records.iter().filter(|r| r["status"] != "ok").count();
+    let failed = records.iter().filter(|r| r.failure.is_some()).count();
+    let seconds = start.elapsed().as_secs_f64();
     let summary = json!({
         "generator": format!("layermesh batch {}", env!("CARGO_PKG_VERSION")),
         "dir": dir, "out_dir": out, "jobs": jobs, "threads": threads,
-        "scans": records, "ok": scans.len() - failed, "failed": failed,
-        "seconds": start.elapsed().as_secs_f64(),
+        "scans": records.iter().map(BatchRecord::json).collect::<Vec<_>>(),
+        "ok": records.len() - failed, "failed": failed, "seconds": seconds,
     });
     let path = Path::new(out).join("batch.json");
     let staged = Path::new(out).join(".batch.json.partial");
@@ -2284,32 +2313,18 @@ fn batch_cmd(args: &Args) -> Result<(), String> {
     if args.has("--json") {
         println!("{summary}");
     } else {
-        for r in summary["scans"].as_array().expect("scans") {
-            let (status, seconds, scan) = (&r["status"], r["seconds"].as_f64().unwrap_or(0.0), &r["scan"]);
-            match r["error"].as_str() {
-                None => println!(
-                    "{:<6} {seconds:8.2} s  {} -> {}",
-                    status.as_str().unwrap_or(""),
-                    scan.as_str().unwrap_or(""),
-                    r["out_dir"].as_str().unwrap_or("")
-                ),
-                Some(e) => println!(
-                    "{:<6} {seconds:8.2} s  {}: {e}",
-                    status.as_str().unwrap_or(""),
-                    scan.as_str().unwrap_or("")
-                ),
-            }
+        for r in &records {
+            println!("{}", r.line());
         }
         println!(
-            "{} scans, {} ok, {failed} failed, in {:.2} s; summary in {}",
-            scans.len(),
-            scans.len() - failed,
-            summary["seconds"].as_f64().unwrap_or(0.0),
+            "{} scans, {} ok, {failed} failed, in {seconds:.2} s; summary in {}",
+            records.len(),
+            records.len() - failed,
             path.display()
         );
     }
     if failed > 0 {
-        return Err(format!("{failed} of {} scans failed (see {})", scans.len(), path.display()));
+        return Err(format!("{failed} of {} scans failed (see {})", records.len(), path.display()));
     }
     Ok(())
 }
