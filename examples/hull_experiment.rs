@@ -74,7 +74,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     picture.save_png(&out.join("silhouette_front.png"))?;
 
-    println!("\nMetro against the true body (first: the row's mesh -> body; relative to the body's diagonal {diagonal:.3})");
+    println!(
+        "\nMetro against the true body (first: the row's mesh -> body; relative to the body's diagonal {diagonal:.3})"
+    );
     println!("| model | mean -> / <- | RMS -> / <- | Hausdorff |");
     println!("|---|---|---|---|");
     println!("| visual hull | {} |", figures(&measure(&hull, &body)?, diagonal));
@@ -136,7 +138,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         let t = Instant::now();
         let r = pipeline::run(&inputs, &PipelineOptions::default(), &out.join("pipeline"), None)?;
-        println!("\npipeline on the hull: {:.1} s, pictures in {}", t.elapsed().as_secs_f64(), r.out_dir.display());
+        println!(
+            "\npipeline on the hull: {:.1} s, pictures in {}",
+            t.elapsed().as_secs_f64(),
+            r.out_dir.display()
+        );
     }
     Ok(())
 }

@@ -830,7 +830,10 @@ mod tests {
                 (ImageFormat::Png16, png_header_only(w, h)),
             ] {
                 let e = read(format, &image, w, h).unwrap_err();
-                assert!(matches!(&e, Error::Unsupported(m) if m.contains("too large to read")), "{w} x {h}: {e}");
+                assert!(
+                    matches!(&e, Error::Unsupported(m) if m.contains("too large to read")),
+                    "{w} x {h}: {e}"
+                );
             }
         }
         // At the bound the header passes and the PNG fails for want of data, not of size.

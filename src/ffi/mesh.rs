@@ -728,7 +728,8 @@ pub unsafe extern "C" fn lm_mesh_create_typed(
             let rec = unsafe { (triangles as *const u8).add(i * stride) };
             let values: [i128; 3] = std::array::from_fn(|c| unsafe { typed_index_read(rec, index_type, c) });
             if let Some(c) = values.iter().position(|&v| !(0..=u32::MAX as i128).contains(&v)) {
-                let why = if values[c] < 0 { "indices must be >= 0" } else { "above the largest uint32_t index" };
+                let why =
+                    if values[c] < 0 { "indices must be >= 0" } else { "above the largest uint32_t index" };
                 return Err(FfiError::new(
                     super::status::LM_STATUS_INVALID_MESH,
                     format!("{name}[{i}] corner {c} is {}: {why}", values[c]),
