@@ -5,7 +5,7 @@
 //! against the true body and against the hull (Metro both ways, relative to the body's
 //! diagonal): the shape-constrained fit (the pipeline's), closest-point matching, and both with
 //! the shape term almost off, to show what the shape constraints do where the hull is ambiguous.
-//! Writes the hull, the fitted models and one silhouette picture to OUT_DIR; with `--pipeline`,
+//! Writes the hull, the fitted models, their pictures and the front silhouette to OUT_DIR; with `--pipeline`,
 //! also runs the whole pipeline (hull as the scan, CesiumMan, the CMU clip) into OUT_DIR/pipeline
 //! for its pictures (control, animation frames).
 //!
@@ -23,6 +23,7 @@ use layermesh::hull::{HullOptions, visual_hull};
 use layermesh::mesh::io::{load, save};
 use layermesh::metro::{MetroOptions, MetroReport, metro};
 use layermesh::pipeline::{self, Inputs, PipelineOptions};
+use layermesh::render::{View, render};
 
 /// One line of the table: mean / RMS both ways and the Hausdorff distance, of the diagonal.
 fn figures(m: &MetroReport, diagonal: f64) -> String {
@@ -66,6 +67,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         t.elapsed().as_secs_f64()
     );
     save(&hull, &out.join("hull.ply"))?;
+    render(&hull, None, &View::default(), 480, 480)?.save_png(&out.join("hull.png"))?;
+    render(&body, None, &View::default(), 480, 480)?.save_png(&out.join("body.png"))?;
     let front = &silhouettes[2];
     let picture = layermesh::render::Image {
         width: front.width,
@@ -117,6 +120,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (fitted, f) = fit(&posed, &FitData::from_mesh(&hull), options, None)?;
         let seconds = t.elapsed().as_secs_f64();
         save(&fitted, &out.join(file))?;
+        let picture = render(&fitted, None, &View::default(), 480, 480)?;
+        picture.save_png(&out.join(file.replace(".obj", ".png")))?;
         println!("| {name} | {} |", figures(&measure(&fitted, &body)?, diagonal));
         against_hull.push((name, measure(&fitted, &hull)?, f.iterations, f.converged, seconds));
     }
@@ -125,6 +130,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("|---|---|---|---|---|---|");
     for (name, m, iterations, converged, seconds) in &against_hull {
         println!("| {name} | {} | {iterations} ({converged}) | {seconds:.1} |", figures(m, diagonal));
+    }
+
+    // The same four fits onto the true body itself (the template path on a scan), posed the
+    // same way: what the matching does where the data is exact.
+    let points: Vec<DVec3> = body.positions().iter().map(|v| v.as_dvec3()).collect();
+    let (posed_on_body, _, _) =
+        pose_to_data(&mesh, &template.skeleton, &weights, &points, &Default::default())?;
+    println!("\nThe same fits onto the true body itself (first: fitted -> body)");
+    println!("| model | mean -> / <- | RMS -> / <- | Hausdorff |");
+    println!("|---|---|---|---|");
+    for (name, file, options) in &variants {
+        let options = FitOptions { initial_sigma: Some(0.03 * diagonal), ..options.clone() };
+        let (fitted, _) = fit(&posed_on_body, &FitData::from_mesh(&body), &options, None)?;
+        let file = file.replace("fit_", "body_fit_");
+        save(&fitted, &out.join(&file))?;
+        render(&fitted, None, &View::default(), 480, 480)?
+            .save_png(&out.join(file.replace(".obj", ".png")))?;
+        println!("| {name} | {} |", figures(&measure(&fitted, &body)?, diagonal));
     }
 
     if run_pipeline {
