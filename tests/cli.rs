@@ -1182,7 +1182,43 @@ fn pipeline_json_reports_every_stage_and_level() {
     let written: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(written["levels"], v["levels"]);
+    // Progress to a log (stderr is a pipe here): at most one line a second per stage.
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    for stage in v["stages"].as_array().unwrap() {
+        let (name, seconds) = (stage["name"].as_str().unwrap(), stage["seconds"].as_f64().unwrap());
+        let lines =
+            stderr.lines().filter(|l| l.starts_with(&format!("{name}: ")) && l.ends_with('%')).count();
+        assert!(lines as f64 <= seconds.floor(), "{lines} lines for {name} in {seconds} s:\n{stderr}");
+    }
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn each_command_answers_help_with_its_own_usage() {
+    for (cmd, synopsis, description) in [
+        ("pipeline", "layermesh pipeline --scan SCAN -o OUTDIR", "pipeline  the whole pipeline on SCAN"),
+        ("batch", "layermesh batch DIR -o OUTDIR", "batch  the pipeline on every scan in DIR"),
+        ("fit", "layermesh fit TEMPLATE DATA -o FITTED.obj", "fit    shape-constrained fit"),
+        ("hull", "layermesh hull RIG.json -o HULL.ply", "hull   the visual hull"),
+    ] {
+        for flag in ["--help", "-h"] {
+            let out = bin().args([cmd, flag]).output().unwrap();
+            assert_eq!(exit_code(&out), Some(0), "{cmd} {flag}");
+            let text = String::from_utf8_lossy(&out.stdout);
+            assert!(text.starts_with("Usage:\n  ") && text.contains(synopsis), "{cmd}: {text}");
+            assert!(text.contains(description) && text.contains("Input meshes are"), "{cmd}: {text}");
+            // Only this command: no other command's synopsis or description.
+            let others =
+                text.lines().filter(|l| l.starts_with("  layermesh ") && !l.contains(synopsis)).count();
+            assert_eq!(others, 0, "{cmd}: {text}");
+            assert!(!text.contains("metro  Metro-style") || cmd == "metro", "{cmd}: {text}");
+        }
+    }
+    // With other arguments, --help still wins; an unknown command stays an error.
+    let out = bin().args(["metro", "a.ply", "--help"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("layermesh metro A B"));
+    let out = bin().args(["frobnicate", "--help"]).output().unwrap();
+    assert_eq!(exit_code(&out), Some(1));
 }
 
 /// A sphere's silhouettes in four generated views, as a rig file in `dir`.

@@ -410,28 +410,42 @@ fn info(args: &Args) -> Result<(), String> {
 }
 
 /// A one-line progress bar on stderr when it is a terminal; otherwise nothing, or with
-/// [`Bar::with_lines`] a plain line every 10 %.
+/// [`Bar::with_lines`] a plain percentage line at most once a second.
 struct Bar {
     label: &'static str,
     tty: bool,
     lines: bool,
     last: Mutex<i32>,
+    /// Without a terminal: when the bar started or last printed a line.
+    last_line: Mutex<Instant>,
 }
+
+/// Without a terminal, a bar prints at most one line per this many seconds (logs stay short:
+/// a stage shorter than this prints none).
+const LINE_INTERVAL_SECONDS: f64 = 1.0;
 
 impl Bar {
     fn new(label: &'static str) -> Bar {
-        Bar { label, tty: std::io::stderr().is_terminal(), lines: false, last: Mutex::new(-1) }
+        Bar {
+            label,
+            tty: std::io::stderr().is_terminal(),
+            lines: false,
+            last: Mutex::new(-1),
+            last_line: Mutex::new(Instant::now()),
+        }
     }
     fn with_lines(label: &'static str) -> Bar {
         Bar { lines: true, ..Bar::new(label) }
     }
     fn report(&self, f: f32) -> ControlFlow<()> {
         if !self.tty && self.lines {
-            let tenth = (f * 10.0) as i32;
+            let pct = (f * 100.0) as i32;
             let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
-            if tenth > *last {
-                *last = tenth;
-                eprintln!("{}: {:3}%", self.label, 10 * tenth);
+            let mut last_line = self.last_line.lock().unwrap_or_else(|e| e.into_inner());
+            if pct > *last && last_line.elapsed().as_secs_f64() >= LINE_INTERVAL_SECONDS {
+                *last = pct;
+                *last_line = Instant::now();
+                eprintln!("{}: {pct:3}%", self.label);
             }
         }
         if self.tty {
@@ -1608,6 +1622,44 @@ fn default_sigpipe() {
 #[cfg(not(unix))]
 fn default_sigpipe() {}
 
+/// `layermesh CMD --help`: CMD's lines of the usage, its description and the notes that apply
+/// to every command, cut from [`usage`]; None for an unknown command.
+fn command_help(cmd: &str) -> Option<String> {
+    let text = usage();
+    let (usage_start, description_start) = (format!("  layermesh {cmd} "), format!("{cmd} "));
+    let (mut synopsis, mut description) = (Vec::new(), Vec::new());
+    let mut into: Option<&mut Vec<&str>> = None;
+    let mut notes = false;
+    let mut common = Vec::new();
+    for line in text.lines() {
+        // Continuation lines are indented by seven spaces or more; a command's first lines are
+        // "  layermesh CMD ..." in the synopsis and "CMD  ..." in the descriptions.
+        if line.starts_with("       ") {
+            if let Some(v) = into.as_mut() {
+                v.push(line);
+            }
+            continue;
+        }
+        into = None;
+        if line.starts_with(&usage_start) {
+            synopsis.push(line);
+            into = Some(&mut synopsis);
+        } else if line.starts_with(&description_start) {
+            description.push(line);
+            into = Some(&mut description);
+        } else if line.starts_with("Input meshes") {
+            notes = true;
+        }
+        if notes {
+            common.push(line);
+        }
+    }
+    if synopsis.is_empty() {
+        return None;
+    }
+    Some(format!("Usage:\n{}\n\n{}\n\n{}", synopsis.join("\n"), description.join("\n"), common.join("\n")))
+}
+
 fn main() -> ExitCode {
     default_sigpipe();
     let raw: Vec<String> = std::env::args().skip(1).collect();
@@ -1622,6 +1674,10 @@ fn main() -> ExitCode {
         }
         "--version" | "-V" => {
             println!("layermesh {}", env!("CARGO_PKG_VERSION"));
+            return ExitCode::SUCCESS;
+        }
+        _ if raw[1..].iter().any(|a| a == "--help" || a == "-h") && command_help(cmd).is_some() => {
+            println!("{}", command_help(cmd).unwrap_or_default());
             return ExitCode::SUCCESS;
         }
         "info" => parse_args(&raw[1..]).and_then(|a| info(&a)).map(|()| ExitCode::SUCCESS),

@@ -1,5 +1,5 @@
-//! Injectivity and fold tests of a mapped detail mesh (DESIGN.md, "injectivity is more than
-//! eq 10").
+//! Injectivity and fold tests of a mapped detail mesh (injectivity is more than eq 10: the
+//! README's "Normal-volume parameterisation" says why).
 //!
 //! Per detail triangle (x_i, x_j, x_k) with base points p = (eq 5) on the control surface:
 //! - unmapped vertex: a vertex with status `Outside` (the other tests are then not evaluated);

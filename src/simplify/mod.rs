@@ -1,6 +1,7 @@
 //! Control-mesh generation (paper section 2.5): edge-collapse simplification prioritised by the
 //! quadric error metric, constrained so that the normal-volume mapping of every original vertex
-//! onto the current mesh stays injective (eq 10 plus the orientation test of DESIGN.md).
+//! onto the current mesh stays injective (eq 10 plus the orientation test: `param::check`, and the
+//! README's "Normal-volume parameterisation").
 //!
 //! Variant: Garland-Heckbert plane quadrics, area-weighted, with optimal placement (the
 //! minimiser of the summed quadric when its 3x3 system is well conditioned, else the best of the
