@@ -6,6 +6,9 @@ use std::process::{Command, Output};
 
 use glam::Vec3;
 use layermesh::Mesh;
+
+mod common;
+use common::icosphere;
 use serde_json::Value;
 
 fn bin() -> Command {
@@ -23,67 +26,11 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// A lumpy sphere: the icosahedron subdivided `levels` times, radius 1 + `bump` * a few waves.
+/// A lumpy sphere: `icosphere(levels)`, radius 1 + `bump` * a few waves.
 fn lumpy(levels: u32, bump: f32) -> Mesh {
-    let g = (1.0 + 5f32.sqrt()) / 2.0;
-    let mut p: Vec<Vec3> = [
-        [-1.0, g, 0.0],
-        [1.0, g, 0.0],
-        [-1.0, -g, 0.0],
-        [1.0, -g, 0.0],
-        [0.0, -1.0, g],
-        [0.0, 1.0, g],
-        [0.0, -1.0, -g],
-        [0.0, 1.0, -g],
-        [g, 0.0, -1.0],
-        [g, 0.0, 1.0],
-        [-g, 0.0, -1.0],
-        [-g, 0.0, 1.0],
-    ]
-    .iter()
-    .map(|&v| Vec3::from(v).normalize())
-    .collect();
-    let mut t: Vec<[u32; 3]> = vec![
-        [0, 11, 5],
-        [0, 5, 1],
-        [0, 1, 7],
-        [0, 7, 10],
-        [0, 10, 11],
-        [1, 5, 9],
-        [5, 11, 4],
-        [11, 10, 2],
-        [10, 7, 6],
-        [7, 1, 8],
-        [3, 9, 4],
-        [3, 4, 2],
-        [3, 2, 6],
-        [3, 6, 8],
-        [3, 8, 9],
-        [4, 9, 5],
-        [2, 4, 11],
-        [6, 2, 10],
-        [8, 6, 7],
-        [9, 8, 1],
-    ];
-    for _ in 0..levels {
-        let mut mid = std::collections::HashMap::new();
-        let mut split = |a: u32, b: u32, p: &mut Vec<Vec3>| {
-            *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
-                p.push(((p[a as usize] + p[b as usize]) / 2.0).normalize());
-                p.len() as u32 - 1
-            })
-        };
-        let mut next = Vec::with_capacity(4 * t.len());
-        for &[a, b, c] in &t {
-            let (ab, bc, ca) = (split(a, b, &mut p), split(b, c, &mut p), split(c, a, &mut p));
-            next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-        }
-        t = next;
-    }
-    for v in &mut p {
-        *v *= 1.0 + bump * (3.0 * v.x).sin() * (2.0 * v.y).cos();
-    }
-    Mesh::new(p, t).unwrap()
+    let sphere = icosphere(levels);
+    let bumped = |v: Vec3| v * (1.0 + bump * (3.0 * v.x).sin() * (2.0 * v.y).cos());
+    Mesh::new(sphere.positions().iter().map(|&v| bumped(v)).collect(), sphere.triangles().to_vec()).unwrap()
 }
 
 /// Small, fast pipeline options.

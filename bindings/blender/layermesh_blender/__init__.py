@@ -36,16 +36,20 @@ def _layermesh():
     return layermesh
 
 
-def _scan_mesh(lm, obj):
-    """The object's mesh data (modifiers not applied, local coordinates) as a layermesh Mesh;
-    polygons are split into Blender's own loop triangles."""
-    me = obj.data
+def mesh_arrays(me):
+    """The vertices ((n, 3) float32, local coordinates) and Blender's own loop triangles
+    ((m, 3) uint32) of a Blender mesh; the tests measure evaluated meshes with it too."""
     me.calc_loop_triangles()
     v = np.empty(len(me.vertices) * 3, np.float32)
     me.vertices.foreach_get("co", v)
     t = np.empty(len(me.loop_triangles) * 3, np.uint32)
     me.loop_triangles.foreach_get("vertices", t)
-    return lm.Mesh.from_arrays(v.reshape(-1, 3), t.reshape(-1, 3))
+    return v.reshape(-1, 3), t.reshape(-1, 3)
+
+
+def _scan_mesh(lm, obj):
+    """The object's mesh data (modifiers not applied, local coordinates) as a layermesh Mesh."""
+    return lm.Mesh.from_arrays(*mesh_arrays(obj.data))
 
 
 def _new_object(context, source, name, mesh):

@@ -24,12 +24,7 @@ lm = addon._layermesh()
 
 
 def arrays(me):
-    me.calc_loop_triangles()
-    v = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", v)
-    t = np.empty(len(me.loop_triangles) * 3, np.uint32)
-    me.loop_triangles.foreach_get("vertices", t)
-    return lm.Mesh.from_arrays(v.reshape(-1, 3), t.reshape(-1, 3))
+    return lm.Mesh.from_arrays(*addon.mesh_arrays(me))
 
 
 for o in list(bpy.data.objects):

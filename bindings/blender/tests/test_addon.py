@@ -30,16 +30,6 @@ def check(cond, msg):
         fail(msg)
 
 
-def mesh_arrays(me):
-    """Vertices and loop triangles of a Blender mesh, in its local coordinates."""
-    me.calc_loop_triangles()
-    v = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", v)
-    t = np.empty(len(me.loop_triangles) * 3, np.uint32)
-    me.loop_triangles.foreach_get("vertices", t)
-    return v.reshape(-1, 3), t.reshape(-1, 3)
-
-
 def figures(name, m):
     d = m.diagonal
     print(f"{name}: mean {m.forward.mean / d:.3e} / {m.backward.mean / d:.3e}, rms {m.forward.rms / d:.3e} / "
@@ -63,6 +53,7 @@ check(scripts, "BLENDER_USER_SCRIPTS must point at a temporary directory (run th
 check(bpy.ops.preferences.addon_install(filepath=zip_path, overwrite=True) == {"FINISHED"}, "addon_install failed")
 check(bpy.ops.preferences.addon_enable(module="layermesh_blender") == {"FINISHED"}, "addon_enable failed")
 addon = sys.modules["layermesh_blender"]
+mesh_arrays = addon.mesh_arrays  # vertices and loop triangles of a Blender mesh
 check(os.path.realpath(addon.__file__).startswith(os.path.realpath(scripts)), f"installed at {addon.__file__}")
 check(hasattr(bpy.types, "LAYERMESH_PT_panel"), "the sidebar panel is not registered")
 lm = addon._layermesh()
