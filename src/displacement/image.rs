@@ -630,7 +630,7 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<u16>)> {
 /// data, so the claim is checked first: fuzzing found a 1.7 KB PNG asking for 100 TB, a 2.6 KB
 /// EXR asking for more than 1 GiB, and an EXR of 16-bit samples whose 1 GiB claim became 2 GiB
 /// as f32.
-pub const MAX_READ_TEXELS: usize = 1 << 28;
+pub(crate) const MAX_READ_TEXELS: usize = 1 << 28;
 
 /// Largest sample data an EXR layer may claim (its channels together), also 1 GiB.
 const MAX_EXR_PIXEL_BYTES: usize = 1 << 30;
