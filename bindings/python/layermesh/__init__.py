@@ -1268,4 +1268,11 @@ def export_gltf(
     _ffi.call("lm_export_gltf", _path(path), skin, detail, motion, atlas, _addr(img), w, h)
 
 
-from . import batch  # noqa: E402  (layermesh.batch.run; imports Dask only when given a client)
+def __getattr__(name: str) -> Any:
+    """`layermesh.batch`, imported on first use (PEP 562): it imports multiprocessing and
+    concurrent.futures, which crash Blender's Python at exit (the add-on never uses them)."""
+    if name == "batch":
+        import importlib
+
+        return importlib.import_module(".batch", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

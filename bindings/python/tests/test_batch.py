@@ -127,3 +127,15 @@ def test_batch_refuses_unknown_options_before_running(scans, tmp_path):
         lm.batch.run(scans, tmp_path / "o", fcaes=10)
     assert not (tmp_path / "o").exists()
     assert lm.batch.run([], tmp_path / "empty") == []
+
+
+def test_importing_layermesh_leaves_batch_unimported():
+    """layermesh.batch (multiprocessing, concurrent.futures) is imported on first use only:
+    imported with the package, it crashed Blender's Python at exit (the add-on test's exit
+    status 139)."""
+    import subprocess
+    import sys
+
+    code = "import sys, layermesh; print('layermesh.batch' in sys.modules, callable(layermesh.batch.run))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True"], out
