@@ -664,6 +664,15 @@ fn decode_exr(bytes: &[u8], name: &str) -> Result<(u32, u32, Vec<f32>)> {
         let (w, h) = (header.layer_size.0, header.layer_size.1);
         let sample_bytes: usize = header.channels.list.iter().map(|c| c.sample_type.bytes_per_sample()).sum();
         check_texels(w, h, name, "EXR layer")?;
+        // The decoder reserves a block's claimed size before reading it, up to the header's
+        // largest block, and a tile may be larger than the image: bound that too (CI fuzzing
+        // found a tile claim of 1.75 GB on a small layer).
+        if header.max_block_byte_size() > MAX_EXR_PIXEL_BYTES {
+            return Err(Error::Unsupported(format!(
+                "{name}: EXR blocks of {} bytes are too large to read (at most {MAX_EXR_PIXEL_BYTES})",
+                header.max_block_byte_size()
+            )));
+        }
         let bytes = w.checked_mul(h).and_then(|n| n.checked_mul(sample_bytes));
         if bytes.is_none_or(|b| b > MAX_EXR_PIXEL_BYTES) {
             return Err(Error::Unsupported(format!(
@@ -755,6 +764,11 @@ mod tests {
     /// An EXR of one 16-bit channel "Y", one tile of `width` x `height`, no compression, whose
     /// offset table points past the end: a header with no pixel data.
     fn exr_header_only(width: i32, height: i32) -> Vec<u8> {
+        exr_header_with_tiles(width, height, width, height)
+    }
+
+    /// As [`exr_header_only`], with tiles of `tile_w` x `tile_h`.
+    fn exr_header_with_tiles(width: i32, height: i32, tile_w: i32, tile_h: i32) -> Vec<u8> {
         fn attribute(out: &mut Vec<u8>, name: &str, kind: &str, value: &[u8]) {
             for s in [name, kind] {
                 out.extend_from_slice(s.as_bytes());
@@ -780,7 +794,7 @@ mod tests {
         attribute(&mut out, "pixelAspectRatio", "float", &1f32.to_le_bytes());
         attribute(&mut out, "screenWindowCenter", "v2f", &[0; 8]);
         attribute(&mut out, "screenWindowWidth", "float", &1f32.to_le_bytes());
-        let mut tiles = le(&[width, height]);
+        let mut tiles = le(&[tile_w, tile_h]);
         tiles.push(0); // one level
         attribute(&mut out, "tiles", "tiledesc", &tiles);
         out.push(0);
@@ -839,6 +853,9 @@ mod tests {
         // At the bound the header passes and the PNG fails for want of data, not of size.
         let e = read(ImageFormat::Png16, &png_header_only(16384, 16384), 16384, 16384).unwrap_err();
         assert!(matches!(e, Error::Parse { .. }), "{e}");
+        // A small image whose one tile claims 2^31 16-bit samples (4 GiB) is refused too.
+        let e = read(ImageFormat::Exr, &exr_header_with_tiles(4, 3, 1 << 16, 1 << 15), 4, 3).unwrap_err();
+        assert!(matches!(&e, Error::Unsupported(m) if m.contains("EXR blocks of")), "{e}");
         // The hand-built EXR header is valid: a small one fails for its missing data only.
         let e = read(ImageFormat::Exr, &exr_header_only(4, 3), 4, 3).unwrap_err();
         assert!(matches!(&e, Error::Parse { message, .. } if message.contains("missing bytes")), "{e}");
