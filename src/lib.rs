@@ -14,6 +14,7 @@ pub mod mesh;
 pub use error::{Error, Result};
 pub use mesh::Mesh;
 pub mod metro;
+pub mod numeric;
 pub mod parallel;
 pub mod pipeline;
 pub mod progress;

@@ -33,8 +33,9 @@ use rayon::prelude::*;
 
 use super::subdivide::{Subdivision, lattice_index, samples_per_face};
 use crate::error::{Error, Result};
-use crate::mesh::Mesh;
-use crate::param::mapper::{Corners, Prepared, control_corners, solve_extended, vertex_rings};
+use crate::mesh::{Mesh, vertex_rings};
+use crate::numeric::conjugate_gradients;
+use crate::param::mapper::{Corners, Prepared, control_corners, solve_extended};
 use crate::param::{Param, PointParam};
 use crate::progress::{Progress, Tracker};
 use crate::spatial::{BoxBvh, TriangleBvh};
@@ -923,36 +924,8 @@ fn diffuse<'r>(
             out[i] = degree[i] * x[i] - unknown[start[i]..start[i + 1]].iter().map(|&j| x[j]).sum::<f64>();
         }
     };
-    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     let mut x: Vec<f64> = holes.iter().map(|&s| values[s]).collect();
-    let mut ax = vec![0.0; x.len()];
-    apply(&x, &mut ax);
-    let mut r: Vec<f64> = rhs.iter().zip(&ax).map(|(b, a)| b - a).collect();
-    let mut p = r.clone();
-    let mut rr = dot(&r, &r);
-    let stop = 1e-24 * dot(&rhs, &rhs).max(f64::MIN_POSITIVE);
-    let mut ap = vec![0.0; x.len()];
-    for _ in 0..iterations {
-        if rr <= stop {
-            break;
-        }
-        apply(&p, &mut ap);
-        let pap = dot(&p, &ap);
-        if pap <= 0.0 {
-            break;
-        }
-        let alpha = rr / pap;
-        for i in 0..x.len() {
-            x[i] += alpha * p[i];
-            r[i] -= alpha * ap[i];
-        }
-        let next = dot(&r, &r);
-        let beta = next / rr;
-        rr = next;
-        for i in 0..x.len() {
-            p[i] = r[i] + beta * p[i];
-        }
-    }
+    conjugate_gradients(apply, None, &rhs, &mut x, 1e-12, iterations as usize);
     for (&s, v) in holes.iter().zip(x) {
         values[s] = v;
     }

@@ -112,6 +112,13 @@ pub(crate) fn pixel_frames(
     Ok(atlas.uvs().iter().map(|uv| uv.map(|p| DVec2::new(p.x * w as f64, (1.0 - p.y) * h as f64))).collect())
 }
 
+/// Where subdivision sample `s` falls in the image: its barycentric point in its triangle's
+/// pixel frame (from [`pixel_frames`]).
+pub(crate) fn sample_pixel(frames: &[[DVec2; 3]], s: &Sample) -> DVec2 {
+    let f = &frames[s.triangle as usize];
+    f[0] * s.alpha() + f[1] * s.beta() + f[2] * (1.0 - s.alpha() - s.beta())
+}
+
 /// The level-k surface from a baked image over `atlas`.
 pub fn rebuild_image(
     control: &Mesh,
@@ -125,17 +132,13 @@ pub fn rebuild_image(
     let (w, h) = (width as usize, height as usize);
     // Non-finite texels matter only where sampled: `displace` reports a non-finite vertex.
     let sub = Subdivision::new(control, level)?;
-    let pixel = |s: &Sample| {
-        let f = &frames[s.triangle as usize];
-        f[0] * s.alpha() + f[1] * s.beta() + f[2] * (1.0 - s.alpha() - s.beta())
-    };
     displace(
         control,
         sub,
-        |_, s| sample_bilinear(values, w, h, pixel(s)),
+        |_, s| sample_bilinear(values, w, h, sample_pixel(&frames, s)),
         |s| {
             if s.triangle != u32::MAX {
-                prefetch_texels(values, w, h, pixel(s))
+                prefetch_texels(values, w, h, sample_pixel(&frames, s))
             }
         },
     )

@@ -19,6 +19,7 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
+use crate::numeric::edge_key;
 
 /// Largest supported level (N = 64, 4096 triangles per control triangle).
 pub const MAX_LEVEL: u32 = 6;
@@ -96,7 +97,7 @@ impl Subdivision {
         edges.par_sort_unstable();
         edges.dedup_by(|x, y| x.0 == y.0 && x.1 == y.1);
         let edge_of = |a: u32, b: u32| -> usize {
-            let key = (a.min(b), a.max(b));
+            let key = edge_key(a, b);
             edges.binary_search_by(|e| (e.0, e.1).cmp(&key)).expect("every triangle edge is listed")
         };
         let face_edges: Vec<[usize; 3]> = tris

@@ -13,7 +13,6 @@
 //! Units: every length option is in data units; the defaults are derived from the data's
 //! bounding-box diagonal and the template's mean edge length, so any consistent unit works.
 
-pub(crate) mod align;
 mod frames;
 mod matching;
 pub mod pose;
@@ -32,7 +31,7 @@ use crate::metro::{MetroOptions, MetroReport};
 use crate::progress::{Progress, Tracker};
 use crate::spatial::{PointTree, TriangleBvh};
 
-pub use align::Similarity;
+pub use crate::numeric::Similarity;
 pub use frames::{Drift, FrameTerm, ShapeParam};
 pub use pose::{PoseOptions, PoseReport, pose_to_data};
 

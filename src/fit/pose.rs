@@ -26,9 +26,9 @@ use std::time::Instant;
 use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
 
-use super::align::Similarity;
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
+use crate::numeric::Similarity;
 use crate::skin::{Joint, Pose, Rigid, Skeleton, SkinWeights};
 use crate::spatial::{PointTree, voxel_subsample};
 

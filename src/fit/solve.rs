@@ -20,6 +20,7 @@
 use glam::DVec3;
 
 use super::frames::ShapeParam;
+use crate::numeric::{Csr, conjugate_gradients};
 
 /// Per-vertex springs other than the shape term: `weight * |x_i - target|^2`, summed into one
 /// (weight, weighted target sum) per vertex.
@@ -82,10 +83,8 @@ pub(crate) struct SolveWeights {
 /// on the default coordinates only).
 pub(crate) struct LinearSolver {
     n: usize,
-    /// CSR rows of M = sum_t a_t a_t^T / N_i (full symmetric storage).
-    row_start: Vec<u32>,
-    cols: Vec<u32>,
-    vals: Vec<f64>,
+    /// M = sum_t a_t a_t^T / N_i (full symmetric storage).
+    matrix: Csr,
     diag: Vec<f64>,
     /// Per term: the four vertices of a_t (the vertex, then the frame corners) and a_t / N_i.
     term_vertices: Vec<[u32; 4]>,
@@ -121,50 +120,17 @@ impl LinearSolver {
                 term_coeffs.push(coeffs.map(|c| c * weight));
             }
         }
+        // Sorted here, unstably, as the fit's figures were measured: the annealed fit amplifies
+        // a change in the order duplicates are summed into centimetres on a body.
         triplets.sort_unstable_by_key(|&(r, c, _)| (r, c));
-        let mut row_start = vec![0u32; n + 1];
-        let mut cols = Vec::new();
-        let mut vals: Vec<f64> = Vec::new();
-        let mut last: Option<(u32, u32)> = None;
-        for (r, c, v) in triplets {
-            if last == Some((r, c)) {
-                *vals.last_mut().unwrap() += v;
-            } else {
-                cols.push(c);
-                vals.push(v);
-                row_start[r as usize + 1] += 1;
-                last = Some((r, c));
-            }
-        }
-        for i in 0..n {
-            row_start[i + 1] += row_start[i];
-        }
-        let mut diag = vec![0.0; n];
-        for (i, d) in diag.iter_mut().enumerate() {
-            for k in row_start[i] as usize..row_start[i + 1] as usize {
-                if cols[k] as usize == i {
-                    *d = vals[k];
-                }
-            }
-        }
-        LinearSolver { n, row_start, cols, vals, diag, term_vertices, term_coeffs }
+        let matrix = Csr::from_triplets(n, triplets);
+        let diag = matrix.diagonal();
+        LinearSolver { n, matrix, diag, term_vertices, term_coeffs }
     }
 
     /// The mean diagonal of M (to scale the proximal weight).
     pub fn mean_diagonal(&self) -> f64 {
         self.diag.iter().sum::<f64>() / self.n.max(1) as f64
-    }
-
-    /// out = M x. Serial: a row has a few dozen entries and templates a few thousand rows,
-    /// too little work per product to pay for a parallel split (measured slower).
-    fn multiply(&self, x: &[DVec3], out: &mut [DVec3]) {
-        for (i, o) in out.iter_mut().enumerate() {
-            let mut acc = DVec3::ZERO;
-            for e in self.row_start[i] as usize..self.row_start[i + 1] as usize {
-                acc += self.vals[e] * x[self.cols[e] as usize];
-            }
-            *o = acc;
-        }
     }
 
     /// Minimises shape_weight * S(x) (offsets frozen at `x`) + springs + mu |x - x_k|^2 from
@@ -189,8 +155,10 @@ impl LinearSolver {
             }
         }
         let diag: Vec<f64> = (0..n).map(|i| shape_weight * self.diag[i] + springs.weight[i] + mu).collect();
+        // Serial products: a row has a few dozen entries and templates a few thousand rows, too
+        // little work per product to pay for a parallel split (measured slower).
         let apply = |v: &[DVec3], out: &mut [DVec3]| {
-            self.multiply(v, out);
+            self.matrix.multiply(v, out);
             for i in 0..n {
                 out[i] = if fixed[i] {
                     DVec3::ZERO
@@ -199,49 +167,14 @@ impl LinearSolver {
                 };
             }
         };
+        // Fixed rows take no part: zero right-hand side and residual.
+        for (bi, &f) in b.iter_mut().zip(fixed) {
+            if f {
+                *bi = DVec3::ZERO;
+            }
+        }
         let mut xs = x.to_vec();
-        let mut r = vec![DVec3::ZERO; n];
-        apply(&xs, &mut r);
-        for i in 0..n {
-            r[i] = if fixed[i] { DVec3::ZERO } else { b[i] - r[i] };
-        }
-        let b_norm = norms(b.iter().enumerate().filter(|(i, _)| !fixed[*i]).map(|(_, v)| *v));
-        let mut z: Vec<DVec3> = (0..n).map(|i| if diag[i] > 0.0 { r[i] / diag[i] } else { r[i] }).collect();
-        let mut p = z.clone();
-        let mut rz = dot3(&r, &z);
-        let mut ap = vec![DVec3::ZERO; n];
-        let mut iterations = 0;
-        while iterations < CG_MAX_ITERATIONS {
-            let rn = norms(r.iter().copied());
-            if (0..3).all(|c| rn[c] <= tolerance * b_norm[c].max(f64::MIN_POSITIVE)) {
-                break;
-            }
-            apply(&p, &mut ap);
-            let pap = dot3(&p, &ap);
-            let alpha = DVec3::select(pap.cmpgt(DVec3::ZERO), rz / pap, DVec3::ZERO);
-            for i in 0..n {
-                xs[i] += alpha * p[i];
-                r[i] -= alpha * ap[i];
-                z[i] = if diag[i] > 0.0 { r[i] / diag[i] } else { r[i] };
-            }
-            let rz_new = dot3(&r, &z);
-            let beta = DVec3::select(rz.cmpgt(DVec3::ZERO), rz_new / rz, DVec3::ZERO);
-            for i in 0..n {
-                p[i] = z[i] + beta * p[i];
-            }
-            rz = rz_new;
-            iterations += 1;
-        }
+        let iterations = conjugate_gradients(apply, Some(&diag), &b, &mut xs, tolerance, CG_MAX_ITERATIONS);
         (xs, iterations)
     }
-}
-
-/// Component-wise dot product of two vector fields.
-fn dot3(a: &[DVec3], b: &[DVec3]) -> DVec3 {
-    a.iter().zip(b).map(|(x, y)| *x * *y).sum()
-}
-
-/// Component-wise Euclidean norms.
-fn norms(v: impl Iterator<Item = DVec3>) -> DVec3 {
-    v.map(|x| x * x).sum::<DVec3>().map(f64::sqrt)
 }

@@ -10,7 +10,9 @@ pub mod topology;
 use glam::{DVec3, Vec2, Vec3};
 
 use crate::error::{Element, Error, Result};
+use crate::numeric::UnionFind;
 
+pub(crate) use topology::vertex_rings;
 pub use topology::{NonManifold, TopologyReport, first_non_manifold, topology};
 
 #[derive(Clone, Debug, PartialEq)]
@@ -326,24 +328,8 @@ fn check_finite3(values: &[Vec3], element: Element) -> Result<()> {
 /// a grid of cell size `tolerance`; exact-position hashing when tolerance is 0). Deterministic.
 fn weld_representatives(positions: &[Vec3], tolerance: f64) -> Vec<u32> {
     let n = positions.len();
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(parent: &mut [u32], mut i: u32) -> u32 {
-        while parent[i as usize] != i {
-            let p = parent[i as usize];
-            parent[i as usize] = parent[p as usize];
-            i = p;
-        }
-        i
-    }
-    fn union(parent: &mut [u32], a: u32, b: u32) {
-        let (ra, rb) = (find(parent, a), find(parent, b));
-        // The smaller index becomes the root, so the representative is the lowest index.
-        if ra < rb {
-            parent[rb as usize] = ra;
-        } else if rb < ra {
-            parent[ra as usize] = rb;
-        }
-    }
+    // The smaller index becomes the root, so the representative is the lowest index.
+    let mut sets = UnionFind::new(n);
     // A tolerance below 1e-15 of the coordinates cannot separate f32 positions from exact
     // equality, and would overflow the grid's cell indices: weld exactly then.
     let extent = positions.iter().fold(0.0f64, |m, p| m.max(p.abs().max_element() as f64));
@@ -357,7 +343,7 @@ fn weld_representatives(positions: &[Vec3], tolerance: f64) -> Vec<u32> {
         order.sort_by_key(|&i| (key(&positions[i as usize]), i));
         for w in order.windows(2) {
             if key(&positions[w[0] as usize]) == key(&positions[w[1] as usize]) {
-                union(&mut parent, w[0], w[1]);
+                sets.union(w[0], w[1]);
             }
         }
     } else {
@@ -390,7 +376,7 @@ fn weld_representatives(positions: &[Vec3], tolerance: f64) -> Vec<u32> {
                         for e in &order[lookup((c.0 + dx, c.1 + dy, c.2 + dz))] {
                             let j = e.3 as usize;
                             if j < i && positions[j].as_dvec3().distance_squared(p) <= tol2 {
-                                union(&mut parent, i as u32, j as u32);
+                                sets.union(i as u32, j as u32);
                             }
                         }
                     }
@@ -398,7 +384,7 @@ fn weld_representatives(positions: &[Vec3], tolerance: f64) -> Vec<u32> {
             }
         }
     }
-    (0..n as u32).map(|i| find(&mut parent, i)).collect()
+    (0..n as u32).map(|i| sets.find(i)).collect()
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 use glam::DVec3;
 
 use super::Mesh;
+use crate::numeric::{UnionFind, edge_key};
 
 /// Per connected component (vertices connected through triangles).
 #[derive(Clone, Debug, PartialEq)]
@@ -63,29 +64,6 @@ pub struct TopologyReport {
     pub component_summaries: Vec<ComponentSummary>,
 }
 
-struct UnionFind(Vec<u32>);
-
-impl UnionFind {
-    fn new(n: usize) -> Self {
-        UnionFind((0..n as u32).collect())
-    }
-    fn find(&mut self, mut i: u32) -> u32 {
-        while self.0[i as usize] != i {
-            let p = self.0[i as usize];
-            self.0[i as usize] = self.0[p as usize];
-            i = p;
-        }
-        i
-    }
-    fn union(&mut self, a: u32, b: u32) {
-        let (ra, rb) = (self.find(a), self.find(b));
-        if ra != rb {
-            let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
-            self.0[hi as usize] = lo;
-        }
-    }
-}
-
 /// Undirected edges, sorted, each with the triangles using it and the direction each uses.
 struct EdgeTable {
     /// (lo, hi) vertex pair per edge.
@@ -128,43 +106,27 @@ impl EdgeTable {
         &self.uses[self.offsets[e]..self.offsets[e + 1]]
     }
     fn find(&self, a: u32, b: u32) -> usize {
-        let key = (a.min(b), a.max(b));
+        let key = edge_key(a, b);
         self.keys.binary_search(&key).expect("edge of a mesh triangle is in the table")
     }
 }
 
 /// The triangles incident to each vertex (CSR).
 struct Incidence {
-    offsets: Vec<usize>,
+    offsets: Vec<u32>,
     incident: Vec<u32>,
 }
 
 impl Incidence {
     fn new(tris: &[[u32; 3]], nv: usize) -> Self {
-        let mut offsets = vec![0usize; nv + 1];
-        for tri in tris {
-            for &v in tri {
-                offsets[v as usize + 1] += 1;
-            }
-        }
-        for v in 0..nv {
-            offsets[v + 1] += offsets[v];
-        }
-        let mut fill = offsets.clone();
-        let mut incident = vec![0u32; offsets[nv]];
-        for (t, tri) in tris.iter().enumerate() {
-            for &v in tri {
-                incident[fill[v as usize]] = t as u32;
-                fill[v as usize] += 1;
-            }
-        }
+        let (offsets, incident) = vertex_rings(tris, nv);
         Incidence { offsets, incident }
     }
 
     /// The number of fans at `v`: its incident triangles joined through the manifold edges
     /// at `v` (0 for an unreferenced vertex, 1 for a manifold one).
     fn fans(&self, v: usize, tris: &[[u32; 3]], edges: &EdgeTable, local: &mut Vec<u32>) -> usize {
-        let faces = &self.incident[self.offsets[v]..self.offsets[v + 1]];
+        let faces = &self.incident[self.offsets[v] as usize..self.offsets[v + 1] as usize];
         if faces.len() <= 1 {
             return faces.len();
         }
@@ -438,6 +400,28 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
         area,
         component_summaries: summaries,
     }
+}
+
+/// Per vertex, the triangles around it (CSR: `start[v]..start[v + 1]` indexes `ids`).
+pub(crate) fn vertex_rings(triangles: &[[u32; 3]], vertices: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut start = vec![0u32; vertices + 1];
+    for t in triangles {
+        for &v in t {
+            start[v as usize + 1] += 1;
+        }
+    }
+    for i in 0..vertices {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut ids = vec![0u32; start[vertices] as usize];
+    for (t, tri) in triangles.iter().enumerate() {
+        for &v in tri {
+            ids[fill[v as usize] as usize] = t as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    (start, ids)
 }
 
 #[cfg(test)]

@@ -30,7 +30,7 @@ use rayon::prelude::*;
 
 use super::cubic;
 use super::{PointParam, PointStatus};
-use crate::mesh::Mesh;
+use crate::mesh::{Mesh, vertex_rings};
 use crate::spatial::{BoxBvh, TriangleBvh, closest_point_on_triangle};
 
 /// A control triangle's corners and unit vertex normals, in f64.
@@ -367,28 +367,6 @@ impl SeedGrid {
         let t = self.cells[(k * self.dims.y as usize + j) * self.dims.x as usize + i];
         (t != NONE).then_some(t)
     }
-}
-
-/// Per vertex, the triangles around it (CSR: `start[v]..start[v + 1]` indexes `ids`).
-pub(crate) fn vertex_rings(triangles: &[[u32; 3]], vertices: usize) -> (Vec<u32>, Vec<u32>) {
-    let mut start = vec![0u32; vertices + 1];
-    for t in triangles {
-        for &v in t {
-            start[v as usize + 1] += 1;
-        }
-    }
-    for i in 0..vertices {
-        start[i + 1] += start[i];
-    }
-    let mut fill = start.clone();
-    let mut ids = vec![0u32; start[vertices] as usize];
-    for (t, tri) in triangles.iter().enumerate() {
-        for &v in tri {
-            ids[fill[v as usize] as usize] = t as u32;
-            fill[v as usize] += 1;
-        }
-    }
-    (start, ids)
 }
 
 /// Per triangle, the other triangles sharing a vertex with it (CSR, ascending).

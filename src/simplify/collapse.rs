@@ -14,6 +14,7 @@ use super::{Rejections, SimplifyOptions, SimplifyReport, StopReason, Timings};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 use crate::metro::metro;
+use crate::numeric::edge_key;
 use crate::param::mapper::Corners;
 use crate::param::{CheckOptions, Param, ParamOptions, PointParam};
 use crate::progress::{Progress, Tracker};
@@ -190,7 +191,7 @@ fn validate(mesh: &Mesh, o: &SimplifyOptions) -> Result<Limits> {
             .triangles()
             .iter()
             .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
-            .map(|(a, b)| (a.min(b), a.max(b)))
+            .map(|(a, b)| edge_key(a, b))
             .collect();
         edges.sort_unstable();
         edges.dedup();
@@ -198,7 +199,7 @@ fn validate(mesh: &Mesh, o: &SimplifyOptions) -> Result<Limits> {
             if a as u64 >= n || b as u64 >= n {
                 return bad(format!("locked edge ({a}, {b}) is out of range (the mesh has {n} vertices)"));
             }
-            if edges.binary_search(&(a.min(b), a.max(b))).is_err() {
+            if edges.binary_search(&edge_key(a, b)).is_err() {
                 return bad(format!("locked edge ({a}, {b}) is not an edge of the mesh"));
             }
         }
@@ -611,7 +612,7 @@ impl Work {
                 for k in 0..3 {
                     let (a, b) = (tri[k], tri[(k + 1) % 3]);
                     if dirty.as_ref().is_none_or(|d| d[a as usize] || d[b as usize]) {
-                        edges.push((a.min(b), a.max(b)));
+                        edges.push(edge_key(a, b));
                     }
                 }
             }

@@ -12,8 +12,9 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
+use crate::mesh::vertex_rings;
 use crate::param::check::triangle_flags;
-use crate::param::mapper::{Corners, Prepared, better, solve_prepared, vertex_rings};
+use crate::param::mapper::{Corners, Prepared, better, solve_prepared};
 use crate::param::{PointParam, PointStatus};
 use crate::spatial::closest_point_on_triangle;
 

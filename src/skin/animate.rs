@@ -15,7 +15,7 @@ use super::deform::{Skinning, skin_checked};
 use super::motion::Clip;
 use super::skeleton::{Pose, Skeleton};
 use super::weights::SkinWeights;
-use crate::displacement::rebuild::{face_values_by_vertex, pixel_frames, sample_bilinear};
+use crate::displacement::rebuild::{face_values_by_vertex, pixel_frames, sample_bilinear, sample_pixel};
 use crate::displacement::{Atlas, Subdivision};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
@@ -87,8 +87,7 @@ impl Detail {
                 if s.triangle == u32::MAX {
                     return DetailPoint { triangle: u32::MAX, alpha: v as f64, beta: 0.0, d: 0.0 };
                 }
-                let f = &frames[s.triangle as usize];
-                let px = f[0] * s.alpha() + f[1] * s.beta() + f[2] * (1.0 - s.alpha() - s.beta());
+                let px = sample_pixel(&frames, s);
                 DetailPoint {
                     triangle: s.triangle,
                     alpha: s.alpha(),
@@ -421,7 +420,7 @@ pub fn refit_skeleton(
     rest: &[Vec3],
     fitted: &[Vec3],
 ) -> Result<(Skeleton, f64)> {
-    use crate::fit::align::Similarity;
+    use crate::numeric::Similarity;
     if rest.len() != weights.len() || fitted.len() != weights.len() {
         return Err(Error::InvalidArgument(format!(
             "{} rest and {} fitted positions for {} weighted vertices",

@@ -45,8 +45,8 @@ use glam::{DQuat, DVec3};
 use super::motion::Clip;
 use super::skeleton::{Joint, Pose, Rigid, Skeleton};
 use crate::error::{Error, Result};
-use crate::fit::align::jacobi_eigen4;
 use crate::mesh::Mesh;
+use crate::numeric::jacobi_eigen4;
 use crate::spatial::TriangleBvh;
 
 /// Fraction of the axis extent left out at each end of the chain.

@@ -72,6 +72,7 @@ use super::skeleton::Skeleton;
 use super::weights::SkinWeights;
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
+use crate::numeric::{Csr, UnionFind, conjugate_gradients};
 use crate::spatial::TriangleBvh;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -254,70 +255,30 @@ fn cotangents(p: [DVec3; 3]) -> Option<([f64; 3], f64)> {
 
 /// The system matrix Lc + A H over the solved vertices: CSR off-diagonals and the diagonal.
 struct System {
-    row_start: Vec<u32>,
-    cols: Vec<u32>,
-    vals: Vec<f64>,
+    off_diagonal: Csr,
     diag: Vec<f64>,
 }
 
 impl System {
-    fn n(&self) -> usize {
-        self.diag.len()
-    }
-
     fn multiply(&self, x: &[f64], out: &mut [f64]) {
         for (i, o) in out.iter_mut().enumerate() {
-            let mut acc = self.diag[i] * x[i];
-            for e in self.row_start[i] as usize..self.row_start[i + 1] as usize {
-                acc += self.vals[e] * x[self.cols[e] as usize];
-            }
-            *o = acc;
+            *o = self.off_diagonal.row(i).fold(self.diag[i] * x[i], |acc, (c, v)| acc + v * x[c as usize]);
         }
     }
 
     /// Jacobi-preconditioned CG from 0: (solution, iterations, true relative residual).
     fn solve(&self, b: &[f64], tolerance: f64, max_iterations: usize) -> (Vec<f64>, usize, f64) {
-        let n = self.n();
         let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
         let b_norm = norm(b);
-        let mut x = vec![0.0; n];
+        let mut x = vec![0.0; b.len()];
         if b_norm == 0.0 {
             return (x, 0, 0.0);
         }
-        let precondition = |r: &[f64], z: &mut [f64]| {
-            for i in 0..n {
-                z[i] = if self.diag[i] > 0.0 { r[i] / self.diag[i] } else { r[i] };
-            }
-        };
-        let mut r = b.to_vec();
-        let mut z = vec![0.0; n];
-        precondition(&r, &mut z);
-        let mut p = z.clone();
-        let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
-        let mut ap = vec![0.0; n];
-        let mut iterations = 0;
-        while iterations < max_iterations && norm(&r) > tolerance * b_norm {
-            self.multiply(&p, &mut ap);
-            let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
-            if !(pap > 0.0 && pap.is_finite()) {
-                break;
-            }
-            let alpha = rz / pap;
-            for i in 0..n {
-                x[i] += alpha * p[i];
-                r[i] -= alpha * ap[i];
-            }
-            precondition(&r, &mut z);
-            let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
-            let beta = if rz > 0.0 { rz_new / rz } else { 0.0 };
-            for i in 0..n {
-                p[i] = z[i] + beta * p[i];
-            }
-            rz = rz_new;
-            iterations += 1;
-        }
-        self.multiply(&x, &mut ap);
-        let residual = b.iter().zip(&ap).map(|(b, a)| (b - a) * (b - a)).sum::<f64>().sqrt() / b_norm;
+        let apply = |v: &[f64], out: &mut [f64]| self.multiply(v, out);
+        let iterations = conjugate_gradients(apply, Some(&self.diag), b, &mut x, tolerance, max_iterations);
+        let mut ax = vec![0.0; b.len()];
+        self.multiply(&x, &mut ax);
+        let residual = b.iter().zip(&ax).map(|(b, a)| (b - a) * (b - a)).sum::<f64>().sqrt() / b_norm;
         (x, iterations, residual)
     }
 }
@@ -347,15 +308,6 @@ fn check_options(o: &HeatOptions) -> Result<()> {
         return Err(Error::InvalidArgument("heat options: max_iterations must be at least 1".into()));
     }
     Ok(())
-}
-
-fn find(parent: &mut [u32], mut i: u32) -> u32 {
-    while parent[i as usize] != i {
-        let p = parent[i as usize];
-        parent[i as usize] = parent[p as usize];
-        i = p;
-    }
-    i
 }
 
 /// Bone-heat skin weights for `mesh` bound to `skeleton` at its bind pose (see the module
@@ -403,25 +355,8 @@ pub fn bone_heat(
         slot[v as usize] = s as u32;
     }
     let n = active.len();
-    triplets.sort_by_key(|&(r, c, _)| (r, c));
-    let mut row_start = vec![0u32; n + 1];
-    let mut cols = Vec::new();
-    let mut vals: Vec<f64> = Vec::new();
-    let mut last = None;
-    for (r, c, v) in triplets {
-        let (r, c) = (slot[r as usize], slot[c as usize]);
-        if let (true, Some(sum)) = (last == Some((r, c)), vals.last_mut()) {
-            *sum += v;
-        } else {
-            cols.push(c);
-            vals.push(v);
-            row_start[r as usize + 1] += 1;
-            last = Some((r, c));
-        }
-    }
-    for i in 0..n {
-        row_start[i + 1] += row_start[i];
-    }
+    let triplets = triplets.into_iter().map(|(r, c, v)| (slot[r as usize], slot[c as usize], v)).collect();
+    let off_diagonal = Csr::from_triplets(n, triplets);
 
     // Nearest (visible) bones of every solved vertex.
     let bvh = TriangleBvh::from_mesh(&welded);
@@ -431,16 +366,15 @@ pub fn bone_heat(
     let invisible_vertices = classes.iter().filter(|c| c.1.is_none()).count();
 
     // Connected components of the matrix graph; those seeing no bone use the nearest bones.
-    let mut parent: Vec<u32> = (0..n as u32).collect();
+    let mut sets = UnionFind::new(n);
     for i in 0..n {
-        for e in row_start[i] as usize..row_start[i + 1] as usize {
-            if vals[e] != 0.0 {
-                let (a, b) = (find(&mut parent, i as u32), find(&mut parent, cols[e]));
-                parent[a.max(b) as usize] = a.min(b);
+        for (c, v) in off_diagonal.row(i) {
+            if v != 0.0 {
+                sets.union(i as u32, c);
             }
         }
     }
-    let roots: Vec<u32> = (0..n as u32).map(|i| find(&mut parent, i)).collect();
+    let roots: Vec<u32> = (0..n as u32).map(|i| sets.find(i)).collect();
     let mut sees = vec![false; n];
     for (i, c) in classes.iter().enumerate() {
         sees[roots[i] as usize] |= c.1.is_some();
@@ -465,7 +399,7 @@ pub fn bone_heat(
             rhs[j].push((s as u32, share));
         }
     }
-    let system = System { row_start, cols, vals, diag };
+    let system = System { off_diagonal, diag };
 
     // One solve per joint, in parallel, collected in joint order.
     let floor = options.min_weight;

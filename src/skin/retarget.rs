@@ -38,7 +38,7 @@ use glam::{DMat3, DQuat, DVec3};
 use super::motion::Clip;
 use super::skeleton::{Rigid, Skeleton};
 use crate::error::{Error, Result};
-use crate::fit::align::Similarity;
+use crate::numeric::Similarity;
 
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RetargetOptions {

@@ -612,7 +612,7 @@ fn a_skeleton_follows_its_mesh_when_the_mesh_is_reshaped() {
     let Some(model) = cesium_man() else { return };
     let (control, weights) = cesium_control(&model);
     // A rigid similarity of the whole mesh: every joint moves by exactly it.
-    let s = crate::fit::align::Similarity {
+    let s = crate::numeric::Similarity {
         scale: 1.4,
         rotation: DQuat::from_rotation_y(0.7),
         translation: DVec3::new(0.3, -0.2, 1.0),
