@@ -308,7 +308,7 @@ impl LayeredModel {
     /// A .glb of the layered model: skeleton, skinned control mesh ("control"), optionally the
     /// skinned detail mesh ("detail"), the clip and the displacement map.
     pub fn to_glb(&self, export: &LayeredExport) -> Result<Vec<u8>> {
-        use super::export::{ExportImage, ExportMesh, GltfExport, write_glb};
+        use super::io::glb::{ExportImage, ExportMesh, GltfExport, write_glb};
         let (control, control_weights, png) = match &export.map {
             Some(map) => {
                 let (mesh, vertices) = split_at_atlas_seams(&self.control, map.atlas)?;

@@ -1,14 +1,13 @@
 //! Skeleton, skin and animation (paper sections 2.1 and 3): joints and poses, skin weights
 //! (from a model or automatic), linear-blend and dual-quaternion skinning, motion clips from
-//! BVH and glTF, retargeting, animating the layered model, and skinned glTF export.
+//! BVH and glTF, retargeting, animating the layered model, and skinned glTF export (the file
+//! formats in `io/`).
 
 pub mod animate;
 pub mod auto;
-pub mod bvh;
 pub mod deform;
-pub mod export;
-pub mod gltf;
 pub mod heat;
+pub mod io;
 pub mod motion;
 pub mod retarget;
 pub mod skeleton;
@@ -17,11 +16,11 @@ pub mod weights;
 
 pub use animate::{Detail, Frame, LayeredExport, LayeredModel, MapLayer, refit_skeleton};
 pub use auto::{AutoSkeletonReport, principal_skeleton, sway_cycle};
-pub use bvh::{BvhReport, read_bvh};
 pub use deform::{Skinning, skin_positions, unskin_linear};
-pub use export::{ExportImage, ExportMesh, GltfExport, write_glb};
-pub use gltf::{GltfModel, read_gltf_model};
 pub use heat::{HeatOptions, HeatReport, bone_heat};
+pub use io::bvh::{BvhReport, read_bvh};
+pub use io::glb::{ExportImage, ExportMesh, GltfExport, write_glb};
+pub use io::gltf::{GltfModel, read_gltf_model};
 pub use motion::Clip;
 pub use retarget::{RetargetOptions, RetargetReport, RootMotion, retarget};
 pub use skeleton::{Joint, Pose, Rigid, Skeleton};

@@ -28,9 +28,9 @@ use std::path::Path;
 
 use glam::{DQuat, DVec3};
 
-use super::motion::Clip;
-use super::skeleton::{Joint, Pose, Rigid, Skeleton};
 use crate::error::{Error, Result};
+use crate::skin::motion::Clip;
+use crate::skin::skeleton::{Joint, Pose, Rigid, Skeleton};
 
 /// The most frames a file may declare.
 pub const MAX_FRAMES: u64 = 10_000_000;

@@ -25,15 +25,15 @@ use std::path::Path;
 
 use glam::{DMat4, DQuat, DVec3};
 
-use super::motion::Clip;
-use super::skeleton::{Joint, Pose, Rigid, Skeleton};
-use super::weights::{SkinWeights, WeightRepairs};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 use crate::mesh::io::LoadReport;
 use crate::mesh::io::gltf::{
     Document, node_matrix, read_accessor_f32, read_accessor_u32, read_gltf, scene_nodes,
 };
+use crate::skin::motion::Clip;
+use crate::skin::skeleton::{Joint, Pose, Rigid, Skeleton};
+use crate::skin::weights::{SkinWeights, WeightRepairs};
 
 /// A skinned model read from glTF.
 #[derive(Clone, Debug)]
