@@ -7,9 +7,11 @@
 //! the shape term almost off, to show what the shape constraints do where the hull is ambiguous.
 //! Writes the hull, the fitted models, their pictures and the front silhouette to OUT_DIR; with `--pipeline`,
 //! also runs the whole pipeline (hull as the scan, CesiumMan, the CMU clip) into OUT_DIR/pipeline
-//! for its pictures (control, animation frames).
+//! for its pictures (control, animation frames). The views are also written as a rig file,
+//! OUT_DIR/rig/rig.json with its PNGs, the input of `layermesh pipeline --views`; `--rig-only`
+//! stops there.
 //!
-//! Usage: cargo run --release --example hull_experiment [DATA_DIR [OUT_DIR]] [--pipeline]
+//! Usage: cargo run --release --example hull_experiment [DATA_DIR [OUT_DIR]] [--pipeline] [--rig-only]
 //! (defaults: ../shared/data or $LAYERMESH_DATA, and target/hull-experiment).
 
 use std::path::PathBuf;
@@ -38,8 +40,9 @@ fn figures(m: &MetroReport, diagonal: f64) -> String {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--pipeline").collect();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
     let run_pipeline = std::env::args().any(|a| a == "--pipeline");
+    let rig_only = std::env::args().any(|a| a == "--rig-only");
     let data = args.first().map(PathBuf::from).unwrap_or_else(|| {
         std::env::var_os("LAYERMESH_DATA").map(PathBuf::from).unwrap_or_else(|| "../shared/data".into())
     });
@@ -56,6 +59,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let size = 1024;
     let cameras = rig_around(&body, &PAPER_RIG, size, size);
     let silhouettes = render_silhouettes(&body, &cameras, size, size)?;
+    std::fs::create_dir_all(out.join("rig"))?;
+    let rig = layermesh::hull::rig::write_rig(&out.join("rig"), &cameras, &silhouettes)?;
+    println!("rig: {}", rig.display());
+    if rig_only {
+        return Ok(());
+    }
     let t = Instant::now();
     let (hull, report) = visual_hull(&cameras, &silhouettes, &HullOptions::default(), None)?;
     let worst_iou = report.per_view.iter().map(|v| v.reprojection_iou).fold(1.0, f64::min);

@@ -1,6 +1,9 @@
 #!/usr/bin/env python3
 """Checks pipeline results (issue 8): every output file is there, the report lists every stage,
-the error falls with the level and stays below the stated bounds at the top level.
+the error falls with the level and stays below the stated bounds at the top level. A
+multiple-view run (`pipeline --views`, path "views", issue 23) without the displacement layer is
+checked for its own stages and files, the hull's reprojection IoU and the fitted control's
+distance to the hull instead.
 
     check_pipeline_reports.py DIR...
 
@@ -23,9 +26,48 @@ BOUNDS = {
 }
 
 
+VIEWS_STAGES = ["hull", "load", "control", "skin", "animation", "pictures", "report"]
+# name: bound on the fitted control's forward mean distance to the hull (of its diagonal)
+VIEWS_BOUNDS = {
+    "views": 1e-3,  # quick demo, 8-camera ring at 512 px: see docs/hull.md
+}
+
+
+def check_views(d, r):
+    problems = []
+    names = [s["name"] for s in r["stages"]]
+    if names != VIEWS_STAGES:
+        problems.append(f"stages {names}")
+    if r["displacement_layer"]["built"] or not r["displacement_layer"]["skipped_because"]:
+        problems.append(f"displacement_layer {r['displacement_layer']}")
+    files = ["hull.ply", "control.obj", "model.glb", "layered.glb", "report.md"]
+    files += [f"pictures/{p}.png" for p in ["scan", "control", "error", "frame0"]]
+    problems += [f"missing {f}" for f in files if not os.path.isfile(os.path.join(d, f))]
+    problems += [f"written without a layer: {f}" for f in ["param.lmp", "displacement.png", "level0.obj"]
+                 if os.path.exists(os.path.join(d, f))]
+    hull = r["stages"][0]["figures"]
+    iou = min(v["reprojection_iou"] for v in hull["views"])
+    if not iou >= 0.99:
+        problems.append(f"the hull's worst reprojection IoU {iou:.4f} is below 0.99")
+    control = next(s for s in r["stages"] if s["name"] == "control")["figures"]
+    fit = control["metro_to_data"]["forward_mean_relative"]
+    bound = VIEWS_BOUNDS.get(os.path.basename(os.path.normpath(d)), 5e-3)
+    if not fit < bound:
+        problems.append(f"the fitted control's mean distance to the hull {fit:.3e} is not below {bound:.1e}")
+    if control.get("fit_matching") != "closest point":
+        problems.append(f"fit_matching {control.get('fit_matching')}")
+    print(f"{d}: views, {len(hull['views'])} views, hull {hull['triangles']} triangles, worst IoU {iou:.4f}; "
+          f"control -> hull mean {fit:.3e}; {r['seconds']:.1f} s" + ("" if not problems else " -- FAIL"))
+    for p in problems:
+        print(f"  {p}")
+    return not problems
+
+
 def check(d):
     with open(os.path.join(d, "report.json")) as f:
         r = json.load(f)
+    if r["path"] == "views" and not r["displacement_layer"]["built"]:
+        return check_views(d, r)
     problems = []
     names = [s["name"] for s in r["stages"]]
     if names != STAGES:

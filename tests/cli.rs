@@ -1278,3 +1278,119 @@ fn hull_errors_name_the_view_and_write_nothing() {
         assert!(!out.exists());
     }
 }
+
+/// The demo character's silhouettes in a ring of 8 cameras (`dir/rig.json`), and its generic
+/// model as a skinned template (`dir/generic.glb`).
+fn character_rig(dir: &std::path::Path) -> (PathBuf, PathBuf) {
+    use layermesh::hull::testdata::{render_silhouettes, rig_around, ring};
+    std::fs::create_dir_all(dir).unwrap();
+    let c = layermesh::demo::character(&layermesh::demo::DemoOptions { scan_triangles: 20_000 }).unwrap();
+    let cameras = rig_around(&c.scan, &ring(8), 256, 256);
+    let silhouettes = render_silhouettes(&c.scan, &cameras, 256, 256).unwrap();
+    let rig = layermesh::hull::rig::write_rig(dir, &cameras, &silhouettes).unwrap();
+    let glb = layermesh::skin::write_glb(&layermesh::skin::GltfExport {
+        skeleton: Some(&c.skeleton),
+        meshes: vec![layermesh::skin::ExportMesh {
+            name: "generic",
+            mesh: &c.generic,
+            weights: Some(&c.weights),
+            displacement: false,
+        }],
+        clip: Some(&c.walk),
+        displacement: None,
+        generator: "layermesh test",
+    })
+    .unwrap();
+    let template = dir.join("generic.glb");
+    std::fs::write(&template, glb).unwrap();
+    (rig, template)
+}
+
+#[test]
+fn pipeline_views_flag_errors_are_clear_and_write_nothing() {
+    let dir = tmp("views-flags");
+    let rig = sphere_rig(&dir);
+    let scan = tmp("views-flags-sphere.obj");
+    layermesh::mesh::io::save(&icosphere(3), &scan).unwrap();
+    let out = tmp("views-flags-out");
+    let _ = std::fs::remove_dir_all(&out);
+    let o = s(&out);
+    let fails = |args: &[&str], words: &str| {
+        let r = bin().arg("pipeline").args(args).output().unwrap();
+        assert_eq!(r.status.code(), Some(1), "{args:?}");
+        assert!(r.stdout.is_empty(), "{args:?}");
+        let err = stderr_of(&r);
+        assert!(err.contains(words), "{args:?}: '{err}' should say '{words}'");
+        assert!(!out.exists(), "{args:?} wrote {o}");
+    };
+    let template = "/nonexistent/model.glb";
+    fails(
+        &["--views", s(&rig), "--scan", s(&scan), "--template", template, "-o", o],
+        "--scan SCAN or --views RIG.json, not both",
+    );
+    fails(&["--views", s(&rig), "-o", o], "pipeline --views needs --template MODEL.glb");
+    fails(&["--views", s(&rig), "--displacement", "-o", o], "pipeline --views needs --template MODEL.glb");
+    let missing = tmp("views-flags-missing/rig.json");
+    fails(&["--views", s(&missing), "--template", template, "-o", o], "stage 'load'");
+    fails(&["--views", s(&missing), "--template", template, "-o", o], "views-flags-missing/rig.json");
+    fails(
+        &["--scan", s(&scan), "--resolution", "64", "-o", o],
+        "--resolution applies to pipeline --views only",
+    );
+    fails(
+        &["--scan", s(&scan), "--displacement", "-o", o],
+        "--displacement applies to pipeline --views only",
+    );
+    fails(&["--views", s(&rig), "--template", template, "--outside", "x", "-o", o], "--outside: 'x'");
+}
+
+#[test]
+fn pipeline_views_writes_the_hull_and_no_layer_unless_asked() {
+    let dir = tmp("views-run");
+    let (rig, template) = character_rig(&dir);
+    let small = [
+        "--resolution",
+        "96",
+        "--picture-size",
+        "64",
+        "--metro-samples",
+        "5000",
+        "--level",
+        "1",
+        "--map",
+        "128",
+    ];
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp(name);
+        let _ = std::fs::remove_dir_all(&out);
+        let mut args = vec!["pipeline", "--views", s(&rig), "--template", s(&template)];
+        args.extend(extra);
+        args.extend(small);
+        args.extend(["-o", s(&out), "--json"]);
+        let v = json(&bin().args(&args).output().unwrap());
+        (out, v)
+    };
+    let (out, v) = run("views-run-out", &[]);
+    assert_eq!(v["path"], "views");
+    assert_eq!(v["displacement_layer"]["built"], false);
+    let names: Vec<&str> =
+        v["stages"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["hull", "load", "control", "skin", "animation", "pictures", "report"]);
+    let hull = &v["stages"][0]["figures"];
+    assert_eq!(hull["resolution"], 96);
+    assert_eq!(hull["views"].as_array().unwrap().len(), 8);
+    let (mesh, _) = layermesh::mesh::io::load(&out.join("hull.ply")).unwrap();
+    assert_eq!(hull["triangles"].as_u64(), Some(mesh.triangle_count() as u64));
+    assert!(v["stages"][2]["figures"]["metro_to_data"]["forward_mean_relative"].as_f64().unwrap() > 0.0);
+    assert!(
+        out.join("model.glb").is_file()
+            && !out.join("displacement.png").exists()
+            && !out.join("param.lmp").exists()
+    );
+
+    // `--displacement` takes no value here (animate's does): `-o` after it is still the output.
+    let (out, v) = run("views-run-layer", &["--displacement"]);
+    assert_eq!(v["displacement_layer"]["built"], true);
+    assert_eq!(v["levels"].as_array().unwrap().len(), 2);
+    assert!(out.join("displacement.png").is_file() && out.join("level1.obj").is_file());
+}

@@ -18,8 +18,8 @@ use layermesh::mesh::{self, Mesh};
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use layermesh::param::{CheckOptions, Param, ParamOptions};
 use layermesh::pipeline::{
-    Inputs, Motion, PipelineOptions, PipelineReport, PipelineResult, StageProgress, Template, load_motion,
-    load_scan, load_template, run,
+    Inputs, Motion, PipelineError, PipelineOptions, PipelineReport, PipelineResult, StageProgress, Template,
+    Views, load_motion, load_scan, load_template, load_views, run, run_views,
 };
 use layermesh::simplify::{SimplifyOptions, StopReason};
 use serde_json::{Value, json};
@@ -57,6 +57,9 @@ Usage:
                       [--faces N] [--map N] [--map-step REL] [--level L] [--metro-samples N]
                       [--fold-samples N] [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]
                       [--threads N] [--json]
+  layermesh pipeline --views RIG.json --template MODEL.glb -o OUTDIR [--motion CLIP.bvh|CLIP.glb]
+                      [--displacement] [--resolution N] [--bounds XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX]
+                      [--threshold T] [--outside keep|carve] [--smooth N] [the options above]
   layermesh batch DIR -o OUTDIR [--jobs N] [the pipeline's options but --scan] [--json]
   layermesh hull RIG.json -o HULL.ply [--resolution N] [--bounds XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX]
                       [--threshold T] [--outside keep|carve] [--smooth N] [--threads N] [--json]
@@ -125,6 +128,14 @@ pipeline  the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). 
        pictures (--up: the scan's up axis for the camera, default y) and
        report.json/report.md. A stage that fails stops the run with its name
        and cause; OUTDIR is only written when every stage succeeded.
+       --views RIG.json (instead of --scan; paper section 4, docs/hull.md): the visual hull
+       of the rig's silhouettes, carved as by hull (--resolution, --bounds, --threshold,
+       --outside, --smooth) and written as hull.ply, is the data: --template is required,
+       posed onto the hull and fitted by closest point with the shape constraints (on hull
+       data RPM hoods the head), then skinned and animated; the fitted control's Metro
+       against the hull is in the report. No displacement layer (no param.lmp, map or
+       levels: the hull is too noisy for one, as in the paper); --displacement builds it
+       over the hull all the same.
 batch  the pipeline on every scan in DIR (its .obj, .ply, .gltf and .glb files, in name order,
        not recursive), each into OUTDIR/<file stem> (a stem already taken gets -2, -3, ...),
        with the pipeline's options (--template and --motion apply to every scan; keep them out
@@ -267,9 +278,16 @@ const VALUED: &[&str] = &[
     "--outside",
     "--smooth",
     "--jobs",
+    "--views",
 ];
 
 fn parse_args(raw: &[String]) -> Result<Args, String> {
+    parse_args_with_switches(raw, &[])
+}
+
+/// [`parse_args`], with `switches` taking no value in this command (`pipeline --displacement`,
+/// where `animate --displacement DISP` takes one).
+fn parse_args_with_switches(raw: &[String], switches: &[&str]) -> Result<Args, String> {
     let mut positional = Vec::new();
     let mut flags = Vec::new();
     let mut it = raw.iter();
@@ -279,7 +297,7 @@ fn parse_args(raw: &[String]) -> Result<Args, String> {
                 Some((n, v)) => (n.to_string(), Some(v.to_string())),
                 None => (a.clone(), None),
             };
-            if VALUED.contains(&name.as_str()) {
+            if VALUED.contains(&name.as_str()) && !switches.contains(&name.as_str()) {
                 let v = match inline {
                     Some(v) => v,
                     None => it.next().cloned().ok_or_else(|| format!("{name} needs a value"))?,
@@ -1115,22 +1133,12 @@ fn bake_cmd(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-fn hull_cmd(args: &Args) -> Result<(), String> {
-    use layermesh::hull::{HullOptions, OutsideRule, rig, visual_hull};
-    args.only(&[
-        "--json",
-        "-o",
-        "--resolution",
-        "--bounds",
-        "--threshold",
-        "--outside",
-        "--smooth",
-        "--threads",
-    ])?;
-    let [rig_path] = args.positional.as_slice() else {
-        return Err("hull takes exactly one RIG.json".into());
-    };
-    let out = args.value("-o").ok_or("hull needs -o HULL.ply")?;
+/// The options of `hull` that `pipeline --views` shares (how the hull is carved).
+const HULL_FLAGS: &[&str] = &["--resolution", "--bounds", "--threshold", "--outside", "--smooth"];
+
+/// The hull options (`HULL_FLAGS` and `--threads`) and the silhouette threshold.
+fn hull_options(args: &Args) -> Result<(layermesh::hull::HullOptions, f64), String> {
+    use layermesh::hull::{HullOptions, OutsideRule};
     let bounds = match args.value("--bounds") {
         None => None,
         Some(b) => {
@@ -1159,6 +1167,17 @@ fn hull_cmd(args: &Args) -> Result<(), String> {
         num_threads: args.number::<usize>("--threads")?.unwrap_or(0),
     };
     let threshold = args.number::<f64>("--threshold")?.unwrap_or(0.5);
+    Ok((options, threshold))
+}
+
+fn hull_cmd(args: &Args) -> Result<(), String> {
+    use layermesh::hull::{rig, visual_hull};
+    args.only(&[HULL_FLAGS, &["--json", "-o", "--threads"]].concat())?;
+    let [rig_path] = args.positional.as_slice() else {
+        return Err("hull takes exactly one RIG.json".into());
+    };
+    let out = args.value("-o").ok_or("hull needs -o HULL.ply")?;
+    let (options, threshold) = hull_options(args)?;
     let start = Instant::now();
     let (_, cameras, silhouettes) =
         rig::load_views(Path::new(rig_path), threshold).map_err(|e| e.to_string())?;
@@ -1688,7 +1707,9 @@ fn main() -> ExitCode {
         "rebuild" => parse_args(&raw[1..]).and_then(|a| rebuild_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "fit" => parse_args(&raw[1..]).and_then(|a| fit_cmd(&a)),
         "animate" => parse_args(&raw[1..]).and_then(|a| animate_cmd(&a)).map(|()| ExitCode::SUCCESS),
-        "pipeline" => parse_args(&raw[1..]).and_then(|a| pipeline_cmd(&a)).map(|()| ExitCode::SUCCESS),
+        "pipeline" => parse_args_with_switches(&raw[1..], &["--displacement"])
+            .and_then(|a| pipeline_cmd(&a))
+            .map(|()| ExitCode::SUCCESS),
         "batch" => parse_args(&raw[1..]).and_then(|a| batch_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "hull" => parse_args(&raw[1..]).and_then(|a| hull_cmd(&a)).map(|()| ExitCode::SUCCESS),
         "demo" => parse_args(&raw[1..]).and_then(|a| demo_cmd(&a)).map(|()| ExitCode::SUCCESS),
@@ -2098,6 +2119,9 @@ fn print_pipeline(report: &PipelineReport, indent: &str) {
             println!("{indent}  {:<13}   warning: {w}", "");
         }
     }
+    if let Some(why) = &report.displacement_skipped {
+        println!("{indent}  no displacement layer: {why}");
+    }
     for l in &report.levels {
         let (f, b, d) = (&l.metro.forward, &l.metro.backward, l.metro.diagonal);
         println!(
@@ -2179,20 +2203,60 @@ fn run_loaded(
 }
 
 fn pipeline_cmd(args: &Args) -> Result<(), String> {
-    args.only(&[PIPELINE_FLAGS, &["-o", "--scan"]].concat())?;
+    args.only(&[PIPELINE_FLAGS, HULL_FLAGS, &["-o", "--scan", "--views", "--displacement"]].concat())?;
     if !args.positional.is_empty() {
         return Err(format!("pipeline takes options only, found '{}'", args.positional[0]));
     }
-    let scan_path = args.value("--scan").ok_or("pipeline needs --scan SCAN")?;
+    let views = args.value("--views");
+    match (args.value("--scan"), views) {
+        (Some(_), Some(_)) => {
+            return Err("pipeline takes --scan SCAN or --views RIG.json, not both".into());
+        }
+        (None, None) => return Err("pipeline needs --scan SCAN or --views RIG.json".into()),
+        (None, Some(_)) if !args.has("--template") => {
+            return Err("pipeline --views needs --template MODEL.glb: hull data is fitted by a generic \
+                        model with a skeleton (paper section 4)"
+                .into());
+        }
+        (Some(_), None) => {
+            if let Some(f) = [HULL_FLAGS, &["--displacement"]].concat().iter().find(|f| args.has(f)) {
+                return Err(format!("{f} applies to pipeline --views only"));
+            }
+        }
+        _ => {}
+    }
     let out = args.value("-o").ok_or("pipeline needs -o OUTDIR")?;
     let options = pipeline_options(args, PipelineOptions::default())?;
     let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let hull = match views {
+        Some(_) => Some(hull_options(args)?),
+        None => None,
+    };
     let bars = StageBars::new();
     let progress = |stage: &'static str, f: f32| bars.report(stage, f);
-    let report = layermesh::parallel::with_threads(threads, || {
-        let scan = load_scan(Path::new(scan_path))?;
-        let extras = load_template_motion(args)?;
-        run_loaded(scan_path, scan, &extras, &options, Path::new(out), Some(&progress))
+    let report = layermesh::parallel::with_threads(threads, || match (views, &hull) {
+        (Some(rig), Some((hull, threshold))) => {
+            let (cameras, silhouettes) = load_views(Path::new(rig), *threshold)?;
+            let (template, motion) = load_template_motion(args)?;
+            let template = template.ok_or_else(|| PipelineError {
+                stage: "load",
+                error: layermesh::Error::InvalidArgument("--views needs --template".into()),
+            })?;
+            let views = Views {
+                cameras: &cameras,
+                silhouettes: &silhouettes,
+                name: rig,
+                hull,
+                displacement: args.has("--displacement"),
+            };
+            run_views(&views, &template, motion.as_ref(), &options, Path::new(out), Some(&progress))
+        }
+        _ => {
+            let scan_path = args.value("--scan").unwrap_or_default();
+            let scan = load_scan(Path::new(scan_path))?;
+            let extras = load_template_motion(args)?;
+            run_loaded(scan_path, scan, &extras, &options, Path::new(out), Some(&progress))
+        }
     })
     .map_err(|e| e.to_string())?
     .map_err(|e| format!("{e}; nothing was written to {out}"))?;

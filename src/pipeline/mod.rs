@@ -2,6 +2,9 @@
 //! with a report of every stage and pictures of the results.
 //!
 //! Stages, in order (their names appear in progress, errors and the report):
+//! - `hull` (multiple views only, [`run_views`]): the visual hull of the silhouettes
+//!   ([`crate::hull::visual_hull`], paper section 4), written as `hull.ply`; it is the scan of
+//!   the stages that follow.
 //! - `load`: the scan (and template, motion) read and checked; the scan welded at identical
 //!   positions.
 //! - `control`: without a template (paper 2.5) the injective simplification makes the control
@@ -18,6 +21,12 @@
 //! - `pictures`: the scan, control, level L, error heat map, map and animation frames.
 //! - `report`: report.json and report.md.
 //!
+//! From multiple views ([`run_views`], paper section 4) the template is required, it is fitted to
+//! the hull by closest-point matching with the shape constraints (on hull data RPM wraps the
+//! head in a hood: docs/hull.md), and the displacement layer (`param`, `displacement`,
+//! `levels`) is skipped unless [`Views::displacement`] asks for it: the hull's extra volume
+//! between the limbs is not detail (the paper animates hull data without one).
+//!
 //! Everything is written into a staging directory beside the output directory and moved into
 //! place only when every stage has succeeded: a failed run leaves no files presented as results.
 
@@ -32,6 +41,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use crate::error::Error;
+use crate::hull::{Camera, HullOptions, Silhouette};
 use crate::mesh::Mesh;
 use crate::skin::{Clip, GltfModel, Skeleton, SkinWeights};
 
@@ -82,6 +92,26 @@ pub struct Inputs<'a> {
     pub template: Option<&'a Template>,
     pub motion: Option<&'a Motion>,
 }
+
+/// The multiple-view input of [`run_views`] (paper section 4): calibrated silhouettes, from which
+/// the visual hull is carved.
+#[derive(Clone, Copy, Debug)]
+pub struct Views<'a> {
+    pub cameras: &'a [Camera],
+    /// One per camera.
+    pub silhouettes: &'a [Silhouette],
+    /// Shown in reports (the rig file's path or a description).
+    pub name: &'a str,
+    pub hull: &'a HullOptions,
+    /// Build the displacement layer (parameterisation, map, levels) over the hull as over a
+    /// scan; off by default: hull data is too noisy for one (paper section 4).
+    pub displacement: bool,
+}
+
+/// Why [`run_views`] builds no displacement layer by default (in report.json and report.md).
+pub(crate) const NO_LAYER_REASON: &str = "multiple-view data: the visual hull is too noisy for a displacement layer \
+     (its extra volume between the limbs and the body, where no camera separates them, is not surface detail); \
+     the paper animates hull data without one (section 4). --displacement builds one all the same";
 
 /// [`PipelineOptions::map_step`]'s default.
 pub(crate) const DEFAULT_MAP_STEP: f64 = 8e-6;
@@ -164,6 +194,10 @@ pub trait StageProgress: Sync {
 pub const STAGES: [&str; 9] =
     ["load", "control", "param", "displacement", "levels", "skin", "animation", "pictures", "report"];
 
+/// The stages of a multiple-view run ([`run_views`]) without the displacement layer, in order;
+/// with [`Views::displacement`] `param`, `displacement` and `levels` follow `control`.
+pub const VIEWS_STAGES: [&str; 7] = ["hull", "load", "control", "skin", "animation", "pictures", "report"];
+
 /// Each stage's share of a whole run, in [`STAGES`] order: rough estimates (the control, param,
 /// displacement and levels stages dominate); they only shape one overall progress bar.
 const STAGE_WEIGHTS: [f32; 9] = [0.02, 0.25, 0.15, 0.15, 0.15, 0.05, 0.13, 0.08, 0.02];
@@ -223,6 +257,34 @@ pub fn run(
     Ok(report.placed_in(out_dir))
 }
 
+/// Runs the pipeline from multiple views (paper section 4): the visual hull of `views` (stage
+/// `hull`, written as `hull.ply`), then the template posed and fitted to it by closest point with
+/// the shape constraints, skinned and animated (by `motion`, else the template's own clip); no
+/// displacement layer unless [`Views::displacement`]. Writes into `out_dir` as [`run`] does.
+pub fn run_views(
+    views: &Views,
+    template: &Template,
+    motion: Option<&Motion>,
+    options: &PipelineOptions,
+    out_dir: &Path,
+    progress: Option<&dyn StageProgress>,
+) -> PipelineResult<PipelineReport> {
+    stages::check_options(options).map_err(at("options"))?;
+    views.hull.validate().map_err(at("options"))?;
+    crate::hull::validate_views(views.cameras, views.silhouettes).map_err(at("hull"))?;
+    let staging = outdir::Staging::new(out_dir).map_err(at("output"))?;
+    let report = stages::run_views(views, template, motion, options, staging.path(), progress)?;
+    staging.commit().map_err(at("output"))?;
+    Ok(report.placed_in(out_dir))
+}
+
+/// Reads a rig file and its silhouettes ([`crate::hull::rig::load_views`]; a pixel is foreground
+/// above `threshold` of the range); errors name the stage `load`.
+pub fn load_views(path: &Path, threshold: f64) -> PipelineResult<(Vec<Camera>, Vec<Silhouette>)> {
+    let (_, cameras, silhouettes) = crate::hull::rig::load_views(path, threshold).map_err(at("load"))?;
+    Ok((cameras, silhouettes))
+}
+
 /// Reads a scan (OBJ, PLY, glTF); errors name the stage `load`.
 pub fn load_scan(path: &Path) -> PipelineResult<(Mesh, u64)> {
     let bytes = std::fs::metadata(path)
@@ -258,6 +320,15 @@ pub fn load_motion(path: &Path) -> PipelineResult<Motion> {
         error: Error::InvalidArgument(format!("{name}: the file has no animation to use as the motion")),
     })?;
     Ok(Motion { name, skeleton: model.skeleton, clip })
+}
+
+/// The files a multiple-view run without the displacement layer writes ([`run_views`]),
+/// relative to the output directory.
+pub fn views_output_files() -> Vec<PathBuf> {
+    ["hull.ply", "control.obj", "model.glb", "layered.glb", "report.json", "report.md"]
+        .iter()
+        .map(PathBuf::from)
+        .collect()
 }
 
 /// The files a run writes, relative to the output directory.

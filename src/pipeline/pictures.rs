@@ -15,9 +15,10 @@ use crate::spatial::TriangleBvh;
 pub(crate) struct Subjects<'a> {
     pub scan: &'a Mesh,
     pub control: &'a Mesh,
-    pub level: &'a Mesh,
+    /// The model rebuilt at the top level and the map; None without a displacement layer.
+    pub level: Option<&'a Mesh>,
     pub level_number: u32,
-    pub map: &'a DisplacementImage,
+    pub map: Option<&'a DisplacementImage>,
     pub layered: &'a LayeredModel,
     pub clip: &'a Clip,
     /// The frame where the detail stretches most, pictured as `worst_frame.png`.
@@ -88,13 +89,16 @@ pub(crate) fn draw(
     let view = View { direction: turn * d.direction, up, ..d };
     save("pictures/scan.png", &render(s.scan, None, &view, size, size)?)?;
     save("pictures/control.png", &render(s.control, None, &view, size, size)?)?;
-    let level_name = format!("pictures/level{}.png", s.level_number);
-    save(&level_name, &render(s.level, None, &view, size, size)?)?;
+    if let Some(level) = s.level {
+        let level_name = format!("pictures/level{}.png", s.level_number);
+        save(&level_name, &render(level, None, &view, size, size)?)?;
+    }
     let _ = p.report(0.3);
 
-    // The error heat map: each scan vertex's distance to the rebuilt level-L surface; the ramp
-    // tops out at the 99th percentile so a few outliers do not wash the picture out.
-    let distances = vertex_distances(s.scan, s.level);
+    // The error heat map: each scan vertex's distance to the rebuilt level-L surface (the
+    // control without a displacement layer); the ramp tops out at the 99th percentile so a few
+    // outliers do not wash the picture out.
+    let distances = vertex_distances(s.scan, s.level.unwrap_or(s.control));
     let top = quantile(&distances, 0.99);
     let colours = heat_colours(&distances, 0.0, top);
     let mut error = render(s.scan, Some(&colours), &view, size + legend_width(size), size)?;
@@ -104,7 +108,9 @@ pub(crate) fn draw(
     r.set("error_max", distances.iter().copied().fold(0.0, f64::max));
     let _ = p.report(0.5);
 
-    save("pictures/displacement.png", &map_picture(s.map, size))?;
+    if let Some(map) = s.map {
+        save("pictures/displacement.png", &map_picture(map, size))?;
+    }
     let frames = s.clip.frames.len();
     let count = options.animation_pictures.min(frames);
     let posed_mesh = |f: usize| -> Result<Mesh> {

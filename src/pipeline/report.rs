@@ -71,8 +71,14 @@ pub struct PipelineReport {
     pub scan: String,
     pub template: Option<String>,
     pub motion: Option<String>,
-    /// `"template"` (paper 2.2: fit a generic model) or `"no template"` (2.5: simplify).
+    /// `"template"` (paper 2.2: fit a generic model), `"no template"` (2.5: simplify) or
+    /// `"views"` (section 4: the template fitted to the visual hull of multiple views).
     pub path: &'static str,
+    /// The multiple-view input (the rig), for a `"views"` run.
+    pub views: Option<String>,
+    /// Why no displacement layer was built (None when it was: `param`, `displacement` and
+    /// `levels` ran).
+    pub displacement_skipped: Option<String>,
     pub options: Value,
     pub stages: Vec<StageReport>,
     pub levels: Vec<LevelReport>,
@@ -136,6 +142,10 @@ impl PipelineReport {
         json!({
             "generator": format!("{} {}", super::outdir::GENERATOR, env!("CARGO_PKG_VERSION")),
             "scan": self.scan, "template": self.template, "motion": self.motion, "path": self.path,
+            "views": self.views,
+            "displacement_layer": {
+                "built": self.displacement_skipped.is_none(), "skipped_because": self.displacement_skipped,
+            },
             "options": self.options,
             "stages": stages,
             "levels": levels,
@@ -160,6 +170,9 @@ impl PipelineReport {
         let _ = writeln!(md, "# layermesh pipeline report\n");
         let _ = writeln!(md, "- scan: `{}`", self.scan);
         let _ = writeln!(md, "- path: {}", self.path);
+        if let Some(v) = &self.views {
+            let _ = writeln!(md, "- views: `{v}`");
+        }
         if let Some(t) = &self.template {
             let _ = writeln!(md, "- template: `{t}`");
         }
@@ -177,27 +190,36 @@ impl PipelineReport {
             let _ = writeln!(md, "| {} | {:.2} | {} | {} |", s.name, s.seconds, figures.join(", "), warnings);
         }
 
-        let _ = writeln!(
-            md,
-            "\n## Surface error per level (Metro, relative to the scan's diagonal)\n\n\
+        if let Some(why) = &self.displacement_skipped {
+            let _ = writeln!(
+                md,
+                "\n## Displacement layer\n\nNot built (no map, no levels): {why}.\n\n\
+                 Sizes below count the control model alone."
+            );
+        }
+        if !self.levels.is_empty() {
+            let _ = writeln!(
+                md,
+                "\n## Surface error per level (Metro, relative to the scan's diagonal)\n\n\
              Forward: samples on the scan measured against the rebuilt model; backward: the reverse.\n\n\
              | level | triangles | forward mean | forward rms | forward max | backward mean | backward rms | backward max |\n\
              |---:|---:|---:|---:|---:|---:|---:|---:|"
-        );
-        for l in &self.levels {
-            let (f, b, d) = (&l.metro.forward, &l.metro.backward, l.metro.diagonal);
-            let _ = writeln!(
-                md,
-                "| {} | {} | {:.3e} | {:.3e} | {:.3e} | {:.3e} | {:.3e} | {:.3e} |",
-                l.level,
-                l.triangles,
-                f.mean / d,
-                f.rms / d,
-                f.max / d,
-                b.mean / d,
-                b.rms / d,
-                b.max / d
             );
+            for l in &self.levels {
+                let (f, b, d) = (&l.metro.forward, &l.metro.backward, l.metro.diagonal);
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {:.3e} | {:.3e} | {:.3e} | {:.3e} | {:.3e} | {:.3e} |",
+                    l.level,
+                    l.triangles,
+                    f.mean / d,
+                    f.rms / d,
+                    f.max / d,
+                    b.mean / d,
+                    b.rms / d,
+                    b.max / d
+                );
+            }
         }
         if let Some(l) = self.levels.first() {
             let _ = writeln!(md, "\nScan diagonal: {:.6}.", l.metro.diagonal);

@@ -8,11 +8,11 @@ use glam::DVec3;
 use serde_json::json;
 
 use super::report::{LevelReport, PipelineReport, Sizes, StageReport};
-use super::{Inputs, PipelineOptions, PipelineResult, StageProgress, Template, at};
+use super::{Inputs, Motion, PipelineOptions, PipelineResult, StageProgress, Template, Views, at};
 use crate::displacement::image::{DisplacementImage, write_displacement, write_displacement_with_step};
 use crate::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
 use crate::error::{Error, Result};
-use crate::fit::{FitData, FitOptions, PreAlign, Similarity};
+use crate::fit::{FitData, FitOptions, Matching, PreAlign, Similarity};
 use crate::mesh::Mesh;
 use crate::metro::MetroOptions;
 use crate::param::{CheckOptions, CheckReport, Param, ParamOptions};
@@ -173,6 +173,19 @@ struct Rig {
     weights: SkinWeights,
 }
 
+/// How the stages after `load` run: from a scan, or from the visual hull of multiple views.
+#[derive(Clone, Copy)]
+struct Mode {
+    /// Fit a template by closest point (hull data) rather than RPM (scans).
+    matching: Matching,
+    /// Build the displacement layer (`param`, `displacement`, `levels`).
+    layer: bool,
+    /// The report's `path`.
+    path: &'static str,
+    /// Measure the fitted control against the data (Metro, in the control stage).
+    metro_control: bool,
+}
+
 pub(crate) fn run_all(
     inputs: &Inputs,
     options: &PipelineOptions,
@@ -180,34 +193,112 @@ pub(crate) fn run_all(
     progress: Option<&dyn StageProgress>,
 ) -> PipelineResult<PipelineReport> {
     let start = Instant::now();
+    let run = Runner { progress, stages: Vec::new() };
+    let files = Files { dir, list: Vec::new() };
+    let mode = Mode {
+        matching: Matching::Rpm,
+        layer: true,
+        path: if inputs.template.is_some() { "template" } else { "no template" },
+        metro_control: false,
+    };
+    run_stages(inputs, options, mode, None, run, files, start)
+}
+
+/// The multiple-view run: the `hull` stage, then the stages of [`run_all`] on the hull with
+/// the template fitted by closest point, and no displacement layer unless asked for.
+pub(crate) fn run_views(
+    views: &Views,
+    template: &Template,
+    motion: Option<&Motion>,
+    options: &PipelineOptions,
+    dir: &Path,
+    progress: Option<&dyn StageProgress>,
+) -> PipelineResult<PipelineReport> {
+    let start = Instant::now();
     let mut run = Runner { progress, stages: Vec::new() };
     let mut files = Files { dir, list: Vec::new() };
+    let hull = run.stage("hull", |r, p| {
+        let (hull, h) = crate::hull::visual_hull(views.cameras, views.silhouettes, views.hull, Some(p))?;
+        if let serde_json::Value::Object(figures) = h.to_json() {
+            r.figures.extend(figures);
+        }
+        let worst = h.per_view.iter().map(|v| v.reprojection_iou).fold(1.0, f64::min);
+        r.set("min_reprojection_iou", worst);
+        let bytes = files.mesh("hull.ply", &hull)?;
+        r.set("file", "hull.ply");
+        r.set("bytes", bytes);
+        if worst < 0.95 {
+            r.warnings.push(format!(
+                "the hull's projection matches a silhouette by IoU {worst:.3} only: check the calibration"
+            ));
+        }
+        Ok(hull)
+    })?;
+    let scan_name = format!("visual hull of {} ({} views)", views.name, views.cameras.len());
+    let inputs =
+        Inputs { scan: &hull, scan_name: &scan_name, scan_bytes: None, template: Some(template), motion };
+    let mode = Mode {
+        matching: Matching::ClosestPoint,
+        layer: views.displacement,
+        path: "views",
+        metro_control: true,
+    };
+    run_stages(&inputs, options, mode, Some(views), run, files, start)
+}
 
+#[allow(clippy::too_many_arguments)]
+fn run_stages(
+    inputs: &Inputs,
+    options: &PipelineOptions,
+    mode: Mode,
+    views: Option<&Views>,
+    mut run: Runner,
+    mut files: Files,
+    start: Instant,
+) -> PipelineResult<PipelineReport> {
+    let dir = files.dir;
     let scan = run.stage("load", |r, _| load(inputs, r))?;
     let control = run.stage("control", |r, p| {
         let control = match inputs.template {
             None => simplify(&scan, options, r, p)?,
-            Some(t) => fit_template(&scan, t, r, p)?,
+            Some(t) => fit_template(&scan, t, mode.matching, r, p)?,
         };
         let bytes = files.mesh("control.obj", &control.mesh)?;
         r.set("file", "control.obj");
         r.set("bytes", bytes);
+        if mode.metro_control {
+            metro_to_data(&control.mesh, &scan, options, r)?;
+        }
         Ok(control)
     })?;
     let Control { mesh: control, param, skin } = control;
-    let param = run.stage("param", |r, p| parameterise(&scan, &control, param, options, &mut files, r, p))?;
-    let (atlas, map) =
-        run.stage("displacement", |r, p| bake(&scan, &control, &param, options, &mut files, r, p))?;
-    let levels =
-        run.stage("levels", |r, p| levels(&scan, &control, &atlas, &map, options, &mut files, r, p))?;
+    let (layer, levels) = match mode.layer {
+        true => {
+            let param =
+                run.stage("param", |r, p| parameterise(&scan, &control, param, options, &mut files, r, p))?;
+            let (atlas, map) =
+                run.stage("displacement", |r, p| bake(&scan, &control, &param, options, &mut files, r, p))?;
+            let levels =
+                run.stage("levels", |r, p| levels(&scan, &control, &atlas, &map, options, &mut files, r, p))?;
+            (Some((atlas, map)), levels)
+        }
+        false => (None, Vec::new()),
+    };
     let carry = skin.as_ref().map(|rig| (rig.similarity, rig.posed.clone(), rig.refitted.clone()));
     let (skeleton, weights, bind_control) =
         run.stage("skin", |r, p| skin_stage(&scan, &control, skin, options, r, p))?;
     let (layered, clip, (glb_sizes, worst_frame)) = run.stage("animation", |r, p| {
-        let layered =
-            LayeredModel::new(skeleton, bind_control, weights, Skinning::LinearBlend)?.with_detail(
-                Detail::from_image(&control, &atlas, &map.values, map.width, map.height, options.level)?,
-            )?;
+        let mut layered = LayeredModel::new(skeleton, bind_control, weights, Skinning::LinearBlend)?;
+        if let Some((atlas, map)) = &layer {
+            layered = layered.with_detail(Detail::from_image(
+                &control,
+                atlas,
+                &map.values,
+                map.width,
+                map.height,
+                options.level,
+            )?)?;
+        }
         let (clip, template_clip) = clip_for(inputs, &layered.skeleton, carry.as_ref(), options, r)?;
         let step = options.map_step * scan.bbox_diagonal();
         let reference = match (inputs.template, template_clip.as_ref()) {
@@ -219,7 +310,8 @@ pub(crate) fn run_all(
             }),
             _ => None,
         };
-        let sizes = animate(&layered, &clip, reference.as_ref(), &atlas, &map, step, &mut files, r, p)?;
+        let map = layer.as_ref().map(|(a, m)| (a, m));
+        let sizes = animate(&layered, &clip, reference.as_ref(), map, step, &mut files, r, p)?;
         Ok((layered, clip, sizes))
     })?;
     let level_mesh = levels.last().map(|(m, _)| m);
@@ -229,13 +321,16 @@ pub(crate) fn run_all(
             path: dir.display().to_string(),
             message: format!("cannot create directory: {e}"),
         })?;
+        if mode.layer && level_mesh.is_none() {
+            return Err(Error::InvalidArgument("no level was rebuilt".into()));
+        }
         super::pictures::draw(
             &super::pictures::Subjects {
                 scan: &scan,
                 control: &control,
-                level: level_mesh.ok_or_else(|| Error::InvalidArgument("no level was rebuilt".into()))?,
+                level: level_mesh,
                 level_number: options.level,
-                map: &map,
+                map: layer.as_ref().map(|(_, m)| m),
                 layered: &layered,
                 clip: &clip,
                 worst_frame,
@@ -266,20 +361,31 @@ pub(crate) fn run_all(
         model_glb: glb_sizes.1,
         control_skeleton_glb: glb_sizes.2,
     };
+    let mut options_json = json!({
+        "faces": options.faces, "map_size": options.map_size, "level": options.level,
+        "metro_samples": options.metro_samples, "fold_samples": options.fold_samples,
+        "chain_joints": options.chain_joints, "cycle_seconds": options.cycle_seconds,
+        "cycle_degrees": options.cycle_degrees, "picture_size": options.picture_size,
+        "animation_pictures": options.animation_pictures, "up": options.up,
+        "fold_guard": options.fold_guard,
+    });
+    if let Some(v) = views {
+        let h = v.hull;
+        options_json["hull"] = json!({
+            "resolution": h.resolution, "bounds": h.bounds, "outside": h.outside.name(),
+            "smoothing_iterations": h.smoothing_iterations,
+        });
+        options_json["displacement"] = json!(v.displacement);
+    }
     let mut report = PipelineReport {
         out_dir: dir.to_path_buf(),
         scan: inputs.scan_name.to_string(),
         template: inputs.template.map(|t| t.name.clone()),
         motion: inputs.motion.map(|m| m.name.clone()),
-        path: if inputs.template.is_some() { "template" } else { "no template" },
-        options: json!({
-            "faces": options.faces, "map_size": options.map_size, "level": options.level,
-            "metro_samples": options.metro_samples, "fold_samples": options.fold_samples,
-            "chain_joints": options.chain_joints, "cycle_seconds": options.cycle_seconds,
-            "cycle_degrees": options.cycle_degrees, "picture_size": options.picture_size,
-            "animation_pictures": options.animation_pictures, "up": options.up,
-            "fold_guard": options.fold_guard,
-        }),
+        path: mode.path,
+        views: None,
+        displacement_skipped: (!mode.layer).then(|| super::NO_LAYER_REASON.to_string()),
+        options: options_json,
         stages: Vec::new(),
         levels: levels.into_iter().map(|(_, l)| l).collect(),
         sizes,
@@ -293,12 +399,38 @@ pub(crate) fn run_all(
     report.stages = run.stages;
     report.files = files.list;
     report.seconds = start.elapsed().as_secs_f64();
+    if let Some(v) = views {
+        report.views = Some(v.name.to_string());
+    }
     let json = serde_json::to_string_pretty(&report.to_json()).unwrap_or_default();
     let md = report.to_markdown();
     let mut files = Files { dir, list: report.files.clone() };
     files.write("report.json", json.as_bytes()).map_err(at("report"))?;
     files.write("report.md", md.as_bytes()).map_err(at("report"))?;
     Ok(report)
+}
+
+/// Metro between the fitted control and the data it was fitted to (forward: samples on the
+/// control), relative to the data's diagonal, as the control stage's `metro_to_data`.
+fn metro_to_data(control: &Mesh, data: &Mesh, options: &PipelineOptions, r: &mut StageReport) -> Result<()> {
+    let o = MetroOptions {
+        face_samples: Some(options.metro_samples),
+        edge_samples: Some(options.metro_samples),
+        ..Default::default()
+    };
+    let m = crate::metro::metro(control, data, &o, None)?;
+    let d = data.bbox_diagonal();
+    r.set(
+        "metro_to_data",
+        json!({
+            "forward_mean_relative": m.forward.mean / d, "forward_rms_relative": m.forward.rms / d,
+            "forward_max_relative": m.forward.max / d,
+            "backward_mean_relative": m.backward.mean / d, "backward_rms_relative": m.backward.rms / d,
+            "backward_max_relative": m.backward.max / d,
+            "hausdorff_relative": m.hausdorff / d, "diagonal": d,
+        }),
+    );
+    Ok(())
 }
 
 fn load(inputs: &Inputs, r: &mut StageReport) -> Result<Mesh> {
@@ -425,7 +557,13 @@ fn simplify(
     Ok(Control { mesh, param: Some((param, s.check)), skin: None })
 }
 
-fn fit_template(scan: &Mesh, t: &Template, r: &mut StageReport, p: &dyn Progress) -> Result<Control> {
+fn fit_template(
+    scan: &Mesh,
+    t: &Template,
+    matching: Matching,
+    r: &mut StageReport,
+    p: &dyn Progress,
+) -> Result<Control> {
     // The template welded (glTF splits vertices along UV seams); its weights follow.
     let (welded, weld) = t.mesh.weld(0.0)?;
     let mesh = Mesh::from_valid_parts(welded.positions().to_vec(), welded.triangles().to_vec());
@@ -438,7 +576,11 @@ fn fit_template(scan: &Mesh, t: &Template, r: &mut StageReport, p: &dyn Progress
     // Posed, the template is already close: annealing from the fit's default 10 % of the
     // diagonal would blur neighbouring limbs together (CesiumMan's legs twisted round each other
     // on SMPL); 3 % keeps each limb on its own (measured: converged in 71 iterations).
+    // Hull data is matched by closest point: RPM's soft assignment wraps the template's head and
+    // shoulders round the hull's flat extra volume (docs/hull.md: 7.73e-3 of the body's diagonal
+    // from the true body against 3.64e-3 by closest point); scans keep RPM.
     let fit_options = FitOptions {
+        matching,
         prealign: PreAlign::None,
         initial_sigma: Some(0.03 * scan.bbox_diagonal()),
         metro: None,
@@ -450,6 +592,13 @@ fn fit_template(scan: &Mesh, t: &Template, r: &mut StageReport, p: &dyn Progress
         crate::skin::refit_skeleton(&posed_skeleton, &weights, posed.positions(), fitted.positions())?;
     let diagonal = scan.bbox_diagonal();
     r.set("method", "pose by the skeleton, then shape-constrained fit (paper 2.2)");
+    r.set(
+        "fit_matching",
+        match matching {
+            Matching::Rpm => "robust point matching",
+            Matching::ClosestPoint => "closest point",
+        },
+    );
     r.set("template_vertices_welded", mesh.vertex_count());
     r.set("triangles", fitted.triangle_count());
     r.set("vertices", fitted.vertex_count());
@@ -903,8 +1052,7 @@ fn animate(
     layered: &LayeredModel,
     clip: &Clip,
     reference: Option<&super::tearing::Reference>,
-    atlas: &Atlas,
-    map: &DisplacementImage,
+    map: Option<(&Atlas, &DisplacementImage)>,
     step: f64,
     files: &mut Files,
     r: &mut StageReport,
@@ -912,9 +1060,16 @@ fn animate(
 ) -> Result<((u64, u64, u64), Option<usize>)> {
     clip.check(&layered.skeleton)?;
     let _ = p.report(0.2);
-    let layer = MapLayer { atlas, values: &map.values, width: map.width, height: map.height, step };
-    let model = layered.to_glb(&LayeredExport { clip: Some(clip), map: Some(layer), detail: true })?;
-    let layers = layered.to_glb(&LayeredExport { clip: None, map: Some(layer), detail: false })?;
+    let layer = map.map(|(atlas, map)| MapLayer {
+        atlas,
+        values: &map.values,
+        width: map.width,
+        height: map.height,
+        step,
+    });
+    let detail = layered.detail.is_some();
+    let model = layered.to_glb(&LayeredExport { clip: Some(clip), map: layer, detail })?;
+    let layers = layered.to_glb(&LayeredExport { clip: None, map: layer, detail: false })?;
     let bare = layered.to_glb(&LayeredExport::default())?.len() as u64;
     let _ = p.report(0.8);
     let model_bytes = files.write("model.glb", &model)?;

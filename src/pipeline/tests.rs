@@ -367,3 +367,131 @@ fn the_template_path_keeps_the_templates_rig_and_measures_tearing() {
     );
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// The demo character's silhouettes in the 8-camera ring (512 x 512), and its generic model as
+/// the template.
+fn character_views()
+-> (crate::demo::DemoCharacter, Vec<crate::hull::Camera>, Vec<crate::hull::Silhouette>, Template) {
+    use crate::hull::testdata::{render_silhouettes, rig_around, ring};
+    let c = crate::demo::character(&crate::demo::DemoOptions { scan_triangles: 40_000 }).unwrap();
+    let cameras = rig_around(&c.scan, &ring(8), 512, 512);
+    let silhouettes = render_silhouettes(&c.scan, &cameras, 512, 512).unwrap();
+    let template = Template {
+        name: "the demo's generic model".into(),
+        mesh: c.generic.clone(),
+        skeleton: c.skeleton.clone(),
+        weights: c.weights.clone(),
+        clips: vec![c.walk.clone()],
+    };
+    (c, cameras, silhouettes, template)
+}
+
+#[test]
+fn the_views_path_fits_the_template_to_the_hull_without_a_displacement_layer() {
+    use crate::metro::{MetroOptions, metro};
+    let (c, cameras, silhouettes, template) = character_views();
+    let hull_options = crate::hull::HullOptions::default();
+    let views = Views {
+        cameras: &cameras,
+        silhouettes: &silhouettes,
+        name: "ring of 8",
+        hull: &hull_options,
+        displacement: false,
+    };
+    let out = tmp("views");
+    let report = run_views(&views, &template, None, &small_options(), &out, None).unwrap();
+    assert_eq!(report.path, "views");
+    let names: Vec<&str> = report.stages.iter().map(|s| s.name).collect();
+    assert_eq!(names, VIEWS_STAGES);
+    for f in views_output_files() {
+        assert!(out.join(&f).is_file(), "{} missing", f.display());
+    }
+    for f in ["param.lmp", "displacement.png", "displacement.exr", "level0.obj", "pictures/displacement.png"]
+    {
+        assert!(!out.join(f).exists(), "{f} written without a displacement layer");
+    }
+    assert!(report.levels.is_empty() && report.displacement_skipped.is_some());
+
+    // The hull stage: HullReport's figures, and hull.ply as they say.
+    let h = report.stage("hull").unwrap();
+    let (hull, _) = crate::mesh::io::load(&out.join("hull.ply")).unwrap();
+    assert_eq!(h.number("triangles"), Some(hull.triangle_count() as f64));
+    assert_eq!(h.number("vertices"), Some(hull.vertex_count() as f64));
+    assert_eq!(h.number("resolution"), Some(256.0));
+    assert!(h.number("voxels_occupied").unwrap() > 1e5, "{:?}", h.figures["voxels_occupied"]);
+    let per_view = h.figures["views"].as_array().unwrap();
+    assert_eq!(per_view.len(), 8);
+    for (i, v) in per_view.iter().enumerate() {
+        assert!(v["reprojection_iou"].as_f64().unwrap() >= 0.99, "view {i}: {v}");
+        let pixels = v["silhouette_pixels"].as_u64().unwrap();
+        assert_eq!(pixels, silhouettes[i].foreground_pixels(), "view {i}");
+    }
+
+    // The template was fitted by closest point; its distance to the hull is in the report.
+    let control = report.stage("control").unwrap();
+    assert_eq!(control.figures["fit_matching"], "closest point");
+    let to_hull = &control.figures["metro_to_data"];
+    let (control_mesh, _) = crate::mesh::io::load(&out.join("control.obj")).unwrap();
+    let o = MetroOptions { face_samples: Some(100_000), ..Default::default() };
+    let independent = metro(&control_mesh, &hull, &o, None).unwrap();
+    let d = hull.bbox_diagonal();
+    let reported = to_hull["forward_mean_relative"].as_f64().unwrap();
+    assert!((reported / (independent.forward.mean / d) - 1.0).abs() < 0.1, "{reported} {independent:?}");
+
+    // Against the true surface (which the pipeline never sees).
+    let body = c.scan.bbox_diagonal();
+    let fitted = metro(&control_mesh, &c.scan, &o, None).unwrap();
+    let of_hull = metro(&hull, &c.scan, &o, None).unwrap();
+    let rel = |m: &crate::metro::DistanceStats| m.mean / body;
+    eprintln!(
+        "views: control -> true mean {:.3e} / back {:.3e}; hull -> true mean {:.3e} / back {:.3e}; control -> hull {reported:.3e}; Hausdorff control {:.3e} hull {:.3e}",
+        rel(&fitted.forward),
+        rel(&fitted.backward),
+        rel(&of_hull.forward),
+        rel(&of_hull.backward),
+        fitted.hausdorff / body,
+        of_hull.hausdorff / body
+    );
+    // Measured (of the true diagonal): the control 1.99e-3 from the true surface, the hull
+    // 2.45e-3 (its extra volume between the limbs); Hausdorff 1.86e-2 against 2.76e-2. The
+    // paper's claim is the bound: the fitted model is closer to the true surface than the hull
+    // it was fitted to, both on average and at worst; and at most 1.5x the measured mean.
+    assert!(rel(&fitted.forward) < rel(&of_hull.forward), "{fitted:?} {of_hull:?}");
+    assert!(fitted.hausdorff < of_hull.hausdorff, "{fitted:?} {of_hull:?}");
+    assert!(rel(&fitted.forward) < 3e-3 && rel(&fitted.backward) < 2.2e-3, "{fitted:?}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(json["displacement_layer"]["built"], false);
+    assert!(json["displacement_layer"]["skipped_because"].as_str().unwrap().contains("section 4"));
+    assert!(
+        std::fs::read_to_string(out.join("report.md")).unwrap().contains("Not built (no map, no levels)")
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+
+    // --displacement: the scan path's layer over the hull.
+    let views = Views { displacement: true, ..views };
+    let out = tmp("views-layer");
+    let report = run_views(&views, &template, None, &small_options(), &out, None).unwrap();
+    for f in ["param.lmp", "displacement.png", "displacement.exr", "level0.obj", "level1.obj"] {
+        assert!(out.join(f).is_file(), "{f} missing with the displacement layer");
+    }
+    let names: Vec<&str> = report.stages.iter().map(|s| s.name).collect();
+    assert_eq!(
+        names,
+        [
+            "hull",
+            "load",
+            "control",
+            "param",
+            "displacement",
+            "levels",
+            "skin",
+            "animation",
+            "pictures",
+            "report"
+        ]
+    );
+    assert_eq!(report.levels.len(), 2);
+    assert!(report.displacement_skipped.is_none());
+    std::fs::remove_dir_all(&out).unwrap();
+}
