@@ -36,9 +36,9 @@ $bin animate --model "$data/CesiumMan.glb" --control "$out/work/control.obj" --a
 $bin demo --quick -o "$out/work/demo" > /dev/null
 $bin pipeline --scan "$data/horse.ply" --faces 504 --up z -o "$out/work/horse" > /dev/null
 $bin pipeline --scan "$data/smpl_human_man.obj" --template "$data/CesiumMan.glb" -o "$out/work/smpl" > /dev/null
-python3 scripts/check_pipeline_reports.py "$out/work/demo/no-template" "$out/work/demo/template" \
+python3 scripts/check_pipeline_reports.py "$out/work/demo/no-template" "$out/work/demo/template" "$out/work/demo/views" \
   "$out/work/horse" "$out/work/smpl"
-for run in demo/no-template demo/template horse smpl; do
+for run in demo/no-template demo/template demo/views horse smpl; do
   for f in model layered; do cp "$out/work/$run/$f.glb" "$out/pipeline_${run//\//_}_$f.glb"; done
 done
 bash scripts/check_gltf.sh "$out"

@@ -155,7 +155,9 @@ hull   the visual hull of calibrated silhouettes (paper section 4; docs/hull.md)
        --smooth N rounds of smoothing that never leave the hull. Writes HULL (.obj or .ply).
 demo   the pipeline on a procedural character (a detailed scan of about --scan-triangles,
        default 300000, and a generic model with a skeleton), both without and with the
-       template; results in OUTDIR (default layermesh-demo). --quick: a reduced size.
+       template, then from multiple views (its silhouettes in a ring of 8 cameras, written
+       to OUTDIR/rig/, through pipeline --views with the generic model); results in OUTDIR
+       (default layermesh-demo). --quick: a reduced size.
 Input meshes are .obj, .ply, .gltf or .glb files (glTF: the default scene's triangle
 primitives, skinned meshes in their bind pose); output meshes are .obj or .ply.
 --json prints one JSON object on stdout. Errors go to stderr with exit status 1; fit exits
@@ -2472,6 +2474,7 @@ fn demo_cmd(args: &Args) -> Result<(), String> {
             "out_dir": out, "scan_triangles": report.scan_triangles,
             "generate_seconds": report.generate_seconds, "seconds": report.seconds,
             "no_template": report_json(&report.no_template), "template": report_json(&report.template),
+            "views": report_json(&report.views),
         });
         println!("{v}");
     } else {
@@ -2481,8 +2484,9 @@ fn demo_cmd(args: &Args) -> Result<(), String> {
         );
         print_pipeline(&report.no_template, "  ");
         print_pipeline(&report.template, "  ");
+        print_pipeline(&report.views, "  ");
         println!(
-            "demo finished in {:.1} s; results in {out}/ (scan.ply, generic.glb, no-template/, template/)",
+            "demo finished in {:.1} s; results in {out}/ (scan.ply, generic.glb, no-template/, template/, rig/, views/)",
             report.seconds
         );
     }

@@ -1,5 +1,8 @@
 //! `layermesh demo`: the pipeline on the project's own procedural character ([`crate::demo`]),
-//! down both paths: without a template (the scan simplified) and with the generic model fitted.
+//! down both paths: without a template (the scan simplified) and with the generic model fitted;
+//! then from multiple views (paper section 4): the character's silhouettes rendered in an
+//! 8-camera ring ([`crate::hull::testdata::ring`]), written as a rig file, and the generic
+//! model fitted to their visual hull ([`super::run_views`]).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -7,7 +10,10 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::outdir::{GENERATOR, Staging};
-use super::{Inputs, PipelineOptions, PipelineReport, PipelineResult, StageProgress, Template, at, run};
+use super::{
+    Inputs, PipelineOptions, PipelineReport, PipelineResult, StageProgress, Template, Views, at, run,
+    run_views,
+};
 use crate::demo::{DemoOptions, character};
 use crate::error::Error;
 
@@ -15,12 +21,21 @@ use crate::error::Error;
 pub struct DemoRunOptions {
     /// Approximate triangles of the procedural scan.
     pub scan_triangles: usize,
+    /// Side in pixels of the multiple-view run's silhouettes.
+    pub silhouette_size: u32,
+    /// The multiple-view run's hull resolution ([`crate::hull::HullOptions::resolution`]).
+    pub hull_resolution: u32,
     pub pipeline: PipelineOptions,
 }
 
 impl Default for DemoRunOptions {
     fn default() -> Self {
-        DemoRunOptions { scan_triangles: 300_000, pipeline: PipelineOptions::default() }
+        DemoRunOptions {
+            scan_triangles: 300_000,
+            silhouette_size: 1024,
+            hull_resolution: 256,
+            pipeline: PipelineOptions::default(),
+        }
     }
 }
 
@@ -29,6 +44,10 @@ impl DemoRunOptions {
     pub fn quick() -> DemoRunOptions {
         DemoRunOptions {
             scan_triangles: 40_000,
+            silhouette_size: 512,
+            // Measured on the quick character: worst reprojection IoU 0.9912 at 128 (0.9961 at
+            // 256), the views run 5.8 s against 9.7 s on the loaded 2-core machine.
+            hull_resolution: 128,
             pipeline: PipelineOptions {
                 faces: 400,
                 map_size: 512,
@@ -51,11 +70,18 @@ pub struct DemoReport {
     /// The run without a template (`no-template/`), then with one (`template/`).
     pub no_template: PipelineReport,
     pub template: PipelineReport,
+    /// The run from the character's silhouettes (`views/`; the rig in `rig/`).
+    pub views: PipelineReport,
     pub seconds: f64,
 }
 
+/// Cameras of the multiple-view run.
+const DEMO_CAMERAS: usize = 8;
+
 /// Generates the character, writes it (`scan.ply`, `generic.glb`) and runs the pipeline on it
-/// both ways into `out_dir/no-template` and `out_dir/template`.
+/// both ways into `out_dir/no-template` and `out_dir/template`; then renders its silhouettes in
+/// a ring of cameras (`out_dir/rig/rig.json` and `cam*.png`) and runs the multiple-view path
+/// with the generic model into `out_dir/views`.
 pub fn run_demo(
     out_dir: &Path,
     options: &DemoRunOptions,
@@ -63,6 +89,12 @@ pub fn run_demo(
 ) -> PipelineResult<DemoReport> {
     let start = Instant::now();
     super::stages::check_options(&options.pipeline).map_err(at("options"))?;
+    if !(64..=4096).contains(&options.silhouette_size) {
+        return Err(at("options")(Error::InvalidArgument(format!(
+            "the silhouette size must be in 64..=4096 pixels, got {}",
+            options.silhouette_size
+        ))));
+    }
     let staging = Staging::new(out_dir).map_err(at("output"))?;
     let dir = staging.path().to_path_buf();
     if let Some(p) = progress {
@@ -104,6 +136,28 @@ pub fn run_demo(
     let inputs = Inputs { template: Some(&template), ..inputs };
     let with_template = run(&inputs, &options.pipeline, &dir.join("template"), progress)?;
 
+    // Multiple views: the scan's silhouettes, written as a rig (the files `layermesh pipeline
+    // --views` reads), then the generic model fitted to their hull.
+    let size = options.silhouette_size;
+    let cameras =
+        crate::hull::testdata::rig_around(&c.scan, &crate::hull::testdata::ring(DEMO_CAMERAS), size, size);
+    let silhouettes =
+        crate::hull::testdata::render_silhouettes(&c.scan, &cameras, size, size).map_err(at("generate"))?;
+    let rig_dir = dir.join("rig");
+    std::fs::create_dir_all(&rig_dir)
+        .map_err(|e| Error::Io { path: "rig".into(), message: format!("cannot create directory: {e}") })
+        .map_err(at("generate"))?;
+    crate::hull::rig::write_rig(&rig_dir, &cameras, &silhouettes).map_err(at("generate"))?;
+    let hull_options = crate::hull::HullOptions { resolution: options.hull_resolution, ..Default::default() };
+    let views = Views {
+        cameras: &cameras,
+        silhouettes: &silhouettes,
+        name: "the demo's silhouettes (rig/rig.json)",
+        hull: &hull_options,
+        displacement: false,
+    };
+    let from_views = run_views(&views, &template, None, &options.pipeline, &dir.join("views"), progress)?;
+
     let seconds = start.elapsed().as_secs_f64();
     let summary = json!({
         "generator": format!("{GENERATOR} {} (demo)", env!("CARGO_PKG_VERSION")),
@@ -112,6 +166,7 @@ pub fn run_demo(
         "generate_seconds": generate_seconds,
         "no_template": no_template.to_json(),
         "template": with_template.to_json(),
+        "views": from_views.to_json(),
         "seconds": seconds,
     });
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
@@ -125,6 +180,7 @@ pub fn run_demo(
         scan_triangles: c.scan.triangle_count(),
         no_template: no_template.placed_in(&out_dir.join("no-template")),
         template: with_template.placed_in(&out_dir.join("template")),
+        views: from_views.placed_in(&out_dir.join("views")),
         seconds,
     })
 }

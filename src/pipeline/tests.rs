@@ -262,6 +262,27 @@ fn the_quick_demo_runs_both_paths_with_bounded_errors() {
             < pose.number("pose_distance_before_relative").unwrap()
     );
     assert!(out.join("scan.ply").is_file() && out.join("generic.glb").is_file());
+    // The multiple-view run: the rig as written reads back, the hull matches every silhouette,
+    // no displacement layer.
+    let (cameras, silhouettes) = load_views(&out.join("rig/rig.json"), 0.5).unwrap();
+    assert_eq!((cameras.len(), silhouettes[0].width), (8, 512));
+    let v = &report.views;
+    assert_eq!(v.path, "views");
+    let names: Vec<&str> = v.stages.iter().map(|s| s.name).collect();
+    assert_eq!(names, VIEWS_STAGES);
+    assert!(v.stage("hull").unwrap().number("min_reprojection_iou").unwrap() >= 0.99);
+    assert!(v.displacement_skipped.is_some() && v.levels.is_empty());
+    for f in views_output_files() {
+        assert!(out.join("views").join(&f).is_file(), "views/{} missing", f.display());
+    }
+    assert!(!out.join("views/displacement.png").exists());
+    let fit = v.stage("control").unwrap();
+    assert!(fit.figures["fit_converged"] == true, "{:?}", fit.figures);
+    assert!(
+        fit.figures["metro_to_data"]["forward_mean_relative"].as_f64().unwrap() < 1e-3,
+        "{:?}",
+        fit.figures
+    );
     std::fs::remove_dir_all(&out).unwrap();
 }
 
