@@ -70,7 +70,9 @@ def check(d):
         return check_views(d, r)
     problems = []
     names = [s["name"] for s in r["stages"]]
-    if names != STAGES:
+    # A views run with --displacement: the hull stage, then the scan path's stages.
+    expected = ["hull"] + STAGES if r["path"] == "views" else STAGES
+    if names != expected:
         problems.append(f"stages {names}")
     levels = r["levels"]
     top = levels[-1]["level"]
