@@ -17,6 +17,17 @@ step() {
   printf '\n==== %s\n' "$*"
 }
 
+# The real meshes (README "Prerequisites"): checked first, so a missing folder is one clear
+# message now rather than skipped tests and an export check failing half an hour later.
+data="${LAYERMESH_DATA:-../shared/data}"
+for f in horse.ply nefertiti-lowres.obj bun_zipper.ply smpl_human_man.obj CesiumMan.glb cmu_01_01.bvh; do
+  if [ ! -f "$data/$f" ]; then
+    echo "test-all.sh: the test meshes are missing: $data/$f not found (looked in ${LAYERMESH_DATA:+LAYERMESH_DATA=}$data, relative to $(pwd)); set LAYERMESH_DATA to the folder holding them (README \"Prerequisites\")" >&2
+    exit 1
+  fi
+done
+export LAYERMESH_DATA="$(cd "$data" && pwd)"
+
 step "system packages"
 need=()
 command -v cmake >/dev/null || need+=(cmake)
