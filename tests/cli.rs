@@ -1150,9 +1150,11 @@ fn each_command_answers_help_with_its_own_usage() {
             let text = String::from_utf8_lossy(&out.stdout);
             assert!(text.starts_with("Usage:\n  ") && text.contains(synopsis), "{cmd}: {text}");
             assert!(text.contains(description) && text.contains("Input meshes are"), "{cmd}: {text}");
-            // Only this command: no other command's synopsis or description.
+            // Only this command: no other command's synopsis or description (a command may have
+            // several synopsis lines, as pipeline has for --scan and --views).
+            let own = format!("  layermesh {cmd} ");
             let others =
-                text.lines().filter(|l| l.starts_with("  layermesh ") && !l.contains(synopsis)).count();
+                text.lines().filter(|l| l.starts_with("  layermesh ") && !l.starts_with(&own)).count();
             assert_eq!(others, 0, "{cmd}: {text}");
             assert!(!text.contains("metro  Metro-style") || cmd == "metro", "{cmd}: {text}");
         }

@@ -1,0 +1,123 @@
+//! `layermesh param`: the normal-volume parameterisation of a detail mesh over a control mesh.
+
+use std::time::Instant;
+
+use layermesh::param::{CheckOptions, Param, ParamOptions};
+use serde_json::json;
+
+use crate::args::{Args, Bar, check_output_dir, load};
+
+pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
+    args.only(&["--json", "-o", "--max-abs-d", "--fold-samples", "--seed", "--weld", "--threads"])?;
+    let [pc, pd] = args.positional.as_slice() else {
+        return Err("param takes two meshes CONTROL DETAIL".into());
+    };
+    if let Some(out) = args.value("-o") {
+        check_output_dir("-o", out)?;
+    }
+    let options = ParamOptions { max_abs_d: args.number::<f64>("--max-abs-d")?, ..Default::default() };
+    let defaults = CheckOptions::default();
+    let check_options = CheckOptions {
+        fold_samples: args.number::<u64>("--fold-samples")?.unwrap_or(defaults.fold_samples),
+        seed: args.number::<u64>("--seed")?.unwrap_or(defaults.seed),
+    };
+    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let control = load(pc)?;
+    let mut detail = load(pd)?;
+    if args.has("--weld") {
+        detail = detail.weld(0.0).map_err(|e| e.to_string())?.0;
+    }
+    let (build_bar, check_bar) = (Bar::new("param"), Bar::new("check"));
+    let (build_progress, check_progress) = (|f: f32| build_bar.report(f), |f: f32| check_bar.report(f));
+    let start = Instant::now();
+    let (param, report) = layermesh::parallel::with_threads(threads, || {
+        Param::build(&control, &detail, &options, Some(&build_progress))
+    })
+    .and_then(|r| r)
+    .map_err(|e| e.to_string())?;
+    let build_seconds = start.elapsed().as_secs_f64();
+    if let Some(out) = args.value("-o") {
+        param.save(out).map_err(|e| e.to_string())?;
+    }
+    let start = Instant::now();
+    let check = layermesh::parallel::with_threads(threads, || {
+        param.check(&detail, &check_options, Some(&check_progress))
+    })
+    .and_then(|r| r)
+    .map_err(|e| e.to_string())?;
+    let check_seconds = start.elapsed().as_secs_f64();
+    let (cdiag, ddiag) = (control.bbox_diagonal(), detail.bbox_diagonal());
+    let f = check.fold;
+    let mapped_fraction = if report.points == 0 { 0.0 } else { report.mapped as f64 / report.points as f64 };
+    if args.has("--json") {
+        let v = json!({
+            "control": pc, "detail": pd, "output": args.value("-o"),
+            "points": report.points, "mapped": report.mapped,
+            "mapped_fraction": mapped_fraction,
+            "outside": report.outside,
+            "max_abs_d": report.max_abs_d,
+            "max_abs_d_relative": report.max_abs_d / cdiag,
+            "mean_abs_d": report.mean_abs_d,
+            "max_abs_d_limit": report.max_abs_d_limit,
+            "control_diagonal": cdiag,
+            "detail_triangles": detail.triangle_count(),
+            "eq10_violations": check.eq10_violations,
+            "flipped": check.flipped,
+            "violations": check.violations,
+            "triangles_with_unmapped_vertex": check.triangles_with_unmapped_vertex,
+            "fold_samples": f.samples,
+            "fold_exactly_once_fraction": f.exactly_once_fraction(),
+            "fold_none_fraction": f.none_fraction(),
+            "fold_multiple_fraction": f.multiple_fraction(),
+            "fold_crossings": f.crossings,
+            "fold_consistent_crossings": f.consistent_crossings,
+            "roundtrip_max_error": check.roundtrip_max_error,
+            "roundtrip_max_error_relative": check.roundtrip_max_error / ddiag,
+            "build_seconds": build_seconds,
+            "check_seconds": check_seconds,
+        });
+        println!("{v}");
+    } else {
+        let tris = detail.triangle_count().max(1) as f64;
+        println!("param {pd} over {pc}  ({build_seconds:.3} s, check {check_seconds:.3} s)");
+        println!(
+            "  points      {} mapped of {} ({:.4} %), {} outside the envelope {:.4e}",
+            report.mapped,
+            report.points,
+            100.0 * mapped_fraction,
+            report.outside,
+            report.max_abs_d_limit
+        );
+        println!(
+            "  |d|         max {:.4e} ({:.3e} of the control diagonal), mean {:.4e}",
+            report.max_abs_d,
+            report.max_abs_d / cdiag,
+            report.mean_abs_d
+        );
+        println!(
+            "  injectivity {} triangles violate ({} eq 10, {} flipped, {} with an unmapped vertex) of {} ({:.3} %)",
+            check.violations,
+            check.eq10_violations,
+            check.flipped,
+            check.triangles_with_unmapped_vertex,
+            detail.triangle_count(),
+            100.0 * check.violations as f64 / tris
+        );
+        println!(
+            "  fold test   {} samples: exactly once {:.4}, none {:.4}, more {:.4}",
+            f.samples,
+            f.exactly_once_fraction(),
+            f.none_fraction(),
+            f.multiple_fraction()
+        );
+        println!(
+            "  round trip  max error {:.3e} ({:.3e} of the detail diagonal)",
+            check.roundtrip_max_error,
+            check.roundtrip_max_error / ddiag
+        );
+        if let Some(out) = args.value("-o") {
+            println!("  saved       {out}");
+        }
+    }
+    Ok(())
+}
