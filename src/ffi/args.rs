@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use glam::{Vec2, Vec3};
 
 use crate::mesh::Mesh;
+use crate::mesh::screen::{Kernel, copy_screened_positions, copy_screened_triangles};
 
 use super::status::{FfiError, LM_STATUS_BUFFER_TOO_SMALL, LM_STATUS_OUT_OF_MEMORY};
 
@@ -103,16 +104,11 @@ pub(crate) unsafe fn read_vec3s(
     Ok(unsafe { read_f32n::<3, _>(ptr, count, stride_bytes, name, Vec3::from_array, |_| true)? }.0)
 }
 
-/// Records per block of the packed copies (`read_positions_screened`,
-/// `read_triangles_screened`): 48 KB, within L2.
-const BLOCK: usize = 4096;
-
 /// `read_vec3s` that also says whether every position passed `Mesh::accepts_position` (for
-/// `Mesh::from_screened_parts`). Packed positions are copied by blocks of `BLOCK` with
-/// `memcpy` (`extend_from_slice`), each block screened from the output just after it is
-/// copied, while it is in cache: the caller's array is read from memory once, and the stores
-/// are memcpy's (a store loop into the new allocation reads every destination line first, and
-/// measured twice the time of the copy). Strided positions are screened inside the copy loop.
+/// `Mesh::from_screened_parts`). Packed positions are copied and screened in one pass by
+/// `mesh::screen` (AVX2 when the CPU has it: each vector tested in registers between its load
+/// and its store; else blocks copied with `memcpy` and screened while in cache): the caller's
+/// array is read from memory once. Strided positions are screened inside the copy loop.
 ///
 /// # Safety
 /// See `read_f32n`.
@@ -140,12 +136,7 @@ pub(crate) unsafe fn read_positions_screened(
     // SAFETY: the caller's `count` packed float3 records (count * 12 <= 12 * u32::MAX bytes,
     // within the address space on 64-bit), 4-byte aligned (checked); any bits are a valid Vec3.
     let records = unsafe { std::slice::from_raw_parts(ptr as *const Vec3, count) };
-    let mut all = true;
-    for block in records.chunks(BLOCK) {
-        let start = out.len();
-        out.extend_from_slice(block);
-        all &= Mesh::accepts_positions(&out[start..]);
-    }
+    let all = copy_screened_positions(Kernel::best(), records, &mut out);
     Ok((out, all))
 }
 
@@ -161,10 +152,8 @@ pub(crate) unsafe fn read_vec2s(
 }
 
 /// Reads `count` index triples, and says whether every one passed
-/// `Mesh::accepts_triangles(_, vertex_count)`. Copied by blocks of `BLOCK` with memcpy, each
-/// screened from the output just after it is copied, as `read_positions_screened` (measured
-/// faster than screening each triangle inside a store loop). Allocated once, fallibly, and
-/// never zeroed.
+/// `Mesh::accepts_triangles(_, vertex_count)`. Copied and screened in one pass by
+/// `mesh::screen`, as `read_positions_screened`. Allocated once, fallibly, and never zeroed.
 ///
 /// # Safety
 /// When `count > 0`, `ptr` must point to `3 * count` uint32 values.
@@ -187,12 +176,7 @@ pub(crate) unsafe fn read_triangles_screened(
     let mut out = alloc(count, name)?;
     // SAFETY: caller's array of 3 * count u32 (count <= u32::MAX, so no overflow on 64-bit).
     let flat = unsafe { std::slice::from_raw_parts(ptr, count * 3) };
-    let mut all = true;
-    for block in flat.as_chunks::<3>().0.chunks(BLOCK) {
-        let start = out.len();
-        out.extend_from_slice(block);
-        all &= Mesh::accepts_triangles(&out[start..], vertex_count);
-    }
+    let all = copy_screened_triangles(Kernel::best(), flat.as_chunks::<3>().0, vertex_count, &mut out);
     Ok((out, all))
 }
 
@@ -305,6 +289,7 @@ pub(crate) unsafe fn read_u32s(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::screen::BLOCK;
 
     /// A strip of `n` triangles over `n + 2` vertices, more than one `BLOCK` of each.
     fn strip(n: usize) -> (Vec<f32>, Vec<u32>) {
@@ -332,8 +317,15 @@ mod tests {
             create(&wide[..wide.len() - 1], n + 2, 16, &t).unwrap(),
             Mesh::new(vs.clone(), ts.clone()).unwrap()
         );
-        // An error in the second block names the same element, with the same message, as Mesh::new.
-        for (k, bad) in [(BLOCK + 7, [3, 4, 3]), (2 * BLOCK + 1, [0, 1, n as u32 + 2])] {
+        // An error anywhere (every lane of the first AVX2 steps, the blocks' edges, the tail)
+        // names the same element, with the same message, as Mesh::new.
+        let nv = n as u32 + 2;
+        let at = (0..30).chain(BLOCK - 2..BLOCK + 9).chain(n - 12..n);
+        let defects = at.flat_map(|k| {
+            let [a, b, c] = t[3 * k..3 * k + 3].try_into().unwrap();
+            [[a, b, a], [b, b, c], [a, c, c], [nv, b, c], [a, u32::MAX, c], [a, b, nv]].map(|bad| (k, bad))
+        });
+        for (k, bad) in defects.collect::<Vec<_>>() {
             let mut t2 = t.clone();
             t2[3 * k..3 * k + 3].copy_from_slice(&bad);
             let mut ts2 = ts.clone();

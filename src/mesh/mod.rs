@@ -5,6 +5,7 @@
 //! triangles and unreferenced vertices are allowed; [`topology`] reports them.
 
 pub mod io;
+pub(crate) mod screen;
 pub mod topology;
 
 use glam::{DVec3, Vec2, Vec3};
