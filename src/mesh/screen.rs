@@ -4,14 +4,16 @@
 //! not: when a record is refused, `Mesh::new` runs on the copy to name the first offending
 //! element with its usual message, so the fast paths never need to locate it.
 //!
-//! Two kernels, the same rule:
+//! Three kernels, the same rule:
 //! - [`Kernel::Scalar`]: blocks of [`BLOCK`] records copied with `memcpy`, each screened from
-//!   the copy while it is in cache (branch-free; portable);
+//!   the copy while it is in cache (branch-free; portable). On x86-64 the triangle screen does
+//!   not vectorise well (SSE2 has no unsigned compare or min/max) and cost about half a copy
+//!   more (docs/cpp.md, "Hand-over cost");
 //! - [`Kernel::Avx2`] (x86-64 with AVX2, detected at run time): 8 triangles (24 indices, three
 //!   256-bit vectors) or 8 coordinates per step are loaded once, tested in registers and stored,
-//!   so the screen costs no memory traffic beyond the copy's. On baseline x86-64 (SSE2, no
-//!   unsigned compare or min/max) the scalar triangle screen does not vectorise well and cost
-//!   about half a copy more (docs/cpp.md, "Hand-over cost").
+//!   so the screen costs no memory traffic beyond the copy's;
+//! - [`Kernel::Sse2`] (every x86-64 CPU): the same with 128-bit vectors, 4 triangles per step,
+//!   the unsigned range test as a signed compare of values biased by 2^31.
 
 use glam::Vec3;
 
@@ -20,32 +22,60 @@ use super::Mesh;
 /// Records per block of the scalar kernel: 48 KB of triangles, within L2.
 pub(crate) const BLOCK: usize = 4096;
 
-/// Which implementation screens the copy. [`Kernel::best`] picks one at run time; tests force
+/// Which implementation screens the copy. [`Kernel::best`] picks one at run time; tests run
 /// each in turn.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Kernel {
     Scalar,
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Sse2,
 }
 
 impl Kernel {
-    /// The fastest kernel this CPU runs.
+    /// The fastest kernel this CPU runs, unless the environment variable
+    /// `LAYERMESH_SCREEN_KERNEL` names another (`scalar`, `sse2`, `avx2`; an unknown name or one
+    /// this CPU cannot run is ignored): for measuring the kernels against each other and for
+    /// ruling one out. Read once per process.
     pub(crate) fn best() -> Kernel {
+        static CHOSEN: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+        *CHOSEN.get_or_init(|| {
+            let asked = std::env::var("LAYERMESH_SCREEN_KERNEL").ok();
+            Kernel::runnable()
+                .into_iter()
+                .find(|k| asked.as_deref() == Some(k.name()))
+                .unwrap_or_else(Kernel::fastest)
+        })
+    }
+
+    fn fastest() -> Kernel {
         #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
-            return Kernel::Avx2;
-        }
+        return if std::is_x86_feature_detected!("avx2") { Kernel::Avx2 } else { Kernel::Sse2 };
+        #[cfg(not(target_arch = "x86_64"))]
         Kernel::Scalar
     }
 
-    /// Every kernel this CPU runs (for tests).
-    #[cfg(test)]
-    pub(crate) fn available() -> Vec<Kernel> {
+    fn name(self) -> &'static str {
+        match self {
+            Kernel::Scalar => "scalar",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => "avx2",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Sse2 => "sse2",
+        }
+    }
+
+    /// Every kernel this CPU runs.
+    pub(crate) fn runnable() -> Vec<Kernel> {
+        #[allow(unused_mut)]
         let mut ks = vec![Kernel::Scalar];
         #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") {
-            ks.push(Kernel::Avx2);
+        {
+            ks.push(Kernel::Sse2);
+            if std::is_x86_feature_detected!("avx2") {
+                ks.push(Kernel::Avx2);
+            }
         }
         ks
     }
@@ -65,9 +95,12 @@ pub(crate) fn copy_screened_triangles(
         #[cfg(target_arch = "x86_64")]
         // No vertex: every triangle is refused, which the scalar rule says directly.
         Kernel::Avx2 if vertex_count > 0 => {
-            // SAFETY: Kernel::Avx2 comes from `best`/`available`, which detected AVX2.
+            // SAFETY: Kernel::Avx2 comes from `best`/`runnable`, which detected AVX2.
             unsafe { avx2::copy_triangles(src, vertex_count, out) }
         }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: SSE2 is part of x86-64's baseline.
+        Kernel::Sse2 if vertex_count > 0 => unsafe { sse2::copy_triangles(src, vertex_count, out) },
         _ => {
             let mut all = true;
             for block in src.chunks(BLOCK) {
@@ -87,8 +120,11 @@ pub(crate) fn copy_screened_positions(kernel: Kernel, src: &[Vec3], out: &mut Ve
     assert!(out.capacity() - out.len() >= src.len(), "copy_screened_positions: room not reserved");
     match kernel {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: Kernel::Avx2 comes from `best`/`available`, which detected AVX2.
+        // SAFETY: Kernel::Avx2 comes from `best`/`runnable`, which detected AVX2.
         Kernel::Avx2 => unsafe { avx2::copy_positions(src, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: SSE2 is part of x86-64's baseline.
+        Kernel::Sse2 => unsafe { sse2::copy_positions(src, out) },
         Kernel::Scalar => {
             let mut all = true;
             for block in src.chunks(BLOCK) {
@@ -224,6 +260,118 @@ mod avx2 {
     }
 }
 
+/// The AVX2 kernels' SSE2 twins (see there): SSE2 is part of x86-64's baseline, so every
+/// x86-64 CPU runs them without detection.
+#[cfg(target_arch = "x86_64")]
+mod sse2 {
+    use std::arch::x86_64::*;
+
+    use glam::Vec3;
+
+    use super::Mesh;
+
+    /// The 4-lane version of the AVX2 masks, over a 12-index step.
+    const fn lane_masks(next2: bool) -> [[i32; 4]; 3] {
+        let mut m = [[0; 4]; 3];
+        let mut i = 0;
+        while i < 12 {
+            let on = if next2 { i % 3 == 0 } else { i % 3 != 2 };
+            m[i / 4][i % 4] = if on { -1 } else { 0 };
+            i += 1;
+        }
+        m
+    }
+    const NEXT: [[i32; 4]; 3] = lane_masks(false);
+    const NEXT2: [[i32; 4]; 3] = lane_masks(true);
+
+    /// `copy_screened_triangles` for `vertex_count > 0`.
+    ///
+    /// # Safety
+    /// The CPU must support SSE2 (every x86-64 CPU does); `out` must have room for `src`.
+    #[target_feature(enable = "sse2")]
+    pub(super) unsafe fn copy_triangles(
+        src: &[[u32; 3]],
+        vertex_count: usize,
+        out: &mut Vec<[u32; 3]>,
+    ) -> bool {
+        let max_index = u32::try_from(vertex_count - 1).unwrap_or(u32::MAX);
+        let x = src.as_flattened();
+        // x <= max_index (unsigned) as a signed compare: both sides xor 2^31.
+        let bias = _mm_set1_epi32(i32::MIN);
+        let limit = _mm_xor_si128(_mm_set1_epi32(max_index as i32), bias);
+        let mask = |m: &[i32; 4]| {
+            // SAFETY: reads the 4 i32 of `m` (unaligned load).
+            unsafe { _mm_loadu_si128(m.as_ptr().cast()) }
+        };
+        let next = [mask(&NEXT[0]), mask(&NEXT[1]), mask(&NEXT[2])];
+        let next2 = [mask(&NEXT2[0]), mask(&NEXT2[1]), mask(&NEXT2[2])];
+        let mut bad = _mm_setzero_si128();
+        // A step reads x[12s .. 12s + 14]; the rest (at most 4 triangles) goes to the scalar rule.
+        let steps = x.len().saturating_sub(2) / 12;
+        let from = x.as_ptr();
+        // SAFETY: the caller reserved room for src after out.len().
+        let to = unsafe { out.as_mut_ptr().add(out.len()) }.cast::<u32>();
+        for s in 0..steps {
+            for j in 0..3 {
+                let i = 12 * s + 4 * j;
+                // SAFETY: i + 2 + 4 <= 12 s + 14 <= x.len() (the bound on `steps`): all three
+                // unaligned loads read within x; the store writes 4 u32 of the reserved room.
+                let (v, v1, v2) = unsafe {
+                    let p = from.add(i);
+                    let v = _mm_loadu_si128(p.cast());
+                    _mm_storeu_si128(to.add(i).cast(), v);
+                    (v, _mm_loadu_si128(p.add(1).cast()), _mm_loadu_si128(p.add(2).cast()))
+                };
+                let out_of_range = _mm_cmpgt_epi32(_mm_xor_si128(v, bias), limit);
+                let repeated = _mm_or_si128(
+                    _mm_and_si128(_mm_cmpeq_epi32(v, v1), next[j]),
+                    _mm_and_si128(_mm_cmpeq_epi32(v, v2), next2[j]),
+                );
+                bad = _mm_or_si128(bad, _mm_or_si128(out_of_range, repeated));
+            }
+        }
+        let done = 4 * steps;
+        // SAFETY: the first 12 * steps indices of the reserved room were written above.
+        unsafe { out.set_len(out.len() + done) };
+        let start = out.len();
+        out.extend_from_slice(&src[done..]);
+        _mm_movemask_epi8(bad) == 0 && Mesh::accepts_triangles(&out[start..], vertex_count)
+    }
+
+    /// `copy_screened_positions`.
+    ///
+    /// # Safety
+    /// The CPU must support SSE2 (every x86-64 CPU does); `out` must have room for `src`.
+    #[target_feature(enable = "sse2")]
+    pub(super) unsafe fn copy_positions(src: &[Vec3], out: &mut Vec<Vec3>) -> bool {
+        let words = 3 * src.len();
+        let from = src.as_ptr().cast::<u32>();
+        // SAFETY: the caller reserved room for src after out.len().
+        let to = unsafe { out.as_mut_ptr().add(out.len()) }.cast::<u32>();
+        let abs = _mm_set1_epi32(0x7fff_ffff);
+        let largest_finite = _mm_set1_epi32(0x7f7f_ffff);
+        let mut bad = _mm_setzero_si128();
+        let steps = words / 4;
+        for s in 0..steps {
+            // SAFETY: 4 s + 4 <= words: the load reads within src, the store writes 4 u32 of
+            // the reserved room.
+            let v = unsafe {
+                let v = _mm_loadu_si128(from.add(4 * s).cast());
+                _mm_storeu_si128(to.add(4 * s).cast(), v);
+                v
+            };
+            bad = _mm_or_si128(bad, _mm_cmpgt_epi32(_mm_and_si128(v, abs), largest_finite));
+        }
+        // SAFETY: the remaining words of src into the reserved room; then every position of
+        // src is written.
+        unsafe {
+            std::ptr::copy_nonoverlapping(from.add(4 * steps), to.add(4 * steps), words - 4 * steps);
+            out.set_len(out.len() + src.len());
+        }
+        _mm_movemask_epi8(bad) == 0 && Mesh::accepts_positions(&src[4 * steps / 3..])
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -295,9 +443,9 @@ mod tests {
 
     #[test]
     fn triangle_kernels_agree_with_the_rule_at_every_lane_and_block_boundary() {
-        let kernels = Kernel::available();
-        if kernels.len() == 1 {
-            eprintln!("note: only the scalar kernel runs on this CPU ({kernels:?})");
+        let kernels = Kernel::runnable();
+        if !kernels.iter().any(|k| k.name() == "avx2") {
+            eprintln!("note: this CPU has no AVX2: its kernel is not tested here ({kernels:?})");
         }
         let counts = [0, 1, 2, 3, 4, 5, 1000, u32::MAX as usize, u32::MAX as usize + 1];
         for &kernel in &kernels {
@@ -367,7 +515,7 @@ mod tests {
                 })
                 .collect()
         };
-        for kernel in Kernel::available() {
+        for kernel in Kernel::runnable() {
             for len in (0..=20).chain([BLOCK - 1, BLOCK, BLOCK + 1, 2 * BLOCK + 5]) {
                 let ps = positions(len, len as u64);
                 check_positions(kernel, &ps, "finite");
