@@ -244,11 +244,26 @@ impl Accessor {
         let column_stride = self.column_stride();
         // Bounded by the data: every element lies inside the view.
         let mut out = Vec::with_capacity(self.count * self.ty.components());
+        let internal = || doc.internal(&format!("accessors[{}]", self.index));
+        if cols == 1 || column_stride == rows * size {
+            // Contiguous components (no matrix column padding): whole elements at a time, and
+            // the whole accessor at once when tightly packed.
+            let element_size = self.ty.components() * size;
+            if stride == element_size {
+                let bytes = data.get(..self.count * element_size).ok_or_else(internal)?;
+                out.extend(bytes.chunks_exact(size).map(&convert));
+            } else {
+                for e in 0..self.count {
+                    let start = e * stride;
+                    let element = data.get(start..start + element_size).ok_or_else(internal)?;
+                    out.extend(element.chunks_exact(size).map(&convert));
+                }
+            }
+            return Ok(out);
+        }
         for e in 0..self.count {
             let start = e * stride;
-            let element = data
-                .get(start..start + self.element_size())
-                .ok_or_else(|| doc.internal(&format!("accessors[{}]", self.index)))?;
+            let element = data.get(start..start + self.element_size()).ok_or_else(internal)?;
             for c in 0..cols {
                 for r in 0..rows {
                     let at = c * column_stride + r * size;
@@ -262,27 +277,28 @@ impl Accessor {
     /// The components as f32: floats as stored, integers converted, normalized integers mapped
     /// to [0, 1] (unsigned) or [-1, 1] (signed) as the spec gives (c / 255, max(c / 127, -1), ...).
     pub(crate) fn read_f32(&self, doc: &Document) -> Result<Vec<f32>> {
-        let (component, normalized) = (self.component, self.normalized);
-        self.decode(doc, move |b| match component {
-            ComponentType::I8 => {
+        // One loop per component type (the match outside the loop, so each one is tight).
+        let norm = self.normalized;
+        match self.component {
+            ComponentType::I8 => self.decode(doc, |b| {
                 let c = f32::from(i8::from_le_bytes(le(b)));
-                if normalized { (c / 127.0).max(-1.0) } else { c }
-            }
-            ComponentType::U8 => {
+                if norm { (c / 127.0).max(-1.0) } else { c }
+            }),
+            ComponentType::U8 => self.decode(doc, |b| {
                 let c = f32::from(u8::from_le_bytes(le(b)));
-                if normalized { c / 255.0 } else { c }
-            }
-            ComponentType::I16 => {
+                if norm { c / 255.0 } else { c }
+            }),
+            ComponentType::I16 => self.decode(doc, |b| {
                 let c = f32::from(i16::from_le_bytes(le(b)));
-                if normalized { (c / 32767.0).max(-1.0) } else { c }
-            }
-            ComponentType::U16 => {
+                if norm { (c / 32767.0).max(-1.0) } else { c }
+            }),
+            ComponentType::U16 => self.decode(doc, |b| {
                 let c = f32::from(u16::from_le_bytes(le(b)));
-                if normalized { c / 65535.0 } else { c }
-            }
-            ComponentType::U32 => u32::from_le_bytes(le(b)) as f32,
-            ComponentType::F32 => f32::from_le_bytes(le(b)),
-        })
+                if norm { c / 65535.0 } else { c }
+            }),
+            ComponentType::U32 => self.decode(doc, |b| u32::from_le_bytes(le(b)) as f32),
+            ComponentType::F32 => self.decode(doc, |b| f32::from_le_bytes(le(b))),
+        }
     }
 
     /// The components as u32; the component type must be an unsigned integer type (5121, 5123,
@@ -302,12 +318,11 @@ impl Accessor {
         if self.normalized {
             return Err(doc.error(loc, "expected integers, found normalized values"));
         }
-        let component = self.component;
-        self.decode(doc, move |b| match component {
-            ComponentType::U8 => u32::from(u8::from_le_bytes(le(b))),
-            ComponentType::U16 => u32::from(u16::from_le_bytes(le(b))),
-            _ => u32::from_le_bytes(le(b)),
-        })
+        match self.component {
+            ComponentType::U8 => self.decode(doc, |b| u32::from(u8::from_le_bytes(le(b)))),
+            ComponentType::U16 => self.decode(doc, |b| u32::from(u16::from_le_bytes(le(b)))),
+            _ => self.decode(doc, |b| u32::from_le_bytes(le(b))),
+        }
     }
 }
 
