@@ -125,7 +125,6 @@ pub fn run_demo(
 
     let scan_name = "the demo's procedural scan (scan.ply)";
     let inputs = Inputs { scan: &c.scan, scan_name, scan_bytes: None, template: None, motion: None };
-    let no_template = run(&inputs, &options.pipeline, &dir.join("no-template"), progress)?;
     let template = Template {
         name: "the demo's generic model (generic.glb)".into(),
         mesh: c.generic.clone(),
@@ -133,30 +132,21 @@ pub fn run_demo(
         weights: c.weights.clone(),
         clips: vec![c.walk.clone()],
     };
-    let inputs = Inputs { template: Some(&template), ..inputs };
-    let with_template = run(&inputs, &options.pipeline, &dir.join("template"), progress)?;
-
-    // Multiple views: the scan's silhouettes, written as a rig (the files `layermesh pipeline
-    // --views` reads), then the generic model fitted to their hull.
-    let size = options.silhouette_size;
-    let cameras =
-        crate::hull::testdata::rig_around(&c.scan, &crate::hull::testdata::ring(DEMO_CAMERAS), size, size);
-    let silhouettes =
-        crate::hull::testdata::render_silhouettes(&c.scan, &cameras, size, size).map_err(at("generate"))?;
-    let rig_dir = dir.join("rig");
-    std::fs::create_dir_all(&rig_dir)
-        .map_err(|e| Error::Io { path: "rig".into(), message: format!("cannot create directory: {e}") })
-        .map_err(at("generate"))?;
-    crate::hull::rig::write_rig(&rig_dir, &cameras, &silhouettes).map_err(at("generate"))?;
-    let hull_options = crate::hull::HullOptions { resolution: options.hull_resolution, ..Default::default() };
-    let views = Views {
-        cameras: &cameras,
-        silhouettes: &silhouettes,
-        name: "the demo's silhouettes (rig/rig.json)",
-        hull: &hull_options,
-        displacement: false,
-    };
-    let from_views = run_views(&views, &template, None, &options.pipeline, &dir.join("views"), progress)?;
+    // The injective simplification keeps about one core busy (the demo ran at 119 % CPU on two
+    // cores), so the template and multiple-view runs go beside it; each run's output does not
+    // depend on the threads it gets. Only the first run shows progress; all three cancel.
+    let quiet = Quiet(progress);
+    let (no_template, others) = rayon::join(
+        || run(&inputs, &options.pipeline, &dir.join("no-template"), progress),
+        || -> PipelineResult<(PipelineReport, PipelineReport)> {
+            let inputs = Inputs { template: Some(&template), ..inputs };
+            let with_template = run(&inputs, &options.pipeline, &dir.join("template"), Some(&quiet))?;
+            let from_views = run_demo_views(&c.scan, &template, options, &dir, &quiet)?;
+            Ok((with_template, from_views))
+        },
+    );
+    let no_template = no_template?;
+    let (with_template, from_views) = others?;
 
     let seconds = start.elapsed().as_secs_f64();
     let summary = json!({
@@ -183,4 +173,46 @@ pub fn run_demo(
         views: from_views.placed_in(&out_dir.join("views")),
         seconds,
     })
+}
+
+/// Forwards cancellation but not progress: for the runs beside the one whose progress is shown.
+struct Quiet<'a>(Option<&'a dyn StageProgress>);
+
+impl StageProgress for Quiet<'_> {
+    fn report(&self, _: &'static str, _: f32) {}
+
+    fn cancelled(&self) -> bool {
+        self.0.is_some_and(|p| p.cancelled())
+    }
+}
+
+/// Multiple views: the scan's silhouettes in a ring of cameras, written as a rig (the files
+/// `layermesh pipeline --views` reads) into `dir/rig`, then `template` fitted to their hull
+/// into `dir/views`.
+fn run_demo_views(
+    scan: &crate::mesh::Mesh,
+    template: &Template,
+    options: &DemoRunOptions,
+    dir: &Path,
+    progress: &dyn StageProgress,
+) -> PipelineResult<PipelineReport> {
+    let size = options.silhouette_size;
+    let cameras =
+        crate::hull::testdata::rig_around(scan, &crate::hull::testdata::ring(DEMO_CAMERAS), size, size);
+    let silhouettes =
+        crate::hull::testdata::render_silhouettes(scan, &cameras, size, size).map_err(at("generate"))?;
+    let rig_dir = dir.join("rig");
+    std::fs::create_dir_all(&rig_dir)
+        .map_err(|e| Error::Io { path: "rig".into(), message: format!("cannot create directory: {e}") })
+        .map_err(at("generate"))?;
+    crate::hull::rig::write_rig(&rig_dir, &cameras, &silhouettes).map_err(at("generate"))?;
+    let hull_options = crate::hull::HullOptions { resolution: options.hull_resolution, ..Default::default() };
+    let views = Views {
+        cameras: &cameras,
+        silhouettes: &silhouettes,
+        name: "the demo's silhouettes (rig/rig.json)",
+        hull: &hull_options,
+        displacement: false,
+    };
+    run_views(&views, template, None, &options.pipeline, &dir.join("views"), Some(progress))
 }

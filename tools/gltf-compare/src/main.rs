@@ -3,7 +3,7 @@
 //! malformed ones (mutants of a real file: byte flips, truncations, JSON edits). Each reader
 //! gets the same bytes; a panic is caught and counted.
 //!
-//! cargo run --release --example gltf_compare -- FILE.glb [MORE.glb ...]
+//! cargo run --release --manifest-path tools/gltf-compare/Cargo.toml -- FILE.glb [MORE.glb ...]
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::time::Instant;
 
