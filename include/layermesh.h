@@ -113,6 +113,13 @@
 #define LM_FIT_MATCHING_CLOSEST_POINT 1
 
 /**
+ * LmFitOptions.matching: closest point both ways (each vertex to its closest data point, and
+ * each data point pulling its nearest vertex), which keeps the template's layout on the
+ * surface where robust point matching folds it; the template path of lm_pipeline_run uses it.
+ */
+#define LM_FIT_MATCHING_SYMMETRIC 2
+
+/**
  * LmFitOptions.solver: a sparse linear solve of the energy with the frames' normals frozen
  * (fast; the default).
  */

@@ -24,6 +24,10 @@ pub const LM_FIT_MATCHING_RPM: u32 = 0;
 /// LmFitOptions.matching: the nearest data point (the closest surface point for lm_fit_mesh),
 /// rejected beyond the support.
 pub const LM_FIT_MATCHING_CLOSEST_POINT: u32 = 1;
+/// LmFitOptions.matching: closest point both ways (each vertex to its closest data point, and
+/// each data point pulling its nearest vertex), which keeps the template's layout on the
+/// surface where robust point matching folds it; the template path of lm_pipeline_run uses it.
+pub const LM_FIT_MATCHING_SYMMETRIC: u32 = 2;
 
 /// LmFitOptions.solver: a sparse linear solve of the energy with the frames' normals frozen
 /// (fast; the default).
@@ -273,6 +277,7 @@ pub extern "C" fn lm_fit_options_default() -> LmFitOptions {
         matching: match d.matching {
             Matching::Rpm => LM_FIT_MATCHING_RPM,
             Matching::ClosestPoint => LM_FIT_MATCHING_CLOSEST_POINT,
+            Matching::Symmetric => LM_FIT_MATCHING_SYMMETRIC,
         },
         solver: match d.solver {
             Solver::Linear => LM_FIT_SOLVER_LINEAR,
@@ -384,6 +389,7 @@ unsafe fn read_fit_options(
     let matching = match o.matching {
         LM_FIT_MATCHING_RPM => Matching::Rpm,
         LM_FIT_MATCHING_CLOSEST_POINT => Matching::ClosestPoint,
+        LM_FIT_MATCHING_SYMMETRIC => Matching::Symmetric,
         m => {
             return Err(FfiError::invalid(format!(
                 "options->matching {m} is not an LM_FIT_MATCHING_* value"
@@ -847,7 +853,7 @@ mod tests {
         };
         let d = lm_fit_options_default;
         fails(&LmFitOptions { flags: 32, ..d() }, LM_STATUS_INVALID_ARGUMENT, "unknown bits 0x20");
-        fails(&LmFitOptions { matching: 2, ..d() }, LM_STATUS_INVALID_ARGUMENT, "options->matching 2");
+        fails(&LmFitOptions { matching: 3, ..d() }, LM_STATUS_INVALID_ARGUMENT, "options->matching 3");
         fails(&LmFitOptions { solver: 2, ..d() }, LM_STATUS_INVALID_ARGUMENT, "options->solver 2");
         fails(&LmFitOptions { prealign: 2, ..d() }, LM_STATUS_INVALID_ARGUMENT, "options->prealign 2");
         fails(

@@ -19,7 +19,10 @@
 //! (column sums) are equal and add up to twice the template's (row sums), at least 1 each.
 //!
 //! **Closest point**: vertex i is matched to its nearest data point (on a mesh: the closest point
-//! of the surface), rejected beyond `support` sigmas.
+//! of the surface), rejected beyond `support` sigmas. **Symmetric** adds the other direction:
+//! every data point (an even subsample beyond `MAX_PULLING_POINTS`) pulls its nearest vertex
+//! within the same reach, with a total mass of [`DATA_PULL_MASS`] x the template's; a vertex's
+//! spring then aims at the weighted mean of its own closest point and the points pulling it.
 //!
 //! The paper's row constraint is an equality (every vertex fully matched). Where the data have
 //! a hole, that drags the vertices over it onto the hole's rim, so by default each vertex also
@@ -278,4 +281,56 @@ pub(crate) fn closest_points(
             }
         })
         .collect()
+}
+
+/// The data's total pull in symmetric matching, relative to the template's total mass (measured
+/// on SMPL with CesiumMan: fold test exactly once on 0.958 of the control at 0.5, 0.948 at 1,
+/// 0.958 at 0.25 with more violations).
+pub(crate) const DATA_PULL_MASS: f64 = 0.5;
+/// Most data points pulling per iteration (an even stride over the data beyond it).
+const MAX_PULLING_POINTS: usize = 200_000;
+
+/// Symmetric matching's second direction (see the module): each data point pulls its nearest
+/// vertex within `support` sigmas, merged into that vertex's assignment. The nearest vertices
+/// are found in parallel and summed in data order, so the result does not depend on threads.
+pub(crate) fn add_data_pulls(
+    data: &DataSet,
+    x: &[DVec3],
+    params: &MatchParams,
+    assignments: &mut [Assignment],
+) {
+    let reach2 = (params.support * params.sigma).powi(2);
+    let stride = data.points.len().div_ceil(MAX_PULLING_POINTS).max(1);
+    let pulling = data.points.len().div_ceil(stride);
+    let total_mass: f64 = params.vertex_mass.iter().sum();
+    let w = DATA_PULL_MASS * total_mass / pulling.max(1) as f64;
+    let vertices = PointTree::new(x);
+    let nearest: Vec<Option<u32>> = (0..pulling)
+        .into_par_iter()
+        .map(|k| {
+            let p = data.points[k * stride];
+            vertices.nearest_within(p, reach2).map(|(i, _)| i).filter(|&i| !params.excluded[i as usize])
+        })
+        .collect();
+    let mut pulls = vec![(0.0f64, DVec3::ZERO, 0.0f64); x.len()];
+    for (k, i) in nearest.iter().enumerate() {
+        if let Some(i) = *i {
+            let p = data.points[k * stride];
+            let e = &mut pulls[i as usize];
+            e.0 += w;
+            e.1 += p * w;
+            e.2 += w * p.length_squared();
+        }
+    }
+    for (a, (weight, sum, sum_sq)) in assignments.iter_mut().zip(pulls) {
+        if weight == 0.0 {
+            continue;
+        }
+        let total = a.weight + weight;
+        let target = (a.target * a.weight + sum) / total;
+        // The energy's spread term, sum_j m_ij |y_j - target|^2, over both directions.
+        let pulled = sum_sq - 2.0 * sum.dot(target) + weight * target.length_squared();
+        let spread = a.spread + a.weight * a.target.distance_squared(target) + pulled.max(0.0);
+        *a = Assignment { weight: total, target, spread };
+    }
 }

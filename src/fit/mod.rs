@@ -48,6 +48,13 @@ pub enum Matching {
     Rpm,
     /// Nearest data point (closest surface point for mesh data), rejected beyond the support.
     ClosestPoint,
+    /// Closest point both ways: each vertex is pulled to its closest data point as with
+    /// `ClosestPoint`, and each data point pulls its nearest vertex (within the support), so
+    /// data the template does not reach yet (feet, fingertips) still draw it. Without RPM's
+    /// competition for points, the template's layout on the surface is kept: on SMPL with
+    /// CesiumMan, RPM folds a strip of the chest over itself (a shelf) and leaves the fold test
+    /// exactly once on 0.81 of the control, this on 0.96 (docs/fit.md).
+    Symmetric,
 }
 
 /// How the vertices are moved for a fixed assignment.
@@ -427,7 +434,11 @@ pub fn fit(
                 }
                 None => {
                     last_stats = (data.len(), 0);
-                    matching::closest_points(&dataset, &x, &normals, &params)
+                    let mut a = matching::closest_points(&dataset, &x, &normals, &params);
+                    if options.matching == Matching::Symmetric {
+                        matching::add_data_pulls(&dataset, &x, &params, &mut a);
+                    }
+                    a
                 }
             };
             seconds_matching += t0.elapsed().as_secs_f64();

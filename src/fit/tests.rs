@@ -439,20 +439,21 @@ fn the_result_does_not_depend_on_the_thread_count() {
     let template = misaligned(&lumpy(2), 15.0, 0.1, 1.1, 0.01);
     let data_mesh = lumpy(4);
     let data = FitData::from_mesh(&data_mesh);
-    let run = |threads| {
-        crate::parallel::with_threads(threads, || {
-            fit(&template, &data, &FitOptions::default(), None).unwrap()
-        })
-        .unwrap()
-    };
-    let (a, ra) = run(1);
-    let (b, rb) = run(2);
-    assert_eq!(
-        crate::mesh::io::test_util::bits3(a.positions()),
-        crate::mesh::io::test_util::bits3(b.positions())
-    );
-    assert_eq!(ra.iterations, rb.iterations);
-    assert_eq!(ra.data_energy.to_bits(), rb.data_energy.to_bits());
+    for matching in [Matching::Rpm, Matching::Symmetric] {
+        let options = FitOptions { matching, ..Default::default() };
+        let run = |threads| {
+            crate::parallel::with_threads(threads, || fit(&template, &data, &options, None).unwrap()).unwrap()
+        };
+        let (a, ra) = run(1);
+        let (b, rb) = run(2);
+        assert_eq!(
+            crate::mesh::io::test_util::bits3(a.positions()),
+            crate::mesh::io::test_util::bits3(b.positions()),
+            "{matching:?}"
+        );
+        assert_eq!(ra.iterations, rb.iterations);
+        assert_eq!(ra.data_energy.to_bits(), rb.data_energy.to_bits());
+    }
 }
 
 #[test]
@@ -493,4 +494,118 @@ fn an_unconverged_fit_says_so_and_bad_input_is_rejected() {
     // Cancelling through the progress sink.
     let cancel = |_: f32| std::ops::ControlFlow::Break(());
     assert!(matches!(fit(&template, &data, &FitOptions::default(), Some(&cancel)), Err(Error::Cancelled)));
+}
+
+/// Sphere points and a thin finger sticking out of it along +x (radius 0.12, to x = 1.8):
+/// a part of the data that no vertex of a sphere template is close to.
+fn sphere_with_finger() -> Vec<Vec3> {
+    let mut points = icosphere(4, 1.0)
+        .positions()
+        .iter()
+        .copied()
+        .filter(|p| p.y * p.y + p.z * p.z > 0.0144 || p.x < 0.0)
+        .collect::<Vec<_>>();
+    for i in 0..60 {
+        for k in 0..16 {
+            let a = k as f32 * std::f32::consts::TAU / 16.0;
+            points.push(Vec3::new(0.99 + 0.8 * i as f32 / 59.0, 0.12 * a.cos(), 0.12 * a.sin()));
+        }
+    }
+    points
+}
+
+#[test]
+fn symmetric_matching_reaches_data_that_no_vertex_is_close_to() {
+    let template = icosphere(3, 1.0);
+    let points = sphere_with_finger();
+    let data = FitData::from_points(&points).unwrap();
+    let tip = DVec3::new(1.79, 0.0, 0.0);
+    let mut reach = Vec::new();
+    for matching in [Matching::ClosestPoint, Matching::Symmetric] {
+        let options = FitOptions { matching, prealign: PreAlign::None, metro: None, ..Default::default() };
+        let (fitted, report) = fit(&template, &data, &options, None).unwrap();
+        // How far the fitted surface's farthest vertex along the finger got, and how far the
+        // finger's tip is from the nearest vertex (brute force).
+        let x_max = fitted.positions().iter().map(|p| p.x as f64).fold(f64::MIN, f64::max);
+        let gap = fitted.positions().iter().map(|p| p.as_dvec3().distance(tip)).fold(f64::MAX, f64::min);
+        eprintln!("{matching:?}: x max {x_max:.3}, tip gap {gap:.3}, drift {:.3}", report.drift.rms);
+        assert_eq!(fitted.triangles(), template.triangles());
+        reach.push((x_max, gap));
+    }
+    let (one_way, both) = (reach[0], reach[1]);
+    // Closest points one way leave most of the finger alone (measured: the farthest vertex at
+    // x = 1.33, 0.46 from the tip); the data's pull draws the sphere out along it (0.17).
+    assert!(one_way.0 < 1.45, "closest point reached into the finger: {one_way:?}");
+    assert!(
+        both.0 > one_way.0 + 0.3 && both.1 < 0.5 * one_way.1,
+        "symmetric: {both:?}, one way: {one_way:?}"
+    );
+}
+
+#[test]
+fn data_pulls_merge_into_each_vertex_as_a_weighted_mean() {
+    // Against a brute-force definition: each data point pulls its nearest vertex within the
+    // reach with weight DATA_PULL_MASS x total vertex mass / points; the vertex's target is the
+    // weighted mean of its own match and its pulls, and the spread their weighted variance.
+    let x: Vec<DVec3> = (0..7).map(|i| DVec3::new(i as f64, (i * i % 3) as f64 * 0.5, 0.0)).collect();
+    let mut noise = Noise(7);
+    let points: Vec<DVec3> =
+        (0..300).map(|_| noise.vec() * DVec3::new(4.0, 2.0, 0.5) + DVec3::new(3.0, 0.5, 0.0)).collect();
+    let data = matching::DataSet {
+        points: &points,
+        normals: None,
+        tree: crate::spatial::PointTree::new(&points),
+        surface: None,
+    };
+    let mass: Vec<f64> = (0..7).map(|i| 0.5 + 0.1 * i as f64).collect();
+    let excluded = vec![false, false, true, false, false, false, false];
+    let params = matching::MatchParams {
+        sigma: 0.4,
+        support: 3.0,
+        sinkhorn_iterations: 0,
+        normal_agreement: None,
+        excluded: &excluded,
+        vertex_mass: &mass,
+        vertex_slack: false,
+    };
+    let own: Vec<matching::Assignment> = (0..7)
+        .map(|i| match i {
+            5 => matching::Assignment::default(),
+            _ => matching::Assignment {
+                weight: mass[i],
+                target: x[i] + DVec3::new(0.0, 0.0, 0.1),
+                spread: 0.0,
+            },
+        })
+        .collect();
+    let mut merged = own.clone();
+    matching::add_data_pulls(&data, &x, &params, &mut merged);
+    let w = matching::DATA_PULL_MASS * mass.iter().sum::<f64>() / points.len() as f64;
+    let reach = 3.0 * 0.4;
+    for i in 0..7 {
+        let mut ys: Vec<(f64, DVec3)> = Vec::new();
+        if own[i].weight > 0.0 {
+            ys.push((own[i].weight, own[i].target));
+        }
+        for p in &points {
+            let (nearest, d) =
+                (0..7).map(|j| (j, x[j].distance(*p))).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+            if nearest == i && d <= reach && !excluded[i] {
+                ys.push((w, *p));
+            }
+        }
+        let total: f64 = ys.iter().map(|y| y.0).sum();
+        let a = &merged[i];
+        assert!((a.weight - total).abs() <= 1e-12 * total.max(1.0), "vertex {i}: {} vs {total}", a.weight);
+        if total == 0.0 {
+            continue;
+        }
+        let mean = ys.iter().map(|y| y.1 * y.0).sum::<DVec3>() / total;
+        let spread: f64 = ys.iter().map(|y| y.0 * y.1.distance_squared(mean)).sum();
+        assert!(a.target.distance(mean) < 1e-12, "vertex {i}: {} vs {mean}", a.target);
+        assert!((a.spread - spread).abs() < 1e-9 * spread.max(1.0), "vertex {i}: {} vs {spread}", a.spread);
+    }
+    // The excluded vertex is not pulled, and a vertex without its own match still is.
+    assert_eq!(merged[2].weight, own[2].weight);
+    assert!(merged[5].weight > 0.0);
 }

@@ -176,7 +176,7 @@ struct Rig {
 /// How the stages after `load` run: from a scan, or from the visual hull of multiple views.
 #[derive(Clone, Copy)]
 struct Mode {
-    /// Fit a template by closest point (hull data) rather than RPM (scans).
+    /// How a template is fitted: symmetric closest point (scans), closest point (hull data).
     matching: Matching,
     /// Build the displacement layer (`param`, `displacement`, `levels`).
     layer: bool,
@@ -196,7 +196,7 @@ pub(crate) fn run_all(
     let run = Runner { progress, stages: Vec::new() };
     let files = Files { dir, list: Vec::new() };
     let mode = Mode {
-        matching: Matching::Rpm,
+        matching: Matching::Symmetric,
         layer: true,
         path: if inputs.template.is_some() { "template" } else { "no template" },
         metro_control: false,
@@ -573,16 +573,25 @@ fn fit_template(
     let (posed, posed_skeleton, pose) =
         crate::fit::pose_to_data(&mesh, &t.skeleton, &weights, &data, &Default::default())?;
     let _ = p.report(0.1);
-    // Posed, the template is already close: annealing from the fit's default 10 % of the
-    // diagonal would blur neighbouring limbs together (CesiumMan's legs twisted round each other
-    // on SMPL); 3 % keeps each limb on its own (measured: converged in 71 iterations).
-    // Hull data is matched by closest point: RPM's soft assignment wraps the template's head and
-    // shoulders round the hull's flat extra volume (docs/hull.md: 7.73e-3 of the body's diagonal
-    // from the true body against 3.64e-3 by closest point); scans keep RPM.
+    // Scans are matched by symmetric closest point: RPM's competition for points folds a strip
+    // of CesiumMan's chest over itself on SMPL (the shelf of issue 17; fold test exactly once on
+    // 0.81 of the control against 0.96, docs/fit.md). Hull data by closest point one way: the
+    // data's pull would drag the template into the hull's extra volume between the limbs, and
+    // RPM wraps its head and shoulders round it (docs/hull.md: 7.73e-3 of the body's diagonal
+    // from the true body against 3.64e-3 by closest point).
+    // The first Gaussian width bounds the first matches' reach (3 sigmas). Posed, the template is
+    // already close; for closest point one way 3 % of the diagonal keeps each limb on its own.
+    // The symmetric fit needs a longer reach for the data to pull the template's feet and hands
+    // out to the scan's: 15 % (measured on SMPL with CesiumMan: 451 violations beyond the scan's
+    // at 15 %, 491 at 10 %; glb detail/control stretch 1.73 against 1.96).
+    let initial_sigma = match matching {
+        Matching::Symmetric => 0.15,
+        _ => 0.03,
+    };
     let fit_options = FitOptions {
         matching,
         prealign: PreAlign::None,
-        initial_sigma: Some(0.03 * scan.bbox_diagonal()),
+        initial_sigma: Some(initial_sigma * scan.bbox_diagonal()),
         metro: None,
         ..Default::default()
     };
@@ -597,6 +606,7 @@ fn fit_template(
         match matching {
             Matching::Rpm => "robust point matching",
             Matching::ClosestPoint => "closest point",
+            Matching::Symmetric => "symmetric closest point",
         },
     );
     r.set("template_vertices_welded", mesh.vertex_count());

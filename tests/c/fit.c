@@ -157,7 +157,7 @@ static LmFitOptions fit_options(void) {
 
 static void test_defaults_and_layout(void) {
     LmFitOptions o = lm_fit_options_default();
-    CHECK(LM_FIT_MATCHING_RPM == 0 && LM_FIT_MATCHING_CLOSEST_POINT == 1);
+    CHECK(LM_FIT_MATCHING_RPM == 0 && LM_FIT_MATCHING_CLOSEST_POINT == 1 && LM_FIT_MATCHING_SYMMETRIC == 2);
     CHECK(LM_FIT_SOLVER_LINEAR == 0 && LM_FIT_SOLVER_GRADIENT_DESCENT == 1);
     CHECK(LM_FIT_PREALIGN_NONE == 0 && LM_FIT_PREALIGN_SIMILARITY == 1);
     CHECK(LM_FIT_NO_SIMILARITY_STEPS == 1 && LM_FIT_NO_SHAPE_ANNEALING == 2 && LM_FIT_NO_VERTEX_SLACK == 4 &&
@@ -579,6 +579,20 @@ static void test_threads_and_progress(void) {
     o.num_threads = 0;
     CHECK_OK(lm_fit(tmpl, points, NP, 0, &o, NULL, NULL, &c, NULL));
     CHECK(same_geometry(a, c));
+    /* Symmetric matching: also the same for one thread and two, and not the RPM result. */
+    {
+        LmFitOptions so = o;
+        LmMesh *s1 = NULL, *s2 = NULL;
+        so.matching = LM_FIT_MATCHING_SYMMETRIC;
+        so.flags = LM_FIT_NO_METRO;
+        so.num_threads = 1;
+        CHECK_OK(lm_fit(tmpl, points, NP, 0, &so, NULL, NULL, &s1, NULL));
+        so.num_threads = 2;
+        CHECK_OK(lm_fit(tmpl, points, NP, 0, &so, NULL, NULL, &s2, NULL));
+        CHECK(s1 != NULL && s2 != NULL && same_geometry(s1, s2) && !same_geometry(s1, a));
+        if (s1 != NULL) lm_mesh_destroy(s1);
+        if (s2 != NULL) lm_mesh_destroy(s2);
+    }
     /* A caller that knows only the first 16 bytes of the report. */
     {
         struct {
@@ -743,7 +757,7 @@ static void test_bad_arguments(void) {
     BAD_OPTION(normal_agreement, 1.5, "options->normal_agreement is 1.5: must be in [-1, 1]");
     BAD_OPTION(gradient_step, 2.0, "options->gradient_step is 2: must be in (0, 1]");
     BAD_OPTION(final_iterations, 0, "options->final_iterations is 0");
-    BAD_OPTION(matching, 2, "options->matching 2 is not an LM_FIT_MATCHING_* value");
+    BAD_OPTION(matching, 3, "options->matching 3 is not an LM_FIT_MATCHING_* value");
     BAD_OPTION(solver, 7, "options->solver 7 is not an LM_FIT_SOLVER_* value");
     BAD_OPTION(prealign, 3, "options->prealign 3 is not an LM_FIT_PREALIGN_* value");
     BAD_OPTION(flags, 32, "options->flags has unknown bits 0x20");

@@ -195,6 +195,7 @@ pub(crate) fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
     let matching = match options.matching {
         Matching::Rpm => "rpm",
         Matching::ClosestPoint => "closest_point",
+        Matching::Symmetric => "symmetric",
     };
     let solver = match options.solver {
         Solver::Linear => "linear",
