@@ -109,7 +109,7 @@ fn errors_go_to_stderr_with_a_failing_exit_code() {
     let out = bin().args(["metro", "a.obj"]).output().unwrap();
     assert!(!out.status.success());
     let out = bin().args(["info", bad.to_str().unwrap(), "--bogus"]).output().unwrap();
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown option --bogus"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unexpected argument '--bogus'"));
     let out = bin().args(["metro", "a", "b", "--samples", "many"]).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("'many' is not a valid number"));
 }
@@ -150,7 +150,7 @@ fn param_json_has_the_documented_keys_and_saves_the_file() {
     let bad = bin().arg("param").args(&args[..2]).arg("--max-abs-d").arg("-1").output().unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("max_abs_d"));
     let bad = bin().arg("param").args(&args[..2]).arg("--frobnicate").output().unwrap();
-    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown option"));
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unexpected argument"));
 }
 
 /// The wavy height field of the param test, n x n quads.
@@ -422,12 +422,12 @@ fn simplify_rejects_bad_lock_files_and_missing_options() {
     let err = stderr_of(&bin().args(base).args(["--param", "/nonexistent/dir/x.lmp"]).output().unwrap());
     assert!(err.contains("--param") && err.contains("/nonexistent/dir does not exist"), "{err}");
     let err = stderr_of(&bin().args(base).arg("--frobnicate").output().unwrap());
-    assert!(err.contains("unknown option --frobnicate"), "{err}");
+    assert!(err.contains("unexpected argument '--frobnicate'"), "{err}");
     let err =
         stderr_of(&bin().args(["simplify", s(&input), "--faces", "few", "-o", s(&out)]).output().unwrap());
     assert!(err.contains("'few' is not a valid number"), "{err}");
     let err = stderr_of(&bin().args(["simplify", "--faces", "8", "-o", s(&out)]).output().unwrap());
-    assert!(err.contains("exactly one MESH"), "{err}");
+    assert!(err.contains("<MESH>"), "{err}");
     let err = stderr_of(&bin().args(base).args(["--fold-guard", "-1"]).output().unwrap());
     assert!(err.contains("fold_guard must be finite and > 0, got -1"), "{err}");
     let err = stderr_of(&bin().args(base).args(["--fold-guard", "1", "--unconstrained"]).output().unwrap());
@@ -891,7 +891,7 @@ fn fit_errors_name_the_problem_and_write_nothing() {
     let err = fails(&[s(&template), s(&data), "-o", s(&out), "--shape-weight", "heavy"]);
     assert!(err.contains("'heavy' is not a valid number"), "{err}");
     let err = fails(&[s(&template), s(&data), "-o", s(&out), "--weld"]);
-    assert!(err.contains("unknown option --weld"), "{err}");
+    assert!(err.contains("unexpected argument '--weld'"), "{err}");
     // Robust matching needs at least as many points as template vertices.
     let err = fails(&[s(&data), s(&template), "-o", s(&out)]);
     assert!(err.contains("closest-point"), "{err}");
@@ -1034,7 +1034,7 @@ fn animate_retargets_the_cmu_clip_onto_cesium_man_and_writes_a_glb() {
         stderr_of(&o)
     };
     let m = s(&model);
-    assert!(err(&["animate", "--model", m, "-o", s(&out)]).contains("needs --motion"));
+    assert!(err(&["animate", "--model", m, "-o", s(&out)]).contains("--motion <CLIP.bvh|CLIP.glb>"));
     assert!(err(&["animate", "--model", m, "--motion", m, "-o", "x.obj"]).contains("use a .glb name"));
     assert!(
         err(&["animate", "--model", m, "--motion", m, "-o", s(&out), "--frames", "9:3"])
@@ -1139,10 +1139,10 @@ fn pipeline_json_reports_every_stage_and_level() {
 #[test]
 fn each_command_answers_help_with_its_own_usage() {
     for (cmd, synopsis, description) in [
-        ("pipeline", "layermesh pipeline --scan SCAN -o OUTDIR", "pipeline  the whole pipeline on SCAN"),
-        ("batch", "layermesh batch DIR -o OUTDIR", "batch  the pipeline on every scan in DIR"),
-        ("fit", "layermesh fit TEMPLATE DATA -o FITTED.obj", "fit    shape-constrained fit"),
-        ("hull", "layermesh hull RIG.json -o HULL.ply", "hull   the visual hull"),
+        ("pipeline", "layermesh pipeline --scan SCAN -o OUTDIR", "the whole pipeline on SCAN"),
+        ("batch", "layermesh batch DIR -o OUTDIR", "the pipeline on every scan in DIR"),
+        ("fit", "layermesh fit TEMPLATE DATA -o FITTED.obj", "shape-constrained fit"),
+        ("hull", "layermesh hull RIG.json -o HULL.ply", "the visual hull of calibrated"),
     ] {
         for flag in ["--help", "-h"] {
             let out = bin().args([cmd, flag]).output().unwrap();
@@ -1156,7 +1156,7 @@ fn each_command_answers_help_with_its_own_usage() {
             let others =
                 text.lines().filter(|l| l.starts_with("  layermesh ") && !l.starts_with(&own)).count();
             assert_eq!(others, 0, "{cmd}: {text}");
-            assert!(!text.contains("metro  Metro-style") || cmd == "metro", "{cmd}: {text}");
+            assert!(!text.contains("Metro-style surface distance") || cmd == "metro", "{cmd}: {text}");
         }
     }
     // With other arguments, --help still wins; an unknown command stays an error.
@@ -1395,4 +1395,104 @@ fn pipeline_views_writes_the_hull_and_no_layer_unless_asked() {
     assert_eq!(v["displacement_layer"]["built"], true);
     assert_eq!(v["levels"].as_array().unwrap().len(), 2);
     assert!(out.join("displacement.png").is_file() && out.join("level1.obj").is_file());
+}
+
+#[test]
+fn completions_print_a_script_naming_the_commands_and_their_options() {
+    for shell in ["bash", "zsh", "fish", "powershell", "elvish"] {
+        let out = bin().args(["completions", shell]).output().unwrap();
+        assert_eq!(exit_code(&out), Some(0), "{shell}: {}", String::from_utf8_lossy(&out.stderr));
+        let script = String::from_utf8_lossy(&out.stdout);
+        // fish names long options without their dashes.
+        for word in ["simplify", "pipeline", "fold-guard", "max-error-relative", "views"] {
+            assert!(script.contains(word), "{shell} completions lack {word}");
+        }
+    }
+    let out = bin().args(["completions", "tcsh"]).output().unwrap();
+    assert_eq!(exit_code(&out), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("invalid value 'tcsh'"));
+}
+
+#[test]
+fn version_help_and_usage_errors_behave_as_documented() {
+    for args in [&["--version"][..], &["-V"]] {
+        let out = bin().args(args).output().unwrap();
+        assert_eq!(exit_code(&out), Some(0));
+        assert_eq!(
+            String::from_utf8_lossy(&out.stdout).trim(),
+            format!("layermesh {}", env!("CARGO_PKG_VERSION"))
+        );
+    }
+    // `help CMD` is `CMD --help`; the top-level help lists every command.
+    let help = bin().args(["help", "simplify"]).output().unwrap();
+    assert_eq!(exit_code(&help), Some(0));
+    assert_eq!(help.stdout, bin().args(["simplify", "--help"]).output().unwrap().stdout);
+    let top = String::from_utf8_lossy(&bin().arg("--help").output().unwrap().stdout).into_owned();
+    for cmd in [
+        "info",
+        "metro",
+        "param",
+        "simplify",
+        "bake",
+        "rebuild",
+        "fit",
+        "animate",
+        "pipeline",
+        "batch",
+        "hull",
+        "demo",
+        "completions",
+    ] {
+        assert!(top.lines().any(|l| l.trim_start().starts_with(&format!("{cmd} "))), "{cmd}: {top}");
+    }
+    // No command: the help on stderr, exit status 2 (as before clap).
+    let none = bin().output().unwrap();
+    assert_eq!(exit_code(&none), Some(2));
+    assert!(none.stdout.is_empty() && String::from_utf8_lossy(&none.stderr).contains("Usage:"));
+    // Usage errors: clap's message and usage on stderr, exit status 1 as documented.
+    for args in [&["info"][..], &["info", "a.obj", "b.obj"], &["frobnicate"], &["metro", "a", "b", "--seed"]]
+    {
+        let out = bin().args(args).output().unwrap();
+        assert_eq!(exit_code(&out), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.starts_with("error: ") && out.stdout.is_empty(), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn every_option_of_a_synopsis_is_an_option_of_its_command() {
+    // The synopses are written by hand (they show the value syntax): each --flag they name
+    // must be one clap knows for that command, and each option clap knows must be named.
+    for cmd in [
+        "info", "metro", "param", "simplify", "bake", "rebuild", "fit", "animate", "pipeline", "batch",
+        "hull", "demo",
+    ] {
+        let text =
+            String::from_utf8_lossy(&bin().args([cmd, "--help"]).output().unwrap().stdout).into_owned();
+        let (usage, rest) = text.split_once("\n\n").unwrap();
+        let options = &rest[rest.find("Options:").unwrap()..];
+        let flags = |s: &str| -> std::collections::BTreeSet<String> {
+            s.split(|c: char| !(c.is_ascii_alphanumeric() || c == '-'))
+                .filter(|w| w.starts_with("--") && w.len() > 2)
+                .map(str::to_string)
+                .collect()
+        };
+        // batch's synopsis says "[the pipeline's options but --scan]".
+        let (named, known) = (flags(&usage.replace("but --scan", "")), flags(options));
+        let known_in_options: std::collections::BTreeSet<String> = options
+            .lines()
+            .filter_map(|l| {
+                l.trim_start().split([' ', '<', ',']).find(|w| w.starts_with("--")).map(str::to_string)
+            })
+            .filter(|f| f != "--help")
+            .collect();
+        for f in &named {
+            assert!(known.contains(f), "{cmd}: the synopsis names {f}, which is not an option");
+        }
+        if cmd != "batch" && cmd != "pipeline" {
+            for f in &known_in_options {
+                assert!(named.contains(f), "{cmd}: option {f} is missing from the synopsis");
+            }
+        }
+    }
 }

@@ -167,11 +167,11 @@ fn batch_usage_errors() {
     };
     let empty = tmp("empty");
     let out = tmp("usage-out");
-    assert!(err(&["-o", s(&out)]).contains("batch takes one directory"));
-    assert!(err(&[s(&empty)]).contains("batch needs -o OUTDIR"));
+    assert!(err(&["-o", s(&out)]).contains("<DIR>"));
+    assert!(err(&[s(&empty)]).contains("-o <OUTDIR>"));
     assert!(err(&[s(&empty), "-o", s(&out)]).contains("no scan files"));
     assert!(err(&[s(&empty), "-o", s(&out), "--jobs", "0"]).contains("--jobs must be at least 1"));
-    assert!(err(&[s(&empty), "-o", s(&out), "--scan", "x.ply"]).contains("unknown option --scan"));
+    assert!(err(&[s(&empty), "-o", s(&out), "--scan", "x.ply"]).contains("unexpected argument '--scan'"));
     assert!(err(&[s(&empty), "-o", s(&out), "--up", "w"]).contains("--up w: expected x, y or z"));
     // Bad pipeline options are refused once, before any scan runs.
     let dir = scan_dir("bad-options");

@@ -5,12 +5,17 @@ use std::time::Instant;
 
 use glam::Vec3;
 use layermesh::displacement::Atlas;
-use layermesh::displacement::image::read_displacement;
+use layermesh::displacement::image::{DisplacementImage, read_displacement};
 use layermesh::mesh::Mesh;
 use layermesh::param::Param;
 use serde_json::{Value, json};
 
-use crate::args::{Args, check_output_dir, load, median_ms, read_fields_file};
+use layermesh::skin::{
+    Clip, Detail, GltfModel, LayeredExport, LayeredModel, MapLayer, RetargetOptions, Skeleton, Skinning,
+    read_bvh, read_gltf_model, retarget,
+};
+
+use crate::args::{check_output_dir, load, median_ms, number, read_fields_file};
 
 /// The skinned control mesh for `animate`: the model's mesh (or `--control`, or the param's
 /// control mesh) welded, with weights from the model by vertex index when the counts agree,
@@ -69,100 +74,107 @@ pub(crate) fn read_joint_map(path: &str) -> Result<Vec<(String, String)>, String
     Ok(lines.into_iter().map(|(_, p)| p).collect())
 }
 
-pub(crate) fn animate_cmd(args: &Args) -> Result<(), String> {
-    use layermesh::skin::{
-        Clip, Detail, LayeredExport, LayeredModel, MapLayer, RetargetOptions, Skinning, read_bvh,
-        read_gltf_model, retarget,
-    };
-    args.only(&[
-        "--json",
-        "-o",
-        "--model",
-        "--motion",
-        "--clip",
-        "--control",
-        "--detail",
-        "--param",
-        "--displacement",
-        "--level",
-        "--map",
-        "--scale",
-        "--frames",
-        "--step",
-        "--dqs",
-        "--auto-weights",
-        "--no-detail-mesh",
-        "--threads",
-    ])?;
-    if !args.positional.is_empty() {
-        return Err(format!("animate takes options only, found '{}'", args.positional[0]));
+/// `layermesh animate`.
+#[derive(clap::Args)]
+pub(crate) struct AnimateArgs {
+    /// The model: a skinned glTF (.glb or .gltf)
+    #[arg(long, value_name = "MODEL.glb")]
+    pub(crate) model: String,
+    /// The motion clip (.bvh, or a glTF's clip)
+    #[arg(long, value_name = "CLIP.bvh|CLIP.glb")]
+    pub(crate) motion: String,
+    /// The animated model written (.glb)
+    #[arg(short = 'o', value_name = "OUT.glb")]
+    pub(crate) out: String,
+    /// Which clip of a glTF motion file (0-based)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) clip: usize,
+    /// The control mesh (default MODEL's mesh)
+    #[arg(long, value_name = "CONTROL")]
+    pub(crate) control: Option<String>,
+    /// The detail mesh of --param (the exact detail layer)
+    #[arg(long, value_name = "DETAIL")]
+    pub(crate) detail: Option<String>,
+    /// DETAIL's parameterisation (.lmp; its control mesh is used)
+    #[arg(long, value_name = "P.lmp")]
+    pub(crate) param: Option<String>,
+    /// A displacement map as the detail layer (what bake wrote)
+    #[arg(long, value_name = "DISP")]
+    pub(crate) displacement: Option<String>,
+    /// Subdivision level the map is rebuilt at
+    #[arg(long, value_name = "K", value_parser = number::<u32>)]
+    pub(crate) level: Option<u32>,
+    /// Joint map: 'SOURCE TARGET' joint names per line
+    #[arg(long, value_name = "MAP.txt")]
+    pub(crate) map: Option<String>,
+    /// Root motion scale (default from the leg lengths)
+    #[arg(long, value_name = "S", value_parser = number::<f64>)]
+    pub(crate) scale: Option<f64>,
+    /// Frames FIRST (inclusive) to END (exclusive); either may be left out
+    #[arg(long, value_name = "FIRST:END")]
+    pub(crate) frames: Option<String>,
+    /// Every N-th frame
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = number::<usize>)]
+    pub(crate) step: usize,
+    /// Measure dual-quaternion skinning instead of linear blend
+    #[arg(long)]
+    pub(crate) dqs: bool,
+    /// Bone-heat weights instead of the model's
+    #[arg(long)]
+    pub(crate) auto_weights: bool,
+    /// Leave the detail mesh out of the file
+    #[arg(long)]
+    pub(crate) no_detail_mesh: bool,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+fn read_file(path: &str) -> Result<Vec<u8>, String> {
+    layermesh::files::read(Path::new(path)).map_err(|e| e.to_string())
+}
+
+/// A glTF file read as a model (its relative buffers beside it).
+fn read_model(path: &str) -> Result<GltfModel, String> {
+    let base = Path::new(path).parent().map(Path::to_path_buf);
+    read_gltf_model(&read_file(path)?, path, base.as_deref()).map_err(|e| e.to_string())
+}
+
+/// The argument combinations animate refuses before reading anything.
+fn check_args(args: &AnimateArgs) -> Result<(), String> {
+    if !args.out.to_ascii_lowercase().ends_with(".glb") {
+        return Err(format!("-o {}: animate writes binary glTF; use a .glb name", args.out));
     }
-    let model_path = args.value("--model").ok_or("animate needs --model MODEL.glb")?;
-    let motion_path = args.value("--motion").ok_or("animate needs --motion CLIP.bvh|CLIP.glb")?;
-    let out = args.value("-o").ok_or("animate needs -o OUT.glb")?;
-    if !out.to_ascii_lowercase().ends_with(".glb") {
-        return Err(format!("-o {out}: animate writes binary glTF; use a .glb name"));
-    }
-    check_output_dir("-o", out)?;
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
-    let step = args.number::<usize>("--step")?.unwrap_or(1);
-    if step == 0 {
+    check_output_dir("-o", &args.out)?;
+    if args.step == 0 {
         return Err("--step must be at least 1".into());
     }
-    let clip_index = args.number::<usize>("--clip")?.unwrap_or(0);
-    let scale = args.number::<f64>("--scale")?;
-    let skinning = if args.has("--dqs") { Skinning::DualQuaternion } else { Skinning::LinearBlend };
-    if args.has("--detail") != args.has("--param") {
+    if args.detail.is_some() != args.param.is_some() {
         return Err("--detail DETAIL and --param P.lmp go together (the exact detail layer)".into());
     }
-    if args.has("--param") && args.has("--displacement") {
+    if args.param.is_some() && args.displacement.is_some() {
         return Err(
             "give either --detail/--param (exact) or --displacement/--level (the map), not both".into()
         );
     }
-    let start = Instant::now();
+    Ok(())
+}
 
-    let read = |path: &str| layermesh::files::read(Path::new(path)).map_err(|e| e.to_string());
-    let base = |path: &str| Path::new(path).parent().map(Path::to_path_buf);
-    let model = read_gltf_model(&read(model_path)?, model_path, base(model_path).as_deref())
-        .map_err(|e| e.to_string())?;
+/// A baked map and its atlas, kept for the export, with its PNG quantisation step (0 for EXR).
+type MapData = (Atlas, DisplacementImage, f64);
 
-    // The control mesh, its weights, and the detail layer.
-    let param = args.value("--param").map(|p| Param::load(p).map_err(|e| e.to_string())).transpose()?;
-    let displacement = args.value("--displacement");
-    let control_input = match (&param, args.value("--control")) {
-        (Some(p), None) => Some(p.control().clone()),
-        (Some(_), Some(_)) => {
-            return Err("--control is not needed with --param: its control mesh is in the .lmp".into());
-        }
-        (None, Some(c)) => Some(load(c)?),
-        (None, None) => None,
-    };
-    let reshaped = control_input.is_some();
-    let mut control = animate_control(&model, control_input)?;
-    // A reshaped control mesh (e.g. the model fitted to a scan) carries its skeleton along.
-    let (skeleton, refit_rms) = if reshaped {
-        let (s, rms) = layermesh::skin::refit_skeleton(
-            &model.skeleton,
-            &control.weights,
-            &control.rest,
-            control.mesh.positions(),
-        )
-        .map_err(|e| e.to_string())?;
-        (s, Some(rms))
-    } else {
-        (model.skeleton.clone(), None)
-    };
-    if args.has("--auto-weights") {
-        let (w, _) = layermesh::skin::bone_heat(&control.mesh, &skeleton, &Default::default())
-            .map_err(|e| e.to_string())?;
-        control.weights = w;
-        control.weights_from = "bone heat";
-    }
-    let mut detail_kind = Value::Null;
-    let mut map_data = None;
-    let detail = if let Some(p) = &param {
-        let detail_path = args.value("--detail").unwrap_or_default();
+/// The detail layer: `--detail`/`--param` (exact) or `--displacement`/`--level` (the map, also
+/// returned for the export), or none; and its description for the JSON report.
+fn load_detail(
+    args: &AnimateArgs,
+    param: Option<&Param>,
+    control: &Mesh,
+) -> Result<(Option<Detail>, Value, Option<MapData>), String> {
+    if let Some(p) = param {
+        let detail_path = args.detail.as_deref().unwrap_or_default();
         let mut detail_mesh = load(detail_path)?;
         if detail_mesh.vertex_count() != p.points().len() {
             // A .lmp made with --weld maps the welded vertices.
@@ -178,83 +190,78 @@ pub(crate) fn animate_cmd(args: &Args) -> Result<(), String> {
                 p.points().len()
             ));
         }
-        if p.control().vertex_count() != control.mesh.vertex_count() {
+        if p.control().vertex_count() != control.vertex_count() {
             return Err(
                 "the parameterisation's control mesh is not welded (build it over a welded control mesh)"
                     .into(),
             );
         }
-        detail_kind = json!("param");
-        Some(Detail::from_param(p, detail_mesh.triangles().to_vec()).map_err(|e| e.to_string())?)
-    } else if let Some(d) = displacement {
-        let level = args.number::<u32>("--level")?.ok_or("--displacement needs --level K")?;
-        let read = read_displacement(Path::new(d)).map_err(|e| e.to_string())?;
-        let atlas = Atlas::from_corner_uvs(&control.mesh, read.uvs).map_err(|e| format!("{d}: {e}"))?;
-        let img = read.image;
-        let detail = Detail::from_image(&control.mesh, &atlas, &img.values, img.width, img.height, level)
-            .map_err(|e| e.to_string())?;
-        detail_kind = json!({"displacement": d, "level": level});
-        // A PNG's own step, so that the export holds the same codes.
-        let step = read.quantisation.map_or(0.0, |q| q.scale);
-        map_data = Some((atlas, img, step));
-        Some(detail)
-    } else {
-        None
-    };
-    let mut layered =
-        LayeredModel::new(skeleton.clone(), control.mesh.clone(), control.weights.clone(), skinning)
-            .map_err(|e| e.to_string())?;
-    if let Some(d) = detail {
-        layered = layered.with_detail(d).map_err(|e| e.to_string())?;
+        let detail = Detail::from_param(p, detail_mesh.triangles().to_vec()).map_err(|e| e.to_string())?;
+        return Ok((Some(detail), json!("param"), None));
     }
+    let Some(d) = &args.displacement else { return Ok((None, Value::Null, None)) };
+    let level = args.level.ok_or("--displacement needs --level K")?;
+    let read = read_displacement(Path::new(d)).map_err(|e| e.to_string())?;
+    let atlas = Atlas::from_corner_uvs(control, read.uvs).map_err(|e| format!("{d}: {e}"))?;
+    let img = read.image;
+    let detail = Detail::from_image(control, &atlas, &img.values, img.width, img.height, level)
+        .map_err(|e| e.to_string())?;
+    // A PNG's own step, so that the export holds the same codes.
+    let step = read.quantisation.map_or(0.0, |q| q.scale);
+    Ok((Some(detail), json!({"displacement": d, "level": level}), Some((atlas, img, step))))
+}
 
-    // The motion, retargeted when its skeleton is not the model's.
+/// The clip of `--motion` (`--clip`, `--frames`, `--step`) on `skeleton`: retargeted unless it
+/// is the same skeleton and no `--map` is given; with the retarget's JSON report (or null).
+fn load_clip(args: &AnimateArgs, skeleton: &Skeleton) -> Result<(Clip, Value), String> {
+    let motion_path = &args.motion;
     let (source, clips) = if motion_path.to_ascii_lowercase().ends_with(".bvh") {
-        let (s, c, _) = read_bvh(&read(motion_path)?, motion_path).map_err(|e| e.to_string())?;
+        let (s, c, _) = read_bvh(&read_file(motion_path)?, motion_path).map_err(|e| e.to_string())?;
         (s, vec![c])
     } else {
-        let m = read_gltf_model(&read(motion_path)?, motion_path, base(motion_path).as_deref())
-            .map_err(|e| e.to_string())?;
+        let m = read_model(motion_path)?;
         (m.skeleton, m.clips)
     };
+    let clip_index = args.clip;
     let clip: &Clip = clips.get(clip_index).ok_or_else(|| {
         format!("{motion_path}: --clip {clip_index}, but the file has {} clips", clips.len())
     })?;
-    let (first, last) = match args.value("--frames") {
-        Some(r) => {
-            let (a, b) = r.split_once(':').ok_or_else(|| format!("--frames '{r}': expected FIRST:END"))?;
-            let a: usize =
-                if a.is_empty() { 0 } else { a.parse().map_err(|_| format!("--frames '{r}': bad FIRST"))? };
-            let b: usize = if b.is_empty() {
-                clip.frames.len()
-            } else {
-                b.parse().map_err(|_| format!("--frames '{r}': bad END"))?
-            };
-            if a >= b || b > clip.frames.len() {
-                return Err(format!("--frames {a}:{b} is not inside the clip's 0:{}", clip.frames.len()));
-            }
-            (a, b)
-        }
+    let (first, last) = match &args.frames {
+        Some(r) => frame_range(r, clip.frames.len())?,
         None => (0, clip.frames.len()),
     };
-    let clip = clip.subclip(first, last, step);
-    let same_skeleton = source == skeleton;
-    let map = args.value("--map").map(read_joint_map).transpose()?;
-    let (clip, retarget_json) = if same_skeleton && map.is_none() {
-        (clip, Value::Null)
-    } else {
-        let options = RetargetOptions { map, scale, ..Default::default() };
-        let (c, r) = retarget(&source, &clip, &skeleton, &options).map_err(|e| e.to_string())?;
-        let j = json!({
-            "method": r.method, "pairs": r.pairs.len(), "scale": r.scale,
-            "frame_rotation_degrees": r.frame_rotation_degrees, "sides": r.sides,
-            "unmapped_target_joints": r.unmapped_target_joints,
-            "map": r.pairs.iter().map(|(s, t)| json!([s, t])).collect::<Vec<_>>(),
-        });
-        (c, j)
-    };
+    let clip = clip.subclip(first, last, args.step);
+    let map = args.map.as_deref().map(read_joint_map).transpose()?;
+    if source == *skeleton && map.is_none() {
+        return Ok((clip, Value::Null));
+    }
+    let options = RetargetOptions { map, scale: args.scale, ..Default::default() };
+    let (c, r) = retarget(&source, &clip, skeleton, &options).map_err(|e| e.to_string())?;
+    let j = json!({
+        "method": r.method, "pairs": r.pairs.len(), "scale": r.scale,
+        "frame_rotation_degrees": r.frame_rotation_degrees, "sides": r.sides,
+        "unmapped_target_joints": r.unmapped_target_joints,
+        "map": r.pairs.iter().map(|(s, t)| json!([s, t])).collect::<Vec<_>>(),
+    });
+    Ok((c, j))
+}
 
-    // Per-frame cost, measured on up to 60 frames spread over the clip.
+/// `--frames FIRST:END` of a clip of `frames` frames (FIRST default 0, END default `frames`).
+fn frame_range(r: &str, frames: usize) -> Result<(usize, usize), String> {
+    let (a, b) = r.split_once(':').ok_or_else(|| format!("--frames '{r}': expected FIRST:END"))?;
+    let a: usize =
+        if a.is_empty() { 0 } else { a.parse().map_err(|_| format!("--frames '{r}': bad FIRST"))? };
+    let b: usize =
+        if b.is_empty() { frames } else { b.parse().map_err(|_| format!("--frames '{r}': bad END"))? };
+    if a >= b || b > frames {
+        return Err(format!("--frames {a}:{b} is not inside the clip's 0:{frames}"));
+    }
+    Ok((a, b))
+}
+
+/// Per-frame cost, measured on up to 60 frames spread over the clip: the skinning times and,
+/// with a detail layer, the skinning + detail rebuild times (seconds).
+fn time_frames(layered: &LayeredModel, clip: &Clip, threads: usize) -> Result<(Vec<f64>, Vec<f64>), String> {
     let samples: Vec<usize> = (0..60.min(clip.frames.len()))
         .map(|k| k * clip.frames.len() / 60.min(clip.frames.len()).max(1))
         .collect();
@@ -272,6 +279,71 @@ pub(crate) fn animate_cmd(args: &Args) -> Result<(), String> {
         Ok(())
     })
     .map_err(|e| e.to_string())??;
+    Ok((skin_times, frame_times))
+}
+
+/// What [`build_layered`] makes.
+struct Layered {
+    model: LayeredModel,
+    control: AnimateControl,
+    refit_rms: Option<f64>,
+    /// The detail layer's description in the JSON report.
+    detail_kind: Value,
+    map_data: Option<MapData>,
+}
+
+/// The layered model: MODEL's skeleton (refitted into a given control mesh) and weights (or
+/// bone heat), the control mesh, the detail layer; with the control, the refit's RMS and the
+/// detail's JSON description and map.
+fn build_layered(args: &AnimateArgs, model: &GltfModel) -> Result<Layered, String> {
+    let skinning = if args.dqs { Skinning::DualQuaternion } else { Skinning::LinearBlend };
+    let param = args.param.as_ref().map(|p| Param::load(p).map_err(|e| e.to_string())).transpose()?;
+    let control_input = match (&param, &args.control) {
+        (Some(p), None) => Some(p.control().clone()),
+        (Some(_), Some(_)) => {
+            return Err("--control is not needed with --param: its control mesh is in the .lmp".into());
+        }
+        (None, Some(c)) => Some(load(c)?),
+        (None, None) => None,
+    };
+    let reshaped = control_input.is_some();
+    let mut control = animate_control(model, control_input)?;
+    // A reshaped control mesh (e.g. the model fitted to a scan) carries its skeleton along.
+    let (skeleton, refit_rms) = if reshaped {
+        let (s, rms) = layermesh::skin::refit_skeleton(
+            &model.skeleton,
+            &control.weights,
+            &control.rest,
+            control.mesh.positions(),
+        )
+        .map_err(|e| e.to_string())?;
+        (s, Some(rms))
+    } else {
+        (model.skeleton.clone(), None)
+    };
+    if args.auto_weights {
+        let (w, _) = layermesh::skin::bone_heat(&control.mesh, &skeleton, &Default::default())
+            .map_err(|e| e.to_string())?;
+        control.weights = w;
+        control.weights_from = "bone heat";
+    }
+    let (detail, detail_kind, map_data) = load_detail(args, param.as_ref(), &control.mesh)?;
+    let mut layered = LayeredModel::new(skeleton, control.mesh.clone(), control.weights.clone(), skinning)
+        .map_err(|e| e.to_string())?;
+    if let Some(d) = detail {
+        layered = layered.with_detail(d).map_err(|e| e.to_string())?;
+    }
+    Ok(Layered { model: layered, control, refit_rms, detail_kind, map_data })
+}
+
+pub(crate) fn animate_cmd(args: &AnimateArgs) -> Result<(), String> {
+    check_args(args)?;
+    let (model_path, motion_path, out) = (&args.model, &args.motion, &args.out);
+    let start = Instant::now();
+    let model = read_model(model_path)?;
+    let Layered { model: layered, control, refit_rms, detail_kind, map_data } = build_layered(args, &model)?;
+    let (clip, retarget_json) = load_clip(args, &layered.skeleton)?;
+    let (skin_times, frame_times) = time_frames(&layered, &clip, args.threads)?;
 
     let map_layer = map_data.as_ref().map(|(atlas, img, step)| MapLayer {
         atlas,
@@ -280,19 +352,19 @@ pub(crate) fn animate_cmd(args: &Args) -> Result<(), String> {
         height: img.height,
         step: *step,
     });
-    let with_detail = layered.detail.is_some() && !args.has("--no-detail-mesh");
+    let with_detail = layered.detail.is_some() && !args.no_detail_mesh;
     let bytes = layered
         .to_glb(&LayeredExport { clip: Some(&clip), map: map_layer, detail: with_detail })
         .map_err(|e| e.to_string())?;
     layermesh::files::write_atomic(Path::new(out), &bytes).map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
     let r = &model.repairs;
-    if args.has("--json") {
+    if args.json {
         let v = json!({
             "model": model_path, "motion": motion_path, "output": out, "bytes": bytes.len(),
             "joints": model.skeleton.len(), "frames": clip.frames.len(), "frame_time": clip.frame_time,
             "duration": clip.duration(),
-            "skinning": if skinning == Skinning::DualQuaternion { "dual_quaternion" } else { "linear_blend" },
+            "skinning": if args.dqs { "dual_quaternion" } else { "linear_blend" },
             "control_vertices": control.mesh.vertex_count(), "control_triangles": control.mesh.triangle_count(),
             "weights_from": control.weights_from,
             "skeleton_refit_rms": refit_rms,

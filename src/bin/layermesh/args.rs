@@ -1,151 +1,38 @@
-//! The command line as read (flags and positionals), the file readers and output checks the
-//! commands share, and the progress bar.
+//! The value parser, file readers and output checks the commands share, and the progress bar.
 
 use std::io::IsTerminal;
 use std::ops::ControlFlow;
 use std::path::Path;
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 use std::time::Instant;
 
 use glam::{DVec3, Vec3};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use layermesh::mesh::{self, Mesh};
 
-pub(crate) struct Args {
-    pub(crate) positional: Vec<String>,
-    pub(crate) flags: Vec<(String, Option<String>)>,
-}
-
-/// Options that take a value.
-pub(crate) const VALUED: &[&str] = &[
-    "--samples",
-    "--edge-samples",
-    "--seed",
-    "--diagonal",
-    "--threads",
-    "-o",
-    "--max-abs-d",
-    "--fold-samples",
-    "--fold-guard",
-    "--faces",
-    "--max-error",
-    "--max-error-relative",
-    "--lock-edges",
-    "--lock-vertices",
-    "--max-normal-deviation",
-    "--min-quality",
-    "--param",
-    "--size",
-    "--width",
-    "--height",
-    "--gutter",
-    "--level",
-    "--against",
-    "--landmarks",
-    "--exclude",
-    "--fix",
-    "--shape-weight",
-    "--data-weight",
-    "--landmark-weight",
-    "--initial-sigma",
-    "--final-sigma",
-    "--anneal-rate",
-    "--iterations",
-    "--tolerance",
-    "--refine",
-    "--model",
-    "--motion",
-    "--clip",
-    "--control",
-    "--detail",
-    "--displacement",
-    "--map",
-    "--map-step",
-    "--scale",
-    "--frames",
-    "--step",
-    "--scan",
-    "--template",
-    "--metro-samples",
-    "--joints",
-    "--picture-size",
-    "--scan-triangles",
-    "--up",
-    "--resolution",
-    "--bounds",
-    "--threshold",
-    "--outside",
-    "--smooth",
-    "--jobs",
-    "--views",
-];
-
-pub(crate) fn parse_args(raw: &[String]) -> Result<Args, String> {
-    parse_args_with_switches(raw, &[])
-}
-
-/// [`parse_args`], with `switches` taking no value in this command (`pipeline --displacement`,
-/// where `animate --displacement DISP` takes one).
-pub(crate) fn parse_args_with_switches(raw: &[String], switches: &[&str]) -> Result<Args, String> {
-    let mut positional = Vec::new();
-    let mut flags = Vec::new();
-    let mut it = raw.iter();
-    while let Some(a) = it.next() {
-        if a.starts_with("--") || a == "-o" {
-            let (name, inline) = match a.split_once('=') {
-                Some((n, v)) => (n.to_string(), Some(v.to_string())),
-                None => (a.clone(), None),
-            };
-            if VALUED.contains(&name.as_str()) && !switches.contains(&name.as_str()) {
-                let v = match inline {
-                    Some(v) => v,
-                    None => it.next().cloned().ok_or_else(|| format!("{name} needs a value"))?,
-                };
-                flags.push((name, Some(v)));
-            } else {
-                flags.push((name, None));
-            }
-        } else {
-            positional.push(a.clone());
-        }
-    }
-    Ok(Args { positional, flags })
-}
-
-impl Args {
-    pub(crate) fn has(&self, name: &str) -> bool {
-        self.flags.iter().any(|(n, _)| n == name)
-    }
-    pub(crate) fn value(&self, name: &str) -> Option<&str> {
-        self.flags.iter().rev().find(|(n, _)| n == name).and_then(|(_, v)| v.as_deref())
-    }
-    pub(crate) fn number<T: std::str::FromStr>(&self, name: &str) -> Result<Option<T>, String> {
-        self.value(name)
-            .map(|v| v.parse::<T>().map_err(|_| format!("{name}: '{v}' is not a valid number")))
-            .transpose()
-    }
-    pub(crate) fn only(&self, allowed: &[&str]) -> Result<(), String> {
-        for (n, _) in &self.flags {
-            if !allowed.contains(&n.as_str()) {
-                return Err(format!("unknown option {n}"));
-            }
-        }
-        Ok(())
-    }
+/// clap's value parser for numbers: the number, or "'X' is not a valid number" (clap prefixes
+/// the option).
+pub(crate) fn number<T: std::str::FromStr>(value: &str) -> Result<T, String> {
+    value.parse::<T>().map_err(|_| format!("'{value}' is not a valid number"))
 }
 
 pub(crate) fn load(path: &str) -> Result<Mesh, String> {
     mesh::io::load(Path::new(path)).map(|(m, _)| m).map_err(|e| e.to_string())
 }
 
-/// A one-line progress bar on stderr when it is a terminal; otherwise nothing, or with
+/// A progress bar on stderr: indicatif's when stderr is a terminal; otherwise nothing, or with
 /// [`Bar::with_lines`] a plain percentage line at most once a second.
 pub(crate) struct Bar {
     pub(crate) label: &'static str,
     pub(crate) tty: bool,
     pub(crate) lines: bool,
+    /// Without a terminal: the last percentage printed.
     pub(crate) last: Mutex<i32>,
     /// Without a terminal: when the bar started or last printed a line.
     pub(crate) last_line: Mutex<Instant>,
+    /// On a terminal: the bar, made at the first report (a stage that reports nothing draws
+    /// nothing).
+    pub(crate) bar: OnceLock<ProgressBar>,
 }
 
 /// Without a terminal, a bar prints at most one line per this many seconds (logs stay short:
@@ -160,35 +47,66 @@ impl Bar {
             lines: false,
             last: Mutex::new(-1),
             last_line: Mutex::new(Instant::now()),
+            bar: OnceLock::new(),
         }
     }
     pub(crate) fn with_lines(label: &'static str) -> Bar {
-        Bar { lines: true, ..Bar::new(label) }
+        let mut bar = Bar::new(label);
+        bar.lines = true;
+        bar
     }
     pub(crate) fn report(&self, f: f32) -> ControlFlow<()> {
-        if !self.tty && self.lines {
-            let pct = (f * 100.0) as i32;
-            let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
-            let mut last_line = self.last_line.lock().unwrap_or_else(|e| e.into_inner());
-            if pct > *last && last_line.elapsed().as_secs_f64() >= LINE_INTERVAL_SECONDS {
-                *last = pct;
-                *last_line = Instant::now();
-                eprintln!("{}: {pct:3}%", self.label);
-            }
-        }
         if self.tty {
-            let pct = (f * 100.0) as i32;
-            let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
-            if pct != *last {
-                *last = pct;
-                let filled = (pct / 4) as usize;
-                eprint!("\r{} [{}{}] {pct:3}%", self.label, "#".repeat(filled), " ".repeat(25 - filled));
-                if f >= 1.0 {
-                    eprintln!();
-                }
-            }
+            self.draw(f);
+        } else if self.lines {
+            self.line(f, Instant::now());
         }
         ControlFlow::Continue(())
+    }
+
+    /// The terminal bar at fraction `f` (indicatif limits the redraws), finished at 1.
+    fn draw(&self, f: f32) {
+        let bar = self.bar.get_or_init(|| {
+            let style =
+                ProgressStyle::with_template("{prefix:>12} [{bar:30}] {percent:>3}%  {elapsed} (eta {eta})")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("#>-");
+            ProgressBar::with_draw_target(Some(1000), ProgressDrawTarget::stderr())
+                .with_style(style)
+                .with_prefix(self.label)
+        });
+        bar.set_position((f.clamp(0.0, 1.0) * 1000.0) as u64);
+        if f >= 1.0 && !bar.is_finished() {
+            bar.finish();
+            // indicatif leaves the cursor after the bar: what follows starts a line of its own.
+            eprintln!();
+        }
+    }
+
+    /// Without a terminal: "LABEL:  NN%" when the percentage grew and `LINE_INTERVAL_SECONDS`
+    /// passed since the start or the last line; true when a line was printed.
+    pub(crate) fn line(&self, f: f32, now: Instant) -> bool {
+        let pct = (f * 100.0) as i32;
+        let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
+        let mut last_line = self.last_line.lock().unwrap_or_else(|e| e.into_inner());
+        if pct > *last && now.saturating_duration_since(*last_line).as_secs_f64() >= LINE_INTERVAL_SECONDS {
+            *last = pct;
+            *last_line = now;
+            eprintln!("{}: {pct:3}%", self.label);
+            return true;
+        }
+        false
+    }
+}
+
+impl Drop for Bar {
+    /// A terminal bar left unfinished (a stage that failed or ended early) stays as drawn, and
+    /// the next output starts on a line of its own.
+    fn drop(&mut self) {
+        if let Some(bar) = self.bar.get().filter(|b| !b.is_finished()) {
+            bar.abandon();
+            eprintln!();
+        }
     }
 }
 
@@ -253,5 +171,34 @@ pub(crate) fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
         (Some(s), _) => s.to_string(),
         (_, Some(s)) => s.clone(),
         _ => "unknown panic".into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::{Duration, Instant};
+
+    use super::{Bar, LINE_INTERVAL_SECONDS};
+
+    #[test]
+    fn plain_lines_come_at_most_once_a_second_and_only_when_the_percentage_grows() {
+        let mut bar = Bar::with_lines("stage");
+        bar.tty = false;
+        let t0 = *bar.last_line.lock().unwrap();
+        let at = |s: f64| t0 + Duration::from_secs_f64(s);
+        // Reports every 10 ms for 3.5 s, the fraction growing steadily: one line a second.
+        let printed = (0..350).filter(|&k| bar.line(k as f32 / 350.0, at(k as f64 * 0.01))).count();
+        assert_eq!(printed, (3.5 / LINE_INTERVAL_SECONDS) as usize);
+        // A second later, but no progress: no line; then progress: a line.
+        assert!(!bar.line(3.0 / 350.0, at(10.0)));
+        assert!(bar.line(0.999, at(10.0)));
+        // A clock that goes backwards (or a stage shorter than the interval) prints nothing.
+        let fresh = Bar::with_lines("short");
+        assert!(!fresh.line(1.0, Instant::now() - Duration::from_secs(5)));
+    }
+
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        crate::cli::command().debug_assert();
     }
 }

@@ -11,45 +11,71 @@ use layermesh::metro::MetroOptions;
 use layermesh::param::{Param, ParamOptions};
 use serde_json::json;
 
-use crate::args::{Args, Bar, check_mesh_output, check_output_dir, load};
+use crate::args::{Bar, check_mesh_output, check_output_dir, load, number};
 use crate::metro::{metro_json, print_metro_lines};
 
-pub(crate) fn bake_cmd(args: &Args) -> Result<(), String> {
-    args.only(&[
-        "--json",
-        "-o",
-        "--size",
-        "--width",
-        "--height",
-        "--param",
-        "--gutter",
-        "--no-fill",
-        "--max-abs-d",
-        "--weld",
-        "--threads",
-    ])?;
-    let [pc, pd] = args.positional.as_slice() else {
-        return Err("bake takes two meshes CONTROL DETAIL".into());
-    };
-    let out = args.value("-o").ok_or("bake needs -o DISP.exr or -o DISP.png")?;
+/// `layermesh bake`.
+#[derive(clap::Args)]
+pub(crate) struct BakeArgs {
+    /// The control mesh (its UVs are used when it has them)
+    #[arg(value_name = "CONTROL")]
+    pub(crate) control: String,
+    /// The detail mesh
+    #[arg(value_name = "DETAIL")]
+    pub(crate) detail: String,
+    /// The map written: 32-bit float OpenEXR (.exr) or 16-bit PNG (.png), with a .json sidecar
+    #[arg(short = 'o', value_name = "DISP.exr|DISP.png")]
+    pub(crate) out: String,
+    /// Width and height of the map in texels
+    #[arg(long, value_name = "N", default_value_t = 2048, value_parser = number::<u32>)]
+    pub(crate) size: u32,
+    /// Width of the map (default --size)
+    #[arg(long, value_name = "W", value_parser = number::<u32>)]
+    pub(crate) width: Option<u32>,
+    /// Height of the map (default --size)
+    #[arg(long, value_name = "H", value_parser = number::<u32>)]
+    pub(crate) height: Option<u32>,
+    /// Load DETAIL's parameterisation instead of building it
+    #[arg(long, value_name = "P.lmp")]
+    pub(crate) param: Option<String>,
+    /// Gutter of a generated atlas, in texels
+    #[arg(long, value_name = "G", default_value_t = 2.0, value_parser = number::<f64>)]
+    pub(crate) gutter: f64,
+    /// Leave holes unfilled
+    #[arg(long)]
+    pub(crate) no_fill: bool,
+    /// Envelope of the parameterisation (default CONTROL's bbox diagonal)
+    #[arg(long, value_name = "X", value_parser = number::<f64>)]
+    pub(crate) max_abs_d: Option<f64>,
+    /// Weld DETAIL's vertices at identical positions first
+    #[arg(long)]
+    pub(crate) weld: bool,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
+    let (pc, pd, out) = (&args.control, &args.detail, &args.out);
     ImageFormat::from_path(Path::new(out)).map_err(|e| e.to_string())?;
     check_output_dir("-o", out)?;
-    let size = args.number::<u32>("--size")?.unwrap_or(2048);
-    let (width, height) =
-        (args.number::<u32>("--width")?.unwrap_or(size), args.number::<u32>("--height")?.unwrap_or(size));
-    let gutter = args.number::<f64>("--gutter")?.unwrap_or(2.0);
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let size = args.size;
+    let (width, height) = (args.width.unwrap_or(size), args.height.unwrap_or(size));
+    let gutter = args.gutter;
+    let threads = args.threads;
     let control = load(pc)?;
     let mut detail = load(pd)?;
-    if args.has("--weld") {
+    if args.weld {
         detail = detail.weld(0.0).map_err(|e| e.to_string())?.0;
     }
     let start = Instant::now();
-    let param = match args.value("--param") {
+    let param = match &args.param {
         Some(p) => Param::load(p).map_err(|e| e.to_string())?,
         None => {
-            let options =
-                ParamOptions { max_abs_d: args.number::<f64>("--max-abs-d")?, ..Default::default() };
+            let options = ParamOptions { max_abs_d: args.max_abs_d, ..Default::default() };
             let bar = Bar::new("param");
             let progress = |f: f32| bar.report(f);
             layermesh::parallel::with_threads(threads, || {
@@ -73,8 +99,8 @@ pub(crate) fn bake_cmd(args: &Args) -> Result<(), String> {
     let atlas_seconds = start.elapsed().as_secs_f64();
     let options = BakeOptions {
         gutter_texels: gutter,
-        fill_holes: !args.has("--no-fill"),
-        max_abs_d: args.number::<f64>("--max-abs-d")?,
+        fill_holes: !args.no_fill,
+        max_abs_d: args.max_abs_d,
         ..Default::default()
     };
     let bar = Bar::new("bake");
@@ -93,7 +119,7 @@ pub(crate) fn bake_cmd(args: &Args) -> Result<(), String> {
     let write_seconds = start.elapsed().as_secs_f64();
     let r = &baked.report;
     let step = written.quantisation.as_ref().map(|q| q.scale);
-    if args.has("--json") {
+    if args.json {
         let v = json!({
             "control": pc, "detail": pd, "output": out,
             "sidecar": written.sidecar_path.display().to_string(),
@@ -147,15 +173,37 @@ pub(crate) fn bake_cmd(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-pub(crate) fn rebuild_cmd(args: &Args) -> Result<(), String> {
-    args.only(&["--json", "-o", "--level", "--against", "--threads"])?;
-    let [pc, pdisp] = args.positional.as_slice() else {
-        return Err("rebuild takes CONTROL DISP".into());
-    };
-    let out = args.value("-o").ok_or("rebuild needs -o OUT.obj")?;
+/// `layermesh rebuild`.
+#[derive(clap::Args)]
+pub(crate) struct RebuildArgs {
+    /// The control mesh (may be deformed: same topology)
+    #[arg(value_name = "CONTROL")]
+    pub(crate) control: String,
+    /// The map bake wrote (either format, with its sidecar)
+    #[arg(value_name = "DISP")]
+    pub(crate) displacement: String,
+    /// Subdivision level (0..6)
+    #[arg(long, value_name = "K", value_parser = number::<u32>)]
+    pub(crate) level: u32,
+    /// The mesh written (.obj or .ply)
+    #[arg(short = 'o', value_name = "OUT.obj")]
+    pub(crate) out: String,
+    /// Measure the result with metro against SCAN (SCAN as A)
+    #[arg(long, value_name = "SCAN")]
+    pub(crate) against: Option<String>,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn rebuild_cmd(args: &RebuildArgs) -> Result<(), String> {
+    let (pc, pdisp, out) = (&args.control, &args.displacement, &args.out);
     check_mesh_output("-o", out)?;
-    let level = args.number::<u32>("--level")?.ok_or("rebuild needs --level K")?;
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let level = args.level;
+    let threads = args.threads;
     let control = load(pc)?;
     let read = read_displacement(Path::new(pdisp)).map_err(|e| e.to_string())?;
     let atlas = Atlas::from_corner_uvs(&control, read.uvs).map_err(|e| format!("{pdisp}: {e}"))?;
@@ -168,7 +216,7 @@ pub(crate) fn rebuild_cmd(args: &Args) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
     mesh::io::save(&mesh, Path::new(out)).map_err(|e| e.to_string())?;
-    let metro = match args.value("--against") {
+    let metro = match &args.against {
         Some(scan_path) => {
             let scan = load(scan_path)?;
             let start = Instant::now();
@@ -181,7 +229,7 @@ pub(crate) fn rebuild_cmd(args: &Args) -> Result<(), String> {
         }
         None => None,
     };
-    if args.has("--json") {
+    if args.json {
         let v = json!({
             "control": pc, "displacement": pdisp, "output": out, "level": level,
             "width": img.width, "height": img.height,

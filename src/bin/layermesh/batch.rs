@@ -10,8 +10,24 @@ use std::time::Instant;
 use layermesh::pipeline::{PipelineOptions, load_scan};
 use serde_json::{Value, json};
 
-use crate::args::{Args, panic_message};
-use crate::pipeline::{PIPELINE_FLAGS, load_template_motion, pipeline_options, run_loaded};
+use crate::args::{number, panic_message};
+use crate::pipeline::{RunArgs, load_template_motion, pipeline_options, run_loaded};
+
+/// `layermesh batch`.
+#[derive(clap::Args)]
+pub(crate) struct BatchArgs {
+    /// The directory of scans (.obj, .ply, .gltf, .glb; not recursive)
+    #[arg(value_name = "DIR")]
+    pub(crate) dir: String,
+    /// The results directory: a subdirectory per scan and batch.json
+    #[arg(short = 'o', value_name = "OUTDIR")]
+    pub(crate) out: String,
+    /// Scans run at a time (sharing the --threads workers)
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = number::<usize>)]
+    pub(crate) jobs: usize,
+    #[command(flatten)]
+    pub(crate) run: RunArgs,
+}
 
 /// The scan files of a batch directory (mesh extensions, not hidden, not recursive) in name
 /// order.
@@ -83,16 +99,12 @@ impl BatchRecord {
 }
 
 /// `batch DIR -o OUT`: the pipeline on every scan in DIR, `--jobs` at a time; OUT/batch.json.
-pub(crate) fn batch_cmd(args: &Args) -> Result<(), String> {
-    args.only(&[PIPELINE_FLAGS, &["-o", "--jobs"]].concat())?;
-    let [dir] = args.positional.as_slice() else {
-        return Err("batch takes one directory of scans: layermesh batch DIR -o OUTDIR".into());
-    };
-    let out = args.value("-o").ok_or("batch needs -o OUTDIR")?;
-    let options = pipeline_options(args, PipelineOptions::default())?;
+pub(crate) fn batch_cmd(args: &BatchArgs) -> Result<(), String> {
+    let (dir, out) = (&args.dir, &args.out);
+    let options = pipeline_options(&args.run, PipelineOptions::default())?;
     options.check().map_err(|e| e.to_string())?;
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
-    let jobs = args.number::<usize>("--jobs")?.unwrap_or(1);
+    let threads = args.run.threads;
+    let jobs = args.jobs;
     if jobs == 0 {
         return Err("--jobs must be at least 1".into());
     }
@@ -101,7 +113,7 @@ pub(crate) fn batch_cmd(args: &Args) -> Result<(), String> {
         return Err(format!("{dir}: no scan files (.obj, .ply, .gltf, .glb) in it"));
     }
     let names = batch_names(&scans);
-    let extras = layermesh::parallel::with_threads(threads, || load_template_motion(args))
+    let extras = layermesh::parallel::with_threads(threads, || load_template_motion(&args.run))
         .map_err(|e| e.to_string())?
         .map_err(|e| e.to_string())?;
     std::fs::create_dir_all(out).map_err(|e| format!("{out}: cannot create directory: {e}"))?;
@@ -166,7 +178,7 @@ pub(crate) fn batch_cmd(args: &Args) -> Result<(), String> {
     std::fs::write(&staged, text + "\n")
         .and_then(|()| std::fs::rename(&staged, &path))
         .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
-    if args.has("--json") {
+    if args.run.json {
         println!("{summary}");
     } else {
         for r in &records {

@@ -4,28 +4,46 @@ use std::path::Path;
 
 use serde_json::json;
 
-use crate::args::Args;
+use crate::args::number;
 use crate::pipeline::{StageBars, print_pipeline, report_json};
 
-pub(crate) fn demo_cmd(args: &Args) -> Result<(), String> {
+/// `layermesh demo`.
+#[derive(clap::Args)]
+pub(crate) struct DemoArgs {
+    /// The results directory
+    #[arg(short = 'o', value_name = "OUTDIR", default_value = "layermesh-demo")]
+    pub(crate) out: String,
+    /// A reduced size
+    #[arg(long)]
+    pub(crate) quick: bool,
+    /// Triangles of the procedural scan, about (default 300000)
+    #[arg(long, value_name = "N", value_parser = number::<usize>)]
+    pub(crate) scan_triangles: Option<usize>,
+    /// Size of the pictures in pixels
+    #[arg(long, value_name = "N", value_parser = number::<u32>)]
+    pub(crate) picture_size: Option<u32>,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn demo_cmd(args: &DemoArgs) -> Result<(), String> {
     use layermesh::pipeline::{DemoRunOptions, run_demo};
-    args.only(&["--json", "-o", "--quick", "--scan-triangles", "--picture-size", "--threads"])?;
-    if !args.positional.is_empty() {
-        return Err(format!("demo takes options only, found '{}'", args.positional[0]));
-    }
-    let out = args.value("-o").unwrap_or("layermesh-demo");
-    let mut options = if args.has("--quick") { DemoRunOptions::quick() } else { DemoRunOptions::default() };
-    options.scan_triangles = args.number::<usize>("--scan-triangles")?.unwrap_or(options.scan_triangles);
-    options.pipeline.picture_size =
-        args.number::<u32>("--picture-size")?.unwrap_or(options.pipeline.picture_size);
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let out = args.out.as_str();
+    let mut options = if args.quick { DemoRunOptions::quick() } else { DemoRunOptions::default() };
+    options.scan_triangles = args.scan_triangles.unwrap_or(options.scan_triangles);
+    options.pipeline.picture_size = args.picture_size.unwrap_or(options.pipeline.picture_size);
+    let threads = args.threads;
     let bars = StageBars::new();
     let progress = |stage: &'static str, f: f32| bars.report(stage, f);
     let report =
         layermesh::parallel::with_threads(threads, || run_demo(Path::new(out), &options, Some(&progress)))
             .map_err(|e| e.to_string())?
             .map_err(|e| format!("{e}; nothing was written to {out}"))?;
-    if args.has("--json") {
+    if args.json {
         let v = json!({
             "out_dir": out, "scan_triangles": report.scan_triangles,
             "generate_seconds": report.generate_seconds, "seconds": report.seconds,

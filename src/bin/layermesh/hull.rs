@@ -7,15 +7,69 @@ use std::time::Instant;
 use layermesh::mesh::{self};
 use serde_json::json;
 
-use crate::args::{Args, Bar};
+use crate::args::{Bar, number};
 
 /// The options of `hull` that `pipeline --views` shares (how the hull is carved).
-pub(crate) const HULL_FLAGS: &[&str] = &["--resolution", "--bounds", "--threshold", "--outside", "--smooth"];
+#[derive(clap::Args)]
+pub(crate) struct CarveArgs {
+    /// Octree cells along the longest side of the bounds (default 256)
+    #[arg(long, value_name = "N", value_parser = number::<u32>)]
+    pub(crate) resolution: Option<u32>,
+    /// The box carved (default: the region every view sees its silhouette in)
+    #[arg(long, value_name = "XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX", allow_hyphen_values = true)]
+    pub(crate) bounds: Option<String>,
+    /// Foreground: a pixel value above T (a fraction of the range; default 0.5)
+    #[arg(long, value_name = "T", value_parser = number::<f64>)]
+    pub(crate) threshold: Option<f64>,
+    /// What a view says of a point outside its image or behind it (default keep)
+    #[arg(long, value_name = "keep|carve")]
+    pub(crate) outside: Option<String>,
+    /// Rounds of smoothing that never leave the hull (default 0)
+    #[arg(long, value_name = "N", value_parser = number::<u32>)]
+    pub(crate) smooth: Option<u32>,
+}
 
-/// The hull options (`HULL_FLAGS` and `--threads`) and the silhouette threshold.
-pub(crate) fn hull_options(args: &Args) -> Result<(layermesh::hull::HullOptions, f64), String> {
+impl CarveArgs {
+    /// The first of these options given, in the order of the help (for "applies to ... only").
+    pub(crate) fn first_given(&self) -> Option<&'static str> {
+        [
+            ("--resolution", self.resolution.is_some()),
+            ("--bounds", self.bounds.is_some()),
+            ("--threshold", self.threshold.is_some()),
+            ("--outside", self.outside.is_some()),
+            ("--smooth", self.smooth.is_some()),
+        ]
+        .into_iter()
+        .find_map(|(name, given)| given.then_some(name))
+    }
+}
+
+/// `layermesh hull`.
+#[derive(clap::Args)]
+pub(crate) struct HullArgs {
+    /// The rig: calibrated views and their silhouette images
+    #[arg(value_name = "RIG.json")]
+    pub(crate) rig: String,
+    /// The hull written (.obj or .ply)
+    #[arg(short = 'o', value_name = "HULL.ply")]
+    pub(crate) out: String,
+    #[command(flatten)]
+    pub(crate) carve: CarveArgs,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+/// The hull options (`args` and `threads`) and the silhouette threshold.
+pub(crate) fn hull_options(
+    args: &CarveArgs,
+    threads: usize,
+) -> Result<(layermesh::hull::HullOptions, f64), String> {
     use layermesh::hull::{HullOptions, OutsideRule};
-    let bounds = match args.value("--bounds") {
+    let bounds = match &args.bounds {
         None => None,
         Some(b) => {
             let v: Vec<f64> = b
@@ -29,31 +83,27 @@ pub(crate) fn hull_options(args: &Args) -> Result<(layermesh::hull::HullOptions,
             )
         }
     };
-    let outside = match args.value("--outside") {
+    let outside = match args.outside.as_deref() {
         None | Some("keep") => OutsideRule::Keep,
         Some("carve") => OutsideRule::Carve,
         Some(o) => return Err(format!("--outside: '{o}' is not 'keep' or 'carve'")),
     };
     let d = HullOptions::default();
     let options = HullOptions {
-        resolution: args.number::<u32>("--resolution")?.unwrap_or(d.resolution),
+        resolution: args.resolution.unwrap_or(d.resolution),
         bounds,
         outside,
-        smoothing_iterations: args.number::<u32>("--smooth")?.unwrap_or(0),
-        num_threads: args.number::<usize>("--threads")?.unwrap_or(0),
+        smoothing_iterations: args.smooth.unwrap_or(0),
+        num_threads: threads,
     };
-    let threshold = args.number::<f64>("--threshold")?.unwrap_or(0.5);
+    let threshold = args.threshold.unwrap_or(0.5);
     Ok((options, threshold))
 }
 
-pub(crate) fn hull_cmd(args: &Args) -> Result<(), String> {
+pub(crate) fn hull_cmd(args: &HullArgs) -> Result<(), String> {
     use layermesh::hull::{rig, visual_hull};
-    args.only(&[HULL_FLAGS, &["--json", "-o", "--threads"]].concat())?;
-    let [rig_path] = args.positional.as_slice() else {
-        return Err("hull takes exactly one RIG.json".into());
-    };
-    let out = args.value("-o").ok_or("hull needs -o HULL.ply")?;
-    let (options, threshold) = hull_options(args)?;
+    let (rig_path, out) = (&args.rig, &args.out);
+    let (options, threshold) = hull_options(&args.carve, args.threads)?;
     let start = Instant::now();
     let (_, cameras, silhouettes) =
         rig::load_views(Path::new(rig_path), threshold).map_err(|e| e.to_string())?;
@@ -63,7 +113,7 @@ pub(crate) fn hull_cmd(args: &Args) -> Result<(), String> {
     let (hull, report) = visual_hull(&cameras, &silhouettes, &options, Some(&progress))
         .map_err(|e| format!("{e}; nothing was written"))?;
     mesh::io::save(&hull, Path::new(out)).map_err(|e| e.to_string())?;
-    if args.has("--json") {
+    if args.json {
         let mut v = report.to_json();
         v["rig"] = json!(rig_path);
         v["output"] = json!(out);

@@ -5,22 +5,31 @@ use std::path::Path;
 use layermesh::mesh::{self};
 use serde_json::json;
 
-use crate::args::Args;
+/// `layermesh info`.
+#[derive(clap::Args)]
+pub(crate) struct InfoArgs {
+    /// The mesh (.obj, .ply, .gltf, .glb)
+    #[arg(value_name = "MESH")]
+    pub(crate) mesh: String,
+    /// Weld vertices at identical positions first
+    #[arg(long)]
+    pub(crate) weld: bool,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
 
-pub(crate) fn info(args: &Args) -> Result<(), String> {
-    args.only(&["--json", "--weld"])?;
-    let [path] = args.positional.as_slice() else {
-        return Err("info takes exactly one MESH".into());
-    };
+pub(crate) fn info(args: &InfoArgs) -> Result<(), String> {
+    let path = &args.mesh;
     let (mut m, load_report) = mesh::io::load(Path::new(path)).map_err(|e| e.to_string())?;
     let mut merged = 0;
-    if args.has("--weld") {
+    if args.weld {
         let (w, r) = m.weld(0.0).map_err(|e| e.to_string())?;
         merged = r.merged_vertices;
         m = w;
     }
     let t = mesh::topology(&m);
-    if args.has("--json") {
+    if args.json {
         let v = json!({
             "path": path,
             "vertices": t.vertices,

@@ -6,7 +6,7 @@ use std::time::Instant;
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use serde_json::{Value, json};
 
-use crate::args::{Args, Bar, load};
+use crate::args::{Bar, load, number};
 
 pub(crate) fn stats_json(s: &layermesh::metro::DistanceStats, diag: f64) -> Value {
     json!({
@@ -16,38 +16,58 @@ pub(crate) fn stats_json(s: &layermesh::metro::DistanceStats, diag: f64) -> Valu
     })
 }
 
-pub(crate) fn metro_cmd(args: &Args) -> Result<(), String> {
-    args.only(&[
-        "--json",
-        "--samples",
-        "--edge-samples",
-        "--no-vertex-samples",
-        "--no-edge-samples",
-        "--seed",
-        "--diagonal",
-        "--threads",
-    ])?;
-    let [pa, pb] = args.positional.as_slice() else {
-        return Err("metro takes two meshes A B".into());
-    };
-    let diagonal = match args.value("--diagonal") {
+/// `layermesh metro`.
+#[derive(clap::Args)]
+pub(crate) struct MetroArgs {
+    /// The first mesh (forward distances are from its samples)
+    #[arg(value_name = "A")]
+    pub(crate) a: String,
+    /// The second mesh
+    #[arg(value_name = "B")]
+    pub(crate) b: String,
+    /// Face samples per direction (default 10 x the larger triangle count)
+    #[arg(long, value_name = "N", value_parser = number::<u64>)]
+    pub(crate) samples: Option<u64>,
+    /// Samples over the edges (default: as many as --samples)
+    #[arg(long, value_name = "N", value_parser = number::<u64>)]
+    pub(crate) edge_samples: Option<u64>,
+    /// No edge samples
+    #[arg(long)]
+    pub(crate) no_edge_samples: bool,
+    /// Do not sample every vertex
+    #[arg(long)]
+    pub(crate) no_vertex_samples: bool,
+    /// Random seed of the sampling
+    #[arg(long, value_name = "S", value_parser = number::<u64>)]
+    pub(crate) seed: Option<u64>,
+    /// What relative figures are divided by: A's bbox diagonal (first) or Metro's union box
+    /// enlarged by 2 % (metro)
+    #[arg(long, value_name = "first|metro")]
+    pub(crate) diagonal: Option<String>,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn metro_cmd(args: &MetroArgs) -> Result<(), String> {
+    let (pa, pb) = (&args.a, &args.b);
+    let diagonal = match args.diagonal.as_deref() {
         None | Some("first") => DiagonalMode::FirstMesh,
         Some("metro") => DiagonalMode::MetroUnionBox,
         Some(d) => return Err(format!("--diagonal: '{d}' is not 'first' or 'metro'")),
     };
     let defaults = MetroOptions::default();
     let opts = MetroOptions {
-        face_samples: args.number::<u64>("--samples")?,
-        edge_samples: if args.has("--no-edge-samples") {
-            Some(0)
-        } else {
-            args.number::<u64>("--edge-samples")?
-        },
-        sample_vertices: !args.has("--no-vertex-samples"),
-        seed: args.number::<u64>("--seed")?.unwrap_or(defaults.seed),
+        face_samples: args.samples,
+        edge_samples: if args.no_edge_samples { Some(0) } else { args.edge_samples },
+        sample_vertices: !args.no_vertex_samples,
+        seed: args.seed.unwrap_or(defaults.seed),
         diagonal,
     };
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let threads = args.threads;
     let a = load(pa)?;
     let b = load(pb)?;
     let bar = Bar::new("metro");
@@ -59,7 +79,7 @@ pub(crate) fn metro_cmd(args: &Args) -> Result<(), String> {
     .and_then(|r| r)
     .map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
-    if args.has("--json") {
+    if args.json {
         println!("{}", metro_json(pa, pb, &r, seconds));
     } else {
         println!("metro {pa} -> {pb}  (diagonal {:.6}, {seconds:.3} s)", r.diagonal);

@@ -5,26 +5,55 @@ use std::time::Instant;
 use layermesh::param::{CheckOptions, Param, ParamOptions};
 use serde_json::json;
 
-use crate::args::{Args, Bar, check_output_dir, load};
+use crate::args::{Bar, check_output_dir, load, number};
 
-pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
-    args.only(&["--json", "-o", "--max-abs-d", "--fold-samples", "--seed", "--weld", "--threads"])?;
-    let [pc, pd] = args.positional.as_slice() else {
-        return Err("param takes two meshes CONTROL DETAIL".into());
-    };
-    if let Some(out) = args.value("-o") {
+/// `layermesh param`.
+#[derive(clap::Args)]
+pub(crate) struct ParamArgs {
+    /// The control mesh
+    #[arg(value_name = "CONTROL")]
+    pub(crate) control: String,
+    /// The detail mesh whose vertices are parameterised
+    #[arg(value_name = "DETAIL")]
+    pub(crate) detail: String,
+    /// Save the parameterisation (.lmp)
+    #[arg(short = 'o', value_name = "OUT.lmp")]
+    pub(crate) out: Option<String>,
+    /// Envelope: the largest |d| mapped (default CONTROL's bbox diagonal)
+    #[arg(long, value_name = "X", value_parser = number::<f64>)]
+    pub(crate) max_abs_d: Option<f64>,
+    /// Lines of the fold test (default 100000; 0 skips it)
+    #[arg(long, value_name = "N", value_parser = number::<u64>)]
+    pub(crate) fold_samples: Option<u64>,
+    /// Random seed of the fold test
+    #[arg(long, value_name = "S", value_parser = number::<u64>)]
+    pub(crate) seed: Option<u64>,
+    /// Weld DETAIL's vertices at identical positions first
+    #[arg(long)]
+    pub(crate) weld: bool,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
+    let (pc, pd) = (&args.control, &args.detail);
+    if let Some(out) = &args.out {
         check_output_dir("-o", out)?;
     }
-    let options = ParamOptions { max_abs_d: args.number::<f64>("--max-abs-d")?, ..Default::default() };
+    let options = ParamOptions { max_abs_d: args.max_abs_d, ..Default::default() };
     let defaults = CheckOptions::default();
     let check_options = CheckOptions {
-        fold_samples: args.number::<u64>("--fold-samples")?.unwrap_or(defaults.fold_samples),
-        seed: args.number::<u64>("--seed")?.unwrap_or(defaults.seed),
+        fold_samples: args.fold_samples.unwrap_or(defaults.fold_samples),
+        seed: args.seed.unwrap_or(defaults.seed),
     };
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let threads = args.threads;
     let control = load(pc)?;
     let mut detail = load(pd)?;
-    if args.has("--weld") {
+    if args.weld {
         detail = detail.weld(0.0).map_err(|e| e.to_string())?.0;
     }
     let (build_bar, check_bar) = (Bar::new("param"), Bar::new("check"));
@@ -36,7 +65,7 @@ pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
     .and_then(|r| r)
     .map_err(|e| e.to_string())?;
     let build_seconds = start.elapsed().as_secs_f64();
-    if let Some(out) = args.value("-o") {
+    if let Some(out) = &args.out {
         param.save(out).map_err(|e| e.to_string())?;
     }
     let start = Instant::now();
@@ -49,9 +78,9 @@ pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
     let (cdiag, ddiag) = (control.bbox_diagonal(), detail.bbox_diagonal());
     let f = check.fold;
     let mapped_fraction = if report.points == 0 { 0.0 } else { report.mapped as f64 / report.points as f64 };
-    if args.has("--json") {
+    if args.json {
         let v = json!({
-            "control": pc, "detail": pd, "output": args.value("-o"),
+            "control": pc, "detail": pd, "output": args.out,
             "points": report.points, "mapped": report.mapped,
             "mapped_fraction": mapped_fraction,
             "outside": report.outside,
@@ -115,7 +144,7 @@ pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
             check.roundtrip_max_error,
             check.roundtrip_max_error / ddiag
         );
-        if let Some(out) = args.value("-o") {
+        if let Some(out) = &args.out {
             println!("  saved       {out}");
         }
     }

@@ -10,8 +10,76 @@ use layermesh::pipeline::{
 };
 use serde_json::{Value, json};
 
-use crate::args::{Args, Bar};
-use crate::hull::{HULL_FLAGS, hull_options};
+use crate::args::{Bar, number};
+use crate::hull::{CarveArgs, hull_options};
+
+/// The options `pipeline` and `batch` share.
+#[derive(clap::Args)]
+pub(crate) struct RunArgs {
+    /// A skinned glTF template, aligned, posed and fitted to the scan
+    #[arg(long, value_name = "MODEL.glb")]
+    pub(crate) template: Option<String>,
+    /// A motion clip, retargeted (default: the template's own clip, else a sway cycle)
+    #[arg(long, value_name = "CLIP.bvh|CLIP.glb")]
+    pub(crate) motion: Option<String>,
+    /// Triangles of the control mesh without a template (default 1000)
+    #[arg(long, value_name = "N", value_parser = number::<usize>)]
+    pub(crate) faces: Option<usize>,
+    /// Displacement map size N x N (default 0: chosen from the scan's sampling)
+    #[arg(long, value_name = "N", value_parser = number::<u32>)]
+    pub(crate) map: Option<u32>,
+    /// The 16-bit PNG's quantisation step relative to the diagonal (default 8e-6; 0: finest)
+    #[arg(long, value_name = "REL", value_parser = number::<f64>)]
+    pub(crate) map_step: Option<f64>,
+    /// The model rebuilt at levels 0..L (default 3)
+    #[arg(long, value_name = "L", value_parser = number::<u32>)]
+    pub(crate) level: Option<u32>,
+    /// Metro samples per direction (default 200000)
+    #[arg(long, value_name = "N", value_parser = number::<u64>)]
+    pub(crate) metro_samples: Option<u64>,
+    /// Lines of the fold test
+    #[arg(long, value_name = "N", value_parser = number::<u64>)]
+    pub(crate) fold_samples: Option<u64>,
+    /// The simplification's fold guard (> 0)
+    #[arg(long, value_name = "K", value_parser = number::<f64>)]
+    pub(crate) fold_guard: Option<f64>,
+    /// Joints of the automatic chain without a template (default 6)
+    #[arg(long, value_name = "N", value_parser = number::<usize>)]
+    pub(crate) joints: Option<usize>,
+    /// Size of the pictures in pixels
+    #[arg(long, value_name = "N", value_parser = number::<u32>)]
+    pub(crate) picture_size: Option<u32>,
+    /// The scan's up axis, for the camera (default y)
+    #[arg(long, value_name = "x|y|z")]
+    pub(crate) up: Option<String>,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+/// `layermesh pipeline`.
+#[derive(clap::Args)]
+pub(crate) struct PipelineArgs {
+    /// The scan
+    #[arg(long, value_name = "SCAN")]
+    pub(crate) scan: Option<String>,
+    /// A rig of calibrated silhouettes instead of a scan (needs --template)
+    #[arg(long, value_name = "RIG.json")]
+    pub(crate) views: Option<String>,
+    /// The results directory
+    #[arg(short = 'o', value_name = "OUTDIR")]
+    pub(crate) out: String,
+    /// With --views: build the displacement layer over the hull all the same
+    #[arg(long)]
+    pub(crate) displacement: bool,
+    #[command(flatten)]
+    pub(crate) run: RunArgs,
+    #[command(flatten)]
+    pub(crate) carve: CarveArgs,
+}
 
 /// Progress bars for the pipeline: one per stage, in the order the stages run.
 pub(crate) struct StageBars {
@@ -33,17 +101,17 @@ impl StageBars {
     }
 }
 
-pub(crate) fn pipeline_options(args: &Args, mut o: PipelineOptions) -> Result<PipelineOptions, String> {
-    o.faces = args.number::<usize>("--faces")?.unwrap_or(o.faces);
-    o.map_size = args.number::<u32>("--map")?.unwrap_or(o.map_size);
-    o.map_step = args.number::<f64>("--map-step")?.unwrap_or(o.map_step);
-    o.level = args.number::<u32>("--level")?.unwrap_or(o.level);
-    o.metro_samples = args.number::<u64>("--metro-samples")?.unwrap_or(o.metro_samples);
-    o.fold_samples = args.number::<u64>("--fold-samples")?.unwrap_or(o.fold_samples);
-    o.chain_joints = args.number::<usize>("--joints")?.unwrap_or(o.chain_joints);
-    o.picture_size = args.number::<u32>("--picture-size")?.unwrap_or(o.picture_size);
-    o.fold_guard = args.number::<f64>("--fold-guard")?.or(o.fold_guard);
-    if let Some(up) = args.value("--up") {
+pub(crate) fn pipeline_options(args: &RunArgs, mut o: PipelineOptions) -> Result<PipelineOptions, String> {
+    o.faces = args.faces.unwrap_or(o.faces);
+    o.map_size = args.map.unwrap_or(o.map_size);
+    o.map_step = args.map_step.unwrap_or(o.map_step);
+    o.level = args.level.unwrap_or(o.level);
+    o.metro_samples = args.metro_samples.unwrap_or(o.metro_samples);
+    o.fold_samples = args.fold_samples.unwrap_or(o.fold_samples);
+    o.chain_joints = args.joints.unwrap_or(o.chain_joints);
+    o.picture_size = args.picture_size.unwrap_or(o.picture_size);
+    o.fold_guard = args.fold_guard.or(o.fold_guard);
+    if let Some(up) = args.up.as_deref() {
         o.up = match up {
             "x" => [1.0, 0.0, 0.0],
             "y" => [0.0, 1.0, 0.0],
@@ -111,29 +179,10 @@ pub(crate) fn report_json(report: &PipelineReport) -> Value {
     v
 }
 
-/// The options `pipeline` and `batch` share: what [`pipeline_options`] and
-/// [`load_template_motion`] read, `--threads` and `--json`.
-pub(crate) const PIPELINE_FLAGS: &[&str] = &[
-    "--template",
-    "--motion",
-    "--faces",
-    "--map",
-    "--map-step",
-    "--level",
-    "--metro-samples",
-    "--fold-samples",
-    "--fold-guard",
-    "--joints",
-    "--picture-size",
-    "--up",
-    "--threads",
-    "--json",
-];
-
 /// `--template` and `--motion`, loaded.
-pub(crate) fn load_template_motion(args: &Args) -> PipelineResult<(Option<Template>, Option<Motion>)> {
-    let template = args.value("--template").map(|t| load_template(Path::new(t))).transpose()?;
-    let motion = args.value("--motion").map(|m| load_motion(Path::new(m))).transpose()?;
+pub(crate) fn load_template_motion(args: &RunArgs) -> PipelineResult<(Option<Template>, Option<Motion>)> {
+    let template = args.template.as_ref().map(|t| load_template(Path::new(t))).transpose()?;
+    let motion = args.motion.as_ref().map(|m| load_motion(Path::new(m))).transpose()?;
     Ok((template, motion))
 }
 
@@ -156,34 +205,30 @@ pub(crate) fn run_loaded(
     run(&inputs, options, out, progress)
 }
 
-pub(crate) fn pipeline_cmd(args: &Args) -> Result<(), String> {
-    args.only(&[PIPELINE_FLAGS, HULL_FLAGS, &["-o", "--scan", "--views", "--displacement"]].concat())?;
-    if !args.positional.is_empty() {
-        return Err(format!("pipeline takes options only, found '{}'", args.positional[0]));
-    }
-    let views = args.value("--views");
-    match (args.value("--scan"), views) {
+pub(crate) fn pipeline_cmd(args: &PipelineArgs) -> Result<(), String> {
+    let views = args.views.as_deref();
+    match (args.scan.as_deref(), views) {
         (Some(_), Some(_)) => {
             return Err("pipeline takes --scan SCAN or --views RIG.json, not both".into());
         }
         (None, None) => return Err("pipeline needs --scan SCAN or --views RIG.json".into()),
-        (None, Some(_)) if !args.has("--template") => {
+        (None, Some(_)) if args.run.template.is_none() => {
             return Err("pipeline --views needs --template MODEL.glb: hull data is fitted by a generic \
                         model with a skeleton (paper section 4)"
                 .into());
         }
         (Some(_), None) => {
-            if let Some(f) = [HULL_FLAGS, &["--displacement"]].concat().iter().find(|f| args.has(f)) {
+            if let Some(f) = args.carve.first_given().or(args.displacement.then_some("--displacement")) {
                 return Err(format!("{f} applies to pipeline --views only"));
             }
         }
         _ => {}
     }
-    let out = args.value("-o").ok_or("pipeline needs -o OUTDIR")?;
-    let options = pipeline_options(args, PipelineOptions::default())?;
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
+    let out = &args.out;
+    let options = pipeline_options(&args.run, PipelineOptions::default())?;
+    let threads = args.run.threads;
     let hull = match views {
-        Some(_) => Some(hull_options(args)?),
+        Some(_) => Some(hull_options(&args.carve, threads)?),
         None => None,
     };
     let bars = StageBars::new();
@@ -191,7 +236,7 @@ pub(crate) fn pipeline_cmd(args: &Args) -> Result<(), String> {
     let report = layermesh::parallel::with_threads(threads, || match (views, &hull) {
         (Some(rig), Some((hull, threshold))) => {
             let (cameras, silhouettes) = load_views(Path::new(rig), *threshold)?;
-            let (template, motion) = load_template_motion(args)?;
+            let (template, motion) = load_template_motion(&args.run)?;
             let template = template.ok_or_else(|| PipelineError {
                 stage: "load",
                 error: layermesh::Error::InvalidArgument("--views needs --template".into()),
@@ -201,20 +246,20 @@ pub(crate) fn pipeline_cmd(args: &Args) -> Result<(), String> {
                 silhouettes: &silhouettes,
                 name: rig,
                 hull,
-                displacement: args.has("--displacement"),
+                displacement: args.displacement,
             };
             run_views(&views, &template, motion.as_ref(), &options, Path::new(out), Some(&progress))
         }
         _ => {
-            let scan_path = args.value("--scan").unwrap_or_default();
+            let scan_path = args.scan.as_deref().unwrap_or_default();
             let scan = load_scan(Path::new(scan_path))?;
-            let extras = load_template_motion(args)?;
+            let extras = load_template_motion(&args.run)?;
             run_loaded(scan_path, scan, &extras, &options, Path::new(out), Some(&progress))
         }
     })
     .map_err(|e| e.to_string())?
     .map_err(|e| format!("{e}; nothing was written to {out}"))?;
-    if args.has("--json") {
+    if args.run.json {
         println!("{}", report_json(&report));
     } else {
         print_pipeline(&report, "");

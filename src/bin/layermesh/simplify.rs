@@ -8,7 +8,11 @@ use layermesh::metro::MetroOptions;
 use layermesh::simplify::{SimplifyOptions, StopReason};
 use serde_json::{Value, json};
 
-use crate::args::{Args, Bar, check_mesh_output, check_output_dir, load, read_index_file};
+use layermesh::mesh::Mesh;
+use layermesh::param::Param;
+use layermesh::simplify::SimplifyReport;
+
+use crate::args::{Bar, check_mesh_output, check_output_dir, load, number, read_index_file};
 use crate::metro::{metro_json, print_metro_lines};
 
 pub(crate) fn stop_name(stop: StopReason) -> &'static str {
@@ -19,63 +23,81 @@ pub(crate) fn stop_name(stop: StopReason) -> &'static str {
     }
 }
 
-pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
-    args.only(&[
-        "--json",
-        "--faces",
-        "--max-error",
-        "--max-error-relative",
-        "--lock-edges",
-        "--lock-vertices",
-        "--preserve-boundary",
-        "--unconstrained",
-        "--max-normal-deviation",
-        "--min-quality",
-        "--max-abs-d",
-        "--fold-guard",
-        "--fold-samples",
-        "--no-metro",
-        "--weld",
-        "--threads",
-        "-o",
-        "--param",
-    ])?;
-    let [pm] = args.positional.as_slice() else {
-        return Err("simplify takes exactly one MESH".into());
-    };
-    let target = args.number::<usize>("--faces")?;
-    let max_error = args.number::<f64>("--max-error")?;
-    let max_error_relative = args.number::<f64>("--max-error-relative")?;
-    if target.is_none() && max_error.is_none() && max_error_relative.is_none() {
-        return Err("give a target: --faces N and/or --max-error E or --max-error-relative R".into());
-    }
-    let out = args.value("-o").ok_or("-o CONTROL.obj (or .ply) is required")?;
-    check_mesh_output("-o", out)?;
-    let param_out = args.value("--param");
-    if let Some(p) = param_out {
-        check_output_dir("--param", p)?;
-    }
-    let defaults = SimplifyOptions::default();
-    let threads = args.number::<usize>("--threads")?.unwrap_or(0);
-    let (max_normal_deviation, min_quality, fold_samples) = (
-        args.number::<f64>("--max-normal-deviation")?,
-        args.number::<f64>("--min-quality")?,
-        args.number::<u64>("--fold-samples")?,
-    );
-    let mut mesh = load(pm)?;
-    let file_vertices = mesh.vertex_count();
-    // Lock files index MESH as read; --weld renumbers, so they go through the weld's remap.
-    let mut remap: Option<Vec<u32>> = None;
-    let mut welded = 0;
-    if args.has("--weld") {
-        let (w, r) = mesh.weld(0.0).map_err(|e| e.to_string())?;
-        welded = r.merged_vertices;
-        remap = Some(r.remap);
-        mesh = w;
-    }
-    let renumber = |i: u32| remap.as_ref().map_or(i, |r| r[i as usize]);
+/// `layermesh simplify`.
+#[derive(clap::Args)]
+#[command(group = clap::ArgGroup::new("target").required(true).multiple(true).args(["faces", "max_error", "max_error_relative"]))]
+pub(crate) struct SimplifyArgs {
+    /// The mesh to simplify
+    #[arg(value_name = "MESH")]
+    pub(crate) mesh: String,
+    /// Target triangle count
+    #[arg(long, value_name = "N", value_parser = number::<usize>)]
+    pub(crate) faces: Option<usize>,
+    /// Stop before a collapse whose error exceeds E (absolute)
+    #[arg(long, value_name = "E", value_parser = number::<f64>)]
+    pub(crate) max_error: Option<f64>,
+    /// Stop before a collapse whose error exceeds R x MESH's bbox diagonal
+    #[arg(long, value_name = "R", value_parser = number::<f64>)]
+    pub(crate) max_error_relative: Option<f64>,
+    /// The control mesh written (.obj or .ply)
+    #[arg(short = 'o', value_name = "CONTROL.obj")]
+    pub(crate) out: String,
+    /// Also save the parameterisation (.lmp)
+    #[arg(long, value_name = "OUT.lmp")]
+    pub(crate) param: Option<String>,
+    /// Edges kept: two 0-based vertex indices of MESH per line
+    #[arg(long, value_name = "FILE")]
+    pub(crate) lock_edges: Option<String>,
+    /// Vertices kept: one 0-based vertex index of MESH per line
+    #[arg(long, value_name = "FILE")]
+    pub(crate) lock_vertices: Option<String>,
+    /// Keep open borders
+    #[arg(long)]
+    pub(crate) preserve_boundary: bool,
+    /// Plain QEM without the injectivity constraint, for comparison
+    #[arg(long)]
+    pub(crate) unconstrained: bool,
+    /// Largest normal change of a collapse, in degrees (default 90)
+    #[arg(long, value_name = "DEG", value_parser = number::<f64>)]
+    pub(crate) max_normal_deviation: Option<f64>,
+    /// Smallest triangle quality a collapse may leave (default 0.02)
+    #[arg(long, value_name = "Q", value_parser = number::<f64>)]
+    pub(crate) min_quality: Option<f64>,
+    /// Envelope of the normal-volume mapping (default MESH's bbox diagonal)
+    #[arg(long, value_name = "X", value_parser = number::<f64>)]
+    pub(crate) max_abs_d: Option<f64>,
+    /// Reject collapses that fold the mapping (K: the guard's reach, > 0)
+    #[arg(long, value_name = "K", value_parser = number::<f64>)]
+    pub(crate) fold_guard: Option<f64>,
+    /// Lines of the final fold test (default 100000; 0 skips it)
+    #[arg(long, value_name = "N", value_parser = number::<u64>)]
+    pub(crate) fold_samples: Option<u64>,
+    /// Do not measure the result with metro
+    #[arg(long)]
+    pub(crate) no_metro: bool,
+    /// Weld MESH's vertices at identical positions first
+    #[arg(long)]
+    pub(crate) weld: bool,
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+/// The locked vertices and edges of `--lock-vertices` and `--lock-edges`, numbered as in
+/// `mesh` (MESH after the weld's `remap`, if any), sorted and deduplicated.
+fn read_locks(
+    args: &SimplifyArgs,
+    mesh: &Mesh,
+    file_vertices: usize,
+    remap: Option<&[u32]>,
+) -> Result<(Vec<u32>, Vec<[u32; 2]>), String> {
+    let pm = &args.mesh;
+    let renumber = |i: u32| remap.map_or(i, |r| r[i as usize]);
     let mut locked_vertices = Vec::new();
-    if let Some(path) = args.value("--lock-vertices") {
+    if let Some(path) = &args.lock_vertices {
         for (_, v) in read_index_file(path, Some(1), file_vertices)? {
             locked_vertices.push(renumber(v[0]));
         }
@@ -83,7 +105,7 @@ pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
         locked_vertices.dedup();
     }
     let mut locked_edges = Vec::new();
-    if let Some(path) = args.value("--lock-edges") {
+    if let Some(path) = &args.lock_edges {
         let edges: HashSet<[u32; 2]> = mesh
             .triangles()
             .iter()
@@ -111,173 +133,227 @@ pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
         locked_edges.sort_unstable();
         locked_edges.dedup();
     }
+    Ok((locked_vertices, locked_edges))
+}
+
+pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
+    let pm = &args.mesh;
+    let out = &args.out;
+    check_mesh_output("-o", out)?;
+    if let Some(p) = &args.param {
+        check_output_dir("--param", p)?;
+    }
+    let defaults = SimplifyOptions::default();
+    let mut mesh = load(pm)?;
+    let file_vertices = mesh.vertex_count();
+    // Lock files index MESH as read; --weld renumbers, so they go through the weld's remap.
+    let mut remap: Option<Vec<u32>> = None;
+    let mut welded = 0;
+    if args.weld {
+        let (w, r) = mesh.weld(0.0).map_err(|e| e.to_string())?;
+        welded = r.merged_vertices;
+        remap = Some(r.remap);
+        mesh = w;
+    }
+    let (locked_vertices, locked_edges) = read_locks(args, &mesh, file_vertices, remap.as_deref())?;
     let options = SimplifyOptions {
-        target_triangles: target,
-        max_error,
-        max_error_relative,
-        injective: !args.has("--unconstrained"),
-        preserve_boundary: args.has("--preserve-boundary"),
+        target_triangles: args.faces,
+        max_error: args.max_error,
+        max_error_relative: args.max_error_relative,
+        injective: !args.unconstrained,
+        preserve_boundary: args.preserve_boundary,
         locked_vertices,
         locked_edges,
-        max_normal_deviation_degrees: max_normal_deviation.unwrap_or(defaults.max_normal_deviation_degrees),
-        min_triangle_quality: min_quality.unwrap_or(defaults.min_triangle_quality),
-        max_abs_d: args.number::<f64>("--max-abs-d")?,
+        max_normal_deviation_degrees: args
+            .max_normal_deviation
+            .unwrap_or(defaults.max_normal_deviation_degrees),
+        min_triangle_quality: args.min_quality.unwrap_or(defaults.min_triangle_quality),
+        max_abs_d: args.max_abs_d,
         barycentric_tolerance: defaults.barycentric_tolerance,
-        metro: if args.has("--no-metro") { None } else { Some(MetroOptions::default()) },
-        fold_samples: fold_samples.unwrap_or(defaults.fold_samples),
-        fold_guard: args.number::<f64>("--fold-guard")?,
+        metro: if args.no_metro { None } else { Some(MetroOptions::default()) },
+        fold_samples: args.fold_samples.unwrap_or(defaults.fold_samples),
+        fold_guard: args.fold_guard,
     };
     let bar = Bar::new("simplify");
     let progress = |f: f32| bar.report(f);
-    let (control, param, report) = layermesh::parallel::with_threads(threads, || {
+    let (control, param, report) = layermesh::parallel::with_threads(args.threads, || {
         layermesh::simplify::injective(&mesh, &options, Some(&progress))
     })
     .and_then(|r| r)
     .map_err(|e| e.to_string())?;
     mesh::io::save(&control, Path::new(out)).map_err(|e| e.to_string())?;
-    if let Some(p) = param_out {
+    if let Some(p) = &args.param {
         param.save(p).map_err(|e| e.to_string())?;
     }
+    let run =
+        Run { args, options: &options, param: &param, report: &report, welded, diag: mesh.bbox_diagonal() };
+    if args.json {
+        println!("{}", simplify_json(&run));
+    } else {
+        print_simplify(&run);
+    }
+    Ok(())
+}
+
+/// A finished simplification, for its report.
+struct Run<'a> {
+    args: &'a SimplifyArgs,
+    options: &'a SimplifyOptions,
+    param: &'a Param,
+    report: &'a SimplifyReport,
+    welded: usize,
+    diag: f64,
+}
+
+/// The object `simplify --json` prints.
+fn simplify_json(run: &Run) -> Value {
+    let Run { args, options, param, report, welded, diag } = *run;
+    let (pm, out, param_out) = (&args.mesh, &args.out, &args.param);
     let pr = param.report();
     let mapped_fraction = if pr.points == 0 { 0.0 } else { pr.mapped as f64 / pr.points as f64 };
     let (c, t, rj) = (&report.check, report.seconds, report.rejected);
     let f = c.fold;
-    let diag = mesh.bbox_diagonal();
-    if args.has("--json") {
-        // Fold fractions are null when the fold test was skipped (--fold-samples 0).
-        let fold = |x: f64| if f.samples == 0 { Value::Null } else { json!(x) };
-        let v = json!({
-            "mesh": pm, "output": out, "param": param_out,
-            "injective": options.injective,
-            "input_vertices": report.input_vertices,
-            "input_triangles": report.input_triangles,
-            "welded_vertices": welded,
-            "vertices": report.vertices,
-            "triangles": report.triangles,
-            "target_triangles": report.target_triangles,
-            "target_reached": report.target_reached,
-            "stop": stop_name(report.stop),
-            "max_error": options.max_error,
-            "max_error_relative": options.max_error_relative,
-            "locked_vertices": options.locked_vertices.len(),
-            "locked_edges": options.locked_edges.len(),
-            "collapses_tried": report.collapses_tried,
-            "collapses_applied": report.collapses_applied,
-            "rejected": {
-                "topology": rj.topology, "flip": rj.flip, "quality": rj.quality, "lock": rj.lock,
-                "unmappable": rj.unmappable, "eq10": rj.eq10, "mapped_flip": rj.mapped_flip,
-                "fold": rj.fold,
-            },
-            "fold_guard": options.fold_guard,
-            "rejected_total": rj.total(),
-            "initial_violations": report.initial_violations,
-            "max_collapse_error": report.max_collapse_error,
-            "max_collapse_error_relative": report.max_collapse_error / diag,
-            "diagonal": diag,
-        });
-        // Two literals: one would exceed serde_json's macro recursion limit.
-        let check = json!({
-            "points": pr.points,
-            "mapped": pr.mapped,
-            "outside": pr.outside,
-            "mapped_fraction": mapped_fraction,
-            "max_abs_d": pr.max_abs_d,
-            "max_abs_d_limit": pr.max_abs_d_limit,
-            "mean_abs_d": pr.mean_abs_d,
-            "eq10_violations": c.eq10_violations,
-            "flipped": c.flipped,
-            "violations": c.violations,
-            "triangles_with_unmapped_vertex": c.triangles_with_unmapped_vertex,
-            "fold_samples": f.samples,
-            "fold_exactly_once_fraction": fold(f.exactly_once_fraction()),
-            "fold_none_fraction": fold(f.none_fraction()),
-            "fold_multiple_fraction": fold(f.multiple_fraction()),
-            "fold_crossings": f.crossings,
-            "fold_consistent_crossings": f.consistent_crossings,
-            "roundtrip_max_error": c.roundtrip_max_error,
-            "metro": report.metro.as_ref().map(|m| metro_json(pm, out, m, t.metro)),
-            "seconds": t.total,
-            "seconds_by_phase": {
-                "setup": t.setup, "collapse": t.collapse, "check": t.check, "metro": t.metro, "total": t.total,
-            },
-        });
-        let (Value::Object(mut v), Value::Object(check)) = (v, check) else { unreachable!() };
-        v.extend(check);
-        println!("{}", Value::Object(v));
-    } else {
-        let mode = if options.injective { "injective" } else { "unconstrained" };
-        println!("simplify {pm} -> {out}  ({mode}, {:.3} s)", t.total);
-        let outcome = match (report.target_triangles, report.stop) {
-            (Some(n), StopReason::TargetReached) => format!("target {n} reached"),
-            (target, stop) => {
-                let why = match stop {
-                    StopReason::MaxError => "every remaining collapse exceeds the error limit",
-                    _ => "blocked: every remaining collapse is rejected",
-                };
-                match target {
-                    Some(n) => format!("target {n} not reached: {why}"),
-                    None => format!("stopped: {why}"),
-                }
+    // Fold fractions are null when the fold test was skipped (--fold-samples 0).
+    let fold = |x: f64| if f.samples == 0 { Value::Null } else { json!(x) };
+    let v = json!({
+        "mesh": pm, "output": out, "param": param_out,
+        "injective": options.injective,
+        "input_vertices": report.input_vertices,
+        "input_triangles": report.input_triangles,
+        "welded_vertices": welded,
+        "vertices": report.vertices,
+        "triangles": report.triangles,
+        "target_triangles": report.target_triangles,
+        "target_reached": report.target_reached,
+        "stop": stop_name(report.stop),
+        "max_error": options.max_error,
+        "max_error_relative": options.max_error_relative,
+        "locked_vertices": options.locked_vertices.len(),
+        "locked_edges": options.locked_edges.len(),
+        "collapses_tried": report.collapses_tried,
+        "collapses_applied": report.collapses_applied,
+        "rejected": {
+            "topology": rj.topology, "flip": rj.flip, "quality": rj.quality, "lock": rj.lock,
+            "unmappable": rj.unmappable, "eq10": rj.eq10, "mapped_flip": rj.mapped_flip,
+            "fold": rj.fold,
+        },
+        "fold_guard": options.fold_guard,
+        "rejected_total": rj.total(),
+        "initial_violations": report.initial_violations,
+        "max_collapse_error": report.max_collapse_error,
+        "max_collapse_error_relative": report.max_collapse_error / diag,
+        "diagonal": diag,
+    });
+    // Two literals: one would exceed serde_json's macro recursion limit.
+    let check = json!({
+        "points": pr.points,
+        "mapped": pr.mapped,
+        "outside": pr.outside,
+        "mapped_fraction": mapped_fraction,
+        "max_abs_d": pr.max_abs_d,
+        "max_abs_d_limit": pr.max_abs_d_limit,
+        "mean_abs_d": pr.mean_abs_d,
+        "eq10_violations": c.eq10_violations,
+        "flipped": c.flipped,
+        "violations": c.violations,
+        "triangles_with_unmapped_vertex": c.triangles_with_unmapped_vertex,
+        "fold_samples": f.samples,
+        "fold_exactly_once_fraction": fold(f.exactly_once_fraction()),
+        "fold_none_fraction": fold(f.none_fraction()),
+        "fold_multiple_fraction": fold(f.multiple_fraction()),
+        "fold_crossings": f.crossings,
+        "fold_consistent_crossings": f.consistent_crossings,
+        "roundtrip_max_error": c.roundtrip_max_error,
+        "metro": report.metro.as_ref().map(|m| metro_json(pm, out, m, t.metro)),
+        "seconds": t.total,
+        "seconds_by_phase": {
+            "setup": t.setup, "collapse": t.collapse, "check": t.check, "metro": t.metro, "total": t.total,
+        },
+    });
+    let (Value::Object(mut v), Value::Object(check)) = (v, check) else { unreachable!() };
+    v.extend(check);
+    Value::Object(v)
+}
+
+/// The text report of `simplify`.
+fn print_simplify(run: &Run) {
+    let Run { args, options, param, report, diag, .. } = *run;
+    let (pm, out, param_out) = (&args.mesh, &args.out, &args.param);
+    let pr = param.report();
+    let mapped_fraction = if pr.points == 0 { 0.0 } else { pr.mapped as f64 / pr.points as f64 };
+    let (c, t, rj) = (&report.check, report.seconds, report.rejected);
+    let f = c.fold;
+    let mode = if options.injective { "injective" } else { "unconstrained" };
+    println!("simplify {pm} -> {out}  ({mode}, {:.3} s)", t.total);
+    let outcome = match (report.target_triangles, report.stop) {
+        (Some(n), StopReason::TargetReached) => format!("target {n} reached"),
+        (target, stop) => {
+            let why = match stop {
+                StopReason::MaxError => "every remaining collapse exceeds the error limit",
+                _ => "blocked: every remaining collapse is rejected",
+            };
+            match target {
+                Some(n) => format!("target {n} not reached: {why}"),
+                None => format!("stopped: {why}"),
             }
-        };
-        println!("  triangles   {} -> {} ({outcome})", report.input_triangles, report.triangles);
-        println!("  vertices    {} -> {}", report.input_vertices, report.vertices);
-        println!(
-            "  collapses   {} applied of {} tried; largest error {:.4e} ({:.3e} of the diagonal)",
-            report.collapses_applied,
-            report.collapses_tried,
-            report.max_collapse_error,
-            report.max_collapse_error / diag
-        );
-        println!(
-            "  rejected    {}: topology {}, flip {}, quality {}, lock {}, unmappable {}, eq 10 {}, mapped flip {}, fold {}",
-            rj.total(),
-            rj.topology,
-            rj.flip,
-            rj.quality,
-            rj.lock,
-            rj.unmappable,
-            rj.eq10,
-            rj.mapped_flip,
-            rj.fold
-        );
-        if report.initial_violations > 0 {
-            println!(
-                "  input       {} triangles fail the injectivity test on the input itself (left out)",
-                report.initial_violations
-            );
         }
-        if let Some(m) = &report.metro {
-            println!("  metro       {pm} -> {out}  (diagonal {:.6})", m.diagonal);
-            print_metro_lines(m, "  ");
-        }
+    };
+    println!("  triangles   {} -> {} ({outcome})", report.input_triangles, report.triangles);
+    println!("  vertices    {} -> {}", report.input_vertices, report.vertices);
+    println!(
+        "  collapses   {} applied of {} tried; largest error {:.4e} ({:.3e} of the diagonal)",
+        report.collapses_applied,
+        report.collapses_tried,
+        report.max_collapse_error,
+        report.max_collapse_error / diag
+    );
+    println!(
+        "  rejected    {}: topology {}, flip {}, quality {}, lock {}, unmappable {}, eq 10 {}, mapped flip {}, fold {}",
+        rj.total(),
+        rj.topology,
+        rj.flip,
+        rj.quality,
+        rj.lock,
+        rj.unmappable,
+        rj.eq10,
+        rj.mapped_flip,
+        rj.fold
+    );
+    if report.initial_violations > 0 {
         println!(
-            "  check       {} of {} vertices mapped ({:.4} %); {} triangles violate ({} eq 10, {} flipped, {} with an unmapped vertex)",
-            pr.mapped,
-            pr.points,
-            100.0 * mapped_fraction,
-            c.violations,
-            c.eq10_violations,
-            c.flipped,
-            c.triangles_with_unmapped_vertex
+            "  input       {} triangles fail the injectivity test on the input itself (left out)",
+            report.initial_violations
         );
-        if f.samples > 0 {
-            println!(
-                "  fold test   {} samples: exactly once {:.4}, none {:.4}, more {:.4}",
-                f.samples,
-                f.exactly_once_fraction(),
-                f.none_fraction(),
-                f.multiple_fraction()
-            );
-        }
-        println!(
-            "  time        setup {:.3} s, collapse {:.3} s, check {:.3} s, metro {:.3} s",
-            t.setup, t.collapse, t.check, t.metro
-        );
-        match param_out {
-            Some(p) => println!("  saved       {out}, {p}"),
-            None => println!("  saved       {out}"),
-        }
     }
-    Ok(())
+    if let Some(m) = &report.metro {
+        println!("  metro       {pm} -> {out}  (diagonal {:.6})", m.diagonal);
+        print_metro_lines(m, "  ");
+    }
+    println!(
+        "  check       {} of {} vertices mapped ({:.4} %); {} triangles violate ({} eq 10, {} flipped, {} with an unmapped vertex)",
+        pr.mapped,
+        pr.points,
+        100.0 * mapped_fraction,
+        c.violations,
+        c.eq10_violations,
+        c.flipped,
+        c.triangles_with_unmapped_vertex
+    );
+    if f.samples > 0 {
+        println!(
+            "  fold test   {} samples: exactly once {:.4}, none {:.4}, more {:.4}",
+            f.samples,
+            f.exactly_once_fraction(),
+            f.none_fraction(),
+            f.multiple_fraction()
+        );
+    }
+    println!(
+        "  time        setup {:.3} s, collapse {:.3} s, check {:.3} s, metro {:.3} s",
+        t.setup, t.collapse, t.check, t.metro
+    );
+    match param_out {
+        Some(p) => println!("  saved       {out}, {p}"),
+        None => println!("  saved       {out}"),
+    }
 }
