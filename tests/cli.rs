@@ -1408,6 +1408,10 @@ fn completions_print_a_script_naming_the_commands_and_their_options() {
             assert!(script.contains(word), "{shell} completions lack {word}");
         }
     }
+    // The words an option takes are completed (bash lists them for --outside).
+    let bash = bin().args(["completions", "bash"]).output().unwrap();
+    let bash = String::from_utf8_lossy(&bash.stdout);
+    assert!(bash.contains("keep carve") && bash.contains("first metro"), "{bash}");
     let out = bin().args(["completions", "tcsh"]).output().unwrap();
     assert_eq!(exit_code(&out), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("invalid value 'tcsh'"));

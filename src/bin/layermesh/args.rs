@@ -16,6 +16,29 @@ pub(crate) fn number<T: std::str::FromStr>(value: &str) -> Result<T, String> {
     value.parse::<T>().map_err(|_| format!("'{value}' is not a valid number"))
 }
 
+/// clap's value parser for a word from a list: the list goes into the help and the shell
+/// completions, and the word is taken as given, for the command to check with its own message
+/// (`--outside: 'x' is not 'keep' or 'carve'`).
+#[derive(Clone)]
+pub(crate) struct Choices(pub(crate) &'static [&'static str]);
+
+impl clap::builder::TypedValueParser for Choices {
+    type Value = String;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<String, clap::Error> {
+        clap::builder::StringValueParser::new().parse_ref(cmd, arg, value)
+    }
+
+    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = clap::builder::PossibleValue> + '_>> {
+        Some(Box::new(self.0.iter().map(|v| clap::builder::PossibleValue::new(*v))))
+    }
+}
+
 pub(crate) fn load(path: &str) -> Result<Mesh, String> {
     mesh::io::load(Path::new(path)).map(|(m, _)| m).map_err(|e| e.to_string())
 }

@@ -7,7 +7,7 @@ use std::time::Instant;
 use layermesh::mesh::{self};
 use serde_json::json;
 
-use crate::args::{Bar, number};
+use crate::args::{Bar, Choices, number};
 
 /// The options of `hull` that `pipeline --views` shares (how the hull is carved).
 #[derive(clap::Args)]
@@ -22,7 +22,7 @@ pub(crate) struct CarveArgs {
     #[arg(long, value_name = "T", value_parser = number::<f64>)]
     pub(crate) threshold: Option<f64>,
     /// What a view says of a point outside its image or behind it (default keep)
-    #[arg(long, value_name = "keep|carve")]
+    #[arg(long, value_name = "keep|carve", value_parser = Choices(&["keep", "carve"]), hide_possible_values = true)]
     pub(crate) outside: Option<String>,
     /// Rounds of smoothing that never leave the hull (default 0)
     #[arg(long, value_name = "N", value_parser = number::<u32>)]

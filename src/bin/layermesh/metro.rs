@@ -6,7 +6,7 @@ use std::time::Instant;
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use serde_json::{Value, json};
 
-use crate::args::{Bar, load, number};
+use crate::args::{Bar, Choices, load, number};
 
 pub(crate) fn stats_json(s: &layermesh::metro::DistanceStats, diag: f64) -> Value {
     json!({
@@ -42,7 +42,7 @@ pub(crate) struct MetroArgs {
     pub(crate) seed: Option<u64>,
     /// What relative figures are divided by: A's bbox diagonal (first) or Metro's union box
     /// enlarged by 2 % (metro)
-    #[arg(long, value_name = "first|metro")]
+    #[arg(long, value_name = "first|metro", value_parser = Choices(&["first", "metro"]), hide_possible_values = true)]
     pub(crate) diagonal: Option<String>,
     /// Worker threads (0: all cores)
     #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]

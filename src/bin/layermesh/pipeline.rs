@@ -10,7 +10,7 @@ use layermesh::pipeline::{
 };
 use serde_json::{Value, json};
 
-use crate::args::{Bar, number};
+use crate::args::{Bar, Choices, number};
 use crate::hull::{CarveArgs, hull_options};
 
 /// The options `pipeline` and `batch` share.
@@ -50,7 +50,7 @@ pub(crate) struct RunArgs {
     #[arg(long, value_name = "N", value_parser = number::<u32>)]
     pub(crate) picture_size: Option<u32>,
     /// The scan's up axis, for the camera (default y)
-    #[arg(long, value_name = "x|y|z")]
+    #[arg(long, value_name = "x|y|z", value_parser = Choices(&["x", "y", "z"]), hide_possible_values = true)]
     pub(crate) up: Option<String>,
     /// Worker threads (0: all cores)
     #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
