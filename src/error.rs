@@ -53,6 +53,8 @@ pub enum Error {
     Unsupported(String),
     /// A texture atlas is unusable: wrong count, outside [0, 1]^2, degenerate or overlapping.
     InvalidAtlas(String),
+    /// An options struct's `validate()` refused a field (front ends name the field their way).
+    Option(crate::options::OptionError),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -127,8 +129,15 @@ impl fmt::Display for Error {
             Error::Cancelled => f.write_str("cancelled by the progress callback"),
             Error::OutOfMemory(m) => write!(f, "out of memory: {m}"),
             Error::Unsupported(m) => f.write_str(m),
+            Error::Option(e) => e.fmt(f),
         }
     }
 }
 
 impl std::error::Error for Error {}
+
+impl From<crate::options::OptionError> for Error {
+    fn from(e: crate::options::OptionError) -> Error {
+        Error::Option(e)
+    }
+}

@@ -15,6 +15,7 @@ pub use error::{Error, Result};
 pub use mesh::Mesh;
 pub mod metro;
 pub mod numeric;
+pub mod options;
 pub mod parallel;
 pub mod pipeline;
 pub mod progress;

@@ -148,7 +148,8 @@ fn param_json_has_the_documented_keys_and_saves_the_file() {
     assert!(String::from_utf8_lossy(&text.stdout).contains("fold test"));
     // Bad input: an unknown option and an invalid envelope fail with a message.
     let bad = bin().arg("param").args(&args[..2]).arg("--max-abs-d").arg("-1").output().unwrap();
-    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("max_abs_d"));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("--max-abs-d is -1: must be finite and > 0"), "{err}");
     let bad = bin().arg("param").args(&args[..2]).arg("--frobnicate").output().unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown option"));
 }
@@ -401,9 +402,9 @@ fn simplify_rejects_bad_lock_files_and_missing_options() {
     let err = run_with("--lock-edges", "bad3.edges", "0 1\n1 25\n");
     assert!(err.contains("line 2") && err.contains("out of range") && err.contains("25 vertices"), "{err}");
     let err = run_with("--lock-edges", "bad4.edges", "0 24\n");
-    assert!(err.contains("line 1") && err.contains("not joined by an edge"), "{err}");
+    assert!(err.contains("line 1: vertices 0 and 24: not an edge of the mesh"), "{err}");
     let err = run_with("--lock-edges", "bad5.edges", "\n3 3\n");
-    assert!(err.contains("line 2") && err.contains("two different vertices"), "{err}");
+    assert!(err.contains("line 2: vertices 3 and 3: not an edge (both ends are the same vertex)"), "{err}");
     let err = run_with("--lock-vertices", "bad6.vertices", "1\n2\n-3\n");
     assert!(err.contains("bad6.vertices: line 3") && err.contains("'-3'"), "{err}");
     let err = run_with("--lock-vertices", "bad7.vertices", "1 2\n");
@@ -429,9 +430,9 @@ fn simplify_rejects_bad_lock_files_and_missing_options() {
     let err = stderr_of(&bin().args(["simplify", "--faces", "8", "-o", s(&out)]).output().unwrap());
     assert!(err.contains("exactly one MESH"), "{err}");
     let err = stderr_of(&bin().args(base).args(["--fold-guard", "-1"]).output().unwrap());
-    assert!(err.contains("fold_guard must be finite and > 0, got -1"), "{err}");
+    assert!(err.contains("--fold-guard is -1: must be finite and > 0"), "{err}");
     let err = stderr_of(&bin().args(base).args(["--fold-guard", "1", "--unconstrained"]).output().unwrap());
-    assert!(err.contains("fold_guard needs the injective mode"), "{err}");
+    assert!(err.contains("--fold-guard needs the injective mode"), "{err}");
     assert!(!out.exists(), "nothing is written on an error");
     let help = bin().arg("--help").output().unwrap();
     assert!(String::from_utf8_lossy(&help.stdout).contains("layermesh simplify MESH --faces N"));

@@ -244,6 +244,12 @@ pub(crate) fn require_aligned<T>(ptr: *mut T, name: &str) -> Result<(), FfiError
     Ok(())
 }
 
+/// A C field coded "0 = none" (or "0 = the default"): None for 0 (or -0), else the value,
+/// NaN included, for the core options' `validate()` to check.
+pub(crate) fn zero_is_none(v: f64) -> Option<f64> {
+    (v != 0.0).then_some(v)
+}
+
 /// An optional positive value coded as 0: None, Some(finite > 0), or an error naming `name`;
 /// `zero_means` says what 0 stands for in the message ("none", "the default").
 pub(crate) fn optional_positive(value: f64, name: &str, zero_means: &str) -> Result<Option<f64>, FfiError> {

@@ -10,6 +10,20 @@
 //! min(size, ours) bytes are written on success.
 
 use super::status::{FfiError, LM_STATUS_UNSUPPORTED};
+use crate::options::OptionError;
+
+/// A core option error in the C caller's words: every field named `options->field` (the C
+/// structs keep the core's field names), and, for a refused value of a field whose 0 the C
+/// struct reads as "none" (`zero_means`: field, meaning), what 0 would have meant.
+pub(crate) fn c_option_error(e: &OptionError, zero_means: &[(&str, &str)]) -> FfiError {
+    let mut message = e.render(&|f| format!("options->{f}"));
+    if e.value.is_some()
+        && let Some((_, meaning)) = zero_means.iter().find(|(f, _)| *f == e.field)
+    {
+        message.push_str(&format!(", or 0 for {meaning}"));
+    }
+    FfiError::invalid(message)
+}
 
 /// Implemented by every options/report struct (repr(C), first field `uint32_t size`).
 ///

@@ -210,8 +210,10 @@ impl StageProgress for RunProgress {
 }
 
 fn pipeline_error(e: PipelineError, out_dir: &Path) -> FfiError {
-    let message = format!("{e}; nothing was written to {}", out_dir.display());
-    FfiError::new(FfiError::from(e.error).status, message)
+    let inner = FfiError::from(e.error);
+    let message =
+        format!("stage '{}': {}; nothing was written to {}", e.stage, inner.message, out_dir.display());
+    FfiError::new(inner.status, message)
 }
 
 fn c_report(r: &PipelineReport, json_bytes: u64) -> LmPipelineReport {

@@ -4,12 +4,12 @@
 
 use std::ffi::c_void;
 
-use super::args::{alloc, optional_positive, read_u32s, require_aligned, require_out, write_out};
+use super::args::{alloc, read_u32s, require_aligned, require_out, write_out, zero_is_none};
 use super::guard::entry;
 use super::handle;
 use super::mesh::LmMesh;
 use super::metro::{LmDistanceStats, check_threads};
-use super::options::{Versioned, read_options, report_size, write_report};
+use super::options::{Versioned, c_option_error, read_options, report_size, write_report};
 use super::param::LmParam;
 use super::status::{FfiError, LmStatus};
 use super::{CProgress, LmProgressFn};
@@ -237,16 +237,15 @@ pub extern "C" fn lm_simplify_options_default() -> LmSimplifyOptions {
     }
 }
 
-/// The locks from C, validated against `mesh`: every vertex index in range, every edge pair an
-/// edge of some triangle.
+/// The fields of LmSimplifyOptions whose 0 means "none" (or "off"), for the error messages.
+const ZERO_MEANS: &[(&str, &str)] =
+    &[("max_error", "none"), ("max_error_relative", "none"), ("max_abs_d", "none"), ("fold_guard", "off")];
+
+/// The lock arrays from C (pointers, counts and alignment checked; the core checks the indices).
 ///
 /// # Safety
 /// As for `read_u32s`, for both arrays of `o`.
-unsafe fn read_locks(
-    o: &LmSimplifyOptions,
-    mesh: &crate::mesh::Mesh,
-) -> Result<(Vec<u32>, Vec<[u32; 2]>), FfiError> {
-    let nv = mesh.vertex_count();
+unsafe fn read_locks(o: &LmSimplifyOptions) -> Result<(Vec<u32>, Vec<[u32; 2]>), FfiError> {
     let vertices = unsafe {
         read_u32s(
             o.locked_vertices,
@@ -256,12 +255,6 @@ unsafe fn read_locks(
             "options->locked_vertex_count",
         )?
     };
-    if let Some(i) = vertices.iter().position(|&v| v as usize >= nv) {
-        return Err(FfiError::invalid(format!(
-            "options->locked_vertices[{i}] is {}, out of range: the mesh has {nv} vertices",
-            vertices[i]
-        )));
-    }
     let flat = unsafe {
         read_u32s(
             o.locked_edges,
@@ -273,40 +266,11 @@ unsafe fn read_locks(
     };
     let mut edges: Vec<[u32; 2]> = alloc(o.locked_edge_count, "options->locked_edges")?;
     edges.extend(flat.chunks_exact(2).map(|c| [c[0], c[1]]));
-    drop(flat);
-    if edges.is_empty() {
-        return Ok((vertices, edges));
-    }
-    for (i, &[a, b]) in edges.iter().enumerate() {
-        if a as usize >= nv || b as usize >= nv {
-            return Err(FfiError::invalid(format!(
-                "options->locked_edges[{i}] is ({a}, {b}), out of range: the mesh has {nv} vertices"
-            )));
-        }
-        if a == b {
-            return Err(FfiError::invalid(format!(
-                "options->locked_edges[{i}] is ({a}, {b}): not an edge (both ends are the same vertex)"
-            )));
-        }
-    }
-    // The mesh's undirected edges as sorted keys, for a binary search per lock.
-    let key = |a: u32, b: u32| ((a.min(b) as u64) << 32) | a.max(b) as u64;
-    let mut all: Vec<u64> = alloc(mesh.triangle_count() * 3, "the mesh's edges")?;
-    for t in mesh.triangles() {
-        all.extend([key(t[0], t[1]), key(t[1], t[2]), key(t[2], t[0])]);
-    }
-    all.sort_unstable();
-    for (i, &[a, b]) in edges.iter().enumerate() {
-        if all.binary_search(&key(a, b)).is_err() {
-            return Err(FfiError::invalid(format!(
-                "options->locked_edges[{i}] is ({a}, {b}): not an edge of the mesh (no triangle has both vertices)"
-            )));
-        }
-    }
     Ok((vertices, edges))
 }
 
-/// The core options and thread count from C, validated against `mesh`.
+/// The core options and thread count from C, validated against `mesh` by
+/// `SimplifyOptions::validate`.
 ///
 /// # Safety
 /// As for `read_options` and `read_locks`.
@@ -331,45 +295,38 @@ unsafe fn read_simplify_options(
             FfiError::invalid(format!("options->target_triangles {n} exceeds this platform's size_t"))
         })?),
     };
-    let max_error = optional_positive(o.max_error, "max_error", "none")?;
-    let max_error_relative = optional_positive(o.max_error_relative, "max_error_relative", "none")?;
-    if target_triangles.is_none() && max_error.is_none() && max_error_relative.is_none() {
-        return Err(FfiError::invalid(if ptr.is_null() {
-            "options is NULL, and the defaults set no stopping criterion: pass options with \
-             target_triangles, max_error or max_error_relative set"
-        } else {
-            "no stopping criterion: set options->target_triangles, options->max_error or \
-             options->max_error_relative (0 means none for each)"
-        }));
-    }
-    let max_abs_d = optional_positive(o.max_abs_d, "max_abs_d", "none")?;
-    let fold_guard = optional_positive(o.fold_guard, "fold_guard", "off")?;
-    if fold_guard.is_some() && o.flags & LM_SIMPLIFY_UNCONSTRAINED != 0 {
-        return Err(FfiError::invalid(
-            "options->fold_guard needs the injective mode (LM_SIMPLIFY_UNCONSTRAINED is set)",
-        ));
-    }
-    let (locked_vertices, locked_edges) = unsafe { read_locks(&o, mesh)? };
+    let (locked_vertices, locked_edges) = unsafe { read_locks(&o)? };
     let metro = (o.flags & LM_SIMPLIFY_NO_METRO == 0).then(|| MetroOptions {
         face_samples: (o.metro_face_samples != 0).then_some(o.metro_face_samples),
         ..MetroOptions::default()
     });
     let core = SimplifyOptions {
         target_triangles,
-        max_error,
-        max_error_relative,
+        max_error: zero_is_none(o.max_error),
+        max_error_relative: zero_is_none(o.max_error_relative),
         injective: o.flags & LM_SIMPLIFY_UNCONSTRAINED == 0,
         preserve_boundary: o.flags & LM_SIMPLIFY_PRESERVE_BOUNDARY != 0,
         locked_vertices,
         locked_edges,
         max_normal_deviation_degrees: o.max_normal_deviation_degrees,
         min_triangle_quality: o.min_triangle_quality,
-        max_abs_d,
+        max_abs_d: zero_is_none(o.max_abs_d),
         barycentric_tolerance: o.barycentric_tolerance,
         metro,
         fold_samples: o.fold_samples,
-        fold_guard,
+        fold_guard: zero_is_none(o.fold_guard),
     };
+    core.validate(mesh).map_err(|e| {
+        if ptr.is_null() {
+            // The defaults fail on one rule only: they set no stopping criterion.
+            FfiError::invalid(
+                "options is NULL, and the defaults set no stopping criterion: pass options with \
+                 target_triangles, max_error or max_error_relative set",
+            )
+        } else {
+            c_option_error(&e, ZERO_MEANS)
+        }
+    })?;
     Ok((core, threads))
 }
 
@@ -641,7 +598,7 @@ mod tests {
             let o = lm_simplify_options_default();
             let s = lm_simplify_injective(m, &o, None, null, &mut out, null.cast(), null.cast());
             assert_eq!(s, LM_STATUS_INVALID_ARGUMENT);
-            assert!(last().contains("no stopping criterion"), "{}", last());
+            assert!(last().contains("options->target_triangles is not set"), "{}", last());
             assert!(out.is_null());
             crate::ffi::lm_mesh_destroy(m);
         }

@@ -74,6 +74,7 @@ impl From<Error> for FfiError {
             Error::OutOfMemory(_) => LM_STATUS_OUT_OF_MEMORY,
             Error::Unsupported(_) => LM_STATUS_UNSUPPORTED,
             Error::InvalidAtlas(_) => LM_STATUS_INVALID_ATLAS,
+            Error::Option(o) => return super::options::c_option_error(o, &[]),
         };
         FfiError { status, message: e.to_string() }
     }

@@ -17,6 +17,8 @@
 use glam::DVec3;
 use rayon::prelude::*;
 
+use crate::options::OptionError;
+
 use super::mapper::{Mapper, Scratch, control_corners};
 use super::{Param, PointStatus};
 use crate::error::{Error, Result};
@@ -44,6 +46,20 @@ pub struct CheckOptions {
 impl Default for CheckOptions {
     fn default() -> Self {
         CheckOptions { fold_samples: 100_000, seed: 0x464f_4c44 }
+    }
+}
+
+impl CheckOptions {
+    /// At most [`MAX_FOLD_SAMPLES`] fold-test samples.
+    pub fn validate(&self) -> std::result::Result<(), OptionError> {
+        if self.fold_samples > MAX_FOLD_SAMPLES {
+            return Err(OptionError::value(
+                "fold_samples",
+                self.fold_samples,
+                format!(": at most {MAX_FOLD_SAMPLES} fold samples"),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -95,6 +111,31 @@ pub struct CheckReport {
 }
 
 impl CheckReport {
+    /// The check's figures as one JSON object, the one serialiser of this report: `layermesh
+    /// param --json`, `layermesh simplify --json` and the pipeline's `param` stage all print
+    /// these keys. The fold fractions are null when the fold test was skipped (0 samples).
+    pub fn to_json(&self) -> serde_json::Map<String, serde_json::Value> {
+        let f = &self.fold;
+        let fraction = |x: f64| if f.samples == 0 { serde_json::Value::Null } else { x.into() };
+        let v = serde_json::json!({
+            "eq10_violations": self.eq10_violations,
+            "flipped": self.flipped,
+            "violations": self.violations,
+            "triangles_with_unmapped_vertex": self.triangles_with_unmapped_vertex,
+            "fold_samples": f.samples,
+            "fold_exactly_once_fraction": fraction(f.exactly_once_fraction()),
+            "fold_none_fraction": fraction(f.none_fraction()),
+            "fold_multiple_fraction": fraction(f.multiple_fraction()),
+            "fold_crossings": f.crossings,
+            "fold_consistent_crossings": f.consistent_crossings,
+            "roundtrip_max_error": self.roundtrip_max_error,
+        });
+        match v {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        }
+    }
+
     /// The triangles with any of the `mask` bits set, ascending.
     pub fn triangles_with(&self, mask: u8) -> Vec<u32> {
         (0..self.flags.len() as u32).filter(|&t| self.flags[t as usize] & mask != 0).collect()
@@ -150,12 +191,7 @@ impl Param {
                 self.points.len()
             )));
         }
-        if options.fold_samples > MAX_FOLD_SAMPLES {
-            return Err(Error::InvalidArgument(format!(
-                "at most {MAX_FOLD_SAMPLES} fold samples, got {}",
-                options.fold_samples
-            )));
-        }
+        options.validate()?;
         let tracker = Tracker::new(progress, detail.triangle_count() as u64 + options.fold_samples);
         let corners = control_corners(&self.control);
         let base = |i: u32| {

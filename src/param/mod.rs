@@ -28,6 +28,8 @@ pub use check::{CheckOptions, CheckReport, FoldStats, TriangleFlags, self_invert
 use glam::DVec3;
 use rayon::prelude::*;
 
+use crate::options::OptionError;
+
 use crate::error::{Element, Error, Result};
 use crate::mesh::Mesh;
 use crate::progress::{Progress, Tracker};
@@ -93,16 +95,21 @@ pub struct ParamReport {
 /// Points per unit of parallel work and progress; the previous point's triangle seeds the next.
 const CHUNK: usize = 2048;
 
+impl ParamOptions {
+    /// The envelope, if given, finite and > 0; the barycentric tolerance in [0, 0.5).
+    pub fn validate(&self) -> std::result::Result<(), OptionError> {
+        crate::options::positive("max_abs_d", self.max_abs_d)?;
+        let tol = self.barycentric_tolerance;
+        if !(tol.is_finite() && (0.0..0.5).contains(&tol)) {
+            return Err(OptionError::value("barycentric_tolerance", tol, ": must be in [0, 0.5)"));
+        }
+        Ok(())
+    }
+}
+
 fn validate_options(control: &Mesh, options: &ParamOptions) -> Result<(f64, f64)> {
-    if let Some(l) = options.max_abs_d
-        && !(l.is_finite() && l > 0.0)
-    {
-        return Err(Error::InvalidArgument(format!("max_abs_d must be finite and > 0, got {l}")));
-    }
+    options.validate()?;
     let tol = options.barycentric_tolerance;
-    if !(tol.is_finite() && (0.0..0.5).contains(&tol)) {
-        return Err(Error::InvalidArgument(format!("barycentric_tolerance must be in [0, 0.5), got {tol}")));
-    }
     let limit = options.max_abs_d.unwrap_or(control.bbox_diagonal());
     if !(limit.is_finite() && limit > 0.0) {
         return Err(Error::InvalidArgument(format!(

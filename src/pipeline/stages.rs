@@ -15,6 +15,7 @@ use crate::error::{Error, Result};
 use crate::fit::{FitData, FitOptions, Matching, PreAlign, Similarity};
 use crate::mesh::Mesh;
 use crate::metro::MetroOptions;
+use crate::options::OptionError;
 use crate::param::{CheckOptions, CheckReport, Param, ParamOptions};
 use crate::progress::Progress;
 use crate::simplify::{SimplifyOptions, StopReason};
@@ -39,18 +40,8 @@ pub(crate) fn check_options(o: &PipelineOptions) -> Result<()> {
     if !(1000..=crate::metro::MAX_SAMPLES).contains(&o.metro_samples) {
         return bad(format!("metro samples must be at least 1000, got {}", o.metro_samples));
     }
-    if o.fold_samples > crate::param::check::MAX_FOLD_SAMPLES {
-        return bad(format!(
-            "at most {} fold samples, got {}",
-            crate::param::check::MAX_FOLD_SAMPLES,
-            o.fold_samples
-        ));
-    }
-    if let Some(k) = o.fold_guard
-        && !(k.is_finite() && k > 0.0)
-    {
-        return bad(format!("the fold guard must be finite and > 0, got {k}"));
-    }
+    // The simplifier's own rules (fold samples, fold guard), before any work.
+    simplify_options(o).check().map_err(pipeline_field)?;
     if !(2..=64).contains(&o.chain_joints) {
         return bad(format!("the automatic skeleton needs 2..=64 joints, got {}", o.chain_joints));
     }
@@ -509,20 +500,37 @@ fn surface_only(mesh: &Mesh) -> Mesh {
     Mesh::from_valid_parts(positions, triangles)
 }
 
+/// The simplifier's options of a pipeline run: `faces` triangles, no Metro (the pipeline
+/// measures the levels itself), the run's fold samples and fold guard.
+fn simplify_options(options: &PipelineOptions) -> SimplifyOptions {
+    SimplifyOptions {
+        target_triangles: Some(options.faces),
+        metro: None,
+        fold_samples: options.fold_samples,
+        fold_guard: options.fold_guard,
+        ..Default::default()
+    }
+}
+
+/// A simplifier option error named as the pipeline's options name the field.
+fn pipeline_field(mut e: OptionError) -> OptionError {
+    if e.field == "target_triangles" {
+        e.field = "faces";
+    }
+    e
+}
+
 fn simplify(
     scan: &Mesh,
     options: &PipelineOptions,
     r: &mut StageReport,
     p: &dyn Progress,
 ) -> Result<Control> {
-    let o = SimplifyOptions {
-        target_triangles: Some(options.faces),
-        metro: None,
-        fold_samples: options.fold_samples,
-        fold_guard: options.fold_guard,
-        ..Default::default()
-    };
-    let (mesh, param, s) = crate::simplify::injective(scan, &o, Some(p))?;
+    let o = simplify_options(options);
+    let (mesh, param, s) = crate::simplify::injective(scan, &o, Some(p)).map_err(|e| match e {
+        Error::Option(e) => Error::Option(pipeline_field(e)),
+        e => e,
+    })?;
     r.set("method", "injective simplification (paper 2.5)");
     r.set("input_triangles", s.input_triangles);
     r.set("target_triangles", options.faces);
@@ -544,14 +552,18 @@ fn simplify(
             StopReason::TargetReached => "",
         };
         let guard = if options.fold_guard.is_some() && s.rejected.fold > 0 {
-            " (or leave out --fold-guard, which refused some of them)"
+            " (or leave out {fold_guard}, which refused some of them)"
         } else {
             ""
         };
-        return Err(Error::InvalidArgument(format!(
-            "the injective simplification stopped at {} triangles, above the target of {}: {why}; \
-             give --faces {} or more{guard}",
-            s.triangles, options.faces, s.triangles
+        return Err(Error::Option(OptionError::value(
+            "faces",
+            options.faces,
+            format!(
+                ": the injective simplification stopped at {} triangles, above it: {why}; \
+                 give {{faces}} {} or more{guard}",
+                s.triangles, s.triangles
+            ),
         )));
     }
     Ok(Control { mesh, param: Some((param, s.check)), skin: None })
@@ -683,14 +695,7 @@ fn parameterise(
     r.set("mapped_fraction", mapped_fraction);
     r.set("max_abs_d_relative", pr.max_abs_d / scan.bbox_diagonal());
     r.set("envelope_relative", param.max_abs_d() / scan.bbox_diagonal());
-    r.set("violations", check.violations);
-    r.set("eq10_violations", check.eq10_violations);
-    r.set("flipped", check.flipped);
-    r.set("fold_samples", check.fold.samples);
-    r.set("fold_exactly_once_fraction", check.fold.exactly_once_fraction());
-    r.set("fold_multiple_fraction", check.fold.multiple_fraction());
-    r.set("fold_none_fraction", check.fold.none_fraction());
-    r.set("roundtrip_max_error", check.roundtrip_max_error);
+    r.figures.extend(check.to_json());
     // Where the map is not one-to-one, beyond the folds the scan has itself: the control
     // triangles holding a violating scan vertex or failing the fold test.
     let inverted = crate::param::self_inverted_triangles(scan);

@@ -187,7 +187,7 @@ fn an_unreachable_target_stops_at_control() {
     assert_eq!(crate::mesh::topology::topology(&scan).genus, Some(1));
     let out = tmp("target");
     let o = PipelineOptions { faces: 4, ..small_options() };
-    assert_fails_cleanly(run(&inputs(&scan), &o, &out, None), "control", "give --faces", &out);
+    assert_fails_cleanly(run(&inputs(&scan), &o, &out, None), "control", "give faces", &out);
 }
 
 #[test]
@@ -339,7 +339,12 @@ fn the_fold_guard_goes_to_the_simplifier() {
     std::fs::remove_dir_all(&out).unwrap();
     // A bad factor is refused with the other options, before any work, and writes nothing.
     let bad = PipelineOptions { fold_guard: Some(-1.0), ..small_options() };
-    assert_fails_cleanly(run(&inputs(&scan), &bad, &out, None), "options", "fold guard", &out);
+    assert_fails_cleanly(
+        run(&inputs(&scan), &bad, &out, None),
+        "options",
+        "fold_guard is -1: must be finite and > 0",
+        &out,
+    );
 }
 
 #[test]

@@ -138,72 +138,9 @@ struct Limits {
     min_quality: f64,
 }
 
+/// The options checked against `mesh` (`SimplifyOptions::validate`), as the loop uses them.
 fn validate(mesh: &Mesh, o: &SimplifyOptions) -> Result<Limits> {
-    let bad = |m: String| Err(Error::InvalidArgument(m));
-    if o.target_triangles.is_none() && o.max_error.is_none() && o.max_error_relative.is_none() {
-        return bad("give a target triangle count or a maximum error (absolute or relative)".into());
-    }
-    for (name, v) in [("max_error", o.max_error), ("max_error_relative", o.max_error_relative)] {
-        if let Some(v) = v
-            && !(v.is_finite() && v >= 0.0)
-        {
-            return bad(format!("{name} must be finite and >= 0, got {v}"));
-        }
-    }
-    if !(o.max_normal_deviation_degrees > 0.0 && o.max_normal_deviation_degrees <= 180.0) {
-        return bad(format!(
-            "max_normal_deviation_degrees must be in (0, 180], got {}",
-            o.max_normal_deviation_degrees
-        ));
-    }
-    if !(o.min_triangle_quality >= 0.0 && o.min_triangle_quality < 1.0) {
-        return bad(format!("min_triangle_quality must be in [0, 1), got {}", o.min_triangle_quality));
-    }
-    if let Some(l) = o.max_abs_d
-        && !(l.is_finite() && l > 0.0)
-    {
-        return bad(format!("max_abs_d must be finite and > 0, got {l}"));
-    }
-    if !(o.barycentric_tolerance.is_finite() && (0.0..0.5).contains(&o.barycentric_tolerance)) {
-        return bad(format!("barycentric_tolerance must be in [0, 0.5), got {}", o.barycentric_tolerance));
-    }
-    if let Some(k) = o.fold_guard
-        && !(k.is_finite() && k > 0.0)
-    {
-        return bad(format!("fold_guard must be finite and > 0, got {k}"));
-    }
-    if o.fold_guard.is_some() && !o.injective {
-        return bad("fold_guard needs the injective mode".into());
-    }
-    if o.fold_samples > crate::param::check::MAX_FOLD_SAMPLES {
-        return bad(format!(
-            "at most {} fold samples, got {}",
-            crate::param::check::MAX_FOLD_SAMPLES,
-            o.fold_samples
-        ));
-    }
-    let n = mesh.vertex_count() as u64;
-    if let Some(&v) = o.locked_vertices.iter().find(|&&v| v as u64 >= n) {
-        return bad(format!("locked vertex {v} is out of range (the mesh has {n} vertices)"));
-    }
-    if !o.locked_edges.is_empty() {
-        let mut edges: Vec<(u32, u32)> = mesh
-            .triangles()
-            .iter()
-            .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
-            .map(|(a, b)| edge_key(a, b))
-            .collect();
-        edges.sort_unstable();
-        edges.dedup();
-        for &[a, b] in &o.locked_edges {
-            if a as u64 >= n || b as u64 >= n {
-                return bad(format!("locked edge ({a}, {b}) is out of range (the mesh has {n} vertices)"));
-            }
-            if edges.binary_search(&edge_key(a, b)).is_err() {
-                return bad(format!("locked edge ({a}, {b}) is not an edge of the mesh"));
-            }
-        }
-    }
+    o.validate(mesh)?;
     let diag = mesh.bbox_diagonal();
     let max_error =
         o.max_error.unwrap_or(f64::INFINITY).min(o.max_error_relative.map_or(f64::INFINITY, |r| r * diag));

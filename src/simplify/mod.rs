@@ -29,6 +29,7 @@ mod quadric;
 mod remap;
 #[cfg(test)]
 mod tests;
+mod validate;
 
 use crate::metro::{MetroOptions, MetroReport};
 use crate::param::CheckReport;

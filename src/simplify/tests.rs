@@ -217,11 +217,14 @@ fn cancellation_returns_cancelled() {
 fn bad_options_are_rejected_with_reasons() {
     let mesh = bumpy(2);
     let err = |o: SimplifyOptions| match injective(&mesh, &o, None) {
-        Err(Error::InvalidArgument(m)) => m,
-        other => panic!("expected InvalidArgument, got {:?}", other.map(|r| r.2)),
+        Err(Error::Option(e)) => e.to_string(),
+        other => panic!("expected an option error, got {:?}", other.map(|r| r.2)),
     };
     assert!(err(SimplifyOptions { target_triangles: None, ..options(0) }).contains("target"));
-    assert!(err(SimplifyOptions { locked_vertices: vec![100_000], ..options(10) }).contains("locked vertex"));
+    assert!(
+        err(SimplifyOptions { locked_vertices: vec![100_000], ..options(10) })
+            .contains("locked_vertices[0] is 100000, out of range")
+    );
     let [a, _, _] = mesh.triangles()[0];
     let far = (0..mesh.vertex_count() as u32)
         .find(|&v| !mesh.triangles().iter().any(|t| t.contains(&a) && t.contains(&v)))

@@ -778,14 +778,14 @@ static void test_bad_arguments(void) {
     /* Option values. */
     o = lm_param_options_default();
     o.barycentric_tolerance = 0.5;
-    BUILD_FAILS(&o, LM_STATUS_INVALID_ARGUMENT, "barycentric_tolerance must be in [0, 0.5)");
+    BUILD_FAILS(&o, LM_STATUS_INVALID_ARGUMENT, "options->barycentric_tolerance is 0.5: must be in [0, 0.5)");
     o.barycentric_tolerance = -1e-3;
     BUILD_FAILS(&o, LM_STATUS_INVALID_ARGUMENT, "barycentric_tolerance");
     o.barycentric_tolerance = (double)NAN;
     BUILD_FAILS(&o, LM_STATUS_INVALID_ARGUMENT, "barycentric_tolerance");
     o = lm_param_options_default();
     o.max_abs_d = -1.0;
-    BUILD_FAILS(&o, LM_STATUS_INVALID_ARGUMENT, "max_abs_d must be finite and > 0");
+    BUILD_FAILS(&o, LM_STATUS_INVALID_ARGUMENT, "options->max_abs_d is -1: must be finite and > 0");
     o.max_abs_d = (double)NAN;
     BUILD_FAILS(&o, LM_STATUS_INVALID_ARGUMENT, "max_abs_d");
     o.max_abs_d = (double)INFINITY;

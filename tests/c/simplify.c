@@ -709,12 +709,12 @@ static void test_bad_arguments(void) {
     /* No stopping criterion: NULL options (the defaults set none) and explicit defaults. */
     FAILS(input, NULL, LM_STATUS_INVALID_ARGUMENT, "options is NULL, and the defaults set no stopping criterion");
     o = lm_simplify_options_default();
-    FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "no stopping criterion: set options->target_triangles");
+    FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->target_triangles is not set, nor is options->max_error");
 
     /* Limits coded as "0 = none" must otherwise be finite and > 0. */
     o = target_options(TARGET);
     o.max_error = -1.0;
-    FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->max_error is -1: must be finite and > 0, or 0 for none");
+    FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->max_error is -1: must be finite and >= 0, or 0 for none");
     o.max_error = (double)NAN;
     FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->max_error is NaN");
     o.max_error = (double)INFINITY;

@@ -90,7 +90,7 @@ pub(crate) fn batch_cmd(args: &Args) -> Result<(), String> {
     };
     let out = args.value("-o").ok_or("batch needs -o OUTDIR")?;
     let options = pipeline_options(args, PipelineOptions::default())?;
-    options.check().map_err(|e| e.to_string())?;
+    options.check().map_err(crate::option_flags::pipeline_message)?;
     let threads = args.number::<usize>("--threads")?.unwrap_or(0);
     let jobs = args.number::<usize>("--jobs")?.unwrap_or(1);
     if jobs == 0 {
@@ -121,7 +121,7 @@ pub(crate) fn batch_cmd(args: &Args) -> Result<(), String> {
         }));
         let failure = match result {
             Ok(Ok(Ok(_))) => None,
-            Ok(Ok(Err(e))) => Some((Some(e.stage), e.to_string())),
+            Ok(Ok(Err(e))) => Some((Some(e.stage), crate::option_flags::pipeline_message(e))),
             Ok(Err(e)) => Some((None, e.to_string())),
             Err(panic) => Some((None, format!("internal error: {}", panic_message(&*panic)))),
         };

@@ -9,6 +9,7 @@ mod fit;
 mod hull;
 mod info;
 mod metro;
+mod option_flags;
 mod param;
 mod pipeline;
 mod simplify;

@@ -3,9 +3,10 @@
 use std::time::Instant;
 
 use layermesh::param::{CheckOptions, Param, ParamOptions};
-use serde_json::json;
+use serde_json::{Value, json};
 
 use crate::args::{Args, Bar, check_output_dir, load};
+use crate::option_flags::message;
 
 pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
     args.only(&["--json", "-o", "--max-abs-d", "--fold-samples", "--seed", "--weld", "--threads"])?;
@@ -34,7 +35,7 @@ pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
         Param::build(&control, &detail, &options, Some(&build_progress))
     })
     .and_then(|r| r)
-    .map_err(|e| e.to_string())?;
+    .map_err(message)?;
     let build_seconds = start.elapsed().as_secs_f64();
     if let Some(out) = args.value("-o") {
         param.save(out).map_err(|e| e.to_string())?;
@@ -44,7 +45,7 @@ pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
         param.check(&detail, &check_options, Some(&check_progress))
     })
     .and_then(|r| r)
-    .map_err(|e| e.to_string())?;
+    .map_err(message)?;
     let check_seconds = start.elapsed().as_secs_f64();
     let (cdiag, ddiag) = (control.bbox_diagonal(), detail.bbox_diagonal());
     let f = check.fold;
@@ -61,22 +62,13 @@ pub(crate) fn param_cmd(args: &Args) -> Result<(), String> {
             "max_abs_d_limit": report.max_abs_d_limit,
             "control_diagonal": cdiag,
             "detail_triangles": detail.triangle_count(),
-            "eq10_violations": check.eq10_violations,
-            "flipped": check.flipped,
-            "violations": check.violations,
-            "triangles_with_unmapped_vertex": check.triangles_with_unmapped_vertex,
-            "fold_samples": f.samples,
-            "fold_exactly_once_fraction": f.exactly_once_fraction(),
-            "fold_none_fraction": f.none_fraction(),
-            "fold_multiple_fraction": f.multiple_fraction(),
-            "fold_crossings": f.crossings,
-            "fold_consistent_crossings": f.consistent_crossings,
-            "roundtrip_max_error": check.roundtrip_max_error,
             "roundtrip_max_error_relative": check.roundtrip_max_error / ddiag,
             "build_seconds": build_seconds,
             "check_seconds": check_seconds,
         });
-        println!("{v}");
+        let Value::Object(mut v) = v else { unreachable!() };
+        v.extend(check.to_json());
+        println!("{}", Value::Object(v));
     } else {
         let tris = detail.triangle_count().max(1) as f64;
         println!("param {pd} over {pc}  ({build_seconds:.3} s, check {check_seconds:.3} s)");

@@ -213,7 +213,7 @@ pub(crate) fn pipeline_cmd(args: &Args) -> Result<(), String> {
         }
     })
     .map_err(|e| e.to_string())?
-    .map_err(|e| format!("{e}; nothing was written to {out}"))?;
+    .map_err(|e| format!("{}; nothing was written to {out}", crate::option_flags::pipeline_message(e)))?;
     if args.has("--json") {
         println!("{}", report_json(&report));
     } else {

@@ -1,6 +1,5 @@
 //! `layermesh simplify`: the injective simplification.
 
-use std::collections::HashSet;
 use std::path::Path;
 
 use layermesh::mesh::{self};
@@ -10,6 +9,7 @@ use serde_json::{Value, json};
 
 use crate::args::{Args, Bar, check_mesh_output, check_output_dir, load, read_index_file};
 use crate::metro::{metro_json, print_metro_lines};
+use crate::option_flags::{flag, flag_message, message};
 
 pub(crate) fn stop_name(stop: StopReason) -> &'static str {
     match stop {
@@ -46,9 +46,6 @@ pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
     let target = args.number::<usize>("--faces")?;
     let max_error = args.number::<f64>("--max-error")?;
     let max_error_relative = args.number::<f64>("--max-error-relative")?;
-    if target.is_none() && max_error.is_none() && max_error_relative.is_none() {
-        return Err("give a target: --faces N and/or --max-error E or --max-error-relative R".into());
-    }
     let out = args.value("-o").ok_or("-o CONTROL.obj (or .ply) is required")?;
     check_mesh_output("-o", out)?;
     let param_out = args.value("--param");
@@ -74,44 +71,25 @@ pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
         mesh = w;
     }
     let renumber = |i: u32| remap.as_ref().map_or(i, |r| r[i as usize]);
+    // Each lock's file line and indices as read, to name them when the library refuses one.
+    let mut vertex_lines = Vec::new();
     let mut locked_vertices = Vec::new();
     if let Some(path) = args.value("--lock-vertices") {
-        for (_, v) in read_index_file(path, Some(1), file_vertices)? {
+        for (line, v) in read_index_file(path, Some(1), file_vertices)? {
             locked_vertices.push(renumber(v[0]));
+            vertex_lines.push((line, v));
         }
-        locked_vertices.sort_unstable();
-        locked_vertices.dedup();
     }
+    let mut edge_lines = Vec::new();
     let mut locked_edges = Vec::new();
     if let Some(path) = args.value("--lock-edges") {
-        let edges: HashSet<[u32; 2]> = mesh
-            .triangles()
-            .iter()
-            .flat_map(|t| [[t[0], t[1]], [t[1], t[2]], [t[2], t[0]]])
-            .map(|[a, b]| [a.min(b), a.max(b)])
-            .collect();
         for (line, v) in read_index_file(path, Some(2), file_vertices)? {
             let (a, b) = (renumber(v[0]), renumber(v[1]));
-            let e = [a.min(b), a.max(b)];
-            if a == b {
-                return Err(if v[0] == v[1] {
-                    format!("{path}: line {line}: an edge needs two different vertices, got {} twice", v[0])
-                } else {
-                    format!("{path}: line {line}: vertices {} and {} are welded into one", v[0], v[1])
-                });
-            }
-            if !edges.contains(&e) {
-                return Err(format!(
-                    "{path}: line {line}: vertices {} and {} are not joined by an edge of {pm}",
-                    v[0], v[1]
-                ));
-            }
-            locked_edges.push(e);
+            locked_edges.push([a.min(b), a.max(b)]);
+            edge_lines.push((line, v));
         }
-        locked_edges.sort_unstable();
-        locked_edges.dedup();
     }
-    let options = SimplifyOptions {
+    let mut options = SimplifyOptions {
         target_triangles: target,
         max_error,
         max_error_relative,
@@ -127,13 +105,33 @@ pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
         fold_samples: fold_samples.unwrap_or(defaults.fold_samples),
         fold_guard: args.number::<f64>("--fold-guard")?,
     };
+    options.validate(&mesh).map_err(|e| {
+        let (option, lines) = match e.field {
+            "locked_vertices" => ("--lock-vertices", &vertex_lines),
+            "locked_edges" => ("--lock-edges", &edge_lines),
+            _ => return flag_message(&e),
+        };
+        let (Some(i), Some(path)) = (e.index, args.value(option)) else { return flag_message(&e) };
+        let (line, v) = &lines[i];
+        let what = match v.as_slice() {
+            [a, b] => format!("vertices {a} and {b}"),
+            v => format!("vertex {}", v[0]),
+        };
+        let welded = if remap.is_some() { " (after --weld)" } else { "" };
+        format!("{path}: line {line}: {what}{}{welded}", e.problem_with(&flag))
+    })?;
+    // Duplicate locks lock nothing more; the report counts each lock once.
+    options.locked_vertices.sort_unstable();
+    options.locked_vertices.dedup();
+    options.locked_edges.sort_unstable();
+    options.locked_edges.dedup();
     let bar = Bar::new("simplify");
     let progress = |f: f32| bar.report(f);
     let (control, param, report) = layermesh::parallel::with_threads(threads, || {
         layermesh::simplify::injective(&mesh, &options, Some(&progress))
     })
     .and_then(|r| r)
-    .map_err(|e| e.to_string())?;
+    .map_err(message)?;
     mesh::io::save(&control, Path::new(out)).map_err(|e| e.to_string())?;
     if let Some(p) = param_out {
         param.save(p).map_err(|e| e.to_string())?;
@@ -144,8 +142,6 @@ pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
     let f = c.fold;
     let diag = mesh.bbox_diagonal();
     if args.has("--json") {
-        // Fold fractions are null when the fold test was skipped (--fold-samples 0).
-        let fold = |x: f64| if f.samples == 0 { Value::Null } else { json!(x) };
         let v = json!({
             "mesh": pm, "output": out, "param": param_out,
             "injective": options.injective,
@@ -184,17 +180,6 @@ pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
             "max_abs_d": pr.max_abs_d,
             "max_abs_d_limit": pr.max_abs_d_limit,
             "mean_abs_d": pr.mean_abs_d,
-            "eq10_violations": c.eq10_violations,
-            "flipped": c.flipped,
-            "violations": c.violations,
-            "triangles_with_unmapped_vertex": c.triangles_with_unmapped_vertex,
-            "fold_samples": f.samples,
-            "fold_exactly_once_fraction": fold(f.exactly_once_fraction()),
-            "fold_none_fraction": fold(f.none_fraction()),
-            "fold_multiple_fraction": fold(f.multiple_fraction()),
-            "fold_crossings": f.crossings,
-            "fold_consistent_crossings": f.consistent_crossings,
-            "roundtrip_max_error": c.roundtrip_max_error,
             "metro": report.metro.as_ref().map(|m| metro_json(pm, out, m, t.metro)),
             "seconds": t.total,
             "seconds_by_phase": {
@@ -203,6 +188,7 @@ pub(crate) fn simplify_cmd(args: &Args) -> Result<(), String> {
         });
         let (Value::Object(mut v), Value::Object(check)) = (v, check) else { unreachable!() };
         v.extend(check);
+        v.extend(c.to_json());
         println!("{}", Value::Object(v));
     } else {
         let mode = if options.injective { "injective" } else { "unconstrained" };

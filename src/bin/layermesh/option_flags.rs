@@ -1,0 +1,45 @@
+//! The library's option field names as this tool's flags: an options struct's `validate()`
+//! names the field at fault (`layermesh::options::OptionError`), and the CLI says which flag.
+
+use layermesh::Error;
+use layermesh::options::OptionError;
+use layermesh::pipeline::PipelineError;
+
+/// The flag that sets the options field `field`; the field's own name when no flag sets it.
+pub(crate) fn flag(field: &str) -> String {
+    let flag = match field {
+        "target_triangles" | "faces" => "--faces",
+        "max_error" => "--max-error",
+        "max_error_relative" => "--max-error-relative",
+        "injective" => "--unconstrained",
+        "preserve_boundary" => "--preserve-boundary",
+        "locked_vertices" => "--lock-vertices",
+        "locked_edges" => "--lock-edges",
+        "max_normal_deviation_degrees" => "--max-normal-deviation",
+        "min_triangle_quality" => "--min-quality",
+        "max_abs_d" => "--max-abs-d",
+        "fold_samples" => "--fold-samples",
+        "fold_guard" => "--fold-guard",
+        other => return other.to_string(),
+    };
+    flag.to_string()
+}
+
+/// An option error in this tool's words: its fields named by their flags.
+pub(crate) fn flag_message(e: &OptionError) -> String {
+    e.render(&flag)
+}
+
+/// A library error as the tool prints it: option errors name flags, the rest as the library
+/// words them.
+pub(crate) fn message(e: Error) -> String {
+    match e {
+        Error::Option(o) => flag_message(&o),
+        e => e.to_string(),
+    }
+}
+
+/// A pipeline error as the tool prints it ("stage 'control': ..."), option errors naming flags.
+pub(crate) fn pipeline_message(e: PipelineError) -> String {
+    format!("stage '{}': {}", e.stage, message(e.error))
+}
