@@ -886,9 +886,9 @@ fn fit_errors_name_the_problem_and_write_nothing() {
     let err = fails(&[s(&template), s(&data), "-o", "fit.stl"]);
     assert!(err.contains(".obj or .ply"), "{err}");
     let err = fails(&[s(&template), s(&data), "-o", s(&out), "--iterations", "0"]);
-    assert!(err.contains("--iterations"), "{err}");
+    assert!(err.contains("--iterations is 0: must be at least 1"), "{err}");
     let err = fails(&[s(&template), s(&data), "-o", s(&out), "--anneal-rate", "1.5"]);
-    assert!(err.contains("anneal_rate"), "{err}");
+    assert!(err.contains("--anneal-rate is 1.5: must be in (0, 1)"), "{err}");
     let err = fails(&[s(&template), s(&data), "-o", s(&out), "--shape-weight", "heavy"]);
     assert!(err.contains("'heavy' is not a valid number"), "{err}");
     let err = fails(&[s(&template), s(&data), "-o", s(&out), "--weld"]);

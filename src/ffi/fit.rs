@@ -6,12 +6,12 @@ use std::ffi::c_void;
 
 use glam::Vec3;
 
-use super::args::{alloc, optional_positive, read_u32s, read_vec3s, require_aligned, require_out, write_out};
+use super::args::{alloc, read_u32s, read_vec3s, require_aligned, require_out, write_out, zero_is_none};
 use super::guard::entry;
 use super::handle;
 use super::mesh::LmMesh;
-use super::metro::{LM_METRO_MAX_SAMPLES, LmDistanceStats, LmMetroReport, check_threads};
-use super::options::{Versioned, read_options, report_size, write_report};
+use super::metro::{LmDistanceStats, LmMetroReport, check_threads};
+use super::options::{Versioned, c_option_error_named, read_options, report_size, write_report};
 use super::status::{FfiError, LM_STATUS_NOT_CONVERGED, LmStatus};
 use super::{CProgress, LmProgressFn};
 use crate::fit::{FitData, FitOptions, FitReport, Landmark, Matching, PreAlign, Solver};
@@ -311,37 +311,15 @@ pub extern "C" fn lm_fit_options_default() -> LmFitOptions {
     }
 }
 
-/// Reads a caller's array of `count` vertex indices named `name`, each < `n`.
-///
-/// # Safety
-/// When `count > 0`, `ptr` must point to `count` readable u32 values.
-unsafe fn read_vertices(
-    ptr: *const u32,
-    count: usize,
-    n: usize,
-    name: &str,
-    count_name: &str,
-) -> Result<Vec<u32>, FfiError> {
-    // SAFETY: the caller's array of `count` u32 (contract above).
-    let out = unsafe { read_u32s(ptr, count, 1, name, count_name)? };
-    if let Some(i) = out.iter().position(|&v| v as usize >= n) {
-        return Err(FfiError::invalid(format!(
-            "{name}[{i}] is {}, out of range: the template has {n} vertices",
-            out[i]
-        )));
-    }
-    Ok(out)
-}
-
-/// The landmarks from C, validated against a template of `n` vertices.
+/// The landmarks from C (pointers and finiteness checked; the core checks the vertices).
 ///
 /// # Safety
 /// When `o.landmark_count > 0`, `o.landmark_vertices` must point to that many u32 and
 /// `o.landmark_points` to three times as many floats.
-unsafe fn read_landmarks(o: &LmFitOptions, n: usize) -> Result<Vec<Landmark>, FfiError> {
+unsafe fn read_landmarks(o: &LmFitOptions) -> Result<Vec<Landmark>, FfiError> {
     let count = o.landmark_count;
     let vertices = unsafe {
-        read_vertices(o.landmark_vertices, count, n, "options->landmark_vertices", "options->landmark_count")?
+        read_u32s(o.landmark_vertices, count, 1, "options->landmark_vertices", "options->landmark_count")?
     };
     if count == 0 {
         return Ok(Vec::new());
@@ -369,7 +347,14 @@ unsafe fn read_landmarks(o: &LmFitOptions, n: usize) -> Result<Vec<Landmark>, Ff
 /// (defaults filled in) comes back too, for the point normals.
 ///
 /// # Safety
-/// As for `read_options`, `read_vertices` and `read_landmarks`.
+/// As for `read_options`, `read_u32s` and `read_landmarks`.
+/// The fields of LmFitOptions whose 0 means the default, for the error messages.
+const FIT_ZERO_MEANS: &[(&str, &str)] = &[("initial_sigma", "the default"), ("final_sigma", "the default")];
+
+/// The FitOptions fields LmFitOptions names otherwise.
+const FIT_C_NAMES: &[(&str, &str)] =
+    &[("excluded", "excluded_vertices"), ("fixed", "fixed_vertices"), ("landmarks", "landmark_vertices")];
+
 unsafe fn read_fit_options(
     ptr: *const LmFitOptions,
     template: &crate::mesh::Mesh,
@@ -405,65 +390,18 @@ unsafe fn read_fit_options(
         }
     };
     let threads = check_threads(o.num_threads)?;
-    // The ranges the core checks too, named as the C fields (and before any work).
-    for (name, value) in [
-        ("shape_weight", o.shape_weight),
-        ("data_weight", o.data_weight),
-        ("landmark_weight", o.landmark_weight),
-        ("tolerance", o.tolerance),
-    ] {
-        if !(value.is_finite() && value >= 0.0) {
-            return Err(FfiError::invalid(format!("options->{name} is {value}: must be finite and >= 0")));
-        }
-    }
-    let initial_sigma = optional_positive(o.initial_sigma, "initial_sigma", "the default")?;
-    let final_sigma = optional_positive(o.final_sigma, "final_sigma", "the default")?;
-    if !(o.anneal_rate > 0.0 && o.anneal_rate < 1.0) {
-        return Err(FfiError::invalid(format!(
-            "options->anneal_rate is {}: must be in (0, 1)",
-            o.anneal_rate
-        )));
-    }
-    if !(o.support.is_finite() && o.support > 0.0) {
-        return Err(FfiError::invalid(format!("options->support is {}: must be finite and > 0", o.support)));
-    }
-    if !(o.normal_agreement.is_finite() && (-1.0..=1.0).contains(&o.normal_agreement)) {
-        return Err(FfiError::invalid(format!(
-            "options->normal_agreement is {}: must be in [-1, 1]",
-            o.normal_agreement
-        )));
-    }
-    if !(o.gradient_step.is_finite() && o.gradient_step > 0.0 && o.gradient_step <= 1.0) {
-        return Err(FfiError::invalid(format!(
-            "options->gradient_step is {}: must be in (0, 1]",
-            o.gradient_step
-        )));
-    }
-    if o.final_iterations == 0 {
-        return Err(FfiError::invalid("options->final_iterations is 0: must be at least 1"));
-    }
-    for (name, value) in
-        [("metro_face_samples", o.metro_face_samples), ("metro_edge_samples", o.metro_edge_samples)]
-    {
-        if value > LM_METRO_MAX_SAMPLES {
-            return Err(FfiError::invalid(format!(
-                "options->{name} is {value}: at most LM_METRO_MAX_SAMPLES ({LM_METRO_MAX_SAMPLES})"
-            )));
-        }
-    }
-    let n = template.vertex_count();
-    let landmarks = unsafe { read_landmarks(&o, n)? };
+    let landmarks = unsafe { read_landmarks(&o)? };
     let excluded = unsafe {
-        read_vertices(
+        read_u32s(
             o.excluded_vertices,
             o.excluded_count,
-            n,
+            1,
             "options->excluded_vertices",
             "options->excluded_count",
         )?
     };
     let fixed = unsafe {
-        read_vertices(o.fixed_vertices, o.fixed_count, n, "options->fixed_vertices", "options->fixed_count")?
+        read_u32s(o.fixed_vertices, o.fixed_count, 1, "options->fixed_vertices", "options->fixed_count")?
     };
     let metro = (o.flags & LM_FIT_NO_METRO == 0).then(|| MetroOptions {
         face_samples: (o.metro_face_samples != 0).then_some(o.metro_face_samples),
@@ -482,8 +420,8 @@ unsafe fn read_fit_options(
         landmarks,
         excluded,
         fixed,
-        initial_sigma,
-        final_sigma,
+        initial_sigma: zero_is_none(o.initial_sigma),
+        final_sigma: zero_is_none(o.final_sigma),
         anneal_rate: o.anneal_rate,
         iterations_per_level: o.iterations_per_level,
         final_iterations: o.final_iterations,
@@ -502,6 +440,8 @@ unsafe fn read_fit_options(
         refine_stiffness: FitOptions::default().refine_stiffness,
         metro,
     };
+    core.validate(template.vertex_count())
+        .map_err(|e| c_option_error_named(&e, FIT_ZERO_MEANS, FIT_C_NAMES))?;
     Ok((core, threads, o))
 }
 
@@ -736,6 +676,7 @@ pub unsafe extern "C" fn lm_fit_mesh(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ffi::metro::LM_METRO_MAX_SAMPLES;
     use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, LM_STATUS_NULL_ARGUMENT};
     use crate::mesh::Mesh;
     use glam::DVec3;
@@ -902,7 +843,7 @@ mod tests {
             landmark_count: 2,
             ..d()
         };
-        fails(&o, LM_STATUS_INVALID_ARGUMENT, "options->landmark_vertices[1] is 4");
+        fails(&o, LM_STATUS_INVALID_ARGUMENT, "options->landmark_vertices[1] is vertex 4, out of range");
         let nan = [0.0f32, f32::NAN, 0.0];
         let o = LmFitOptions {
             landmark_vertices: bad.as_ptr(),

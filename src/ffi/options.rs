@@ -16,7 +16,18 @@ use crate::options::OptionError;
 /// structs keep the core's field names), and, for a refused value of a field whose 0 the C
 /// struct reads as "none" (`zero_means`: field, meaning), what 0 would have meant.
 pub(crate) fn c_option_error(e: &OptionError, zero_means: &[(&str, &str)]) -> FfiError {
-    let mut message = e.render(&|f| format!("options->{f}"));
+    c_option_error_named(e, zero_means, &[])
+}
+
+/// As `c_option_error`, for a C struct that names some fields otherwise than the core
+/// (`c_names`: core field, C field; e.g. the fit's `excluded` is `excluded_vertices`).
+pub(crate) fn c_option_error_named(
+    e: &OptionError,
+    zero_means: &[(&str, &str)],
+    c_names: &[(&str, &str)],
+) -> FfiError {
+    let c_name = |f: &str| c_names.iter().find(|(core, _)| *core == f).map_or(f, |(_, c)| c).to_string();
+    let mut message = e.render(&|f| format!("options->{}", c_name(f)));
     if e.value.is_some()
         && let Some((_, meaning)) = zero_means.iter().find(|(f, _)| *f == e.field)
     {

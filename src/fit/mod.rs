@@ -20,6 +20,7 @@ mod refine;
 mod solve;
 #[cfg(test)]
 mod tests;
+mod validate;
 
 use std::time::Instant;
 
@@ -318,7 +319,7 @@ pub fn fit(
 ) -> Result<(Mesh, FitReport)> {
     let start = Instant::now();
     let n = template.vertex_count();
-    check_options(options, n)?;
+    options.validate(n)?;
     if data.is_empty() {
         return Err(Error::InvalidArgument("no data points".into()));
     }
@@ -654,86 +655,6 @@ const RELAX_STEP: f64 = 0.5;
 
 /// Proximal weight of a relaxation step, relative to the shape matrix's mean diagonal.
 const RELAX_PROXIMAL: f64 = 1e-3;
-
-fn check_options(o: &FitOptions, n: usize) -> Result<()> {
-    let bad = |what: &str, value: f64| {
-        Error::InvalidArgument(format!("{what} must be finite and >= 0, got {value}"))
-    };
-    for (what, value) in [
-        ("shape_weight", o.shape_weight),
-        ("data_weight", o.data_weight),
-        ("landmark_weight", o.landmark_weight),
-        ("tolerance", o.tolerance),
-    ] {
-        if !(value.is_finite() && value >= 0.0) {
-            return Err(bad(what, value));
-        }
-    }
-    for (what, value) in [("initial_sigma", o.initial_sigma), ("final_sigma", o.final_sigma)] {
-        if let Some(v) = value
-            && !(v.is_finite() && v > 0.0)
-        {
-            return Err(Error::InvalidArgument(format!("{what} must be finite and > 0, got {v}")));
-        }
-    }
-    if !(o.anneal_rate > 0.0 && o.anneal_rate < 1.0) {
-        return Err(Error::InvalidArgument(format!("anneal_rate must be in (0, 1), got {}", o.anneal_rate)));
-    }
-    if !(o.refine_stiffness.is_finite() && o.refine_stiffness > 0.0) {
-        return Err(Error::InvalidArgument(format!(
-            "refine_stiffness must be finite and > 0, got {}",
-            o.refine_stiffness
-        )));
-    }
-    if !(o.support.is_finite() && o.support > 0.0) {
-        return Err(Error::InvalidArgument(format!("support must be finite and > 0, got {}", o.support)));
-    }
-    if !(o.normal_agreement.is_finite() && (-1.0..=1.0).contains(&o.normal_agreement)) {
-        return Err(Error::InvalidArgument(format!(
-            "normal_agreement must be in [-1, 1], got {}",
-            o.normal_agreement
-        )));
-    }
-    if !(o.gradient_step.is_finite() && o.gradient_step > 0.0 && o.gradient_step <= 1.0) {
-        return Err(Error::InvalidArgument(format!(
-            "gradient_step must be in (0, 1], got {}",
-            o.gradient_step
-        )));
-    }
-    if let Some(m) = &o.metro {
-        let limit = crate::metro::MAX_SAMPLES;
-        if m.face_samples.unwrap_or(0).max(m.edge_samples.unwrap_or(0)) > limit {
-            return Err(Error::InvalidArgument(format!(
-                "at most {limit} Metro face and edge samples per direction"
-            )));
-        }
-    }
-    if o.gradient_steps == 0 {
-        return Err(Error::InvalidArgument("gradient_steps must be at least 1".into()));
-    }
-    if o.final_iterations == 0 {
-        return Err(Error::InvalidArgument("final_iterations must be at least 1".into()));
-    }
-    for (what, list) in [("excluded", &o.excluded), ("fixed", &o.fixed)] {
-        if let Some(&v) = list.iter().find(|&&v| v as usize >= n) {
-            return Err(Error::InvalidArgument(format!(
-                "{what} vertex {v} is out of range (template has {n} vertices)"
-            )));
-        }
-    }
-    for (k, l) in o.landmarks.iter().enumerate() {
-        if l.vertex as usize >= n {
-            return Err(Error::InvalidArgument(format!(
-                "landmark {k}: vertex {} is out of range (template has {n} vertices)",
-                l.vertex
-            )));
-        }
-        if !l.target.is_finite() {
-            return Err(Error::InvalidArgument(format!("landmark {k}: target is not finite")));
-        }
-    }
-    Ok(())
-}
 
 /// Landmarks (>= 3, not collinear) give a least-squares similarity; otherwise the centroids
 /// and RMS radii of the two surfaces are matched (area-weighted on meshes, voxel-uniform on

@@ -476,20 +476,32 @@ fn an_unconverged_fit_says_so_and_bad_input_is_rejected() {
     ));
     let n = template.vertex_count() as u32;
     let bad = [
-        FitOptions { landmarks: vec![Landmark { vertex: n, target: DVec3::ZERO }], ..Default::default() },
-        FitOptions { landmarks: vec![Landmark { vertex: 0, target: DVec3::NAN }], ..Default::default() },
-        FitOptions { fixed: vec![n], ..Default::default() },
-        FitOptions { excluded: vec![n + 5], ..Default::default() },
-        FitOptions { anneal_rate: 1.0, ..Default::default() },
-        FitOptions { shape_weight: -1.0, ..Default::default() },
-        FitOptions { final_sigma: Some(0.0), ..Default::default() },
-        FitOptions { support: f64::NAN, ..Default::default() },
-        FitOptions { final_iterations: 0, ..Default::default() },
+        (
+            FitOptions { landmarks: vec![Landmark { vertex: n, target: DVec3::ZERO }], ..Default::default() },
+            "landmarks",
+        ),
+        (
+            FitOptions { landmarks: vec![Landmark { vertex: 0, target: DVec3::NAN }], ..Default::default() },
+            "landmarks",
+        ),
+        (FitOptions { fixed: vec![n], ..Default::default() }, "fixed"),
+        (FitOptions { excluded: vec![n + 5], ..Default::default() }, "excluded"),
+        (FitOptions { anneal_rate: 1.0, ..Default::default() }, "anneal_rate"),
+        (FitOptions { shape_weight: -1.0, ..Default::default() }, "shape_weight"),
+        (FitOptions { final_sigma: Some(0.0), ..Default::default() }, "final_sigma"),
+        (FitOptions { support: f64::NAN, ..Default::default() }, "support"),
+        (FitOptions { final_iterations: 0, ..Default::default() }, "final_iterations"),
     ];
-    for options in bad {
-        let err = fit(&template, &data, &options, None).unwrap_err();
-        assert!(matches!(err, Error::InvalidArgument(_)), "{err:?}");
+    for (options, field) in bad {
+        match fit(&template, &data, &options, None) {
+            Err(Error::Option(e)) => assert_eq!(e.field, field, "{e}"),
+            other => {
+                panic!("expected an option error naming {field}, got {:?}", other.map(|r| r.1.iterations))
+            }
+        }
     }
+    let e = fit(&template, &data, &FitOptions { fixed: vec![n], ..Default::default() }, None).unwrap_err();
+    assert_eq!(e.to_string(), format!("fixed[0] is {n}, out of range: the template has {n} vertices"));
     // Cancelling through the progress sink.
     let cancel = |_: f32| std::ops::ControlFlow::Break(());
     assert!(matches!(fit(&template, &data, &FitOptions::default(), Some(&cancel)), Err(Error::Cancelled)));

@@ -688,7 +688,7 @@ static void test_bad_arguments(void) {
     o.landmark_points = targets;
     o.landmark_count = 2;
     FAILS(points, NP, 0, &o, LM_STATUS_INVALID_ARGUMENT,
-          "options->landmark_vertices[1] is 258, out of range: the template has 258 vertices");
+          "options->landmark_vertices[1] is vertex 258, out of range: the template has 258 vertices");
     o.landmark_vertices = NULL;
     FAILS(points, NP, 0, &o, LM_STATUS_NULL_ARGUMENT,
           "options->landmark_vertices (with options->landmark_count 2) is NULL");

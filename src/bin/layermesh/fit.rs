@@ -95,9 +95,6 @@ pub(crate) fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
     let d = FitOptions::default();
     let threads = args.number::<usize>("--threads")?.unwrap_or(0);
     let final_iterations = args.number::<u32>("--iterations")?.unwrap_or(d.final_iterations);
-    if final_iterations == 0 {
-        return Err("--iterations must be at least 1".into());
-    }
     let (shape_weight, data_weight, landmark_weight) = (
         args.number::<f64>("--shape-weight")?.unwrap_or(d.shape_weight),
         args.number::<f64>("--data-weight")?.unwrap_or(d.data_weight),
@@ -181,7 +178,7 @@ pub(crate) fn fit_cmd(args: &Args) -> Result<ExitCode, String> {
         layermesh::fit::fit(template, &data, &options, Some(&progress))
     })
     .and_then(|r| r)
-    .map_err(|e| e.to_string())?;
+    .map_err(crate::option_flags::message)?;
     let output = match &welded {
         Some((_, w)) => unweld(&template_read, &fitted, &w.remap).map_err(|e| e.to_string())?,
         None => fitted,

@@ -20,6 +20,17 @@ pub(crate) fn flag(field: &str) -> String {
         "max_abs_d" => "--max-abs-d",
         "fold_samples" => "--fold-samples",
         "fold_guard" => "--fold-guard",
+        "shape_weight" => "--shape-weight",
+        "data_weight" => "--data-weight",
+        "landmark_weight" => "--landmark-weight",
+        "landmarks" => "--landmarks",
+        "excluded" => "--exclude",
+        "fixed" => "--fix",
+        "initial_sigma" => "--initial-sigma",
+        "final_sigma" => "--final-sigma",
+        "anneal_rate" => "--anneal-rate",
+        "final_iterations" => "--iterations",
+        "tolerance" => "--tolerance",
         other => return other.to_string(),
     };
     flag.to_string()
