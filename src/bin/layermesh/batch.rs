@@ -102,7 +102,7 @@ impl BatchRecord {
 pub(crate) fn batch_cmd(args: &BatchArgs) -> Result<(), String> {
     let (dir, out) = (&args.dir, &args.out);
     let options = pipeline_options(&args.run, PipelineOptions::default())?;
-    options.check().map_err(|e| e.to_string())?;
+    options.check().map_err(crate::option_flags::pipeline_message)?;
     let threads = args.run.threads;
     let jobs = args.jobs;
     if jobs == 0 {
@@ -133,7 +133,7 @@ pub(crate) fn batch_cmd(args: &BatchArgs) -> Result<(), String> {
         }));
         let failure = match result {
             Ok(Ok(Ok(_))) => None,
-            Ok(Ok(Err(e))) => Some((Some(e.stage), e.to_string())),
+            Ok(Ok(Err(e))) => Some((Some(e.stage), crate::option_flags::pipeline_message(e))),
             Ok(Err(e)) => Some((None, e.to_string())),
             Err(panic) => Some((None, format!("internal error: {}", panic_message(&*panic)))),
         };

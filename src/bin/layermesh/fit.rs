@@ -258,10 +258,6 @@ struct Run<'a> {
 pub(crate) fn fit_cmd(args: &FitArgs) -> Result<ExitCode, String> {
     let out = &args.out;
     check_mesh_output("-o", out)?;
-    // Checked before the files are read, as --iterations 0 always was.
-    if args.iterations == Some(0) {
-        return Err("--iterations must be at least 1".into());
-    }
     let mut template = load_template(args)?;
     let data_mesh = load(&args.data)?;
     let (data, data_diagonal) = fit_data(args, &data_mesh)?;
@@ -272,7 +268,7 @@ pub(crate) fn fit_cmd(args: &FitArgs) -> Result<ExitCode, String> {
         layermesh::fit::fit(template.mesh(), &data, &options, Some(&progress))
     })
     .and_then(|r| r)
-    .map_err(|e| e.to_string())?;
+    .map_err(crate::option_flags::message)?;
     let output = match &template.welded {
         Some((_, w)) => unweld(&template.read, &fitted, &w.remap).map_err(|e| e.to_string())?,
         None => fitted,

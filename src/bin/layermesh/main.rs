@@ -10,6 +10,7 @@ mod fit;
 mod hull;
 mod info;
 mod metro;
+mod option_flags;
 mod param;
 mod pipeline;
 mod simplify;

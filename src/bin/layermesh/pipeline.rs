@@ -258,7 +258,7 @@ pub(crate) fn pipeline_cmd(args: &PipelineArgs) -> Result<(), String> {
         }
     })
     .map_err(|e| e.to_string())?
-    .map_err(|e| format!("{e}; nothing was written to {out}"))?;
+    .map_err(|e| format!("{}; nothing was written to {out}", crate::option_flags::pipeline_message(e)))?;
     if args.run.json {
         println!("{}", report_json(&report));
     } else {

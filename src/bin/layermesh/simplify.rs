@@ -1,6 +1,5 @@
 //! `layermesh simplify`: the injective simplification.
 
-use std::collections::HashSet;
 use std::path::Path;
 
 use layermesh::mesh::{self};
@@ -8,12 +7,13 @@ use layermesh::metro::MetroOptions;
 use layermesh::simplify::{SimplifyOptions, StopReason};
 use serde_json::{Value, json};
 
-use layermesh::mesh::Mesh;
+use layermesh::options::OptionError;
 use layermesh::param::Param;
 use layermesh::simplify::SimplifyReport;
 
 use crate::args::{Bar, check_mesh_output, check_output_dir, load, number, read_index_file};
 use crate::metro::{metro_json, print_metro_lines};
+use crate::option_flags::{flag, flag_message, message};
 
 pub(crate) fn stop_name(stop: StopReason) -> &'static str {
     match stop {
@@ -86,54 +86,51 @@ pub(crate) struct SimplifyArgs {
     pub(crate) json: bool,
 }
 
-/// The locked vertices and edges of `--lock-vertices` and `--lock-edges`, numbered as in
-/// `mesh` (MESH after the weld's `remap`, if any), sorted and deduplicated.
+/// A lock as its file gave it: the line and the indices (as in MESH, before any weld).
+type LockLine = (usize, Vec<u32>);
+
+/// The locked vertices and edges of `--lock-vertices` and `--lock-edges`, numbered as in the
+/// mesh simplified (MESH after the weld's `remap`, if any), in file order, with each lock's
+/// file line to name it when the library refuses one (the library owns the rules).
 fn read_locks(
     args: &SimplifyArgs,
-    mesh: &Mesh,
     file_vertices: usize,
     remap: Option<&[u32]>,
-) -> Result<(Vec<u32>, Vec<[u32; 2]>), String> {
-    let pm = &args.mesh;
+) -> Result<(Vec<u32>, Vec<[u32; 2]>, Vec<LockLine>, Vec<LockLine>), String> {
     let renumber = |i: u32| remap.map_or(i, |r| r[i as usize]);
-    let mut locked_vertices = Vec::new();
+    let (mut locked_vertices, mut vertex_lines) = (Vec::new(), Vec::new());
     if let Some(path) = &args.lock_vertices {
-        for (_, v) in read_index_file(path, Some(1), file_vertices)? {
+        for (line, v) in read_index_file(path, Some(1), file_vertices)? {
             locked_vertices.push(renumber(v[0]));
+            vertex_lines.push((line, v));
         }
-        locked_vertices.sort_unstable();
-        locked_vertices.dedup();
     }
-    let mut locked_edges = Vec::new();
+    let (mut locked_edges, mut edge_lines) = (Vec::new(), Vec::new());
     if let Some(path) = &args.lock_edges {
-        let edges: HashSet<[u32; 2]> = mesh
-            .triangles()
-            .iter()
-            .flat_map(|t| [[t[0], t[1]], [t[1], t[2]], [t[2], t[0]]])
-            .map(|[a, b]| [a.min(b), a.max(b)])
-            .collect();
         for (line, v) in read_index_file(path, Some(2), file_vertices)? {
             let (a, b) = (renumber(v[0]), renumber(v[1]));
-            let e = [a.min(b), a.max(b)];
-            if a == b {
-                return Err(if v[0] == v[1] {
-                    format!("{path}: line {line}: an edge needs two different vertices, got {} twice", v[0])
-                } else {
-                    format!("{path}: line {line}: vertices {} and {} are welded into one", v[0], v[1])
-                });
-            }
-            if !edges.contains(&e) {
-                return Err(format!(
-                    "{path}: line {line}: vertices {} and {} are not joined by an edge of {pm}",
-                    v[0], v[1]
-                ));
-            }
-            locked_edges.push(e);
+            locked_edges.push([a.min(b), a.max(b)]);
+            edge_lines.push((line, v));
         }
-        locked_edges.sort_unstable();
-        locked_edges.dedup();
     }
-    Ok((locked_vertices, locked_edges))
+    Ok((locked_vertices, locked_edges, vertex_lines, edge_lines))
+}
+
+/// A refused option as the CLI names it: a lock by its file and line, anything else by its flag.
+fn option_message(e: &OptionError, args: &SimplifyArgs, lines: [&[LockLine]; 2], welded: bool) -> String {
+    let (path, lines) = match e.field {
+        "locked_vertices" => (&args.lock_vertices, lines[0]),
+        "locked_edges" => (&args.lock_edges, lines[1]),
+        _ => return flag_message(e),
+    };
+    let (Some(i), Some(path)) = (e.index, path) else { return flag_message(e) };
+    let (line, v) = &lines[i];
+    let what = match v.as_slice() {
+        [a, b] => format!("vertices {a} and {b}"),
+        v => format!("vertex {}", v[0]),
+    };
+    let welded = if welded { " (after --weld)" } else { "" };
+    format!("{path}: line {line}: {what}{}{welded}", e.problem_with(&flag))
 }
 
 pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
@@ -155,8 +152,9 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
         remap = Some(r.remap);
         mesh = w;
     }
-    let (locked_vertices, locked_edges) = read_locks(args, &mesh, file_vertices, remap.as_deref())?;
-    let options = SimplifyOptions {
+    let (locked_vertices, locked_edges, vertex_lines, edge_lines) =
+        read_locks(args, file_vertices, remap.as_deref())?;
+    let mut options = SimplifyOptions {
         target_triangles: args.faces,
         max_error: args.max_error,
         max_error_relative: args.max_error_relative,
@@ -174,13 +172,21 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
         fold_samples: args.fold_samples.unwrap_or(defaults.fold_samples),
         fold_guard: args.fold_guard,
     };
+    options
+        .validate(&mesh)
+        .map_err(|e| option_message(&e, args, [&vertex_lines, &edge_lines], remap.is_some()))?;
+    // Duplicate locks lock nothing more; the report counts each lock once.
+    options.locked_vertices.sort_unstable();
+    options.locked_vertices.dedup();
+    options.locked_edges.sort_unstable();
+    options.locked_edges.dedup();
     let bar = Bar::new("simplify");
     let progress = |f: f32| bar.report(f);
     let (control, param, report) = layermesh::parallel::with_threads(args.threads, || {
         layermesh::simplify::injective(&mesh, &options, Some(&progress))
     })
     .and_then(|r| r)
-    .map_err(|e| e.to_string())?;
+    .map_err(message)?;
     mesh::io::save(&control, Path::new(out)).map_err(|e| e.to_string())?;
     if let Some(p) = &args.param {
         param.save(p).map_err(|e| e.to_string())?;
@@ -212,9 +218,6 @@ fn simplify_json(run: &Run) -> Value {
     let pr = param.report();
     let mapped_fraction = if pr.points == 0 { 0.0 } else { pr.mapped as f64 / pr.points as f64 };
     let (c, t, rj) = (&report.check, report.seconds, report.rejected);
-    let f = c.fold;
-    // Fold fractions are null when the fold test was skipped (--fold-samples 0).
-    let fold = |x: f64| if f.samples == 0 { Value::Null } else { json!(x) };
     let v = json!({
         "mesh": pm, "output": out, "param": param_out,
         "injective": options.injective,
@@ -253,17 +256,6 @@ fn simplify_json(run: &Run) -> Value {
         "max_abs_d": pr.max_abs_d,
         "max_abs_d_limit": pr.max_abs_d_limit,
         "mean_abs_d": pr.mean_abs_d,
-        "eq10_violations": c.eq10_violations,
-        "flipped": c.flipped,
-        "violations": c.violations,
-        "triangles_with_unmapped_vertex": c.triangles_with_unmapped_vertex,
-        "fold_samples": f.samples,
-        "fold_exactly_once_fraction": fold(f.exactly_once_fraction()),
-        "fold_none_fraction": fold(f.none_fraction()),
-        "fold_multiple_fraction": fold(f.multiple_fraction()),
-        "fold_crossings": f.crossings,
-        "fold_consistent_crossings": f.consistent_crossings,
-        "roundtrip_max_error": c.roundtrip_max_error,
         "metro": report.metro.as_ref().map(|m| metro_json(pm, out, m, t.metro)),
         "seconds": t.total,
         "seconds_by_phase": {
@@ -272,6 +264,7 @@ fn simplify_json(run: &Run) -> Value {
     });
     let (Value::Object(mut v), Value::Object(check)) = (v, check) else { unreachable!() };
     v.extend(check);
+    v.extend(c.to_json());
     Value::Object(v)
 }
 
