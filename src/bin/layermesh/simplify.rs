@@ -89,14 +89,18 @@ pub(crate) struct SimplifyArgs {
 /// A lock as its file gave it: the line and the indices (as in MESH, before any weld).
 type LockLine = (usize, Vec<u32>);
 
+/// The locks read from the files, numbered as in the mesh simplified, and their file lines.
+struct Locks {
+    vertices: Vec<u32>,
+    edges: Vec<[u32; 2]>,
+    vertex_lines: Vec<LockLine>,
+    edge_lines: Vec<LockLine>,
+}
+
 /// The locked vertices and edges of `--lock-vertices` and `--lock-edges`, numbered as in the
 /// mesh simplified (MESH after the weld's `remap`, if any), in file order, with each lock's
 /// file line to name it when the library refuses one (the library owns the rules).
-fn read_locks(
-    args: &SimplifyArgs,
-    file_vertices: usize,
-    remap: Option<&[u32]>,
-) -> Result<(Vec<u32>, Vec<[u32; 2]>, Vec<LockLine>, Vec<LockLine>), String> {
+fn read_locks(args: &SimplifyArgs, file_vertices: usize, remap: Option<&[u32]>) -> Result<Locks, String> {
     let renumber = |i: u32| remap.map_or(i, |r| r[i as usize]);
     let (mut locked_vertices, mut vertex_lines) = (Vec::new(), Vec::new());
     if let Some(path) = &args.lock_vertices {
@@ -113,14 +117,14 @@ fn read_locks(
             edge_lines.push((line, v));
         }
     }
-    Ok((locked_vertices, locked_edges, vertex_lines, edge_lines))
+    Ok(Locks { vertices: locked_vertices, edges: locked_edges, vertex_lines, edge_lines })
 }
 
 /// A refused option as the CLI names it: a lock by its file and line, anything else by its flag.
-fn option_message(e: &OptionError, args: &SimplifyArgs, lines: [&[LockLine]; 2], welded: bool) -> String {
+fn option_message(e: &OptionError, args: &SimplifyArgs, locks: &Locks, welded: bool) -> String {
     let (path, lines) = match e.field {
-        "locked_vertices" => (&args.lock_vertices, lines[0]),
-        "locked_edges" => (&args.lock_edges, lines[1]),
+        "locked_vertices" => (&args.lock_vertices, &locks.vertex_lines),
+        "locked_edges" => (&args.lock_edges, &locks.edge_lines),
         _ => return flag_message(e),
     };
     let (Some(i), Some(path)) = (e.index, path) else { return flag_message(e) };
@@ -152,16 +156,15 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
         remap = Some(r.remap);
         mesh = w;
     }
-    let (locked_vertices, locked_edges, vertex_lines, edge_lines) =
-        read_locks(args, file_vertices, remap.as_deref())?;
+    let locks = read_locks(args, file_vertices, remap.as_deref())?;
     let mut options = SimplifyOptions {
         target_triangles: args.faces,
         max_error: args.max_error,
         max_error_relative: args.max_error_relative,
         injective: !args.unconstrained,
         preserve_boundary: args.preserve_boundary,
-        locked_vertices,
-        locked_edges,
+        locked_vertices: locks.vertices.clone(),
+        locked_edges: locks.edges.clone(),
         max_normal_deviation_degrees: args
             .max_normal_deviation
             .unwrap_or(defaults.max_normal_deviation_degrees),
@@ -172,9 +175,7 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
         fold_samples: args.fold_samples.unwrap_or(defaults.fold_samples),
         fold_guard: args.fold_guard,
     };
-    options
-        .validate(&mesh)
-        .map_err(|e| option_message(&e, args, [&vertex_lines, &edge_lines], remap.is_some()))?;
+    options.validate(&mesh).map_err(|e| option_message(&e, args, &locks, remap.is_some()))?;
     // Duplicate locks lock nothing more; the report counts each lock once.
     options.locked_vertices.sort_unstable();
     options.locked_vertices.dedup();
