@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use layermesh::param::{CheckOptions, Param, ParamOptions};
+use layermesh::param::{CheckOptions, FoldStats, Param, ParamOptions};
 use serde_json::{Value, json};
 
 use crate::args::{Bar, check_output_dir, load, number};
@@ -124,13 +124,7 @@ pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
             detail.triangle_count(),
             100.0 * check.violations as f64 / tris
         );
-        println!(
-            "  fold test   {} samples: exactly once {:.4}, none {:.4}, more {:.4}",
-            f.samples,
-            f.exactly_once_fraction(),
-            f.none_fraction(),
-            f.multiple_fraction()
-        );
+        print_fold_line(&f);
         println!(
             "  round trip  max error {:.3e} ({:.3e} of the detail diagonal)",
             check.roundtrip_max_error,
@@ -141,4 +135,15 @@ pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The fold test's line of the text reports (`param`, `simplify`).
+pub(crate) fn print_fold_line(f: &FoldStats) {
+    println!(
+        "  fold test   {} samples: exactly once {:.4}, none {:.4}, more {:.4}",
+        f.samples,
+        f.exactly_once_fraction(),
+        f.none_fraction(),
+        f.multiple_fraction()
+    );
 }

@@ -334,13 +334,7 @@ fn print_simplify(run: &Run) {
         c.triangles_with_unmapped_vertex
     );
     if f.samples > 0 {
-        println!(
-            "  fold test   {} samples: exactly once {:.4}, none {:.4}, more {:.4}",
-            f.samples,
-            f.exactly_once_fraction(),
-            f.none_fraction(),
-            f.multiple_fraction()
-        );
+        crate::param::print_fold_line(&f);
     }
     println!(
         "  time        setup {:.3} s, collapse {:.3} s, check {:.3} s, metro {:.3} s",
