@@ -283,9 +283,10 @@ pub(crate) fn closest_points(
         .collect()
 }
 
-/// The data's total pull in symmetric matching, relative to the template's total mass (measured
-/// on SMPL with CesiumMan: fold test exactly once on 0.958 of the control at 0.5, 0.948 at 1,
-/// 0.958 at 0.25 with more violations).
+/// The data's total pull in symmetric matching, relative to the template's total mass. Measured
+/// by the pipeline on SMPL with CesiumMan at 0.25 / 0.5 / 1 / 2: violations beyond the scan's
+/// 500 / 451 / 458 / 469, fold test exactly once 0.962 / 0.958 / 0.951 / 0.936, model.glb's
+/// detail / control stretch 1.87 / 1.73 / 2.26 / 1.83.
 pub(crate) const DATA_PULL_MASS: f64 = 0.5;
 /// Most data points pulling per iteration (an even stride over the data beyond it).
 const MAX_PULLING_POINTS: usize = 200_000;

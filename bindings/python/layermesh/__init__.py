@@ -939,6 +939,7 @@ def fit(
     exclude: Any = None,
     fix: Any = None,
     closest_point: bool = False,
+    symmetric: bool = False,
     gradient_descent: bool = False,
     prealign: bool = True,
     similarity_steps: bool = True,
@@ -953,7 +954,9 @@ def fit(
 ) -> Tuple[Mesh, Any]:
     """Shape-constrained fitting of `template` to `data` (paper 2.2; ``layermesh fit``):
     `data` a Mesh (distances to its surface) or an (n, 3) point array. `landmarks` is
-    (template vertex indices, (k, 3) target points); `exclude` / `fix` vertex indices. Other
+    (template vertex indices, (k, 3) target points); `exclude` / `fix` vertex indices;
+    `closest_point` matches nearest points instead of robust point matching, `symmetric`
+    closest points both ways (as the pipeline fits a template to a scan). Other
     keyword options are LmFitOptions fields (shape_weight, data_weight, landmark_weight,
     initial_sigma, final_sigma, anneal_rate, tolerance, support, iterations_per_level,
     final_iterations, ...). Returns (fitted mesh, FitReport). A fit that does not converge
@@ -966,7 +969,10 @@ def fit(
         if not value:
             flags |= _FIT_FLAGS[name][0]
     o.flags = flags
-    o.matching = _abi.LM_FIT_MATCHING_CLOSEST_POINT if closest_point else _abi.LM_FIT_MATCHING_RPM
+    if closest_point and symmetric:
+        raise _InvalidArgument("closest_point and symmetric are two matchings: choose one")
+    o.matching = (_abi.LM_FIT_MATCHING_CLOSEST_POINT if closest_point
+                  else _abi.LM_FIT_MATCHING_SYMMETRIC if symmetric else _abi.LM_FIT_MATCHING_RPM)
     o.solver = _abi.LM_FIT_SOLVER_GRADIENT_DESCENT if gradient_descent else _abi.LM_FIT_SOLVER_LINEAR
     o.prealign = _abi.LM_FIT_PREALIGN_SIMILARITY if prealign else _abi.LM_FIT_PREALIGN_NONE
     o.num_threads = _threads(threads)

@@ -79,6 +79,14 @@ def test_fit_equals_cli(small, small_path, c500, tmp_path):
         lm.fit(control, small, shape_wieght=2)
     with pytest.raises(lm.InvalidArgument):
         lm.fit(control, small, anneal_rate=1.5)
+    # Symmetric matching: the CLI's `fit --symmetric`, bit for bit, and not the RPM result.
+    ref = cli_json("fit", cpath, small_path, "-o", out, "--symmetric", "--no-metro")
+    fs, rs = lm.fit(control, small, symmetric=True, metro=False)
+    assert ref["matching"] == "symmetric" and rs.iterations == ref["iterations"]
+    np.testing.assert_array_equal(fs.vertices, lm.Mesh.load(out).vertices)
+    assert not np.array_equal(fs.vertices, fitted.vertices)
+    with pytest.raises(lm.InvalidArgument, match="choose one"):
+        lm.fit(control, small, closest_point=True, symmetric=True)
 
 
 def test_skin_motion_animate_export(tmp_path):
