@@ -7,7 +7,7 @@ mod sparse;
 mod union_find;
 
 pub use similarity::Similarity;
-pub(crate) use similarity::jacobi_eigen4;
+pub(crate) use similarity::symmetric_eigen;
 pub(crate) use sparse::{Csr, conjugate_gradients};
 pub(crate) use union_find::UnionFind;
 

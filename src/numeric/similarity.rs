@@ -1,11 +1,13 @@
 //! Similarity transforms (scale, rotation, translation) fitted to weighted point pairs.
 //!
 //! The rotation is Horn's closed form (1987): the unit quaternion maximising sum w (y - my) . R
-//! (x - mx) is the top eigenvector of a symmetric 4x4 matrix built from the cross-covariance,
-//! found here by cyclic Jacobi sweeps; it is always a proper rotation (no reflection). The
+//! (x - mx) is the top eigenvector of a symmetric 4x4 matrix built from the cross-covariance
+//! (nalgebra's symmetric eigen solver); it is always a proper rotation (no reflection). The
 //! scale is then the least-squares one for that rotation (Umeyama 1991).
 
 use glam::{DQuat, DVec3};
+use nalgebra::allocator::Allocator;
+use nalgebra::{DefaultAllocator, DimDiff, DimSub, Matrix4, OMatrix, OVector, SymmetricEigen, U1};
 
 /// x -> scale * rotation * x + translation.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -81,7 +83,7 @@ impl Similarity {
         if var_x.is_nan() || var_x <= 0.0 {
             return None;
         }
-        let rotation = horn_rotation(&m);
+        let rotation = horn_rotation(&m)?;
         let scale = if with_scale {
             let mut num = 0.0;
             for (x, y, w) in pairs {
@@ -103,69 +105,39 @@ impl Similarity {
 }
 
 /// Horn's quaternion for the cross-covariance `m` (rows: x components, columns: y components).
-fn horn_rotation(m: &[[f64; 3]; 3]) -> DQuat {
+/// None if the eigen solver does not converge (non-finite input).
+fn horn_rotation(m: &[[f64; 3]; 3]) -> Option<DQuat> {
     let [[sxx, sxy, sxz], [syx, syy, syz], [szx, szy, szz]] = *m;
-    let n = [
-        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
-        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
-        [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
-        [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
-    ];
-    let (values, vectors) = jacobi_eigen4(n);
-    let mut best = 0;
-    for k in 1..4 {
-        if values[k] > values[best] {
-            best = k;
-        }
-    }
-    let q = [vectors[0][best], vectors[1][best], vectors[2][best], vectors[3][best]];
+    #[rustfmt::skip]
+    let n = Matrix4::new(
+        sxx + syy + szz, syz - szy, szx - sxz, sxy - syx,
+        syz - szy, sxx - syy - szz, sxy + syx, szx + sxz,
+        szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy,
+        sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz,
+    );
+    let (values, vectors) = symmetric_eigen(n)?;
+    let best = values.imax();
+    let q = vectors.column(best);
     // Horn's quaternion is (w, x, y, z).
     let quat = DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
-    if quat.length_squared() > 0.0 { quat.normalize() } else { DQuat::IDENTITY }
+    Some(if quat.length_squared() > 0.0 { quat.normalize() } else { DQuat::IDENTITY })
 }
 
-/// Eigenvalues and eigenvectors (columns) of a symmetric 4x4 matrix by cyclic Jacobi rotations.
-pub(crate) fn jacobi_eigen4(mut a: [[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
-    let mut v = [[0.0; 4]; 4];
-    for (i, row) in v.iter_mut().enumerate() {
-        row[i] = 1.0;
+/// Eigenvalues, and eigenvectors as the columns of a matrix.
+pub(crate) type EigenPairs<D> = (OVector<f64, D>, OMatrix<f64, D, D>);
+
+/// Eigenvalues and eigenvectors (columns) of a small symmetric matrix (nalgebra's implicit QR).
+/// The iteration count is bounded so that a non-finite matrix gives None instead of spinning.
+pub(crate) fn symmetric_eigen<D>(a: OMatrix<f64, D, D>) -> Option<EigenPairs<D>>
+where
+    D: DimSub<U1>,
+    DefaultAllocator: Allocator<D, D> + Allocator<D> + Allocator<DimDiff<D, U1>>,
+{
+    if !a.iter().all(|x| x.is_finite()) {
+        return None;
     }
-    for _sweep in 0..50 {
-        let off: f64 =
-            (0..4).flat_map(|p| (p + 1..4).map(move |q| (p, q))).map(|(p, q)| a[p][q] * a[p][q]).sum();
-        let diag: f64 = (0..4).map(|i| a[i][i] * a[i][i]).sum();
-        if off <= 1e-30 * diag.max(1e-300) {
-            break;
-        }
-        for p in 0..4 {
-            for q in p + 1..4 {
-                if a[p][q] == 0.0 {
-                    continue;
-                }
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let sign = if theta >= 0.0 { 1.0 } else { -1.0 };
-                let t = sign / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for row in a.iter_mut() {
-                    let (akp, akq) = (row[p], row[q]);
-                    row[p] = c * akp - s * akq;
-                    row[q] = s * akp + c * akq;
-                }
-                let (row_p, row_q) = (a[p], a[q]);
-                for k in 0..4 {
-                    a[p][k] = c * row_p[k] - s * row_q[k];
-                    a[q][k] = s * row_p[k] + c * row_q[k];
-                }
-                for row in v.iter_mut() {
-                    let (vkp, vkq) = (row[p], row[q]);
-                    row[p] = c * vkp - s * vkq;
-                    row[q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
-    ([a[0][0], a[1][1], a[2][2], a[3][3]], v)
+    let eigen = SymmetricEigen::try_new(a, f64::EPSILON, 200)?;
+    Some((eigen.eigenvalues, eigen.eigenvectors))
 }
 
 #[cfg(test)]
@@ -207,5 +179,43 @@ mod tests {
         assert!(Similarity::fit(xs.iter().map(|&x| (x, x, 0.0)), true).is_none());
         let same = [DVec3::ONE; 4];
         assert!(Similarity::fit(same.iter().map(|&x| (x, x, 1.0)), true).is_none());
+    }
+
+    #[test]
+    fn eigen_pairs_of_a_rotated_diagonal_are_recovered_and_non_finite_input_gives_none() {
+        // A = Q diag(4, -1, 2.5, 0) Q^T with Q from a quaternion's left-multiplication matrix
+        // (orthogonal): the eigenvalues are the diagonal's, the eigenvectors Q's columns.
+        let [x, y, z, w] = DQuat::from_axis_angle(DVec3::new(1.0, 2.0, -0.5).normalize(), 0.9).to_array();
+        #[rustfmt::skip]
+        let q = Matrix4::new(
+            w, -x, -y, -z,
+            x, w, -z, y,
+            y, z, w, -x,
+            z, -y, x, w,
+        );
+        let diag = [4.0, -1.0, 2.5, 0.0];
+        let a = q * Matrix4::from_diagonal(&diag.into()) * q.transpose();
+        let (values, vectors) = symmetric_eigen(a).unwrap();
+        for (k, &expected) in diag.iter().enumerate() {
+            let found =
+                (0..4).min_by(|&i, &j| (values[i] - expected).abs().total_cmp(&(values[j] - expected).abs()));
+            let found = found.unwrap();
+            assert!((values[found] - expected).abs() < 1e-12, "{values}");
+            // The same line (either sign).
+            assert!((vectors.column(found).dot(&q.column(k)).abs() - 1.0).abs() < 1e-12);
+        }
+        let mut bad = a;
+        bad[(1, 2)] = f64::NAN;
+        assert!(symmetric_eigen(bad).is_none());
+        let nan = [DVec3::X, DVec3::Y, DVec3::Z, DVec3::new(f64::NAN, 0.0, 0.0)];
+        assert!(Similarity::fit(nan.iter().map(|&x| (x, x, 1.0)), true).is_none());
+        let inf = [DVec3::X, DVec3::Y, DVec3::Z, DVec3::new(0.0, f64::INFINITY, 0.0)];
+        assert!(
+            Similarity::fit(
+                inf.iter().zip(&[DVec3::X, DVec3::Y, DVec3::Z, DVec3::ONE]).map(|(&y, &x)| (x, y, 1.0)),
+                false
+            )
+            .is_none()
+        );
     }
 }

@@ -41,12 +41,13 @@
 //! frame falls on a crest (frames per cycle a multiple of 4). Roots keep their bind transforms.
 
 use glam::{DQuat, DVec3};
+use nalgebra::Matrix3;
 
 use super::motion::Clip;
 use super::skeleton::{Joint, Pose, Rigid, Skeleton};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
-use crate::numeric::jacobi_eigen4;
+use crate::numeric::symmetric_eigen;
 use crate::spatial::TriangleBvh;
 
 /// Fraction of the axis extent left out at each end of the chain.
@@ -165,24 +166,24 @@ fn principal_axes(mesh: &Mesh) -> Result<(DVec3, [DVec3; 3])> {
         )));
     }
     // Exact second moment of a triangle: A/12 (sum d_i d_i^T + s s^T), d_i = corner - centre.
-    let mut m = [[0.0f64; 4]; 4];
+    let mut m = Matrix3::<f64>::zeros();
     for t in 0..mesh.triangle_count() {
         let d = mesh.triangle_f64(t).map(|p| p - centre);
         let s = d[0] + d[1] + d[2];
         let w = mesh.triangle_area(t) / 12.0;
         for r in 0..3 {
             for c in 0..3 {
-                m[r][c] += w * (d.iter().map(|v| v[r] * v[c]).sum::<f64>() + s[r] * s[c]);
+                m[(r, c)] += w * (d.iter().map(|v| v[r] * v[c]).sum::<f64>() + s[r] * s[c]);
             }
         }
     }
-    // The 4th row and column stay zero, so Jacobi never mixes them in.
-    let (values, vectors) = jacobi_eigen4(m);
+    let not_finite = || Error::InvalidArgument("the mesh's principal axes are not finite".into());
+    let (values, vectors) = symmetric_eigen(m).ok_or_else(not_finite)?;
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| values[b].total_cmp(&values[a]).then(a.cmp(&b)));
-    let axes = order.map(|k| DVec3::new(vectors[0][k], vectors[1][k], vectors[2][k]).normalize());
+    let axes = order.map(|k| DVec3::new(vectors[(0, k)], vectors[(1, k)], vectors[(2, k)]).normalize());
     if !axes.iter().all(|a| a.is_finite()) {
-        return Err(Error::InvalidArgument("the mesh's principal axes are not finite".into()));
+        return Err(not_finite());
     }
     Ok((centre, axes))
 }
