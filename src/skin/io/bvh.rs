@@ -193,150 +193,173 @@ fn describe(names: &[(String, usize)], j: usize) -> String {
     format!("joint '{}' (line {})", names[j].0, names[j].1)
 }
 
-/// Reads a BVH file from memory. `name` is used as the path in error messages and gives the
-/// clip's name (its file stem).
-pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)> {
-    let perr = |location: String, message: String| Error::Parse { path: name.to_string(), location, message };
-    let err = |line: usize, message: String| perr(format!("line {line}"), message);
-    let eof = |message: String| perr("end of file".to_string(), message);
+/// Builds the errors of one file: at `line N` or at `end of file`, with the file's name as path.
+#[derive(Clone, Copy)]
+struct At<'n> {
+    name: &'n str,
+}
 
-    let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
-    let text = std::str::from_utf8(bytes).map_err(|e| {
-        let at = e.valid_up_to();
-        let line = bytes[..at].iter().filter(|&&b| b == b'\n').count() + 1;
-        err(line, format!("the file is not valid UTF-8 text (byte {at})"))
-    })?;
-    let mut lex = Lexer::new(text);
-
-    match lex.token() {
-        Some(tok) if keyword_is(tok, "HIERARCHY") => {}
-        Some(tok) => return Err(err(lex.line, format!("expected 'HIERARCHY', found '{tok}'"))),
-        None => return Err(eof("the file is empty (expected 'HIERARCHY')".into())),
+impl At<'_> {
+    fn line(self, line: usize, message: String) -> Error {
+        Error::Parse { path: self.name.to_string(), location: format!("line {line}"), message }
     }
-    let hierarchy_line = lex.line;
+    fn eof(self, message: String) -> Error {
+        Error::Parse { path: self.name.to_string(), location: "end of file".to_string(), message }
+    }
+}
 
-    // Joint names with their lines, parents, offsets and channels, in order of appearance.
-    let mut names: Vec<(String, usize)> = Vec::new();
-    let mut parents: Vec<Option<usize>> = Vec::new();
-    let mut offsets: Vec<DVec3> = Vec::new();
-    let mut channels: Vec<Channels> = Vec::new();
-    let mut seen: HashMap<&str, usize> = HashMap::new();
-    let mut end_site_offsets: Vec<(usize, DVec3)> = Vec::new();
-    let mut stack: Vec<Block> = Vec::new();
+/// The `HIERARCHY` section as read so far: joint names with their lines, parents, offsets and
+/// channels, in order of appearance, and the blocks still open.
+#[derive(Default)]
+struct Hierarchy<'a> {
+    names: Vec<(String, usize)>,
+    parents: Vec<Option<usize>>,
+    offsets: Vec<DVec3>,
+    channels: Vec<Channels>,
+    seen: HashMap<&'a str, usize>,
+    end_site_offsets: Vec<(usize, DVec3)>,
+    stack: Vec<Block>,
+}
 
-    loop {
-        let Some(tok) = lex.token() else {
-            return Err(eof(match stack.last() {
-                Some(Block::Joint { index, .. }) => {
-                    format!("{} is not closed: missing '}}'", describe(&names, *index))
+impl<'a> Hierarchy<'a> {
+    /// Reads the blocks after `HIERARCHY` up to and including the `MOTION` keyword.
+    fn read(lex: &mut Lexer<'a>, at: At<'_>) -> Result<Hierarchy<'a>> {
+        let mut h = Hierarchy::default();
+        loop {
+            let Some(tok) = lex.token() else {
+                return Err(at.eof(h.unclosed()));
+            };
+            let line = lex.line;
+            if keyword_is(tok, "MOTION") {
+                match h.stack.last() {
+                    None if h.names.is_empty() => {
+                        return Err(at.line(line, "MOTION before any ROOT joint".into()));
+                    }
+                    None => return Ok(h),
+                    Some(Block::Joint { index, .. }) => {
+                        let j = *index;
+                        return Err(
+                            at.line(line, format!("MOTION inside {}: missing '}}'", describe(&h.names, j)))
+                        );
+                    }
+                    Some(Block::EndSite { line: l, .. }) => {
+                        return Err(
+                            at.line(line, format!("MOTION inside the End Site at line {l}: missing '}}'"))
+                        );
+                    }
                 }
-                Some(Block::EndSite { line, .. }) => {
-                    format!("the End Site at line {line} is not closed: missing '}}'")
-                }
-                None if names.is_empty() => "no ROOT joint".to_string(),
-                None => "missing MOTION section".to_string(),
-            }));
-        };
-        let line = lex.line;
+            }
+            if keyword_is(tok, "ROOT") || keyword_is(tok, "JOINT") || keyword_is(tok, "End") {
+                h.open_block(lex, at, tok, line)?;
+            } else {
+                h.statement(lex, at, tok, line)?;
+            }
+        }
+    }
+
+    /// Why the file ended inside the hierarchy.
+    fn unclosed(&self) -> String {
+        match self.stack.last() {
+            Some(Block::Joint { index, .. }) => {
+                format!("{} is not closed: missing '}}'", describe(&self.names, *index))
+            }
+            Some(Block::EndSite { line, .. }) => {
+                format!("the End Site at line {line} is not closed: missing '}}'")
+            }
+            None if self.names.is_empty() => "no ROOT joint".to_string(),
+            None => "missing MOTION section".to_string(),
+        }
+    }
+
+    /// A new joint or end site (`tok` is ROOT, JOINT or End): checks the enclosing block, then
+    /// reads the name and '{'.
+    fn open_block(&mut self, lex: &mut Lexer<'a>, at: At<'_>, tok: &str, line: usize) -> Result<()> {
+        let err = |line: usize, message: String| at.line(line, message);
         let is_root = keyword_is(tok, "ROOT");
         let is_joint = keyword_is(tok, "JOINT");
         let is_end = keyword_is(tok, "End");
-        if keyword_is(tok, "MOTION") {
-            match stack.last() {
-                None if names.is_empty() => return Err(err(line, "MOTION before any ROOT joint".into())),
-                None => break,
-                Some(Block::Joint { index, .. }) => {
-                    let j = *index;
-                    return Err(err(line, format!("MOTION inside {}: missing '}}'", describe(&names, j))));
-                }
-                Some(Block::EndSite { line: l, .. }) => {
-                    return Err(err(line, format!("MOTION inside the End Site at line {l}: missing '}}'")));
-                }
+        let names = &mut self.names;
+        let parent = match self.stack.last_mut() {
+            None if !is_root => {
+                let what = if is_joint { "JOINT" } else { "End Site" };
+                return Err(err(line, format!("{what} outside a ROOT block")));
             }
-        }
-
-        // A new joint or end site: check the enclosing block, then read the name and '{'.
-        if is_root || is_joint || is_end {
-            let parent = match stack.last_mut() {
-                None if !is_root => {
-                    let what = if is_joint { "JOINT" } else { "End Site" };
-                    return Err(err(line, format!("{what} outside a ROOT block")));
-                }
-                None => None,
-                Some(Block::EndSite { line: l, .. }) => {
+            None => None,
+            Some(Block::EndSite { line: l, .. }) => {
+                return Err(err(
+                    line,
+                    format!("'{tok}' inside the End Site at line {l} (an End Site has only an OFFSET)"),
+                ));
+            }
+            Some(Block::Joint { index, offset, children, .. }) => {
+                let j = *index;
+                if is_root {
                     return Err(err(
                         line,
-                        format!("'{tok}' inside the End Site at line {l} (an End Site has only an OFFSET)"),
+                        format!("ROOT inside {} (a child joint is a JOINT)", describe(names, j)),
                     ));
                 }
-                Some(Block::Joint { index, offset, children, .. }) => {
-                    let j = *index;
-                    if is_root {
-                        return Err(err(
-                            line,
-                            format!("ROOT inside {} (a child joint is a JOINT)", describe(&names, j)),
-                        ));
-                    }
-                    if !*offset {
-                        return Err(err(
-                            line,
-                            format!("{} has no OFFSET before its children", describe(&names, j)),
-                        ));
-                    }
-                    *children = true;
-                    Some(j)
-                }
-            };
-            let rest = lex.rest_of_line();
-            let (label, open) = match rest.strip_suffix('{') {
-                Some(r) if r.is_empty() || r.ends_with(is_blank) => (r.trim_end_matches(is_blank), true),
-                _ => (rest, false),
-            };
-            let block = if is_end {
-                if !keyword_is(label, "Site") {
-                    return Err(err(line, format!("expected 'End Site', found 'End {label}'")));
-                }
-                Block::EndSite { line, parent: parent.unwrap_or(0), offset: None }
-            } else {
-                if label.is_empty() {
-                    return Err(err(line, format!("{tok} needs a name")));
-                }
-                if let Some(first) = seen.insert(label, line) {
+                if !*offset {
                     return Err(err(
                         line,
-                        format!(
-                            "joint name '{label}' is used twice (first at line {first}); names must be unique"
-                        ),
+                        format!("{} has no OFFSET before its children", describe(names, j)),
                     ));
                 }
-                if names.len() >= MAX_JOINTS {
-                    return Err(err(line, format!("more than {MAX_JOINTS} joints")));
-                }
-                names.push((label.to_string(), line));
-                parents.push(parent);
-                offsets.push(DVec3::ZERO);
-                channels.push(Channels::default());
-                Block::Joint { index: names.len() - 1, offset: false, channels: false, children: false }
-            };
-            if !open {
-                let what = if is_end {
-                    format!("End Site (line {line})")
-                } else {
-                    describe(&names, names.len() - 1)
-                };
-                match lex.token() {
-                    Some("{") => {}
-                    Some(t) => {
-                        return Err(err(lex.line, format!("expected '{{' to open {what}, found '{t}'")));
-                    }
-                    None => return Err(eof(format!("expected '{{' to open {what}"))),
-                }
+                *children = true;
+                Some(j)
             }
-            stack.push(block);
-            continue;
+        };
+        let rest = lex.rest_of_line();
+        let (label, open) = match rest.strip_suffix('{') {
+            Some(r) if r.is_empty() || r.ends_with(is_blank) => (r.trim_end_matches(is_blank), true),
+            _ => (rest, false),
+        };
+        let block = if is_end {
+            if !keyword_is(label, "Site") {
+                return Err(err(line, format!("expected 'End Site', found 'End {label}'")));
+            }
+            Block::EndSite { line, parent: parent.unwrap_or(0), offset: None }
+        } else {
+            if label.is_empty() {
+                return Err(err(line, format!("{tok} needs a name")));
+            }
+            if let Some(first) = self.seen.insert(label, line) {
+                return Err(err(
+                    line,
+                    format!(
+                        "joint name '{label}' is used twice (first at line {first}); names must be unique"
+                    ),
+                ));
+            }
+            if names.len() >= MAX_JOINTS {
+                return Err(err(line, format!("more than {MAX_JOINTS} joints")));
+            }
+            names.push((label.to_string(), line));
+            self.parents.push(parent);
+            self.offsets.push(DVec3::ZERO);
+            self.channels.push(Channels::default());
+            Block::Joint { index: names.len() - 1, offset: false, channels: false, children: false }
+        };
+        if !open {
+            let what =
+                if is_end { format!("End Site (line {line})") } else { describe(names, names.len() - 1) };
+            match lex.token() {
+                Some("{") => {}
+                Some(t) => {
+                    return Err(err(lex.line, format!("expected '{{' to open {what}, found '{t}'")));
+                }
+                None => return Err(at.eof(format!("expected '{{' to open {what}"))),
+            }
         }
+        self.stack.push(block);
+        Ok(())
+    }
 
-        let Some(top) = stack.last_mut() else {
+    /// A token inside the innermost open block: its OFFSET, its CHANNELS or its closing '}'.
+    fn statement(&mut self, lex: &mut Lexer<'a>, at: At<'_>, tok: &str, line: usize) -> Result<()> {
+        let err = |line: usize, message: String| at.line(line, message);
+        let names = &self.names;
+        let Some(top) = self.stack.last_mut() else {
             return Err(err(
                 line,
                 match tok {
@@ -351,12 +374,12 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
                 let j = *index;
                 if tok == "}" {
                     if !*offset {
-                        return Err(err(line, format!("{} has no OFFSET", describe(&names, j))));
+                        return Err(err(line, format!("{} has no OFFSET", describe(names, j))));
                     }
-                    stack.pop();
+                    self.stack.pop();
                 } else if keyword_is(tok, "OFFSET") || keyword_is(tok, "CHANNELS") {
                     let is_offset = keyword_is(tok, "OFFSET");
-                    let what = describe(&names, j);
+                    let what = describe(names, j);
                     let keyword = if is_offset { "OFFSET" } else { "CHANNELS" };
                     if *children {
                         return Err(err(line, format!("{keyword} of {what} comes after its children")));
@@ -368,12 +391,12 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
                     *done = true;
                     let rest = lex.rest_of_line();
                     if is_offset {
-                        offsets[j] = parse_offset(rest, &what).map_err(|m| err(line, m))?;
+                        self.offsets[j] = parse_offset(rest, &what).map_err(|m| err(line, m))?;
                     } else {
-                        channels[j] = parse_channels(rest, &what).map_err(|m| err(line, m))?;
+                        self.channels[j] = parse_channels(rest, &what).map_err(|m| err(line, m))?;
                     }
                 } else {
-                    return Err(err(line, format!("unexpected '{tok}' in {}", describe(&names, j))));
+                    return Err(err(line, format!("unexpected '{tok}' in {}", describe(names, j))));
                 }
             }
             Block::EndSite { line: l, parent, offset } => {
@@ -382,8 +405,8 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
                     let Some(o) = *offset else {
                         return Err(err(line, format!("the End Site at line {l} has no OFFSET")));
                     };
-                    end_site_offsets.push((*parent, o));
-                    stack.pop();
+                    self.end_site_offsets.push((*parent, o));
+                    self.stack.pop();
                 } else if keyword_is(tok, "OFFSET") {
                     if offset.is_some() {
                         return Err(err(line, format!("the End Site at line {l} has a second OFFSET")));
@@ -400,51 +423,53 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
                 }
             }
         }
+        Ok(())
     }
-    let motion_line = lex.line;
-    if !lex.rest_of_line().is_empty() {
-        return Err(err(motion_line, "unexpected text after MOTION on its line".into()));
-    }
+}
 
-    // Header: `Frames: N` and `Frame Time: t`, each number the rest of its line.
-    let header_value = |lex: &mut Lexer<'_>, label: &str, words: &[&str]| -> Result<(usize, String)> {
-        let mut tail = "";
-        for (k, word) in words.iter().enumerate() {
-            let Some(tok) = lex.token() else {
-                return Err(eof(format!("missing '{label}' after MOTION")));
-            };
-            let last = k + 1 == words.len();
-            let head = if last { tok.get(..word.len()).unwrap_or(tok) } else { tok };
-            if !keyword_is(head, word) {
-                return Err(err(lex.line, format!("expected '{label}', found '{tok}'")));
-            }
-            if last {
-                tail = &tok[head.len()..];
-            }
-        }
-        let rest = lex.rest_of_line();
-        let value = if tail.is_empty() {
-            rest
-        } else if rest.is_empty() {
-            tail
-        } else {
-            return Err(err(lex.line, format!("'{label}' needs one number, found '{tail} {rest}'")));
+/// One header line of the MOTION section (`Frames: N`, `Frame Time: t`): its line and its
+/// number, the rest of the line (the number may also follow the last word without a blank).
+fn header_value(lex: &mut Lexer<'_>, at: At<'_>, label: &str, words: &[&str]) -> Result<(usize, String)> {
+    let mut tail = "";
+    for (k, word) in words.iter().enumerate() {
+        let Some(tok) = lex.token() else {
+            return Err(at.eof(format!("missing '{label}' after MOTION")));
         };
-        if value.is_empty() || value.contains(is_blank) {
-            return Err(err(lex.line, format!("'{label}' needs one number, found '{value}'")));
+        let last = k + 1 == words.len();
+        let head = if last { tok.get(..word.len()).unwrap_or(tok) } else { tok };
+        if !keyword_is(head, word) {
+            return Err(at.line(lex.line, format!("expected '{label}', found '{tok}'")));
         }
-        Ok((lex.line, value.to_string()))
+        if last {
+            tail = &tok[head.len()..];
+        }
+    }
+    let rest = lex.rest_of_line();
+    let value = if tail.is_empty() {
+        rest
+    } else if rest.is_empty() {
+        tail
+    } else {
+        return Err(at.line(lex.line, format!("'{label}' needs one number, found '{tail} {rest}'")));
     };
-    let (frames_line, value) = header_value(&mut lex, "Frames:", &["Frames:"])?;
+    if value.is_empty() || value.contains(is_blank) {
+        return Err(at.line(lex.line, format!("'{label}' needs one number, found '{value}'")));
+    }
+    Ok((lex.line, value.to_string()))
+}
+
+/// The MOTION header: the frame count (checked against the limits before anything is
+/// allocated for the frames) and the frame time.
+fn read_motion_header(lex: &mut Lexer<'_>, at: At<'_>, n_joints: usize) -> Result<(usize, f64)> {
+    let (frames_line, value) = header_value(lex, at, "Frames:", &["Frames:"])?;
     let frame_count = value
         .parse::<u64>()
-        .map_err(|_| err(frames_line, format!("frame count '{value}' is not a whole number")))?;
-    let n_joints = names.len();
+        .map_err(|_| at.line(frames_line, format!("frame count '{value}' is not a whole number")))?;
     if frame_count > MAX_FRAMES {
-        return Err(err(frames_line, format!("{frame_count} frames exceed the limit of {MAX_FRAMES}")));
+        return Err(at.line(frames_line, format!("{frame_count} frames exceed the limit of {MAX_FRAMES}")));
     }
     if frame_count.saturating_mul(n_joints as u64) > MAX_JOINT_POSES {
-        return Err(err(
+        return Err(at.line(
             frames_line,
             format!(
                 "{frame_count} frames of {n_joints} joints exceed the limit of {MAX_JOINT_POSES} joint poses"
@@ -452,16 +477,29 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
         ));
     }
     let frame_count = frame_count as usize;
-    let (time_line, value) = header_value(&mut lex, "Frame Time:", &["Frame", "Time:"])?;
-    let frame_time =
-        value.parse::<f64>().ok().filter(|t| t.is_finite() && *t > 0.0).ok_or_else(|| {
-            err(time_line, format!("frame time '{value}' is not a positive number of seconds"))
-        })?;
+    let (time_line, value) = header_value(lex, at, "Frame Time:", &["Frame", "Time:"])?;
+    let frame_time = value.parse::<f64>().ok().filter(|t| t.is_finite() && *t > 0.0).ok_or_else(|| {
+        at.line(time_line, format!("frame time '{value}' is not a positive number of seconds"))
+    })?;
+    Ok((frame_count, frame_time))
+}
 
+/// The frame lines: `frame_count` poses, each from one line holding every joint's channels
+/// in joint order. Returns the poses and the number of channels per frame.
+fn read_frames(
+    lex: &mut Lexer<'_>,
+    at: At<'_>,
+    text_len: usize,
+    h: &Hierarchy<'_>,
+    frame_count: usize,
+) -> Result<(Vec<Pose>, usize)> {
+    let err = |line: usize, message: String| at.line(line, message);
+    let (channels, offsets) = (&h.channels, &h.offsets);
+    let n_joints = h.names.len();
     // Column of each joint's first channel.
     let mut columns = Vec::with_capacity(n_joints);
     let mut n_channels = 0;
-    for c in &channels {
+    for c in channels {
         columns.push(n_channels);
         n_channels += c.len;
     }
@@ -497,7 +535,7 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
         frames = vec![bind_pose.clone(); frame_count];
     } else {
         // Each frame takes at least 2 bytes per channel: never reserve more than the file holds.
-        frames = Vec::with_capacity(frame_count.min(text.len() / (2 * n_channels) + 1));
+        frames = Vec::with_capacity(frame_count.min(text_len / (2 * n_channels) + 1));
         let mut values = vec![0.0; n_channels];
         for (i, line) in lex.lines.by_ref() {
             if frames.len() == frame_count {
@@ -529,14 +567,13 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
             frames.push(pose_of(&values));
         }
         if frames.len() < frame_count {
-            return Err(eof(format!(
-                "the file declares {frame_count} frames but holds only {}",
-                frames.len()
-            )));
+            return Err(
+                at.eof(format!("the file declares {frame_count} frames but holds only {}", frames.len()))
+            );
         }
     }
     // Blank lines left over (frames without channels take none).
-    for (i, line) in lex.lines {
+    for (i, line) in lex.lines.by_ref() {
         if let Some(tok) = line.split_ascii_whitespace().next() {
             return Err(err(
                 i + 1,
@@ -544,7 +581,37 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
             ));
         }
     }
+    Ok((frames, n_channels))
+}
 
+/// Reads a BVH file from memory. `name` is used as the path in error messages and gives the
+/// clip's name (its file stem).
+pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)> {
+    let at = At { name };
+    let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    let text = std::str::from_utf8(bytes).map_err(|e| {
+        let valid = e.valid_up_to();
+        let line = bytes[..valid].iter().filter(|&&b| b == b'\n').count() + 1;
+        at.line(line, format!("the file is not valid UTF-8 text (byte {valid})"))
+    })?;
+    let mut lex = Lexer::new(text);
+
+    match lex.token() {
+        Some(tok) if keyword_is(tok, "HIERARCHY") => {}
+        Some(tok) => return Err(at.line(lex.line, format!("expected 'HIERARCHY', found '{tok}'"))),
+        None => return Err(at.eof("the file is empty (expected 'HIERARCHY')".into())),
+    }
+    let hierarchy_line = lex.line;
+    let h = Hierarchy::read(&mut lex, at)?;
+    let motion_line = lex.line;
+    if !lex.rest_of_line().is_empty() {
+        return Err(at.line(motion_line, "unexpected text after MOTION on its line".into()));
+    }
+    let n_joints = h.names.len();
+    let (frame_count, frame_time) = read_motion_header(&mut lex, at, n_joints)?;
+    let (frames, n_channels) = read_frames(&mut lex, at, text.len(), &h, frame_count)?;
+
+    let Hierarchy { names, parents, offsets, channels, end_site_offsets, .. } = h;
     let joints_with_position_channels =
         channels.iter().zip(&parents).filter(|(c, p)| p.is_some() && c.has_position()).count();
     let joints: Vec<Joint> = names
@@ -557,7 +624,7 @@ pub fn read_bvh(bytes: &[u8], name: &str) -> Result<(Skeleton, Clip, BvhReport)>
             bind: Rigid::new(DQuat::IDENTITY, offset),
         })
         .collect();
-    let skeleton = Skeleton::new(joints).map_err(|e| err(hierarchy_line, e.to_string()))?;
+    let skeleton = Skeleton::new(joints).map_err(|e| at.line(hierarchy_line, e.to_string()))?;
     let report = BvhReport {
         joints: n_joints,
         end_sites: end_site_offsets.len(),
