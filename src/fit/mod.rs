@@ -348,7 +348,6 @@ pub fn fit(
         f
     };
     let (excluded, fixed) = (flags(&options.excluded), flags(&options.fixed));
-    let any_fixed = fixed.iter().any(|&f| f);
 
     let param = ShapeParam::new(template);
     let linear = (options.solver == Solver::Linear).then(|| LinearSolver::new(&param));
@@ -360,8 +359,7 @@ pub fn fit(
         PreAlign::None => Similarity::IDENTITY,
         PreAlign::Similarity => prealignment(template, moments, &options.landmarks),
     };
-    let mut x: Vec<DVec3> = template.positions().iter().map(|p| prealign.apply(p.as_dvec3())).collect();
-    let mut similarity = prealign;
+    let x: Vec<DVec3> = template.positions().iter().map(|p| prealign.apply(p.as_dvec3())).collect();
 
     let dataset = DataSet {
         points: &data.points,
@@ -374,206 +372,323 @@ pub fn fit(
         .final_sigma
         .unwrap_or((FINAL_SIGMA_EDGES * mean_edge).max(data_spacing(&data.points, &dataset.tree)));
     let initial_sigma = options.initial_sigma.unwrap_or(0.1 * diag).max(final_sigma);
-    let mut sigmas = vec![initial_sigma];
-    while *sigmas.last().unwrap() * options.anneal_rate > final_sigma {
-        let s = *sigmas.last().unwrap() * options.anneal_rate;
-        sigmas.push(s);
-    }
-    if *sigmas.last().unwrap() > final_sigma {
-        sigmas.push(final_sigma);
-    }
+    let sigmas = annealing_schedule(initial_sigma, final_sigma, options.anneal_rate);
     let planned: u64 = (sigmas.len() as u64 - 1) * options.iterations_per_level as u64
         + options.final_iterations as u64
         + options.refine_iterations as u64
         + 1;
     let tracker = Tracker::new(progress, planned);
 
-    let normal_agreement = (options.normal_agreement > -1.0).then_some(options.normal_agreement);
-    let (mut seconds_matching, mut seconds_solving) = (0.0, 0.0);
-    let mut iterations = 0u32;
-    let mut converged = false;
-    let mut last_move = f64::INFINITY;
-    let mut assignments: Vec<Assignment> = Vec::new();
-    let mut last_stats = (0usize, 0usize);
-    let mut cg_iterations = 0u64;
-    let proximal = linear.as_ref().map_or(0.0, |l| 1e-3 * l.mean_diagonal());
-
+    let annealing = Annealing {
+        template,
+        data,
+        options,
+        dataset: &dataset,
+        param: &param,
+        linear: linear.as_ref(),
+        excluded: &excluded,
+        fixed: &fixed,
+        any_fixed: fixed.iter().any(|&f| f),
+        vertex_mass: &vertex_mass,
+        total_mass,
+        moments,
+        normal_agreement: (options.normal_agreement > -1.0).then_some(options.normal_agreement),
+        proximal: linear.as_ref().map_or(0.0, |l| 1e-3 * l.mean_diagonal()),
+        final_sigma,
+        diag,
+        tracker: &tracker,
+    };
+    let mut state = FitState {
+        x,
+        similarity: prealign,
+        iterations: 0,
+        converged: false,
+        last_move: f64::INFINITY,
+        assignments: Vec::new(),
+        last_stats: (0, 0),
+        cg_iterations: 0,
+        seconds_matching: 0.0,
+        seconds_solving: 0.0,
+    };
     for (level_index, &sigma) in sigmas.iter().enumerate() {
-        let last_level = level_index + 1 == sigmas.len();
+        annealing.level(&mut state, sigma, level_index + 1 == sigmas.len())?;
+    }
+    let refine = annealing.refine(&mut state)?;
+    annealing.report(state, refine, start, sigmas.len() as u32, initial_sigma, prealign)
+}
+
+/// The temperatures of the deterministic annealing: from `initial_sigma` down by `rate` while
+/// above `final_sigma`, ending at `final_sigma` exactly.
+fn annealing_schedule(initial_sigma: f64, final_sigma: f64, rate: f64) -> Vec<f64> {
+    let mut sigmas = vec![initial_sigma];
+    while *sigmas.last().unwrap() * rate > final_sigma {
+        let s = *sigmas.last().unwrap() * rate;
+        sigmas.push(s);
+    }
+    if *sigmas.last().unwrap() > final_sigma {
+        sigmas.push(final_sigma);
+    }
+    sigmas
+}
+
+/// What the fit's iterations read and never change: the template, its shape parameterisation,
+/// the data and the per-vertex flags.
+struct Annealing<'a> {
+    template: &'a Mesh,
+    data: &'a FitData<'a>,
+    options: &'a FitOptions,
+    dataset: &'a DataSet<'a>,
+    param: &'a ShapeParam,
+    linear: Option<&'a LinearSolver>,
+    excluded: &'a [bool],
+    fixed: &'a [bool],
+    any_fixed: bool,
+    vertex_mass: &'a [f64],
+    total_mass: f64,
+    moments: (DVec3, f64),
+    normal_agreement: Option<f64>,
+    proximal: f64,
+    final_sigma: f64,
+    diag: f64,
+    tracker: &'a Tracker<'a>,
+}
+
+/// What the fit's iterations change: the positions, the similarity applied so far, the last
+/// assignment and the counters and clocks for the report.
+struct FitState {
+    x: Vec<DVec3>,
+    similarity: Similarity,
+    iterations: u32,
+    converged: bool,
+    last_move: f64,
+    assignments: Vec<Assignment>,
+    /// Points used and pairs formed by the last matching.
+    last_stats: (usize, usize),
+    cg_iterations: u64,
+    seconds_matching: f64,
+    seconds_solving: f64,
+}
+
+impl Annealing<'_> {
+    /// One temperature of the annealing: up to its iteration budget of match, similarity step
+    /// and vertex update, stopping early when the vertices stop moving (convergence when that
+    /// happens at the last temperature).
+    fn level(&self, state: &mut FitState, sigma: f64, last_level: bool) -> Result<()> {
+        let (options, data, n) = (self.options, self.data, self.template.vertex_count());
         let t0 = Instant::now();
-        let level = (options.matching == Matching::Rpm).then(|| Level::new(&dataset, sigma, total_mass));
-        seconds_matching += t0.elapsed().as_secs_f64();
+        let level =
+            (options.matching == Matching::Rpm).then(|| Level::new(self.dataset, sigma, self.total_mass));
+        state.seconds_matching += t0.elapsed().as_secs_f64();
         let budget = if last_level { options.final_iterations } else { options.iterations_per_level };
         let params = MatchParams {
             sigma,
             support: options.support,
             sinkhorn_iterations: options.sinkhorn_iterations as usize,
-            normal_agreement,
-            excluded: &excluded,
-            vertex_mass: &vertex_mass,
+            normal_agreement: self.normal_agreement,
+            excluded: self.excluded,
+            vertex_mass: self.vertex_mass,
             vertex_slack: options.vertex_slack,
         };
         // Stiffness annealed with the temperature (as TPS-RPM anneals its regulariser): nearly
         // rigid while the assignment is blurred, the paper's E = P + S at the end.
         let shape_weight = if options.anneal_shape_weight {
-            options.shape_weight * (sigma / final_sigma).powi(2)
+            options.shape_weight * (sigma / self.final_sigma).powi(2)
         } else {
             options.shape_weight
         };
         // A wide Gaussian's weighted means lie inside the surface (by about sigma^2 / R), which
         // would shrink the template: scale is fitted only once sigma is small against the data.
-        let with_scale = sigma <= SCALE_SIGMA * moments.1;
+        let with_scale = sigma <= SCALE_SIGMA * self.moments.1;
         for _ in 0..budget {
-            tracker.advance(1)?;
+            self.tracker.advance(1)?;
             let t0 = Instant::now();
-            let normals = vertex_normals(template.triangles(), &x);
-            assignments = match &level {
+            let x = &state.x;
+            let normals = vertex_normals(self.template.triangles(), x);
+            state.assignments = match &level {
                 Some(level) => {
-                    let (a, stats) = matching::softassign(&dataset, level, &x, &normals, &params);
-                    last_stats = (level.indices.len(), stats.pairs);
+                    let (a, stats) = matching::softassign(self.dataset, level, x, &normals, &params);
+                    state.last_stats = (level.indices.len(), stats.pairs);
                     a
                 }
                 None => {
-                    last_stats = (data.len(), 0);
-                    let mut a = matching::closest_points(&dataset, &x, &normals, &params);
+                    state.last_stats = (data.len(), 0);
+                    let mut a = matching::closest_points(self.dataset, x, &normals, &params);
                     if options.matching == Matching::Symmetric {
-                        matching::add_data_pulls(&dataset, &x, &params, &mut a);
+                        matching::add_data_pulls(self.dataset, x, &params, &mut a);
                     }
                     a
                 }
             };
-            seconds_matching += t0.elapsed().as_secs_f64();
+            state.seconds_matching += t0.elapsed().as_secs_f64();
             let t0 = Instant::now();
-            let before = x.clone();
-            if options.similarity_steps && !any_fixed {
-                let step = similarity_step(&x, &assignments, options, with_scale);
+            let before = state.x.clone();
+            if options.similarity_steps && !self.any_fixed {
+                let step = similarity_step(&state.x, &state.assignments, options, with_scale);
                 if let Some(step) = step {
-                    for p in &mut x {
+                    for p in &mut state.x {
                         *p = step.apply(*p);
                     }
-                    similarity = step.compose(&similarity);
+                    state.similarity = step.compose(&state.similarity);
                 }
             }
-            let springs = springs(&assignments, options, n);
-            x = match &linear {
-                Some(solver) => {
-                    let weights = SolveWeights {
-                        shape_weight,
-                        proximal: proximal * shape_weight,
-                        tolerance: FIT_CG_TOLERANCE,
-                    };
-                    let (next, used_iterations) = solver.solve(&param, &springs, &fixed, &x, &weights);
-                    cg_iterations += used_iterations as u64;
-                    next
-                }
-                None => {
-                    let mut y = x.clone();
-                    for _ in 0..options.gradient_steps {
-                        y = solve::gradient_step(
-                            &param,
-                            shape_weight,
-                            &springs,
-                            &fixed,
-                            options.gradient_step,
-                            &y,
-                        );
-                    }
-                    y
-                }
-            };
-            seconds_solving += t0.elapsed().as_secs_f64();
-            iterations += 1;
-            last_move =
-                (x.iter().zip(&before).map(|(a, b)| a.distance_squared(*b)).sum::<f64>() / n as f64).sqrt();
-            if !last_move.is_finite() {
+            let springs = springs(&state.assignments, options, n);
+            state.x = self.update_vertices(state, &springs, shape_weight);
+            state.seconds_solving += t0.elapsed().as_secs_f64();
+            state.iterations += 1;
+            state.last_move = (state.x.iter().zip(&before).map(|(a, b)| a.distance_squared(*b)).sum::<f64>()
+                / n as f64)
+                .sqrt();
+            if !state.last_move.is_finite() {
                 return Err(Error::InvalidArgument(
                     "the fit diverged (non-finite positions); lower the weights or the step".into(),
                 ));
             }
-            if last_move <= options.tolerance * diag {
+            if state.last_move <= options.tolerance * self.diag {
                 if last_level {
-                    converged = true;
+                    state.converged = true;
                 }
                 break;
             }
         }
+        Ok(())
     }
 
-    // Landmarked vertices stay where their springs put them: the user placed them.
-    let mut frozen: Vec<bool> = fixed.iter().zip(&excluded).map(|(f, e)| *f || *e).collect();
-    for l in &options.landmarks {
-        frozen[l.vertex as usize] = true;
+    /// The vertex update for fixed springs: the sparse linear solve, or explicit gradient steps
+    /// (eq 4).
+    fn update_vertices(&self, state: &mut FitState, springs: &Springs, shape_weight: f64) -> Vec<DVec3> {
+        let x = &state.x;
+        match self.linear {
+            Some(solver) => {
+                let weights = SolveWeights {
+                    shape_weight,
+                    proximal: self.proximal * shape_weight,
+                    tolerance: FIT_CG_TOLERANCE,
+                };
+                let (next, used_iterations) = solver.solve(self.param, springs, self.fixed, x, &weights);
+                state.cg_iterations += used_iterations as u64;
+                next
+            }
+            None => {
+                let mut y = x.clone();
+                for _ in 0..self.options.gradient_steps {
+                    y = solve::gradient_step(
+                        self.param,
+                        shape_weight,
+                        springs,
+                        self.fixed,
+                        self.options.gradient_step,
+                        &y,
+                    );
+                }
+                y
+            }
+        }
     }
-    let refine_params = refine::RefineParams {
-        triangles: template.triangles(),
-        points: &data.points,
-        normals: data.normals.as_deref(),
-        frozen: &frozen,
-        iterations: options.refine_iterations,
-        reach: options.support * final_sigma,
-        stiffness: options.refine_stiffness,
-        max_step: final_sigma,
-    };
-    let t0 = Instant::now();
-    let refine = if options.refine_iterations > 0 {
-        refine::refine_to_data_planes(&mut x, &refine_params, &|| tracker.advance(1))?
-    } else {
-        RefineReport::default()
-    };
-    seconds_solving += t0.elapsed().as_secs_f64();
 
-    let data_energy: f64 =
-        assignments.iter().zip(&x).map(|(a, &xi)| a.weight * xi.distance_squared(a.target) + a.spread).sum();
-    let landmark_sq: Vec<f64> =
-        options.landmarks.iter().map(|l| x[l.vertex as usize].distance_squared(l.target)).collect();
-    let landmark_energy = options.landmark_weight * landmark_sq.iter().fold(0.0, |a, b| a + b);
-    let landmark_rms = if landmark_sq.is_empty() {
-        0.0
-    } else {
-        (landmark_sq.iter().sum::<f64>() / landmark_sq.len() as f64).sqrt()
-    };
-    let shape_energy = param.energy(&x);
-    let drift = param.drift(&x);
-    let fitted = fitted_mesh(template, &x)?;
-    let t0 = Instant::now();
-    let metro = match &options.metro {
-        Some(metro_options) => Some(match data.mesh {
-            Some(mesh) => crate::metro::metro(&fitted, mesh, metro_options, None)?,
-            None => crate::metro::metro_points(&fitted, &data.points, &dataset.tree, metro_options, None)?,
-        }),
-        None => None,
-    };
-    let seconds_metro = t0.elapsed().as_secs_f64();
-    tracker.finish()?;
-    let report = FitReport {
-        iterations,
-        levels: sigmas.len() as u32,
-        converged,
-        last_move,
-        diagonal: diag,
-        initial_sigma,
-        final_sigma,
-        prealign,
-        similarity,
-        data_energy,
-        shape_energy,
-        landmark_energy,
-        landmark_rms,
-        matched_vertices: assignments.iter().filter(|a| a.weight > 0.0).count(),
-        points_used: last_stats.0,
-        pairs: last_stats.1,
-        drift,
-        refine,
-        metro,
-        fallback_corners: param.fallback_corners,
-        degenerate_frames: param.degenerate_frames,
-        cg_iterations,
-        seconds: start.elapsed().as_secs_f64(),
-        seconds_matching,
-        seconds_solving,
-        seconds_metro,
-    };
-    Ok((fitted, report))
+    /// The final refinement to the data's tangent planes (landmarked, fixed and excluded
+    /// vertices stay put).
+    fn refine(&self, state: &mut FitState) -> Result<RefineReport> {
+        let (options, data) = (self.options, self.data);
+        // Landmarked vertices stay where their springs put them: the user placed them.
+        let mut frozen: Vec<bool> = self.fixed.iter().zip(self.excluded).map(|(f, e)| *f || *e).collect();
+        for l in &options.landmarks {
+            frozen[l.vertex as usize] = true;
+        }
+        let refine_params = refine::RefineParams {
+            triangles: self.template.triangles(),
+            points: &data.points,
+            normals: data.normals.as_deref(),
+            frozen: &frozen,
+            iterations: options.refine_iterations,
+            reach: options.support * self.final_sigma,
+            stiffness: options.refine_stiffness,
+            max_step: self.final_sigma,
+        };
+        let t0 = Instant::now();
+        let refine = if options.refine_iterations > 0 {
+            refine::refine_to_data_planes(&mut state.x, &refine_params, &|| self.tracker.advance(1))?
+        } else {
+            RefineReport::default()
+        };
+        state.seconds_solving += t0.elapsed().as_secs_f64();
+        Ok(refine)
+    }
+
+    /// The fitted mesh and its report: the energies at the end, Metro to the data, the
+    /// counters and the clocks (`start` is when the fit began).
+    fn report(
+        &self,
+        state: FitState,
+        refine: RefineReport,
+        start: Instant,
+        levels: u32,
+        initial_sigma: f64,
+        prealign: Similarity,
+    ) -> Result<(Mesh, FitReport)> {
+        let (options, data, param) = (self.options, self.data, self.param);
+        let FitState { x, assignments, .. } = &state;
+        let data_energy: f64 = assignments
+            .iter()
+            .zip(x)
+            .map(|(a, &xi)| a.weight * xi.distance_squared(a.target) + a.spread)
+            .sum();
+        let landmark_sq: Vec<f64> =
+            options.landmarks.iter().map(|l| x[l.vertex as usize].distance_squared(l.target)).collect();
+        let landmark_energy = options.landmark_weight * landmark_sq.iter().fold(0.0, |a, b| a + b);
+        let landmark_rms = if landmark_sq.is_empty() {
+            0.0
+        } else {
+            (landmark_sq.iter().sum::<f64>() / landmark_sq.len() as f64).sqrt()
+        };
+        let shape_energy = param.energy(x);
+        let drift = param.drift(x);
+        let fitted = fitted_mesh(self.template, x)?;
+        let t0 = Instant::now();
+        let metro = match &options.metro {
+            Some(metro_options) => Some(match data.mesh {
+                Some(mesh) => crate::metro::metro(&fitted, mesh, metro_options, None)?,
+                None => crate::metro::metro_points(
+                    &fitted,
+                    &data.points,
+                    &self.dataset.tree,
+                    metro_options,
+                    None,
+                )?,
+            }),
+            None => None,
+        };
+        let seconds_metro = t0.elapsed().as_secs_f64();
+        self.tracker.finish()?;
+        let report = FitReport {
+            iterations: state.iterations,
+            levels,
+            converged: state.converged,
+            last_move: state.last_move,
+            diagonal: self.diag,
+            initial_sigma,
+            final_sigma: self.final_sigma,
+            prealign,
+            similarity: state.similarity,
+            data_energy,
+            shape_energy,
+            landmark_energy,
+            landmark_rms,
+            matched_vertices: assignments.iter().filter(|a| a.weight > 0.0).count(),
+            points_used: state.last_stats.0,
+            pairs: state.last_stats.1,
+            drift,
+            refine,
+            metro,
+            fallback_corners: param.fallback_corners,
+            degenerate_frames: param.degenerate_frames,
+            cg_iterations: state.cg_iterations,
+            seconds: start.elapsed().as_secs_f64(),
+            seconds_matching: state.seconds_matching,
+            seconds_solving: state.seconds_solving,
+            seconds_metro,
+        };
+        Ok((fitted, report))
+    }
 }
 
 /// Default final sigma, in template mean edge lengths.
