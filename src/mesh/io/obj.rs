@@ -142,185 +142,268 @@ fn keyword(line: &[u8]) -> (&[u8], &[u8]) {
 /// Reads an OBJ file from memory. `name` is used as the path in error messages.
 pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
     let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
-    let err = |line: usize, message: String| parse_error(name, format!("line {line}"), message);
-
-    let mut positions: Vec<Vec3> = Vec::new();
-    let mut uvs: Vec<Vec2> = Vec::new();
-    let mut normals: Vec<Vec3> = Vec::new();
-    // Three corners per kept triangle.
-    let mut corners: Vec<Corner> = Vec::new();
-    let mut face: Vec<Corner> = Vec::new();
-    let mut forward: Vec<Forward> = Vec::new();
-    let mut report = LoadReport { format: Format::Obj, ..LoadReport::default() };
-    let mut faces = 0usize;
-
-    for (i, raw) in bytes.split(|&b| b == b'\n').enumerate() {
-        let line_no = i + 1;
-        let (kw, rest) = keyword(raw);
-        if !matches!(kw, b"v" | b"vt" | b"vn" | b"f") {
-            continue; // comments, o, g, s, usemtl, mtllib, l, p, vp, curves, ...
-        }
-        let rest = std::str::from_utf8(rest)
-            .map_err(|_| err(line_no, "statement is not valid UTF-8 text".to_string()))?;
-        match kw {
-            b"v" => positions.push(parse3(rest, "v").map_err(|m| err(line_no, m))?),
-            b"vn" => normals.push(parse3(rest, "vn").map_err(|m| err(line_no, m))?),
-            b"vt" => {
-                let mut it = rest.split_ascii_whitespace();
-                let u = parse_coord(it.next(), "vt", 1, 0).map_err(|m| err(line_no, m))?;
-                let v = match it.next() {
-                    None => 0.0,
-                    tok => parse_coord(tok, "vt", 2, 1).map_err(|m| err(line_no, m))?,
-                };
-                uvs.push(Vec2::new(u, v));
-            }
-            _ => {
-                let f = faces;
-                faces += 1;
-                face.clear();
-                for (c, tok) in rest.split_ascii_whitespace().enumerate() {
-                    let mut parts = tok.split('/');
-                    let v_text = parts.next().unwrap_or_default();
-                    let vt_text = parts.next().unwrap_or_default();
-                    let vn_text = parts.next().unwrap_or_default();
-                    if v_text.is_empty() || parts.next().is_some() {
-                        return Err(err(
-                            line_no,
-                            format!(
-                                "face {f} corner {c}: malformed corner '{tok}' (expected v, v/vt, v//vn or v/vt/vn)"
-                            ),
-                        ));
-                    }
-                    let mut one = |text: &str, count: usize, stream: Stream| {
-                        if text.is_empty() {
-                            return Ok(NONE);
-                        }
-                        let (index, check_later) =
-                            resolve(text, count, stream, f, c).map_err(|m| err(line_no, m))?;
-                        if check_later {
-                            forward.push(Forward {
-                                line: line_no,
-                                face: f,
-                                corner: c,
-                                stream,
-                                index: i64::from(index) + 1,
-                            });
-                        }
-                        Ok::<u32, Error>(index)
-                    };
-                    let v = one(v_text, positions.len(), Stream::Position)?;
-                    let vt = one(vt_text, uvs.len(), Stream::Uv)?;
-                    let vn = one(vn_text, normals.len(), Stream::Normal)?;
-                    face.push(Corner { v, vt, vn });
-                }
-                push_fan(&face, |c| c.v, &mut report, |t| corners.extend_from_slice(&t));
-            }
-        }
-    }
-
-    for fw in &forward {
-        let count = match fw.stream {
-            Stream::Position => positions.len(),
-            Stream::Uv => uvs.len(),
-            Stream::Normal => normals.len(),
-        };
-        if fw.index > count as i64 {
-            return Err(err(fw.line, out_of_range(fw.face, fw.corner, fw.stream, fw.index, count)));
-        }
-    }
-    if corners.is_empty() {
+    let obj = ObjStatements::read(bytes, name)?;
+    obj.check_forward_indices(name)?;
+    if obj.corners.is_empty() {
         return Err(parse_error(
             name,
             "end of file",
             format!(
-                "no usable triangles ({} vertices, {faces} faces, {} dropped faces, {} dropped triangles)",
-                positions.len(),
-                report.dropped_faces,
-                report.dropped_triangles
+                "no usable triangles ({} vertices, {} faces, {} dropped faces, {} dropped triangles)",
+                obj.positions.len(),
+                obj.faces,
+                obj.report.dropped_faces,
+                obj.report.dropped_triangles
             ),
         ));
     }
+    obj.into_mesh(name)
+}
 
-    let use_vt = corners.iter().all(|c| c.vt != NONE);
-    let use_vn = corners.iter().all(|c| c.vn != NONE);
-    if !use_vt && corners.iter().any(|c| c.vt != NONE) {
-        report.dropped_attributes.push("uvs");
-    }
-    if !use_vn && corners.iter().any(|c| c.vn != NONE) {
-        report.dropped_attributes.push("normals");
-    }
-    // Indices were all checked above; this keeps the assembly panic-free regardless.
-    let internal = || parse_error(name, "end of file", "internal error: face index out of range");
-    let fetch2 = |v: &[Vec2], i: u32| v.get(i as usize).copied().ok_or_else(internal);
-    let fetch3 = |v: &[Vec3], i: u32| v.get(i as usize).copied().ok_or_else(internal);
+/// The statements of an OBJ file that make a mesh (`v`, `vt`, `vn`, `f`), as read in file
+/// order, with faces triangulated as fans.
+struct ObjStatements {
+    positions: Vec<Vec3>,
+    uvs: Vec<Vec2>,
+    normals: Vec<Vec3>,
+    /// Three corners per kept triangle.
+    corners: Vec<Corner>,
+    /// The face being read (kept to reuse its allocation).
+    face: Vec<Corner>,
+    forward: Vec<Forward>,
+    report: LoadReport,
+    faces: usize,
+}
 
-    if !use_vt && !use_vn {
-        let triangles = corners.chunks_exact(3).map(|t| [t[0].v, t[1].v, t[2].v]).collect();
-        return Ok((Mesh::new(positions, triangles)?, report));
-    }
-    if !use_vt {
-        uvs.clear();
-    }
-    if !use_vn {
-        normals.clear();
-    }
-    let masked = |c: &Corner| Corner {
-        v: c.v,
-        vt: if use_vt { c.vt } else { NONE },
-        vn: if use_vn { c.vn } else { NONE },
-    };
+/// The error at `line N` of file `name`.
+fn line_error(name: &str, line: usize, message: String) -> Error {
+    parse_error(name, format!("line {line}"), message)
+}
 
-    // File order, if each position has a single (vt, vn) pair (no seams).
-    let n = positions.len();
-    let mut assigned: Vec<Option<(u32, u32)>> = vec![None; n];
-    let mut consistent = true;
-    let mut identity = true;
-    for c in corners.iter().map(masked) {
-        let Some(slot) = assigned.get_mut(c.v as usize) else {
-            return Err(internal());
+/// The assembly's guard: indices were all checked while reading, so this never happens.
+fn internal_error(name: &str) -> Error {
+    parse_error(name, "end of file", "internal error: face index out of range")
+}
+
+/// Element `i` of an attribute list, with the assembly's guard against a bad index.
+fn fetch<T: Copy>(v: &[T], i: u32, name: &str) -> Result<T> {
+    v.get(i as usize).copied().ok_or_else(|| internal_error(name))
+}
+
+/// A corner with the attributes not used by the mesh set to NONE.
+fn masked(c: &Corner, use_vt: bool, use_vn: bool) -> Corner {
+    Corner { v: c.v, vt: if use_vt { c.vt } else { NONE }, vn: if use_vn { c.vn } else { NONE } }
+}
+
+impl ObjStatements {
+    fn read(bytes: &[u8], name: &str) -> Result<ObjStatements> {
+        let err = |line: usize, message: String| line_error(name, line, message);
+        let mut obj = ObjStatements {
+            positions: Vec::new(),
+            uvs: Vec::new(),
+            normals: Vec::new(),
+            corners: Vec::new(),
+            face: Vec::new(),
+            forward: Vec::new(),
+            report: LoadReport { format: Format::Obj, ..LoadReport::default() },
+            faces: 0,
         };
-        match slot {
-            None => *slot = Some((c.vt, c.vn)),
-            Some(pair) if *pair == (c.vt, c.vn) => {}
-            Some(_) => {
-                consistent = false;
-                break;
+        for (i, raw) in bytes.split(|&b| b == b'\n').enumerate() {
+            let line_no = i + 1;
+            let (kw, rest) = keyword(raw);
+            if !matches!(kw, b"v" | b"vt" | b"vn" | b"f") {
+                continue; // comments, o, g, s, usemtl, mtllib, l, p, vp, curves, ...
+            }
+            let rest = std::str::from_utf8(rest)
+                .map_err(|_| err(line_no, "statement is not valid UTF-8 text".to_string()))?;
+            match kw {
+                b"v" => obj.positions.push(parse3(rest, "v").map_err(|m| err(line_no, m))?),
+                b"vn" => obj.normals.push(parse3(rest, "vn").map_err(|m| err(line_no, m))?),
+                b"vt" => {
+                    let mut it = rest.split_ascii_whitespace();
+                    let u = parse_coord(it.next(), "vt", 1, 0).map_err(|m| err(line_no, m))?;
+                    let v = match it.next() {
+                        None => 0.0,
+                        tok => parse_coord(tok, "vt", 2, 1).map_err(|m| err(line_no, m))?,
+                    };
+                    obj.uvs.push(Vec2::new(u, v));
+                }
+                _ => obj.read_face(rest, line_no, name)?,
             }
         }
-        identity &= (!use_vt || c.vt == c.v) && (!use_vn || c.vn == c.v);
+        Ok(obj)
     }
-    if consistent {
-        for (i, slot) in assigned.iter_mut().enumerate() {
-            if slot.is_none() {
-                let fits = (!use_vt || i < uvs.len()) && (!use_vn || i < normals.len());
-                match u32::try_from(i) {
-                    Ok(i) if identity && fits && i != NONE => {
-                        *slot = Some((if use_vt { i } else { NONE }, if use_vn { i } else { NONE }));
-                    }
-                    _ => {
-                        consistent = false;
-                        break;
+
+    /// An `f` statement: its corners `v`, `v/vt`, `v//vn` or `v/vt/vn`, triangulated as a fan.
+    fn read_face(&mut self, rest: &str, line_no: usize, name: &str) -> Result<()> {
+        let err = |line: usize, message: String| line_error(name, line, message);
+        let f = self.faces;
+        self.faces += 1;
+        self.face.clear();
+        for (c, tok) in rest.split_ascii_whitespace().enumerate() {
+            let mut parts = tok.split('/');
+            let v_text = parts.next().unwrap_or_default();
+            let vt_text = parts.next().unwrap_or_default();
+            let vn_text = parts.next().unwrap_or_default();
+            if v_text.is_empty() || parts.next().is_some() {
+                return Err(err(
+                    line_no,
+                    format!(
+                        "face {f} corner {c}: malformed corner '{tok}' (expected v, v/vt, v//vn or v/vt/vn)"
+                    ),
+                ));
+            }
+            let forward = &mut self.forward;
+            let mut one = |text: &str, count: usize, stream: Stream| {
+                if text.is_empty() {
+                    return Ok(NONE);
+                }
+                let (index, check_later) = resolve(text, count, stream, f, c).map_err(|m| err(line_no, m))?;
+                if check_later {
+                    forward.push(Forward {
+                        line: line_no,
+                        face: f,
+                        corner: c,
+                        stream,
+                        index: i64::from(index) + 1,
+                    });
+                }
+                Ok::<u32, Error>(index)
+            };
+            let v = one(v_text, self.positions.len(), Stream::Position)?;
+            let vt = one(vt_text, self.uvs.len(), Stream::Uv)?;
+            let vn = one(vn_text, self.normals.len(), Stream::Normal)?;
+            self.face.push(Corner { v, vt, vn });
+        }
+        let corners = &mut self.corners;
+        push_fan(&self.face, |c| c.v, &mut self.report, |t| corners.extend_from_slice(&t));
+        Ok(())
+    }
+
+    /// Indices beyond the elements defined when they were used, against the final counts.
+    fn check_forward_indices(&self, name: &str) -> Result<()> {
+        for fw in &self.forward {
+            let count = match fw.stream {
+                Stream::Position => self.positions.len(),
+                Stream::Uv => self.uvs.len(),
+                Stream::Normal => self.normals.len(),
+            };
+            if fw.index > count as i64 {
+                return Err(line_error(
+                    name,
+                    fw.line,
+                    out_of_range(fw.face, fw.corner, fw.stream, fw.index, count),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The mesh: UVs and normals kept only if every corner has them; the file's vertex order
+    /// when each position has a single (vt, vn) pair, otherwise one vertex per distinct
+    /// corner in order of first use.
+    fn into_mesh(mut self, name: &str) -> Result<(Mesh, LoadReport)> {
+        let corners = &self.corners;
+        let use_vt = corners.iter().all(|c| c.vt != NONE);
+        let use_vn = corners.iter().all(|c| c.vn != NONE);
+        if !use_vt && corners.iter().any(|c| c.vt != NONE) {
+            self.report.dropped_attributes.push("uvs");
+        }
+        if !use_vn && corners.iter().any(|c| c.vn != NONE) {
+            self.report.dropped_attributes.push("normals");
+        }
+        if !use_vt && !use_vn {
+            let triangles = corners.chunks_exact(3).map(|t| [t[0].v, t[1].v, t[2].v]).collect();
+            return Ok((Mesh::new(self.positions, triangles)?, self.report));
+        }
+        if !use_vt {
+            self.uvs.clear();
+        }
+        if !use_vn {
+            self.normals.clear();
+        }
+
+        let (assigned, consistent) = self.file_order(use_vt, use_vn, name)?;
+        let (out_positions, out_uvs, out_normals, triangles) = if consistent {
+            let n = self.positions.len();
+            let mut out_uvs = Vec::with_capacity(if use_vt { n } else { 0 });
+            let mut out_normals = Vec::with_capacity(if use_vn { n } else { 0 });
+            for &(vt, vn) in assigned.iter().flatten() {
+                if use_vt {
+                    out_uvs.push(fetch(&self.uvs, vt, name)?);
+                }
+                if use_vn {
+                    out_normals.push(fetch(&self.normals, vn, name)?);
+                }
+            }
+            let triangles = self.corners.chunks_exact(3).map(|t| [t[0].v, t[1].v, t[2].v]).collect();
+            (self.positions, out_uvs, out_normals, triangles)
+        } else {
+            drop(assigned);
+            self.weld_corners(use_vt, use_vn, name)?
+        };
+
+        let mut mesh = Mesh::new(out_positions, triangles)?;
+        if use_vt {
+            mesh = mesh.with_uvs(out_uvs)?;
+        }
+        if use_vn {
+            mesh = mesh.with_normals(out_normals)?;
+        }
+        Ok((mesh, self.report))
+    }
+
+    /// File order, if each position has a single (vt, vn) pair (no seams): the pair of each
+    /// position, and whether that holds. Positions no face uses can keep their place only when
+    /// every corner's vt and vn equal its v (then each unused position takes its own).
+    #[allow(clippy::type_complexity)]
+    fn file_order(&self, use_vt: bool, use_vn: bool, name: &str) -> Result<(Vec<Option<(u32, u32)>>, bool)> {
+        let n = self.positions.len();
+        let mut assigned: Vec<Option<(u32, u32)>> = vec![None; n];
+        let mut consistent = true;
+        let mut identity = true;
+        for c in self.corners.iter().map(|c| masked(c, use_vt, use_vn)) {
+            let Some(slot) = assigned.get_mut(c.v as usize) else {
+                return Err(internal_error(name));
+            };
+            match slot {
+                None => *slot = Some((c.vt, c.vn)),
+                Some(pair) if *pair == (c.vt, c.vn) => {}
+                Some(_) => {
+                    consistent = false;
+                    break;
+                }
+            }
+            identity &= (!use_vt || c.vt == c.v) && (!use_vn || c.vn == c.v);
+        }
+        if consistent {
+            for (i, slot) in assigned.iter_mut().enumerate() {
+                if slot.is_none() {
+                    let fits = (!use_vt || i < self.uvs.len()) && (!use_vn || i < self.normals.len());
+                    match u32::try_from(i) {
+                        Ok(i) if identity && fits && i != NONE => {
+                            *slot = Some((if use_vt { i } else { NONE }, if use_vn { i } else { NONE }));
+                        }
+                        _ => {
+                            consistent = false;
+                            break;
+                        }
                     }
                 }
             }
         }
+        Ok((assigned, consistent))
     }
 
-    let (out_positions, out_uvs, out_normals, triangles) = if consistent {
-        let mut out_uvs = Vec::with_capacity(if use_vt { n } else { 0 });
-        let mut out_normals = Vec::with_capacity(if use_vn { n } else { 0 });
-        for &(vt, vn) in assigned.iter().flatten() {
-            if use_vt {
-                out_uvs.push(fetch2(&uvs, vt)?);
-            }
-            if use_vn {
-                out_normals.push(fetch3(&normals, vn)?);
-            }
-        }
-        let triangles = corners.chunks_exact(3).map(|t| [t[0].v, t[1].v, t[2].v]).collect();
-        (positions, out_uvs, out_normals, triangles)
-    } else {
-        drop(assigned);
+    /// One vertex per distinct (v, vt, vn) corner, numbered in order of first use.
+    #[allow(clippy::type_complexity)]
+    fn weld_corners(
+        &self,
+        use_vt: bool,
+        use_vn: bool,
+        name: &str,
+    ) -> Result<(Vec<Vec3>, Vec<Vec2>, Vec<Vec3>, Vec<[u32; 3]>)> {
+        let corners = &self.corners;
         let mut map: HashMap<Corner, u32> = HashMap::with_capacity(corners.len() / 4);
         let mut out_positions = Vec::new();
         let mut out_uvs = Vec::new();
@@ -329,18 +412,18 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
         for t in corners.chunks_exact(3) {
             let mut tri = [0u32; 3];
             for (slot, c) in tri.iter_mut().zip(t) {
-                let key = masked(c);
+                let key = masked(c, use_vt, use_vn);
                 *slot = match map.get(&key) {
                     Some(&i) => i,
                     None => {
                         let i = u32::try_from(out_positions.len())
                             .map_err(|_| Error::TooLarge { what: "vertex", count: out_positions.len() })?;
-                        out_positions.push(fetch3(&positions, key.v)?);
+                        out_positions.push(fetch(&self.positions, key.v, name)?);
                         if use_vt {
-                            out_uvs.push(fetch2(&uvs, key.vt)?);
+                            out_uvs.push(fetch(&self.uvs, key.vt, name)?);
                         }
                         if use_vn {
-                            out_normals.push(fetch3(&normals, key.vn)?);
+                            out_normals.push(fetch(&self.normals, key.vn, name)?);
                         }
                         map.insert(key, i);
                         i
@@ -349,17 +432,8 @@ pub fn read_obj(bytes: &[u8], name: &str) -> Result<(Mesh, LoadReport)> {
             }
             triangles.push(tri);
         }
-        (out_positions, out_uvs, out_normals, triangles)
-    };
-
-    let mut mesh = Mesh::new(out_positions, triangles)?;
-    if use_vt {
-        mesh = mesh.with_uvs(out_uvs)?;
+        Ok((out_positions, out_uvs, out_normals, triangles))
     }
-    if use_vn {
-        mesh = mesh.with_normals(out_normals)?;
-    }
-    Ok((mesh, report))
 }
 
 /// Writes `mesh` as OBJ: `v` lines, then `vt` and `vn` when present, then one `f` per triangle
