@@ -218,8 +218,49 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
             referenced[v as usize] = true;
         }
     }
+    let (comp_vertex, mut summaries) = components(tris, &referenced);
+    let edge_classes = classify_edges(&edges, &comp_vertex, &mut summaries);
+    let non_manifold_vertices = non_manifold_vertices(tris, &edges, &comp_vertex, &mut summaries);
+    mark_non_orientable(tris, &edges, &comp_vertex, &mut summaries);
+    let genus = component_genera(&mut summaries);
 
-    // Components over vertices, through triangles.
+    let (bbox_min, bbox_max) = mesh.bbox();
+    let diagonal = (bbox_max - bbox_min).length();
+    let (area, zero_area_triangles) = area_and_zero_area_triangles(mesh, diagonal);
+    let duplicate_triangles = duplicate_triangles(tris);
+
+    let referenced_count = referenced.iter().filter(|&&r| r).count();
+    TopologyReport {
+        vertices: nv,
+        triangles: tris.len(),
+        unreferenced_vertices: nv - referenced_count,
+        edges: edges.len(),
+        boundary_edges: edge_classes.boundary_edges,
+        boundary_loops: edge_classes.boundary_loops,
+        non_manifold_edges: edge_classes.non_manifold_edges,
+        non_manifold_vertices,
+        inconsistent_edges: edge_classes.inconsistent_edges,
+        consistently_oriented: edge_classes.inconsistent_edges == 0,
+        orientable: summaries.iter().all(|s| s.orientable),
+        zero_area_triangles,
+        duplicate_triangles,
+        components: summaries.len(),
+        closed_components: summaries.iter().filter(|s| s.boundary_loops == 0).count(),
+        euler_characteristic: referenced_count as i64 - edges.len() as i64 + tris.len() as i64,
+        genus,
+        bbox_min,
+        bbox_max,
+        diagonal,
+        area,
+        component_summaries: summaries,
+    }
+}
+
+/// Components over the referenced vertices, through triangles, numbered in order of their
+/// first vertex: each vertex's component (u32::MAX when unreferenced) and each component's
+/// vertex and triangle counts (the rest is filled in by the later passes).
+fn components(tris: &[[u32; 3]], referenced: &[bool]) -> (Vec<u32>, Vec<ComponentSummary>) {
+    let nv = referenced.len();
     let mut comp_uf = UnionFind::new(nv);
     for tri in tris {
         comp_uf.union(tri[0], tri[1]);
@@ -259,8 +300,22 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
     for tri in tris {
         summaries[comp_vertex[tri[0] as usize] as usize].triangles += 1;
     }
+    (comp_vertex, summaries)
+}
 
-    // Edge classes, boundary graph, orientation consistency.
+/// The counts of [`classify_edges`].
+struct EdgeClasses {
+    boundary_edges: usize,
+    non_manifold_edges: usize,
+    inconsistent_edges: usize,
+    boundary_loops: usize,
+}
+
+/// Edge classes (boundary: one use; manifold: two, consistent when traversed in opposite
+/// directions; non-manifold: more), and the boundary loops as components of the boundary
+/// graph. Counts edges, loops and non-manifold edges per component too.
+fn classify_edges(edges: &EdgeTable, comp_vertex: &[u32], summaries: &mut [ComponentSummary]) -> EdgeClasses {
+    let nv = comp_vertex.len();
     let mut boundary_edges = 0;
     let mut non_manifold_edges = 0;
     let mut inconsistent_edges = 0;
@@ -296,19 +351,37 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
             summaries[comp_vertex[v] as usize].boundary_loops += 1;
         }
     }
+    EdgeClasses { boundary_edges, non_manifold_edges, inconsistent_edges, boundary_loops }
+}
 
-    // Vertex fans: incident triangles joined through manifold edges at that vertex.
+/// Vertex fans: incident triangles joined through manifold edges at that vertex. A vertex
+/// with more than one fan is non-manifold (and so is its component).
+fn non_manifold_vertices(
+    tris: &[[u32; 3]],
+    edges: &EdgeTable,
+    comp_vertex: &[u32],
+    summaries: &mut [ComponentSummary],
+) -> usize {
+    let nv = comp_vertex.len();
     let incidence = Incidence::new(tris, nv);
     let mut non_manifold_vertices = 0;
     let mut local: Vec<u32> = Vec::new();
     for v in 0..nv {
-        if incidence.fans(v, tris, &edges, &mut local) > 1 {
+        if incidence.fans(v, tris, edges, &mut local) > 1 {
             non_manifold_vertices += 1;
             summaries[comp_vertex[v] as usize].manifold = false;
         }
     }
+    non_manifold_vertices
+}
 
-    // Orientability: propagate a flip bit across manifold edges; a contradiction means none.
+/// Orientability: propagate a flip bit across manifold edges; a contradiction means none.
+fn mark_non_orientable(
+    tris: &[[u32; 3]],
+    edges: &EdgeTable,
+    comp_vertex: &[u32],
+    summaries: &mut [ComponentSummary],
+) {
     let mut flip: Vec<i8> = vec![-1; tris.len()];
     let mut stack = Vec::new();
     for seed in 0..tris.len() {
@@ -338,9 +411,13 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
             }
         }
     }
+}
 
+/// Each component's Euler characteristic and, when it is an orientable manifold, its genus
+/// from V - E + F = 2 - 2g - b. Returns the sum of the genera, if every component has one.
+fn component_genera(summaries: &mut [ComponentSummary]) -> Option<i64> {
     let mut genus_sum = Some(0i64);
-    for s in &mut summaries {
+    for s in summaries {
         s.euler_characteristic = s.vertices as i64 - s.edges as i64 + s.triangles as i64;
         if s.manifold && s.orientable {
             let g2 = 2 - s.euler_characteristic - s.boundary_loops as i64;
@@ -351,19 +428,27 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
             _ => None,
         };
     }
+    genus_sum
+}
 
-    let (bbox_min, bbox_max) = mesh.bbox();
-    let diagonal = (bbox_max - bbox_min).length();
+/// The total area, summed in triangle order, and the triangles of area at most
+/// 1e-14 diagonal².
+fn area_and_zero_area_triangles(mesh: &Mesh, diagonal: f64) -> (f64, usize) {
     let degenerate_area = 1e-14 * diagonal * diagonal;
     let mut area = 0.0;
     let mut zero_area_triangles = 0;
-    for t in 0..tris.len() {
+    for t in 0..mesh.triangle_count() {
         let a = mesh.triangle_area(t);
         area += a;
         if a <= degenerate_area {
             zero_area_triangles += 1;
         }
     }
+    (area, zero_area_triangles)
+}
+
+/// Triangles with the same three vertices as an earlier one, in any order.
+fn duplicate_triangles(tris: &[[u32; 3]]) -> usize {
     let mut sorted: Vec<[u32; 3]> = tris
         .iter()
         .map(|t| {
@@ -373,33 +458,7 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
         })
         .collect();
     sorted.sort_unstable();
-    let duplicate_triangles = sorted.windows(2).filter(|w| w[0] == w[1]).count();
-
-    let referenced_count = referenced.iter().filter(|&&r| r).count();
-    TopologyReport {
-        vertices: nv,
-        triangles: tris.len(),
-        unreferenced_vertices: nv - referenced_count,
-        edges: edges.len(),
-        boundary_edges,
-        boundary_loops,
-        non_manifold_edges,
-        non_manifold_vertices,
-        inconsistent_edges,
-        consistently_oriented: inconsistent_edges == 0,
-        orientable: summaries.iter().all(|s| s.orientable),
-        zero_area_triangles,
-        duplicate_triangles,
-        components: ncomp,
-        closed_components: summaries.iter().filter(|s| s.boundary_loops == 0).count(),
-        euler_characteristic: referenced_count as i64 - edges.len() as i64 + tris.len() as i64,
-        genus: genus_sum,
-        bbox_min,
-        bbox_max,
-        diagonal,
-        area,
-        component_summaries: summaries,
-    }
+    sorted.windows(2).filter(|w| w[0] == w[1]).count()
 }
 
 /// Per vertex, the triangles around it (CSR: `start[v]..start[v + 1]` indexes `ids`).
