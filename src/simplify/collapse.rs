@@ -175,7 +175,6 @@ pub fn injective(
         )));
     }
     let tol = options.barycentric_tolerance;
-    let param_options = ParamOptions { max_abs_d: Some(limit), barycentric_tolerance: tol };
     let input_triangles = mesh.triangle_count();
     let work_units = input_triangles.saturating_sub(limits.target) as u64;
     // The check and Metro phases count as an eighth of the collapse work each.
@@ -191,108 +190,20 @@ pub fn injective(
     let setup = start.elapsed().as_secs_f64();
 
     let collapse_start = Instant::now();
-    let mut rejected = Rejections::default();
-    let (mut tried, mut applied) = (0u64, 0u64);
-    let mut max_collapse_error = 0.0f64;
-    let mut skipped_for_error = false;
-    let mut grid_size = constraint.as_ref().map_or(0.0, |c| c.cell_size());
-    let mut reported = 0u64;
-    // Per vertex, 1 + the last pass in which an applied collapse changed a triangle around it.
-    let mut touched = vec![0u32; mesh.vertex_count()];
-    for pass in 0u32.. {
-        // The first pass tries every edge at its optimal placement, the second every edge
-        // again with the alternatives too. Later passes retry only the edges next to a
-        // collapse applied in the pass before: elsewhere the patch a collapse would change is
-        // as it was, and so (but for points mapped from farther away) is the verdict. This is
-        // what lets a blocked run stop soon after it stops making progress.
-        let mut heap = work.all_candidates((pass >= 2).then_some((&touched[..], pass)));
-        let applied_before = applied;
-        while work.alive_triangles > limits.target {
-            let Some(q) = heap.pop() else { break };
-            if work.stamp[q.keep as usize] != q.stamps[0] || work.stamp[q.gone as usize] != q.stamps[1] {
-                continue;
-            }
-            // Neither end changed since it was queued: the same candidate.
-            let Some(c) = work.candidate(q.keep, q.gone) else { continue };
-            if c.error > limits.max_error {
-                skipped_for_error = true;
-                continue;
-            }
-            tried += 1;
-            let mut outcome = work.try_collapse(&c, &limits, constraint.as_mut());
-            let mut c = c;
-            // Once the optimal placements are exhausted (later passes), a placement the
-            // constraints refuse may have an acceptable alternative: the ends and the
-            // midpoint, cheapest first, within the error limit.
-            if pass > 0 && matches!(outcome, Err(Reject::Flip | Reject::Quality | Reject::Injectivity(_))) {
-                for alt in work.alternatives(&c, limits.max_error) {
-                    if work.try_collapse(&alt, &limits, constraint.as_mut()).is_ok() {
-                        outcome = Ok(());
-                        c = alt;
-                        break;
-                    }
-                }
-            }
-            match outcome {
-                Ok(()) => {
-                    applied += 1;
-                    max_collapse_error = max_collapse_error.max(c.error);
-                    for v in work.two_ring(c.keep) {
-                        touched[v as usize] = pass + 1;
-                    }
-                    for e in work.candidates_around(c.keep) {
-                        heap.push(e.queued());
-                    }
-                    // Keep the grid's cells near the triangles' size as they grow.
-                    if let Some(k) = constraint.as_mut()
-                        && applied % 64 == 0
-                        && work.mean_triangle_size() > 2.0 * grid_size
-                    {
-                        let alive = work.alive_slots();
-                        k.rebuild_grid(&alive, &work.corners);
-                        grid_size = k.cell_size();
-                    }
-                }
-                Err(reason) => reason.count(&mut rejected),
-            }
-            let done = (input_triangles - work.alive_triangles) as u64;
-            if done - reported >= 256 {
-                tracker.advance(done - reported)?;
-                reported = done;
-            }
-        }
-        // The queue ran dry (or the target is reached): another pass if this one applied
-        // something (rejected collapses whose neighbourhood changed may pass now), and at
-        // least one pass with the alternative placements.
-        if work.alive_triangles <= limits.target || (applied == applied_before && pass > 0) {
-            break;
-        }
-    }
+    let stats = collapse_passes(
+        &mut work,
+        &limits,
+        constraint.as_mut(),
+        &tracker,
+        input_triangles,
+        mesh.vertex_count(),
+    )?;
     let collapse = collapse_start.elapsed().as_secs_f64();
     // A blocked run ends short of the target: the rest of the collapse share is done.
-    tracker.advance(work_units.saturating_sub(reported))?;
+    tracker.advance(work_units.saturating_sub(stats.reported))?;
 
     let (control, slot_index) = work.compact()?;
-    let param = match &constraint {
-        Some(k) => {
-            let mut points: Vec<PointParam> = k
-                .assign
-                .iter()
-                .map(|p| PointParam { triangle: slot_index[p.triangle as usize], ..*p })
-                .collect();
-            // Unconstrained points (unreferenced, or unmapped on the input) get the definition.
-            let loose: Vec<usize> = (0..points.len()).filter(|&i| !k.is_constrained(i)).collect();
-            if !loose.is_empty() {
-                let xs: Vec<DVec3> = loose.iter().map(|&i| mesh.position_f64(i as u32)).collect();
-                let (p, _) = Param::build_points(&control, &xs, &param_options, None)?;
-                for (&i, q) in loose.iter().zip(p.points()) {
-                    points[i] = *q;
-                }
-            }
-            Param::from_parts(control.clone(), limit, tol, points)
-        }
-        None => Param::build(&control, mesh, &param_options, None)?.0,
-    };
+    let param = control_param(mesh, &control, &slot_index, constraint.as_ref(), limit, tol)?;
     tracker.check()?;
     let check_start = Instant::now();
     let check_progress = tracker.phase(phase_units);
@@ -312,7 +223,7 @@ pub fn injective(
     let target_reached = control.triangle_count() <= limits.target;
     let stop = if target_reached {
         StopReason::TargetReached
-    } else if skipped_for_error {
+    } else if stats.skipped_for_error {
         StopReason::MaxError
     } else {
         StopReason::Blocked
@@ -325,11 +236,11 @@ pub fn injective(
         target_triangles: options.target_triangles,
         target_reached,
         stop,
-        collapses_tried: tried,
-        collapses_applied: applied,
-        rejected,
+        collapses_tried: stats.tried,
+        collapses_applied: stats.applied,
+        rejected: stats.rejected,
         initial_violations,
-        max_collapse_error,
+        max_collapse_error: stats.max_collapse_error,
         metro: metro_report,
         check,
         seconds: Timings {
@@ -341,6 +252,138 @@ pub fn injective(
         },
     };
     Ok((control, param, report))
+}
+
+/// What the collapse passes did, for the report.
+#[derive(Default)]
+struct CollapseStats {
+    rejected: Rejections,
+    tried: u64,
+    applied: u64,
+    max_collapse_error: f64,
+    /// A candidate was skipped because its error exceeded the limit.
+    skipped_for_error: bool,
+    /// Collapse work units passed to the tracker so far.
+    reported: u64,
+}
+
+/// The collapse passes: candidates cheapest first from a queue, each tried against the
+/// constraints, until the target is reached or a pass applies nothing.
+fn collapse_passes(
+    work: &mut Work,
+    limits: &Limits,
+    mut constraint: Option<&mut Injectivity>,
+    tracker: &Tracker,
+    input_triangles: usize,
+    vertex_count: usize,
+) -> Result<CollapseStats> {
+    let mut stats = CollapseStats::default();
+    let mut grid_size = constraint.as_ref().map_or(0.0, |c| c.cell_size());
+    // Per vertex, 1 + the last pass in which an applied collapse changed a triangle around it.
+    let mut touched = vec![0u32; vertex_count];
+    for pass in 0u32.. {
+        // The first pass tries every edge at its optimal placement, the second every edge
+        // again with the alternatives too. Later passes retry only the edges next to a
+        // collapse applied in the pass before: elsewhere the patch a collapse would change is
+        // as it was, and so (but for points mapped from farther away) is the verdict. This is
+        // what lets a blocked run stop soon after it stops making progress.
+        let mut heap = work.all_candidates((pass >= 2).then_some((&touched[..], pass)));
+        let applied_before = stats.applied;
+        while work.alive_triangles > limits.target {
+            let Some(q) = heap.pop() else { break };
+            if work.stamp[q.keep as usize] != q.stamps[0] || work.stamp[q.gone as usize] != q.stamps[1] {
+                continue;
+            }
+            // Neither end changed since it was queued: the same candidate.
+            let Some(c) = work.candidate(q.keep, q.gone) else { continue };
+            if c.error > limits.max_error {
+                stats.skipped_for_error = true;
+                continue;
+            }
+            stats.tried += 1;
+            let mut outcome = work.try_collapse(&c, limits, constraint.as_deref_mut());
+            let mut c = c;
+            // Once the optimal placements are exhausted (later passes), a placement the
+            // constraints refuse may have an acceptable alternative: the ends and the
+            // midpoint, cheapest first, within the error limit.
+            if pass > 0 && matches!(outcome, Err(Reject::Flip | Reject::Quality | Reject::Injectivity(_))) {
+                for alt in work.alternatives(&c, limits.max_error) {
+                    if work.try_collapse(&alt, limits, constraint.as_deref_mut()).is_ok() {
+                        outcome = Ok(());
+                        c = alt;
+                        break;
+                    }
+                }
+            }
+            match outcome {
+                Ok(()) => {
+                    stats.applied += 1;
+                    stats.max_collapse_error = stats.max_collapse_error.max(c.error);
+                    for v in work.two_ring(c.keep) {
+                        touched[v as usize] = pass + 1;
+                    }
+                    for e in work.candidates_around(c.keep) {
+                        heap.push(e.queued());
+                    }
+                    // Keep the grid's cells near the triangles' size as they grow.
+                    if let Some(k) = constraint.as_deref_mut()
+                        && stats.applied % 64 == 0
+                        && work.mean_triangle_size() > 2.0 * grid_size
+                    {
+                        let alive = work.alive_slots();
+                        k.rebuild_grid(&alive, &work.corners);
+                        grid_size = k.cell_size();
+                    }
+                }
+                Err(reason) => reason.count(&mut stats.rejected),
+            }
+            let done = (input_triangles - work.alive_triangles) as u64;
+            if done - stats.reported >= 256 {
+                tracker.advance(done - stats.reported)?;
+                stats.reported = done;
+            }
+        }
+        // The queue ran dry (or the target is reached): another pass if this one applied
+        // something (rejected collapses whose neighbourhood changed may pass now), and at
+        // least one pass with the alternative placements.
+        if work.alive_triangles <= limits.target || (stats.applied == applied_before && pass > 0) {
+            break;
+        }
+    }
+    Ok(stats)
+}
+
+/// The input's points on the control mesh: the constraint's own assignment when it ran
+/// (renumbered to the compacted triangles), else built by closest point.
+fn control_param(
+    mesh: &Mesh,
+    control: &Mesh,
+    slot_index: &[u32],
+    constraint: Option<&Injectivity>,
+    limit: f64,
+    tol: f64,
+) -> Result<Param> {
+    let param_options = ParamOptions { max_abs_d: Some(limit), barycentric_tolerance: tol };
+    Ok(match constraint {
+        Some(k) => {
+            let mut points: Vec<PointParam> = k
+                .assign
+                .iter()
+                .map(|p| PointParam { triangle: slot_index[p.triangle as usize], ..*p })
+                .collect();
+            // Unconstrained points (unreferenced, or unmapped on the input) get the definition.
+            let loose: Vec<usize> = (0..points.len()).filter(|&i| !k.is_constrained(i)).collect();
+            if !loose.is_empty() {
+                let xs: Vec<DVec3> = loose.iter().map(|&i| mesh.position_f64(i as u32)).collect();
+                let (p, _) = Param::build_points(control, &xs, &param_options, None)?;
+                for (&i, q) in loose.iter().zip(p.points()) {
+                    points[i] = *q;
+                }
+            }
+            Param::from_parts(control.clone(), limit, tol, points)
+        }
+        None => Param::build(control, mesh, &param_options, None)?.0,
+    })
 }
 
 /// Why a collapse was not applied.
