@@ -494,9 +494,64 @@ fn bake_domain(
     let (ring_start, ring_ids) = vertex_rings(control.triangles(), control.vertex_count());
     let ring = |v: u32| &ring_ids[ring_start[v as usize] as usize..ring_start[v as usize + 1] as usize];
     let frames: Vec<[DVec2; 3]> = (0..t_count).map(|t| domain.frame(t)).collect();
-    let margin = domain.margin();
 
     // 1. (control triangle, detail triangle) pairs to draw, sorted.
+    let pairs = pairs_to_draw(&ctx, control, &frames, &ring, domain.margin());
+    tracker.advance(1)?;
+
+    // 2. Draw each control triangle's detail triangles into the samples it owns.
+    let (cover, mut report) = draw_tiles(domain, &ctx, &pairs, t_count);
+    tracker.advance(1)?;
+
+    // 3. Masks, and the samples left uncovered.
+    let (mut values, mut mask, uncovered) = classify_samples(domain, cover, &mut report);
+
+    // 4. Holes: first along the sample's normal line, then by diffusion.
+    if options.fill_holes && !uncovered.is_empty() {
+        let reach = hole_line_reach(param, control, &ring, options.max_abs_d);
+        let hits = hole_line_hits(domain, &ctx, &reach, &uncovered);
+        let mut still = Vec::new();
+        for (&s, hit) in uncovered.iter().zip(hits) {
+            match hit {
+                Some(d) => {
+                    values[s] = d;
+                    mask[s] |= MASK_RAY_FILLED;
+                    report.ray_filled += 1;
+                }
+                None => still.push(s),
+            }
+        }
+        tracker.advance(1)?;
+        if !still.is_empty() {
+            diffuse(domain, control, &ring, &still, &mask, &mut values, options.diffusion_iterations);
+            for &s in &still {
+                mask[s] |= MASK_DIFFUSED;
+            }
+            report.diffused = still.len() as u64;
+        }
+    } else {
+        report.unfilled = uncovered.len() as u64;
+    }
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for s in 0..domain.sample_count() {
+        if mask[s] != 0 {
+            lo = lo.min(values[s]);
+            hi = hi.max(values[s]);
+        }
+    }
+    (report.min_d, report.max_d) = if lo <= hi { (lo, hi) } else { (0.0, 0.0) };
+    Ok((values.into_iter().map(|v| v as f32).collect(), mask, report))
+}
+
+/// Phase 1: every (control triangle, detail triangle) pair to draw, as `t << 32 | f`, sorted
+/// (so each control triangle's list is contiguous and in detail order).
+fn pairs_to_draw<'r>(
+    ctx: &Context,
+    control: &Mesh,
+    frames: &[[DVec2; 3]],
+    ring: &(impl Fn(u32) -> &'r [u32] + Sync),
+    margin: f64,
+) -> Vec<u64> {
     let mut pairs: Vec<u64> = ctx
         .detail_triangles
         .par_chunks(4096)
@@ -507,18 +562,22 @@ fn bake_domain(
             for (k, tri) in tris.iter().enumerate() {
                 let f = (chunk * 4096 + k) as u32;
                 cands.clear();
-                candidates(&ctx, control, &frames, &ring, tri, margin, &mut cands);
+                candidates(ctx, control, frames, ring, tri, margin, &mut cands);
                 out.extend(cands.iter().map(|&t| ((t as u64) << 32) | f as u64));
             }
             out
         })
         .collect();
     pairs.par_sort_unstable();
-    tracker.advance(1)?;
+    pairs
+}
 
-    // 2. Draw each control triangle's detail triangles into the samples it owns.
+/// Phase 2: each control triangle's detail triangles drawn into the samples it owns, in
+/// parallel per triangle, then gathered into one cover per sample. Starts the report with
+/// the pair counts.
+fn draw_tiles(domain: &dyn Domain, ctx: &Context, pairs: &[u64], t_count: usize) -> (Vec<Cover>, BakeReport) {
     let mut starts = vec![0usize; t_count + 1];
-    for &p in &pairs {
+    for &p in pairs {
         starts[(p >> 32) as usize + 1] += 1;
     }
     for t in 0..t_count {
@@ -528,10 +587,9 @@ fn bake_domain(
         .into_par_iter()
         .map(|t| {
             let list = &pairs[starts[t]..starts[t + 1]];
-            draw(domain, &ctx, t, list.iter().map(|&p| p as u32))
+            draw(domain, ctx, t, list.iter().map(|&p| p as u32))
         })
         .collect();
-    tracker.advance(1)?;
     let n = domain.sample_count();
     let mut cover = vec![NO_COVER; n];
     let mut report = BakeReport { pairs: pairs.len() as u64, ..BakeReport::default() };
@@ -542,9 +600,18 @@ fn bake_domain(
             cover[s] = c;
         }
     }
+    (cover, report)
+}
 
-    // 3. Masks, and the samples left uncovered.
-    let (mut values, mut mask): (Vec<f64>, Vec<u8>) = cover
+/// Phase 3: each sample's value and mask from its cover, the mask counts in the report, and
+/// the chart samples no detail triangle covered.
+fn classify_samples(
+    domain: &dyn Domain,
+    cover: Vec<Cover>,
+    report: &mut BakeReport,
+) -> (Vec<f64>, Vec<u8>, Vec<usize>) {
+    let n = domain.sample_count();
+    let (values, mask): (Vec<f64>, Vec<u8>) = cover
         .par_iter()
         .enumerate()
         .with_min_len(4096)
@@ -571,80 +638,56 @@ fn bake_domain(
     let uncovered: Vec<usize> =
         (0..n).into_par_iter().filter(|&s| mask[s] & (MASK_CHART | MASK_COVERED) == MASK_CHART).collect();
     drop(cover);
+    (values, mask, uncovered)
+}
 
-    // 4. Holes.
-    if options.fill_holes && !uncovered.is_empty() {
-        let reach = hole_line_reach(param, control, &ring, options.max_abs_d);
-        // The line segments |d| <= reach, and a tree over the detail triangles near them only.
-        let lines: Vec<Option<(DVec3, DVec3, f64)>> = uncovered
-            .par_iter()
-            .map(|&s| {
-                let (t, a, b) = domain.owner(s)?;
-                let c = &ctx.corners[t as usize];
-                (reach[t as usize] > 0.0).then(|| (c.base(a, b), c.normal(a, b), reach[t as usize]))
-            })
-            .collect();
-        let boxes: Vec<(DVec3, DVec3)> = lines
-            .iter()
-            .flatten()
-            .map(|&(p, n, limit)| {
-                let (a, b) = (p - n * limit, p + n * limit);
-                (a.min(b), a.max(b))
-            })
-            .collect();
-        let near = BoxBvh::new(&boxes);
-        let nearby: Vec<[DVec3; 3]> = ctx
-            .detail_triangles
-            .par_iter()
-            .map_init(Vec::new, |hits, t| {
-                let c = t.map(|v| ctx.positions[v as usize]);
-                let (lo, hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
-                hits.clear();
-                near.overlapping_into(lo, hi, hits);
-                (!hits.is_empty()).then_some(c)
-            })
-            .flatten()
-            .collect();
-        let bvh = TriangleBvh::new(nearby);
-        let hits: Vec<Option<f64>> = lines
-            .par_iter()
-            .map(|line| {
-                let (p, dir, limit) = (*line)?;
-                let hits = bvh.line_hits(p, dir, -limit, limit);
-                hits.iter().map(|h| h.t).min_by(|x, y| x.abs().total_cmp(&y.abs()).then(x.total_cmp(y)))
-            })
-            .collect();
-        let mut still = Vec::new();
-        for (&s, hit) in uncovered.iter().zip(hits) {
-            match hit {
-                Some(d) => {
-                    values[s] = d;
-                    mask[s] |= MASK_RAY_FILLED;
-                    report.ray_filled += 1;
-                }
-                None => still.push(s),
-            }
-        }
-        tracker.advance(1)?;
-        if !still.is_empty() {
-            diffuse(domain, control, &ring, &still, &mask, &mut values, options.diffusion_iterations);
-            for &s in &still {
-                mask[s] |= MASK_DIFFUSED;
-            }
-            report.diffused = still.len() as u64;
-        }
-    } else {
-        report.unfilled = uncovered.len() as u64;
-    }
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for s in 0..n {
-        if mask[s] != 0 {
-            lo = lo.min(values[s]);
-            hi = hi.max(values[s]);
-        }
-    }
-    (report.min_d, report.max_d) = if lo <= hi { (lo, hi) } else { (0.0, 0.0) };
-    Ok((values.into_iter().map(|v| v as f32).collect(), mask, report))
+/// Phase 4's first fill: for each uncovered sample, the signed distance along its normal line
+/// (|d| <= its triangle's reach) to the nearest detail surface crossing, if any.
+fn hole_line_hits(
+    domain: &dyn Domain,
+    ctx: &Context,
+    reach: &[f64],
+    uncovered: &[usize],
+) -> Vec<Option<f64>> {
+    // The line segments |d| <= reach, and a tree over the detail triangles near them only.
+    let lines: Vec<Option<(DVec3, DVec3, f64)>> = uncovered
+        .par_iter()
+        .map(|&s| {
+            let (t, a, b) = domain.owner(s)?;
+            let c = &ctx.corners[t as usize];
+            (reach[t as usize] > 0.0).then(|| (c.base(a, b), c.normal(a, b), reach[t as usize]))
+        })
+        .collect();
+    let boxes: Vec<(DVec3, DVec3)> = lines
+        .iter()
+        .flatten()
+        .map(|&(p, n, limit)| {
+            let (a, b) = (p - n * limit, p + n * limit);
+            (a.min(b), a.max(b))
+        })
+        .collect();
+    let near = BoxBvh::new(&boxes);
+    let nearby: Vec<[DVec3; 3]> = ctx
+        .detail_triangles
+        .par_iter()
+        .map_init(Vec::new, |hits, t| {
+            let c = t.map(|v| ctx.positions[v as usize]);
+            let (lo, hi) = (c[0].min(c[1]).min(c[2]), c[0].max(c[1]).max(c[2]));
+            hits.clear();
+            near.overlapping_into(lo, hi, hits);
+            (!hits.is_empty()).then_some(c)
+        })
+        .flatten()
+        .collect();
+    let bvh = TriangleBvh::new(nearby);
+    lines
+        .par_iter()
+        .map(|line| {
+            let (p, dir, limit) = (*line)?;
+            let hits = bvh.line_hits(p, dir, -limit, limit);
+            hits.iter().map(|h| h.t).min_by(|x, y| x.abs().total_cmp(&y.abs()).then(x.total_cmp(y)))
+        })
+        .collect()
 }
 
 /// The control triangles whose samples the detail triangle `tri` may cover: those its vertices
