@@ -63,7 +63,8 @@ mod document;
 
 use document::describe;
 pub(crate) use document::{
-    Accessor, AccessorType, Document, node_matrix, read_accessor_f32, read_accessor_u32, scene_nodes,
+    Accessor, AccessorType, Document, PlacedNode, node_matrix, read_accessor_f32, read_accessor_u32,
+    scene_nodes,
 };
 
 use std::path::Path;

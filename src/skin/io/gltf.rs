@@ -29,7 +29,7 @@ use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 use crate::mesh::io::LoadReport;
 use crate::mesh::io::gltf::{
-    Document, node_matrix, read_accessor_f32, read_accessor_u32, read_gltf, scene_nodes,
+    Document, PlacedNode, node_matrix, read_accessor_f32, read_accessor_u32, read_gltf, scene_nodes,
 };
 use crate::skin::motion::Clip;
 use crate::skin::skeleton::{Joint, Pose, Rigid, Skeleton};
@@ -76,36 +76,7 @@ pub fn read_gltf_model(bytes: &[u8], name: &str, base_dir: Option<&Path>) -> Res
         world_of[p.node] = Some(p.world);
     }
 
-    // Mesh instances, in read_gltf's order; each must be skinned with skin 0.
-    let mut mesh_world = None;
-    let mut slots: (Vec<[u32; 4]>, Vec<[f64; 4]>) = (Vec::new(), Vec::new());
-    for p in &placed {
-        let loc = format!("nodes[{}]", p.node);
-        let node = doc.object("nodes", p.node)?;
-        let Some(m) = doc.reference(node, "mesh", "meshes", &loc)? else { continue };
-        match doc.reference(node, "skin", "skins", &loc)? {
-            Some(0) => {}
-            Some(s) => {
-                return Err(Error::Unsupported(format!(
-                    "{name}: {loc} uses skins[{s}]; only skins[0] is read"
-                )));
-            }
-            None => {
-                return Err(Error::Unsupported(format!(
-                    "{name}: {loc} holds meshes[{m}] without a skin; a skinned model must skin every mesh"
-                )));
-            }
-        }
-        if parent_node[p.node].is_some() {
-            notes.push(format!(
-                "{loc}: the skinned mesh node is not a scene root; its node transform is applied (as the inverse bind matrices expect)"
-            ));
-        }
-        mesh_world.get_or_insert(p.world);
-        read_slots(&doc, m, &mut slots)?;
-    }
-    let mesh_world =
-        mesh_world.ok_or_else(|| doc.error("nodes", "no node of the scene holds a skinned mesh"))?;
+    let (mesh_world, slots) = skinned_mesh_slots(&doc, name, &placed, &parent_node, &mut notes)?;
     if slots.0.len() != mesh.vertex_count() {
         return Err(doc.error(
             "skins[0]",
@@ -113,8 +84,6 @@ pub fn read_gltf_model(bytes: &[u8], name: &str, base_dir: Option<&Path>) -> Res
         ));
     }
 
-    // Joints: names, parent joints, bind world transforms.
-    let joint_of_node = |n: usize| joint_nodes.iter().position(|&j| j == n);
     let ibm = match doc.reference(skin, "inverseBindMatrices", "accessors", "skins[0]")? {
         Some(a) => {
             let values = read_accessor_f32(&doc, a)?;
@@ -128,33 +97,16 @@ pub fn read_gltf_model(bytes: &[u8], name: &str, base_dir: Option<&Path>) -> Res
         }
         None => None,
     };
-    let mut bind_world = Vec::with_capacity(joint_nodes.len());
-    let mut parents = Vec::with_capacity(joint_nodes.len());
-    let mut names = Vec::with_capacity(joint_nodes.len());
-    for (j, &n) in joint_nodes.iter().enumerate() {
-        let loc = format!("nodes[{n}]");
-        let matrix = match &ibm {
-            Some(v) => {
-                let m = DMat4::from_cols_array(&std::array::from_fn(|k| v[16 * j + k] as f64));
-                mesh_world * m.inverse()
-            }
-            None => world_of[n].ok_or_else(|| doc.error(&loc, "a joint node is not in the scene"))?,
-        };
-        bind_world.push(rigid(&doc, &matrix, &loc, "bind transform")?);
-        let mut up = parent_node[n];
-        while let Some(p) = up {
-            if joint_of_node(p).is_some() {
-                break;
-            }
-            up = parent_node[p];
+    let bind = |n: usize, j: usize| match &ibm {
+        Some(v) => {
+            let m = DMat4::from_cols_array(&std::array::from_fn(|k| v[16 * j + k] as f64));
+            Ok(mesh_world * m.inverse())
         }
-        parents.push(up.and_then(joint_of_node));
-        let node = doc.object("nodes", n)?;
-        names.push(match node.get("name").and_then(|v| v.as_str()) {
-            Some(s) if !s.is_empty() => s.to_string(),
-            _ => format!("joint_{j}"),
-        });
-    }
+        None => {
+            world_of[n].ok_or_else(|| doc.error(format!("nodes[{n}]"), "a joint node is not in the scene"))
+        }
+    };
+    let (bind_world, parents, names) = skin_joints(&doc, &joint_nodes, &parent_node, bind)?;
     if names.iter().any(|s| s.starts_with("joint_")) {
         notes.push("some joint nodes have no name: named joint_<index in the skin>".into());
     }
@@ -181,22 +133,7 @@ pub fn read_gltf_model(bytes: &[u8], name: &str, base_dir: Option<&Path>) -> Res
         ));
     }
 
-    // The fixed transform from a joint's node-local frame to our local frame: the rest
-    // transforms of the non-joint nodes between it and its parent joint (for roots, the world
-    // of its parent node).
-    let mut prefix = Vec::with_capacity(joint_nodes.len());
-    for (j, &n) in joint_nodes.iter().enumerate() {
-        let mut m = DMat4::IDENTITY;
-        let mut up = parent_node[n];
-        while let Some(p) = up {
-            if Some(p) == parents[j].map(|pj| joint_nodes[pj]) {
-                break;
-            }
-            m = node_matrix(&doc, p)? * m;
-            up = parent_node[p];
-        }
-        prefix.push(rigid(&doc, &m, &format!("nodes[{n}]"), "parent transform")?);
-    }
+    let prefix = joint_prefixes(&doc, &joint_nodes, &parent_node, &parents)?;
     let rest_local: Vec<Rigid> = joint_nodes
         .iter()
         .map(|&n| rigid(&doc, &node_matrix(&doc, n)?, &format!("nodes[{n}]"), "rest transform"))
@@ -209,6 +146,107 @@ pub fn read_gltf_model(bytes: &[u8], name: &str, base_dir: Option<&Path>) -> Res
         }
     }
     Ok(GltfModel { mesh, load, skeleton, weights, repairs, clips, notes })
+}
+
+/// The skinned mesh instances, in read_gltf's order, each of which must be skinned with skin
+/// 0: the world transform of the first and the JOINTS_0/WEIGHTS_0 slots of all.
+#[allow(clippy::type_complexity)]
+fn skinned_mesh_slots(
+    doc: &Document,
+    name: &str,
+    placed: &[PlacedNode],
+    parent_node: &[Option<usize>],
+    notes: &mut Vec<String>,
+) -> Result<(DMat4, (Vec<[u32; 4]>, Vec<[f64; 4]>))> {
+    let mut mesh_world = None;
+    let mut slots: (Vec<[u32; 4]>, Vec<[f64; 4]>) = (Vec::new(), Vec::new());
+    for p in placed {
+        let loc = format!("nodes[{}]", p.node);
+        let node = doc.object("nodes", p.node)?;
+        let Some(m) = doc.reference(node, "mesh", "meshes", &loc)? else { continue };
+        match doc.reference(node, "skin", "skins", &loc)? {
+            Some(0) => {}
+            Some(s) => {
+                return Err(Error::Unsupported(format!(
+                    "{name}: {loc} uses skins[{s}]; only skins[0] is read"
+                )));
+            }
+            None => {
+                return Err(Error::Unsupported(format!(
+                    "{name}: {loc} holds meshes[{m}] without a skin; a skinned model must skin every mesh"
+                )));
+            }
+        }
+        if parent_node[p.node].is_some() {
+            notes.push(format!(
+                "{loc}: the skinned mesh node is not a scene root; its node transform is applied (as the inverse bind matrices expect)"
+            ));
+        }
+        mesh_world.get_or_insert(p.world);
+        read_slots(doc, m, &mut slots)?;
+    }
+    let mesh_world =
+        mesh_world.ok_or_else(|| doc.error("nodes", "no node of the scene holds a skinned mesh"))?;
+    Ok((mesh_world, slots))
+}
+
+/// The skin's joints, in skin order: bind world transforms (`bind(node, joint)`), parent
+/// joints (the nearest ancestor node that is a joint) and names (`joint_<j>` when unnamed).
+#[allow(clippy::type_complexity)]
+fn skin_joints(
+    doc: &Document,
+    joint_nodes: &[usize],
+    parent_node: &[Option<usize>],
+    bind: impl Fn(usize, usize) -> Result<DMat4>,
+) -> Result<(Vec<Rigid>, Vec<Option<usize>>, Vec<String>)> {
+    let joint_of_node = |n: usize| joint_nodes.iter().position(|&j| j == n);
+    let mut bind_world = Vec::with_capacity(joint_nodes.len());
+    let mut parents = Vec::with_capacity(joint_nodes.len());
+    let mut names = Vec::with_capacity(joint_nodes.len());
+    for (j, &n) in joint_nodes.iter().enumerate() {
+        let loc = format!("nodes[{n}]");
+        let matrix = bind(n, j)?;
+        bind_world.push(rigid(doc, &matrix, &loc, "bind transform")?);
+        let mut up = parent_node[n];
+        while let Some(p) = up {
+            if joint_of_node(p).is_some() {
+                break;
+            }
+            up = parent_node[p];
+        }
+        parents.push(up.and_then(joint_of_node));
+        let node = doc.object("nodes", n)?;
+        names.push(match node.get("name").and_then(|v| v.as_str()) {
+            Some(s) if !s.is_empty() => s.to_string(),
+            _ => format!("joint_{j}"),
+        });
+    }
+    Ok((bind_world, parents, names))
+}
+
+/// The fixed transform from each joint's node-local frame to our local frame: the rest
+/// transforms of the non-joint nodes between it and its parent joint (for roots, the world
+/// of its parent node).
+fn joint_prefixes(
+    doc: &Document,
+    joint_nodes: &[usize],
+    parent_node: &[Option<usize>],
+    parents: &[Option<usize>],
+) -> Result<Vec<Rigid>> {
+    let mut prefix = Vec::with_capacity(joint_nodes.len());
+    for (j, &n) in joint_nodes.iter().enumerate() {
+        let mut m = DMat4::IDENTITY;
+        let mut up = parent_node[n];
+        while let Some(p) = up {
+            if Some(p) == parents[j].map(|pj| joint_nodes[pj]) {
+                break;
+            }
+            m = node_matrix(doc, p)? * m;
+            up = parent_node[p];
+        }
+        prefix.push(rigid(doc, &m, &format!("nodes[{n}]"), "parent transform")?);
+    }
+    Ok(prefix)
 }
 
 /// Appends the JOINTS_0/WEIGHTS_0 slots of meshes[m]'s triangle primitives.
