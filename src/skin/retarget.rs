@@ -36,7 +36,7 @@
 use glam::{DMat3, DQuat, DVec3};
 
 use super::motion::Clip;
-use super::skeleton::{Rigid, Skeleton};
+use super::skeleton::{Pose, Rigid, Skeleton};
 use crate::error::{Error, Result};
 use crate::numeric::Similarity;
 
@@ -327,23 +327,7 @@ pub fn retarget(
     let s_pos: Vec<DVec3> = source.bind_world().iter().map(|r| r.translation).collect();
     let t_pos: Vec<DVec3> = target.bind_world().iter().map(|r| r.translation).collect();
 
-    // G and the root scale.
-    let (g, auto_scale) = match (&src_h, &tgt_h) {
-        (Some(s), Some(t)) => {
-            let g =
-                DQuat::from_mat3(&(frame(t.up, t.forward) * frame(s.up, s.forward).transpose())).normalize();
-            let ls = (s.legs[0].length(&s_pos) + s.legs[1].length(&s_pos)) / 2.0;
-            let lt = (t.legs[0].length(&t_pos) + t.legs[1].length(&t_pos)) / 2.0;
-            (g, if ls > 0.0 { lt / ls } else { 1.0 })
-        }
-        _ => {
-            let matched = pairs.iter().map(|&(s, t)| (s_pos[s], t_pos[t], 1.0));
-            match Similarity::fit(matched, true) {
-                Some(sim) if pairs.len() >= 3 => (sim.rotation, sim.scale),
-                _ => (DQuat::IDENTITY, 1.0),
-            }
-        }
-    };
+    let (g, auto_scale) = frame_rotation(src_h.as_ref(), tgt_h.as_ref(), &pairs, &s_pos, &t_pos);
     let scale = options.scale.unwrap_or(auto_scale);
     if !(scale.is_finite() && scale > 0.0) {
         return Err(Error::InvalidArgument(format!("retarget scale {scale} is not a positive number")));
@@ -354,64 +338,30 @@ pub fn retarget(
     for &(s, t) in &pairs {
         source_of[t] = Some(s);
     }
-    // A_j per target joint, parents first.
-    let t_rest = target.bind_world();
-    let s_rest = source.bind_world();
-    let mut align = vec![DQuat::IDENTITY; target.len()];
-    let descendants = mapped_descendants(target, &source_of);
-    for &j in target.order() {
-        let inherited = target.joints()[j].parent.map(|p| align[p]).unwrap_or(DQuat::IDENTITY);
-        align[j] = inherited;
-        let Some(s) = source_of[j] else { continue };
-        let best = descendants[j]
-            .iter()
-            .filter_map(|&d| {
-                let dt = t_pos[d] - t_pos[j];
-                let ds = s_pos[source_of[d]?] - s_pos[s];
-                (dt.length() > 1e-9 && ds.length() > 1e-9).then_some((dt.normalize(), ds.normalize()))
-            })
-            .max_by(|a, b| a.0.dot(up).total_cmp(&b.0.dot(up)));
-        if let Some((dt, ds)) = best {
-            align[j] = DQuat::from_rotation_arc(dt, (g * ds).normalize());
-        }
-    }
+    let align = alignments(target, &source_of, &s_pos, &t_pos, g, up);
     // The source joint whose motion is the root's: the hips, else the first mapped joint.
     let s_root = src_h.as_ref().map(|h| h.hips).unwrap_or(pairs[0].0);
     let source_worlds: Vec<Vec<Rigid>> =
         clip.frames.iter().map(|p| source.world(p)).collect::<Result<_>>()?;
     let s_up = g.conjugate() * up;
-    let floor = source_worlds.iter().flatten().map(|r| r.translation.dot(s_up)).fold(f64::INFINITY, f64::min);
-    let t_lowest = t_pos.iter().map(|p| p.dot(up)).fold(f64::INFINITY, f64::min);
-    let t_hips = tgt_h.as_ref().map(|h| h.hips).unwrap_or_else(|| target.roots().next().unwrap_or(0));
-    let mut frames = Vec::with_capacity(clip.frames.len());
-    for sw in &source_worlds {
-        let mut world_rot = vec![DQuat::IDENTITY; target.len()];
-        let mut out = target.bind_pose();
-        for &j in target.order() {
-            let parent = target.joints()[j].parent;
-            let parent_rot = parent.map(|p| world_rot[p]).unwrap_or(DQuat::IDENTITY);
-            world_rot[j] = match source_of[j] {
-                Some(s) => (g
-                    * sw[s].rotation
-                    * s_rest[s].rotation.conjugate()
-                    * g.conjugate()
-                    * align[j]
-                    * t_rest[j].rotation)
-                    .normalize(),
-                None => (parent_rot * target.joints()[j].bind.rotation).normalize(),
-            };
-            out.rotations[j] = (parent_rot.conjugate() * world_rot[j]).normalize();
-        }
-        let mut delta = g * (sw[s_root].translation - s_rest[s_root].translation) * scale;
-        if options.root_motion == RootMotion::Grounded && floor.is_finite() {
-            let height = t_lowest + scale * (sw[s_root].translation.dot(s_up) - floor);
-            delta += up * (height - (t_pos[t_hips].dot(up) + delta.dot(up)));
-        }
-        for r in target.roots() {
-            out.translations[r] = target.joints()[r].bind.translation + delta;
-        }
-        frames.push(out);
-    }
+    let transfer = Transfer {
+        target,
+        source_of: &source_of,
+        align: &align,
+        g,
+        s_rest: source.bind_world(),
+        t_rest: target.bind_world(),
+        scale,
+        up,
+        s_up,
+        s_root,
+        t_hips: tgt_h.as_ref().map(|h| h.hips).unwrap_or_else(|| target.roots().next().unwrap_or(0)),
+        t_pos: &t_pos,
+        grounded: options.root_motion == RootMotion::Grounded,
+        floor: source_worlds.iter().flatten().map(|r| r.translation.dot(s_up)).fold(f64::INFINITY, f64::min),
+        t_lowest: t_pos.iter().map(|p| p.dot(up)).fold(f64::INFINITY, f64::min),
+    };
+    let frames: Vec<Pose> = source_worlds.iter().map(|sw| transfer.frame(sw)).collect();
     let report = RetargetReport {
         method,
         pairs: {
@@ -430,6 +380,126 @@ pub fn retarget(
         sides: [src_h.map(|h| h.sides).unwrap_or("-"), tgt_h.map(|h| h.sides).unwrap_or("-")],
     };
     Ok((Clip { name: clip.name.clone(), frame_time: clip.frame_time, frames }, report))
+}
+
+/// G, the rotation from the source's body frame to the target's, and the root scale: from
+/// the humanoid structures (up and forward; mean leg lengths) when both have one, else the
+/// similarity that best matches the mapped joints' bind positions (with at least 3 pairs).
+fn frame_rotation(
+    src_h: Option<&Humanoid>,
+    tgt_h: Option<&Humanoid>,
+    pairs: &[(usize, usize)],
+    s_pos: &[DVec3],
+    t_pos: &[DVec3],
+) -> (DQuat, f64) {
+    match (src_h, tgt_h) {
+        (Some(s), Some(t)) => {
+            let g =
+                DQuat::from_mat3(&(frame(t.up, t.forward) * frame(s.up, s.forward).transpose())).normalize();
+            let ls = (s.legs[0].length(s_pos) + s.legs[1].length(s_pos)) / 2.0;
+            let lt = (t.legs[0].length(t_pos) + t.legs[1].length(t_pos)) / 2.0;
+            (g, if ls > 0.0 { lt / ls } else { 1.0 })
+        }
+        _ => {
+            let matched = pairs.iter().map(|&(s, t)| (s_pos[s], t_pos[t], 1.0));
+            match Similarity::fit(matched, true) {
+                Some(sim) if pairs.len() >= 3 => (sim.rotation, sim.scale),
+                _ => (DQuat::IDENTITY, 1.0),
+            }
+        }
+    }
+}
+
+/// A_j per target joint, parents first: the rotation taking the target bone towards its
+/// highest mapped descendant onto the matching source bone (turned by G); joints without a
+/// mapped source or usable bone inherit their parent's.
+fn alignments(
+    target: &Skeleton,
+    source_of: &[Option<usize>],
+    s_pos: &[DVec3],
+    t_pos: &[DVec3],
+    g: DQuat,
+    up: DVec3,
+) -> Vec<DQuat> {
+    let mut align = vec![DQuat::IDENTITY; target.len()];
+    let descendants = mapped_descendants(target, source_of);
+    for &j in target.order() {
+        let inherited = target.joints()[j].parent.map(|p| align[p]).unwrap_or(DQuat::IDENTITY);
+        align[j] = inherited;
+        let Some(s) = source_of[j] else { continue };
+        let best = descendants[j]
+            .iter()
+            .filter_map(|&d| {
+                let dt = t_pos[d] - t_pos[j];
+                let ds = s_pos[source_of[d]?] - s_pos[s];
+                (dt.length() > 1e-9 && ds.length() > 1e-9).then_some((dt.normalize(), ds.normalize()))
+            })
+            .max_by(|a, b| a.0.dot(up).total_cmp(&b.0.dot(up)));
+        if let Some((dt, ds)) = best {
+            align[j] = DQuat::from_rotation_arc(dt, (g * ds).normalize());
+        }
+    }
+    align
+}
+
+/// What turns one source frame (world transforms) into a target pose.
+struct Transfer<'a> {
+    target: &'a Skeleton,
+    source_of: &'a [Option<usize>],
+    align: &'a [DQuat],
+    g: DQuat,
+    s_rest: &'a [Rigid],
+    t_rest: &'a [Rigid],
+    scale: f64,
+    /// The target's up, and the same direction in the source's frame.
+    up: DVec3,
+    s_up: DVec3,
+    /// The source joint whose motion is the root's, and the target's hips.
+    s_root: usize,
+    t_hips: usize,
+    /// The target's bind positions.
+    t_pos: &'a [DVec3],
+    grounded: bool,
+    /// The lowest source joint over the clip along `s_up`, and the lowest target bind joint.
+    floor: f64,
+    t_lowest: f64,
+}
+
+impl Transfer<'_> {
+    /// Mapped joints take the source's world rotation change (in the target's frame, after
+    /// A_j); unmapped ones keep their bind rotation relative to their parent. The roots follow
+    /// the source root's translation, scaled, lifted to keep the feet on the floor when
+    /// grounded.
+    fn frame(&self, sw: &[Rigid]) -> Pose {
+        let (target, g, up, scale) = (self.target, self.g, self.up, self.scale);
+        let (s_rest, t_rest, s_root) = (self.s_rest, self.t_rest, self.s_root);
+        let mut world_rot = vec![DQuat::IDENTITY; target.len()];
+        let mut out = target.bind_pose();
+        for &j in target.order() {
+            let parent = target.joints()[j].parent;
+            let parent_rot = parent.map(|p| world_rot[p]).unwrap_or(DQuat::IDENTITY);
+            world_rot[j] = match self.source_of[j] {
+                Some(s) => (g
+                    * sw[s].rotation
+                    * s_rest[s].rotation.conjugate()
+                    * g.conjugate()
+                    * self.align[j]
+                    * t_rest[j].rotation)
+                    .normalize(),
+                None => (parent_rot * target.joints()[j].bind.rotation).normalize(),
+            };
+            out.rotations[j] = (parent_rot.conjugate() * world_rot[j]).normalize();
+        }
+        let mut delta = g * (sw[s_root].translation - s_rest[s_root].translation) * scale;
+        if self.grounded && self.floor.is_finite() {
+            let height = self.t_lowest + scale * (sw[s_root].translation.dot(self.s_up) - self.floor);
+            delta += up * (height - (self.t_pos[self.t_hips].dot(up) + delta.dot(up)));
+        }
+        for r in target.roots() {
+            out.translations[r] = target.joints()[r].bind.translation + delta;
+        }
+        out
+    }
 }
 
 /// For each joint, its nearest mapped descendants (one per child subtree at most).
