@@ -24,6 +24,7 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
+use crate::options::OptionError;
 use crate::progress::{Progress, Tracker};
 use crate::sampling::{FaceSamples, allocate, splitmix, unit};
 use crate::spatial::{PointTree, TriangleBvh};
@@ -126,12 +127,29 @@ fn sample_counts(options: &MetroOptions, default_samples: u64) -> Result<(u64, u
     let face_samples = options.face_samples.unwrap_or(default_samples);
     let edge_samples =
         options.edge_samples.unwrap_or(if face_samples > 0 { face_samples } else { default_samples });
-    if face_samples.max(edge_samples) > MAX_SAMPLES {
-        return Err(Error::InvalidArgument(format!(
-            "at most {MAX_SAMPLES} face and edge samples per direction, got {face_samples} and {edge_samples}"
-        )));
-    }
+    // The counts in use (a default too) under the one limit.
+    sample_limit("face_samples", Some(face_samples))?;
+    sample_limit("edge_samples", Some(edge_samples))?;
     Ok((face_samples, edge_samples))
+}
+
+impl MetroOptions {
+    /// The given face and edge sample counts at most [`MAX_SAMPLES`] per direction (the
+    /// fields `face_samples`, `edge_samples`).
+    pub fn validate(&self) -> std::result::Result<(), OptionError> {
+        sample_limit("face_samples", self.face_samples)?;
+        sample_limit("edge_samples", self.edge_samples)
+    }
+}
+
+/// The one rule on a sample count: None, or at most [`MAX_SAMPLES`] per direction.
+fn sample_limit(field: &'static str, samples: Option<u64>) -> std::result::Result<(), OptionError> {
+    match samples {
+        Some(s) if s > MAX_SAMPLES => {
+            Err(OptionError::value(field, s, format!(": at most {MAX_SAMPLES} per direction")))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Metro between a mesh (a) and a point set (b, with its k-d tree): forward distances go from
@@ -486,7 +504,9 @@ pub(crate) mod tests {
     fn absurd_or_empty_sampling_is_rejected() {
         let a = torus(6, 4);
         let huge = MetroOptions { face_samples: Some(MAX_SAMPLES + 1), ..Default::default() };
-        assert!(matches!(metro(&a, &a, &huge, None), Err(Error::InvalidArgument(_))));
+        let e = metro(&a, &a, &huge, None).unwrap_err();
+        assert!(matches!(&e, Error::Option(o) if o.field == "face_samples"), "{e}");
+        assert!(huge.validate().is_err() && MetroOptions::default().validate().is_ok());
         let none = MetroOptions {
             face_samples: Some(0),
             edge_samples: Some(0),

@@ -1075,9 +1075,9 @@ fn pipeline_errors_name_the_stage_and_write_nothing() {
     let err = pipeline_fails(&["--scan", s(&scan), "--template", s(&scan), "-o", o], "load");
     assert!(err.contains("pipeline-sphere.obj"), "{err}");
     let err = pipeline_fails(&["--scan", s(&scan), "--map", "8", "-o", o], "options");
-    assert!(err.contains("map size"), "{err}");
+    assert!(err.contains("--map is 8"), "{err}");
     let err = pipeline_fails(&["--scan", s(&scan), "--map-step", "0.01", "-o", o], "options");
-    assert!(err.contains("map step") && err.contains("0.01"), "{err}");
+    assert!(err.contains("--map-step is 0.01"), "{err}");
     let err = pipeline_fails(&["--scan", s(&scan), "--faces", "2", "-o", o], "options");
     assert!(err.contains("faces"), "{err}");
     assert!(!out.exists(), "no output directory after failed runs");

@@ -197,30 +197,12 @@ impl Atlas {
     /// surface's) get a chart of their own: a right triangle with legs of half a cell.
     /// Deterministic and sequential.
     ///
-    /// Errors: `InvalidArgument` for options out of range, or when the charts cannot be packed
+    /// Errors: [`Error::Option`] for options out of range ([`AtlasOptions::validate`]),
+    /// `InvalidArgument` when the charts cannot be packed
     /// at that size and gutter (too many triangles for the image).
     pub fn generate(control: &Mesh, options: &AtlasOptions) -> Result<(Atlas, AtlasReport)> {
+        options.validate()?;
         let &AtlasOptions { width, height, gutter_texels: gutter } = options;
-        for (name, v) in [("width", width), ("height", height)] {
-            if !(1..=MAX_ATLAS_SIZE).contains(&v) {
-                return Err(Error::InvalidArgument(format!(
-                    "atlas {name} must be in [1, {MAX_ATLAS_SIZE}], got {v}"
-                )));
-            }
-        }
-        if !(gutter.is_finite() && gutter >= 0.0) {
-            return Err(Error::InvalidArgument(format!(
-                "atlas gutter_texels must be finite and >= 0, got {gutter}"
-            )));
-        }
-        // A chart lies a gutter plus half a texel inside the border on every side, so a gutter
-        // wider than the image leaves no room; refused before footprints sized by it are made
-        // (1e20 used to allocate without bound: issue 20).
-        if 2.0 * gutter + 1.0 > width.min(height) as f64 {
-            return Err(Error::InvalidArgument(format!(
-                "atlas gutter_texels {gutter} is too wide: the charts do not fit a {width}x{height} atlas (2 gutters + 1 texel must fit its shorter side)"
-            )));
-        }
         // Texels per packing cell.
         let cell = width.max(height) as f64 / MAX_PACK_GRID as f64;
         let grid = [(width as f64 / cell) as usize, (height as f64 / cell) as usize];

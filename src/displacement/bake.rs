@@ -982,21 +982,6 @@ fn check_inputs(param: &Param, control: &Mesh, detail: &Mesh) -> Result<()> {
     Ok(())
 }
 
-fn check_options(options: &BakeOptions) -> Result<()> {
-    if !(options.gutter_texels.is_finite() && (0.0..=64.0).contains(&options.gutter_texels)) {
-        return Err(Error::InvalidArgument(format!(
-            "gutter_texels must be in [0, 64], got {}",
-            options.gutter_texels
-        )));
-    }
-    if let Some(l) = options.max_abs_d
-        && !(l.is_finite() && l > 0.0)
-    {
-        return Err(Error::InvalidArgument(format!("max_abs_d must be finite and > 0, got {l}")));
-    }
-    Ok(())
-}
-
 /// Largest image side accepted.
 pub const MAX_IMAGE_SIDE: u32 = 32768;
 
@@ -1013,7 +998,7 @@ pub fn bake_image(
     progress: Option<&dyn Progress>,
 ) -> Result<BakedImage> {
     check_inputs(param, control, detail)?;
-    check_options(options)?;
+    options.validate()?;
     if atlas.triangle_count() != control.triangle_count() {
         return Err(Error::InvalidAtlas(format!(
             "the atlas has {} triangles, the control mesh {}",
@@ -1048,7 +1033,7 @@ pub fn bake_faces(
     progress: Option<&dyn Progress>,
 ) -> Result<BakedFaces> {
     check_inputs(param, control, detail)?;
-    check_options(options)?;
+    options.validate()?;
     let tracker = Tracker::new(progress, 4);
     let domain = LatticeDomain::new(control, level)?;
     let (values, mask, report) = bake_domain(&domain, param, control, detail, options, &tracker)?;

@@ -18,6 +18,7 @@ pub use atlas::{Atlas, AtlasOptions, AtlasReport};
 pub mod bake;
 pub mod rebuild;
 pub mod subdivide;
+mod validate;
 
 pub use bake::{BakeOptions, BakeReport, BakedFaces, BakedImage, bake_faces, bake_image};
 pub use rebuild::{rebuild_faces, rebuild_image};

@@ -250,20 +250,6 @@ pub(crate) fn zero_is_none(v: f64) -> Option<f64> {
     (v != 0.0).then_some(v)
 }
 
-/// An optional positive value coded as 0: None, Some(finite > 0), or an error naming `name`;
-/// `zero_means` says what 0 stands for in the message ("none", "the default").
-pub(crate) fn optional_positive(value: f64, name: &str, zero_means: &str) -> Result<Option<f64>, FfiError> {
-    if value == 0.0 {
-        Ok(None)
-    } else if value.is_finite() && value > 0.0 {
-        Ok(Some(value))
-    } else {
-        Err(FfiError::invalid(format!(
-            "options->{name} is {value}: must be finite and > 0, or 0 for {zero_means}"
-        )))
-    }
-}
-
 /// Reads a caller's u32 array of `count * width` values named `name` (count named `count_name`).
 ///
 /// # Safety

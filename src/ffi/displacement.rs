@@ -15,7 +15,7 @@ use super::guard::{entry, infallible};
 use super::handle;
 use super::mesh::LmMesh;
 use super::metro::check_threads;
-use super::options::{Versioned, read_options, report_size, write_report};
+use super::options::{Versioned, c_option_error, read_options, report_size, write_report};
 use super::param::LmParam;
 use super::status::{FfiError, LM_STATUS_INVALID_ATLAS, LmStatus};
 use super::{CProgress, LmProgressFn};
@@ -308,20 +308,9 @@ unsafe fn read_atlas_options(ptr: *const LmAtlasOptions) -> Result<AtlasOptions,
     if o.reserved0 != 0 {
         return Err(FfiError::invalid(format!("options->reserved0 ({}) must be 0", o.reserved0)));
     }
-    for (name, v) in [("width", o.width), ("height", o.height)] {
-        if !(1..=LM_ATLAS_MAX_SIZE).contains(&v) {
-            return Err(FfiError::invalid(format!(
-                "options->{name} is {v}: must be in [1, {LM_ATLAS_MAX_SIZE}]"
-            )));
-        }
-    }
-    if !(o.gutter_texels.is_finite() && o.gutter_texels >= 0.0) {
-        return Err(FfiError::invalid(format!(
-            "options->gutter_texels is {}: must be finite and >= 0",
-            o.gutter_texels
-        )));
-    }
-    Ok(AtlasOptions { width: o.width, height: o.height, gutter_texels: o.gutter_texels })
+    let core = AtlasOptions { width: o.width, height: o.height, gutter_texels: o.gutter_texels };
+    core.validate().map_err(|e| c_option_error(&e, &[]))?;
+    Ok(core)
 }
 
 /// Bake options from C: core options, thread count, progress adapter.
@@ -342,29 +331,15 @@ unsafe fn read_bake_options(
     if o.fill_holes > 1 {
         return Err(FfiError::invalid(format!("options->fill_holes is {}: must be 0 or 1", o.fill_holes)));
     }
-    if !(o.gutter_texels.is_finite() && (0.0..=64.0).contains(&o.gutter_texels)) {
-        return Err(FfiError::invalid(format!(
-            "options->gutter_texels is {}: must be in [0, 64]",
-            o.gutter_texels
-        )));
-    }
     // 0 (or -0) selects the default.
-    let max_abs_d = if o.max_abs_d == 0.0 {
-        None
-    } else if o.max_abs_d.is_finite() && o.max_abs_d > 0.0 {
-        Some(o.max_abs_d)
-    } else {
-        return Err(FfiError::invalid(format!(
-            "options->max_abs_d is {}: must be finite and > 0, or 0 for the default",
-            o.max_abs_d
-        )));
-    };
+    let max_abs_d = if o.max_abs_d == 0.0 { None } else { Some(o.max_abs_d) };
     let core = BakeOptions {
         gutter_texels: o.gutter_texels,
         fill_holes: o.fill_holes == 1,
         max_abs_d,
         diffusion_iterations: o.diffusion_iterations,
     };
+    core.validate().map_err(|e| c_option_error(&e, &[("max_abs_d", "the default")]))?;
     Ok((core, threads, CProgress::new(o.progress, o.progress_user)))
 }
 

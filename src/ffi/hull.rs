@@ -9,8 +9,7 @@ use super::args::{alloc, require_aligned, require_out, write_out};
 use super::guard::entry;
 use super::handle;
 use super::mesh::LmMesh;
-use super::metro::check_threads;
-use super::options::{Versioned, read_options, report_size, write_report};
+use super::options::{Versioned, c_option_error, read_options, report_size, write_report};
 use super::status::{FfiError, LmStatus};
 use super::{CProgress, LmProgressFn};
 use crate::hull::{Camera, HullOptions, HullReport, OutsideRule, Silhouette};
@@ -186,9 +185,9 @@ unsafe fn read_hull_options(ptr: *const LmHullOptions) -> Result<(HullOptions, u
         bounds,
         outside,
         smoothing_iterations: o.smoothing_iterations,
-        num_threads: check_threads(o.num_threads)?,
+        num_threads: o.num_threads as usize,
     };
-    core.validate().map_err(|e| FfiError::invalid(format!("options: {e}")))?;
+    core.validate().map_err(|e| c_option_error(&e, &[]))?;
     Ok((core, threshold))
 }
 

@@ -11,7 +11,7 @@ use super::LmProgressFn;
 use super::args::{read_path, require_out, write_out};
 use super::guard::entry;
 use super::metro::{LmDistanceStats, check_threads};
-use super::options::{Versioned, read_options, report_size, write_report};
+use super::options::{Versioned, c_option_error, read_options, report_size, write_report};
 use super::status::{FfiError, LM_STATUS_BUFFER_TOO_SMALL, LM_STATUS_PARSE, LmStatus};
 use crate::pipeline::{
     Inputs, PipelineError, PipelineOptions, PipelineReport, StageProgress, load_motion, load_scan,
@@ -148,15 +148,10 @@ pub extern "C" fn lm_pipeline_options_default() -> LmPipelineOptions {
     }
 }
 
-/// The core options (validated by the pipeline itself).
+/// The core options, validated (`PipelineOptions::validate`; errors name the stage `options`
+/// and the field `options->field`).
 fn core_options(o: &LmPipelineOptions) -> Result<PipelineOptions, FfiError> {
-    if !(o.fold_guard.is_finite() && o.fold_guard >= 0.0) {
-        return Err(FfiError::invalid(format!(
-            "options->fold_guard must be 0 (off) or finite and > 0, got {}",
-            o.fold_guard
-        )));
-    }
-    Ok(PipelineOptions {
+    let core = PipelineOptions {
         faces: o.faces as usize,
         map_size: o.map_size,
         level: o.level,
@@ -168,9 +163,15 @@ fn core_options(o: &LmPipelineOptions) -> Result<PipelineOptions, FfiError> {
         picture_size: o.picture_size,
         up: o.up,
         animation_pictures: o.animation_pictures as usize,
-        fold_guard: (o.fold_guard > 0.0).then_some(o.fold_guard),
+        // 0 (or -0) is off.
+        fold_guard: (o.fold_guard != 0.0).then_some(o.fold_guard),
         map_step: o.map_step,
-    })
+    };
+    core.validate().map_err(|e| {
+        let c = c_option_error(&e, &[("fold_guard", "off")]);
+        FfiError::new(c.status, format!("stage 'options': {}", c.message))
+    })?;
+    Ok(core)
 }
 
 /// The C callback over the whole run: one monotone fraction, throttled to 1 % steps or
@@ -427,7 +428,7 @@ mod tests {
             faces: 11,
             map_size: 128,
             level: 2,
-            metro_samples: 33,
+            metro_samples: 3300,
             fold_samples: 44,
             chain_joints: 5,
             picture_size: 66,
@@ -442,7 +443,7 @@ mod tests {
         let c = core_options(&o).unwrap();
         assert_eq!(c.map_step, 2e-5);
         assert_eq!((c.faces, c.map_size, c.level, c.picture_size), (11, 128, 2, 66));
-        assert_eq!((c.metro_samples, c.fold_samples, c.chain_joints), (33, 44, 5));
+        assert_eq!((c.metro_samples, c.fold_samples, c.chain_joints), (3300, 44, 5));
         assert_eq!((c.cycle_seconds, c.cycle_degrees, c.up), (1.5, 20.0, [0.0, 0.0, 1.0]));
         assert_eq!((c.animation_pictures, c.fold_guard), (2, Some(1.25)));
         assert_eq!(core_options(&lm_pipeline_options_default()).unwrap().fold_guard, None);
@@ -451,6 +452,14 @@ mod tests {
             assert_eq!(e.status, LM_STATUS_INVALID_ARGUMENT);
             assert!(e.message.contains("options->fold_guard"), "{}", e.message);
         }
+        // The core's rules, named as the C struct names the fields.
+        let e = core_options(&LmPipelineOptions { fold_guard: -1.0, ..o }).unwrap_err();
+        assert_eq!(
+            e.message,
+            "stage 'options': options->fold_guard is -1: must be finite and > 0, or 0 for off"
+        );
+        let e = core_options(&LmPipelineOptions { map_step: 0.01, ..o }).unwrap_err();
+        assert!(e.message.starts_with("stage 'options': options->map_step is 0.01"), "{}", e.message);
     }
 
     #[test]

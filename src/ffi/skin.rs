@@ -499,9 +499,12 @@ pub unsafe extern "C" fn lm_motion_retarget(
             }
             Some(pairs)
         };
-        let scale = super::args::optional_positive(scale, "scale", "the ratio of leg lengths")
-            .map_err(|e| FfiError::invalid(e.message.replace("options->", "")))?;
+        // 0 (or -0) selects the ratio of leg lengths.
+        let scale = if scale == 0.0 { None } else { Some(scale) };
         let options = RetargetOptions { map, scale, ..Default::default() };
+        options
+            .validate()
+            .map_err(|e| FfiError::invalid(format!("{e}, or 0 for the ratio of leg lengths")))?;
         let (clip, _) = retarget(&m.skeleton, &m.clip, &t.skeleton, &options)?;
         unsafe { write_out(out_motion, handle::into_raw(LmMotion { skeleton: t.skeleton.clone(), clip })) };
         Ok(())

@@ -32,16 +32,10 @@ impl FitOptions {
             return Err(OptionError::value("gradient_step", step, ": must be in (0, 1]"));
         }
         if let Some(m) = &self.metro {
-            let most = crate::metro::MAX_SAMPLES;
-            for (field, samples) in
-                [("metro_face_samples", m.face_samples), ("metro_edge_samples", m.edge_samples)]
-            {
-                if let Some(s) = samples
-                    && s > most
-                {
-                    return Err(OptionError::value(field, s, format!(": at most {most} per direction")));
-                }
-            }
+            m.validate().map_err(|mut e| {
+                e.field = if e.field == "face_samples" { "metro_face_samples" } else { "metro_edge_samples" };
+                e
+            })?;
         }
         for (field, count) in
             [("gradient_steps", self.gradient_steps), ("final_iterations", self.final_iterations)]

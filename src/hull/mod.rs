@@ -32,6 +32,7 @@ use std::time::Instant;
 
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
+use crate::options::OptionError;
 use crate::progress::{Progress, Tracker};
 
 pub use camera::Camera;
@@ -102,24 +103,37 @@ impl Default for HullOptions {
 }
 
 impl HullOptions {
-    pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::InvalidArgument(m));
+    /// The rules of the options, in one place (the C ABI and the CLI only name the fields their
+    /// way): `resolution` in 8..=MAX_RESOLUTION, `bounds` (when given) finite with min < max on
+    /// every axis, `smoothing_iterations` at most MAX_SMOOTHING, `num_threads` at most
+    /// `parallel::MAX_THREADS`.
+    pub fn validate(&self) -> std::result::Result<(), OptionError> {
         if !(8..=MAX_RESOLUTION).contains(&self.resolution) {
-            return bad(format!("resolution {} must be in 8..={MAX_RESOLUTION}", self.resolution));
+            return Err(OptionError::value(
+                "resolution",
+                self.resolution,
+                format!(": must be in 8..={MAX_RESOLUTION}"),
+            ));
         }
         if let Some(b) = self.bounds
             && (b.iter().any(|v| !v.is_finite()) || (0..3).any(|a| b[a] >= b[a + 3]))
         {
-            return bad(format!("bounds {b:?} must be finite with min < max on every axis"));
-        }
-        if self.smoothing_iterations > MAX_SMOOTHING {
-            return bad(format!(
-                "smoothing_iterations {} exceeds {MAX_SMOOTHING}",
-                self.smoothing_iterations
+            return Err(OptionError::value(
+                "bounds",
+                format!("{b:?}"),
+                ": must be finite with min < max on every axis",
             ));
         }
-        if self.num_threads > crate::parallel::MAX_THREADS {
-            return bad(format!("num_threads {} exceeds {}", self.num_threads, crate::parallel::MAX_THREADS));
+        if self.smoothing_iterations > MAX_SMOOTHING {
+            return Err(OptionError::value(
+                "smoothing_iterations",
+                self.smoothing_iterations,
+                format!(": at most {MAX_SMOOTHING}"),
+            ));
+        }
+        let most = crate::parallel::MAX_THREADS;
+        if self.num_threads > most {
+            return Err(OptionError::value("num_threads", self.num_threads, format!(": at most {most}")));
         }
         Ok(())
     }

@@ -88,7 +88,7 @@ pub fn run_demo(
     progress: Option<&dyn StageProgress>,
 ) -> PipelineResult<DemoReport> {
     let start = Instant::now();
-    super::stages::check_options(&options.pipeline).map_err(at("options"))?;
+    options.pipeline.validate().map_err(super::options_error)?;
     if !(64..=4096).contains(&options.silhouette_size) {
         return Err(at("options")(Error::InvalidArgument(format!(
             "the silhouette size must be in 64..=4096 pixels, got {}",

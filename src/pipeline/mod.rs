@@ -36,6 +36,7 @@ mod pictures;
 mod report;
 mod stages;
 mod tearing;
+mod validate;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -175,7 +176,7 @@ impl PipelineOptions {
     /// The checks [`run`] starts with (errors name the stage `options`), for a caller that runs
     /// many scans with the same options and would rather refuse bad ones once.
     pub fn check(&self) -> PipelineResult<()> {
-        stages::check_options(self).map_err(at("options"))
+        self.validate().map_err(options_error)
     }
 }
 
@@ -237,6 +238,11 @@ impl std::error::Error for PipelineError {}
 
 pub type PipelineResult<T> = std::result::Result<T, PipelineError>;
 
+/// An option refused before any work: the stage `options`.
+pub(crate) fn options_error(e: crate::options::OptionError) -> PipelineError {
+    PipelineError { stage: "options", error: Error::Option(e) }
+}
+
 pub(crate) fn at(stage: &'static str) -> impl Fn(Error) -> PipelineError {
     move |error| PipelineError { stage, error }
 }
@@ -250,7 +256,7 @@ pub fn run(
     out_dir: &Path,
     progress: Option<&dyn StageProgress>,
 ) -> PipelineResult<PipelineReport> {
-    stages::check_options(options).map_err(at("options"))?;
+    options.validate().map_err(options_error)?;
     let staging = outdir::Staging::new(out_dir).map_err(at("output"))?;
     let report = stages::run_all(inputs, options, staging.path(), progress)?;
     staging.commit().map_err(at("output"))?;
@@ -269,8 +275,8 @@ pub fn run_views(
     out_dir: &Path,
     progress: Option<&dyn StageProgress>,
 ) -> PipelineResult<PipelineReport> {
-    stages::check_options(options).map_err(at("options"))?;
-    views.hull.validate().map_err(at("options"))?;
+    options.validate().map_err(options_error)?;
+    views.hull.validate().map_err(options_error)?;
     crate::hull::validate_views(views.cameras, views.silhouettes).map_err(at("hull"))?;
     let staging = outdir::Staging::new(out_dir).map_err(at("output"))?;
     let report = stages::run_views(views, template, motion, options, staging.path(), progress)?;

@@ -23,49 +23,6 @@ use crate::skin::{
     Clip, Detail, LayeredExport, LayeredModel, MapLayer, RetargetOptions, Skeleton, SkinWeights, Skinning,
 };
 
-pub(crate) fn check_options(o: &PipelineOptions) -> Result<()> {
-    let bad = |m: String| Err(Error::InvalidArgument(m));
-    if o.faces < 4 {
-        return bad(format!("faces must be at least 4 (a closed control mesh), got {}", o.faces));
-    }
-    if o.map_size != 0 && !(16..=16384).contains(&o.map_size) {
-        return bad(format!("the map size must be 0 (automatic) or in 16..=16384, got {}", o.map_size));
-    }
-    if !(o.map_step.is_finite() && (0.0..=1e-3).contains(&o.map_step)) {
-        return bad(format!("the map step must be in 0..=1e-3 of the diagonal, got {}", o.map_step));
-    }
-    if o.level > crate::displacement::MAX_LEVEL {
-        return bad(format!("the level must be at most {}, got {}", crate::displacement::MAX_LEVEL, o.level));
-    }
-    if !(1000..=crate::metro::MAX_SAMPLES).contains(&o.metro_samples) {
-        return bad(format!("metro samples must be at least 1000, got {}", o.metro_samples));
-    }
-    // The simplifier's own rules (fold samples, fold guard), before any work.
-    simplify_options(o).check().map_err(pipeline_field)?;
-    if !(2..=64).contains(&o.chain_joints) {
-        return bad(format!("the automatic skeleton needs 2..=64 joints, got {}", o.chain_joints));
-    }
-    if !(o.cycle_seconds.is_finite() && o.cycle_seconds > 0.0) {
-        return bad(format!(
-            "the cycle length must be a positive number of seconds, got {}",
-            o.cycle_seconds
-        ));
-    }
-    if !(o.cycle_degrees.is_finite() && (0.0..=90.0).contains(&o.cycle_degrees)) {
-        return bad(format!("the cycle amplitude must be in [0, 90] degrees, got {}", o.cycle_degrees));
-    }
-    if !(64..=4096).contains(&o.picture_size) {
-        return bad(format!("the picture size must be in 64..=4096 pixels, got {}", o.picture_size));
-    }
-    if !(o.up.iter().all(|c| c.is_finite()) && glam::DVec3::from(o.up).length() > 1e-9) {
-        return bad(format!("the up direction must be a finite non-zero vector, got {:?}", o.up));
-    }
-    if o.animation_pictures > 16 {
-        return bad(format!("at most 16 animation pictures, got {}", o.animation_pictures));
-    }
-    Ok(())
-}
-
 /// Times the stages, reports their progress and collects their reports.
 struct Runner<'a> {
     progress: Option<&'a dyn StageProgress>,
@@ -502,7 +459,7 @@ fn surface_only(mesh: &Mesh) -> Mesh {
 
 /// The simplifier's options of a pipeline run: `faces` triangles, no Metro (the pipeline
 /// measures the levels itself), the run's fold samples and fold guard.
-fn simplify_options(options: &PipelineOptions) -> SimplifyOptions {
+pub(super) fn simplify_options(options: &PipelineOptions) -> SimplifyOptions {
     SimplifyOptions {
         target_triangles: Some(options.faces),
         metro: None,
@@ -513,7 +470,7 @@ fn simplify_options(options: &PipelineOptions) -> SimplifyOptions {
 }
 
 /// A simplifier option error named as the pipeline's options name the field.
-fn pipeline_field(mut e: OptionError) -> OptionError {
+pub(super) fn pipeline_field(mut e: OptionError) -> OptionError {
     if e.field == "target_triangles" {
         e.field = "faces";
     }

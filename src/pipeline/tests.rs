@@ -196,11 +196,11 @@ fn bad_options_stop_before_anything_runs() {
     let out = tmp("options");
     for (o, words) in [
         (PipelineOptions { faces: 2, ..small_options() }, "faces"),
-        (PipelineOptions { map_size: 8, ..small_options() }, "map size"),
-        (PipelineOptions { map_step: -1e-6, ..small_options() }, "map step"),
-        (PipelineOptions { map_step: f64::INFINITY, ..small_options() }, "map step"),
-        (PipelineOptions { level: 9, ..small_options() }, "level"),
-        (PipelineOptions { cycle_seconds: f64::NAN, ..small_options() }, "cycle length"),
+        (PipelineOptions { map_size: 8, ..small_options() }, "map_size is 8"),
+        (PipelineOptions { map_step: -1e-6, ..small_options() }, "map_step is -0.000001"),
+        (PipelineOptions { map_step: f64::INFINITY, ..small_options() }, "map_step is inf"),
+        (PipelineOptions { level: 9, ..small_options() }, "level is 9"),
+        (PipelineOptions { cycle_seconds: f64::NAN, ..small_options() }, "cycle_seconds is NaN"),
     ] {
         assert_fails_cleanly(run(&inputs(&scan), &o, &out, None), "options", words, &out);
     }

@@ -59,7 +59,8 @@
 //! ([`SkinWeights::from_lists`]). A vertex left with nothing (only possible with more than
 //! 1 / min_weight joints or an unconverged solve) gets its nearest bone's joint.
 //!
-//! **Errors** ([`Error::InvalidArgument`]): options out of range, a skeleton whose segments all
+//! **Errors**: [`Error::Option`] for options out of range ([`HeatOptions::validate`]);
+//! [`Error::InvalidArgument`] for a skeleton whose segments all
 //! have zero length (a single joint, or all joints at one point), non-finite weights from a
 //! solve. A mesh with no triangle left after welding is [`Error::EmptyMesh`].
 
@@ -73,6 +74,7 @@ use super::weights::SkinWeights;
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 use crate::numeric::{Csr, UnionFind, conjugate_gradients};
+use crate::options::{OptionError, positive};
 use crate::spatial::TriangleBvh;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -291,23 +293,22 @@ struct JointSolve {
     residual: f64,
 }
 
-fn check_options(o: &HeatOptions) -> Result<()> {
-    let bad = |what: &str, v: f64, want: &str| {
-        Err(Error::InvalidArgument(format!("heat options: {what} must be {want}, got {v}")))
-    };
-    if !(o.heat_constant.is_finite() && o.heat_constant > 0.0) {
-        return bad("heat_constant", o.heat_constant, "finite and > 0");
+impl HeatOptions {
+    /// The rules of the options, in one place: `heat_constant` finite and > 0, `min_weight` in
+    /// [0, 1), `tolerance` in (0, 1), `max_iterations` at least 1.
+    pub fn validate(&self) -> std::result::Result<(), OptionError> {
+        positive("heat_constant", Some(self.heat_constant))?;
+        if !(self.min_weight.is_finite() && (0.0..1.0).contains(&self.min_weight)) {
+            return Err(OptionError::value("min_weight", self.min_weight, ": must be in [0, 1)"));
+        }
+        if !(self.tolerance > 0.0 && self.tolerance < 1.0) {
+            return Err(OptionError::value("tolerance", self.tolerance, ": must be in (0, 1)"));
+        }
+        if self.max_iterations == 0 {
+            return Err(OptionError::value("max_iterations", 0, ": must be at least 1"));
+        }
+        Ok(())
     }
-    if !(o.min_weight.is_finite() && (0.0..1.0).contains(&o.min_weight)) {
-        return bad("min_weight", o.min_weight, "in [0, 1)");
-    }
-    if !(o.tolerance > 0.0 && o.tolerance < 1.0) {
-        return bad("tolerance", o.tolerance, "in (0, 1)");
-    }
-    if o.max_iterations == 0 {
-        return Err(Error::InvalidArgument("heat options: max_iterations must be at least 1".into()));
-    }
-    Ok(())
 }
 
 /// Bone-heat skin weights for `mesh` bound to `skeleton` at its bind pose (see the module
@@ -318,7 +319,7 @@ pub fn bone_heat(
     options: &HeatOptions,
 ) -> Result<(SkinWeights, HeatReport)> {
     let start = Instant::now();
-    check_options(options)?;
+    options.validate()?;
     let bones = bones_of(skeleton);
     if bones.iter().all(|b| b.a == b.b) {
         return Err(Error::InvalidArgument(format!(
@@ -674,7 +675,7 @@ mod tests {
             HeatOptions { tolerance: f64::INFINITY, ..HeatOptions::default() },
             HeatOptions { max_iterations: 0, ..HeatOptions::default() },
         ] {
-            assert!(matches!(bone_heat(&mesh, &skeleton, &o), Err(Error::InvalidArgument(_))), "{o:?}");
+            assert!(matches!(bone_heat(&mesh, &skeleton, &o), Err(Error::Option(_))), "{o:?}");
         }
         let point = Skeleton::new(vec![
             joint("a", None, DVec3::ONE),

@@ -39,6 +39,7 @@ use super::motion::Clip;
 use super::skeleton::{Rigid, Skeleton};
 use crate::error::{Error, Result};
 use crate::numeric::Similarity;
+use crate::options::{OptionError, positive};
 
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RetargetOptions {
@@ -49,6 +50,14 @@ pub struct RetargetOptions {
     pub scale: Option<f64>,
     /// Keep the target's feet on the ground (the default): see [`RootMotion`].
     pub root_motion: RootMotion,
+}
+
+impl RetargetOptions {
+    /// The rule of the options that needs no skeleton: `scale` (when given) finite and > 0.
+    /// The joint map's names are checked against the skeletons by [`retarget`].
+    pub fn validate(&self) -> std::result::Result<(), OptionError> {
+        positive("scale", self.scale)
+    }
 }
 
 /// How the root's motion transfers.
@@ -285,6 +294,7 @@ pub fn retarget(
     target: &Skeleton,
     options: &RetargetOptions,
 ) -> Result<(Clip, RetargetReport)> {
+    options.validate()?;
     clip.check(source)?;
     let src_h = humanoid(source);
     let tgt_h = humanoid(target);
@@ -344,9 +354,12 @@ pub fn retarget(
             }
         }
     };
+    // A given scale was validated; the guessed one is guarded here.
     let scale = options.scale.unwrap_or(auto_scale);
     if !(scale.is_finite() && scale > 0.0) {
-        return Err(Error::InvalidArgument(format!("retarget scale {scale} is not a positive number")));
+        return Err(Error::InvalidArgument(format!(
+            "the guessed retarget scale {scale} is not a positive number"
+        )));
     }
     let up = tgt_h.as_ref().map(|h| h.up).unwrap_or(DVec3::Y);
 

@@ -377,7 +377,7 @@ static void test_errors(void) {
     CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_INVALID_ARGUMENT, "fold_guard");
     o = small_options();
     o.map_step = 0.01;
-    CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_INVALID_ARGUMENT, "map step");
+    CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_INVALID_ARGUMENT, "options->map_step is 0.01");
     o = small_options();
     o.size = 4;
     CHECK_STATUS(lm_pipeline_run(scan_path, out, &o, NULL, NULL, &r), LM_STATUS_INVALID_ARGUMENT, "options->size");

@@ -236,7 +236,7 @@ fn load_clip(args: &AnimateArgs, skeleton: &Skeleton) -> Result<(Clip, Value), S
         return Ok((clip, Value::Null));
     }
     let options = RetargetOptions { map, scale: args.scale, ..Default::default() };
-    let (c, r) = retarget(&source, &clip, skeleton, &options).map_err(|e| e.to_string())?;
+    let (c, r) = retarget(&source, &clip, skeleton, &options).map_err(crate::option_flags::message)?;
     let j = json!({
         "method": r.method, "pairs": r.pairs.len(), "scale": r.scale,
         "frame_rotation_degrees": r.frame_rotation_degrees, "sides": r.sides,

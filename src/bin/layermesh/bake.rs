@@ -93,7 +93,7 @@ pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
         Atlas::from_mesh_uvs(&control).map_err(|e| format!("{pc}: {e}"))?
     } else {
         let o = AtlasOptions { width, height, gutter_texels: gutter };
-        Atlas::generate(&control, &o).map_err(|e| e.to_string())?.0
+        Atlas::generate(&control, &o).map_err(crate::option_flags::message)?.0
     };
     let atlas_report = atlas.report(&control, width, height);
     let atlas_seconds = start.elapsed().as_secs_f64();
@@ -110,7 +110,7 @@ pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
         bake_image(&param, &control, &detail, &atlas, width, height, &options, Some(&progress))
     })
     .and_then(|r| r)
-    .map_err(|e| e.to_string())?;
+    .map_err(crate::option_flags::message)?;
     let bake_seconds = start.elapsed().as_secs_f64();
     let start = Instant::now();
     let image = DisplacementImage { width, height, values: baked.values };

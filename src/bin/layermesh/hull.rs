@@ -111,7 +111,7 @@ pub(crate) fn hull_cmd(args: &HullArgs) -> Result<(), String> {
     let bar = Bar::new("hull");
     let progress = |f: f32| bar.report(f);
     let (hull, report) = visual_hull(&cameras, &silhouettes, &options, Some(&progress))
-        .map_err(|e| format!("{e}; nothing was written"))?;
+        .map_err(|e| format!("{}; nothing was written", crate::option_flags::message(e)))?;
     mesh::io::save(&hull, Path::new(out)).map_err(|e| e.to_string())?;
     if args.json {
         let mut v = report.to_json();

@@ -195,7 +195,8 @@ fn huge_finite_gutter_is_invalid_not_an_abort() {
     for g in [1e19, 1e20, 1e300, f64::MAX, 32.0] {
         let options = AtlasOptions { width: 64, height: 64, gutter_texels: g };
         match Atlas::generate(&m, &options) {
-            Err(Error::InvalidArgument(message)) => assert!(message.contains("gutter"), "{message}"),
+            // AtlasOptions::validate's rules: an option error naming the field.
+            Err(e @ Error::Option(_)) => assert!(e.to_string().contains("gutter"), "{e}"),
             other => panic!("gutter {g}: {other:?}"),
         }
     }
@@ -216,7 +217,8 @@ fn generate_refuses_bad_options() {
     ] {
         let options = AtlasOptions { width: w, height: h, gutter_texels: g };
         match Atlas::generate(&m, &options) {
-            Err(Error::InvalidArgument(message)) => assert!(message.contains(says), "{message}"),
+            // AtlasOptions::validate's rules: an option error naming the field.
+            Err(e @ Error::Option(_)) => assert!(e.to_string().contains(says), "{e}"),
             other => panic!("{other:?}"),
         }
     }
@@ -236,7 +238,10 @@ fn a_mesh_too_large_for_the_image_is_an_error() {
         let start = std::time::Instant::now();
         let options = AtlasOptions { width: size, height: size, gutter_texels: 2.0 };
         match Atlas::generate(&soup, &options) {
-            Err(Error::InvalidArgument(message)) => assert!(message.contains("do not fit"), "{message}"),
+            // The options rules are option errors, the packing an invalid argument.
+            Err(e @ (Error::InvalidArgument(_) | Error::Option(_))) => {
+                assert!(e.to_string().contains("do not fit"), "{e}")
+            }
             other => panic!("{size}: {other:?}"),
         }
         eprintln!("{size}: refused in {:?}", start.elapsed());
