@@ -10,12 +10,12 @@ use super::args::{alloc, read_u32s, read_vec3s, require_aligned, require_out, wr
 use super::guard::entry;
 use super::handle;
 use super::mesh::LmMesh;
-use super::metro::{LmDistanceStats, LmMetroReport, check_threads};
+use super::metro::{LmMetroReport, check_threads};
 use super::options::{Versioned, c_option_error_named, read_options, report_size, write_report};
 use super::status::{FfiError, LM_STATUS_NOT_CONVERGED, LmStatus};
 use super::{CProgress, LmProgressFn};
 use crate::fit::{FitData, FitOptions, FitReport, Landmark, Matching, PreAlign, Solver};
-use crate::metro::{DistanceStats, MetroOptions};
+use crate::metro::MetroOptions;
 use crate::progress::Progress;
 
 /// LmFitOptions.matching: robust point matching (softassign with outlier slack and
@@ -459,19 +459,8 @@ fn c_similarity(s: &crate::fit::Similarity) -> LmSimilarity {
     }
 }
 
-fn stats(s: &DistanceStats) -> LmDistanceStats {
-    LmDistanceStats { max: s.max, mean: s.mean, rms: s.rms, samples: s.samples }
-}
-
 fn c_report(r: &FitReport) -> LmFitReport {
-    let metro = r.metro.as_ref().map_or(LmMetroReport::default(), |m| LmMetroReport {
-        size: 0,
-        reserved0: 0,
-        forward: stats(&m.forward),
-        backward: stats(&m.backward),
-        hausdorff: m.hausdorff,
-        diagonal: m.diagonal,
-    });
+    let metro = r.metro.as_ref().map_or(LmMetroReport::default(), LmMetroReport::from);
     LmFitReport {
         size: 0,
         converged: r.converged as u32,

@@ -9,7 +9,7 @@ use super::mesh::LmMesh;
 use super::options::{Versioned, read_options, report_size, write_report};
 use super::status::{FfiError, LmStatus};
 use super::{CProgress, LmProgressFn};
-use crate::metro::{DiagonalMode, MetroOptions, metro};
+use crate::metro::{DiagonalMode, DistanceStats, MetroOptions, MetroReport, metro};
 use crate::progress::Progress;
 
 /// LmMetroOptions.flags: sample every referenced vertex.
@@ -116,6 +116,26 @@ pub extern "C" fn lm_metro_options_default() -> LmMetroOptions {
     }
 }
 
+impl From<&DistanceStats> for LmDistanceStats {
+    fn from(s: &DistanceStats) -> LmDistanceStats {
+        LmDistanceStats { max: s.max, mean: s.mean, rms: s.rms, samples: s.samples }
+    }
+}
+
+impl From<&MetroReport> for LmMetroReport {
+    /// The report with its size field 0 (`write_report` sets it).
+    fn from(r: &MetroReport) -> LmMetroReport {
+        LmMetroReport {
+            size: 0,
+            reserved0: 0,
+            forward: (&r.forward).into(),
+            backward: (&r.backward).into(),
+            hausdorff: r.hausdorff,
+            diagonal: r.diagonal,
+        }
+    }
+}
+
 pub(crate) fn check_threads(n: u32) -> Result<usize, FfiError> {
     if n > LM_MAX_THREADS {
         return Err(FfiError::invalid(format!("num_threads {n} exceeds {LM_MAX_THREADS}")));
@@ -190,21 +210,7 @@ pub unsafe extern "C" fn lm_metro(
         let r = crate::parallel::with_threads(threads, || {
             metro(&a.mesh, &b.mesh, &core, progress.as_ref().map(|p| p as &dyn Progress))
         })??;
-        let stats = |s: crate::metro::DistanceStats| LmDistanceStats {
-            max: s.max,
-            mean: s.mean,
-            rms: s.rms,
-            samples: s.samples,
-        };
-        let report = LmMetroReport {
-            size: 0,
-            reserved0: 0,
-            forward: stats(r.forward),
-            backward: stats(r.backward),
-            hausdorff: r.hausdorff,
-            diagonal: r.diagonal,
-        };
-        unsafe { write_report(out_report, size, report) };
+        unsafe { write_report(out_report, size, LmMetroReport::from(&r)) };
         Ok(())
     })
 }

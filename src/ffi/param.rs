@@ -280,7 +280,9 @@ fn c_report(r: &ParamReport) -> LmParamReport {
     }
 }
 
-fn c_check_report(r: &CheckReport) -> LmParamCheckReport {
+/// The check's figures for C: the one conversion, used by lm_param_check and (its fields
+/// copied into the flat C struct) lm_simplify_injective's report.
+pub(crate) fn c_check_report(r: &CheckReport) -> LmParamCheckReport {
     LmParamCheckReport {
         size: 0,
         reserved0: 0,

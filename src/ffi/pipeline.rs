@@ -219,12 +219,6 @@ fn pipeline_error(e: PipelineError, out_dir: &Path) -> FfiError {
 
 fn c_report(r: &PipelineReport, json_bytes: u64) -> LmPipelineReport {
     let figure = |stage: &str, key: &str| r.stage(stage).and_then(|s| s.number(key)).unwrap_or(0.0);
-    let stats = |s: &crate::metro::DistanceStats| LmDistanceStats {
-        max: s.max,
-        mean: s.mean,
-        rms: s.rms,
-        samples: s.samples,
-    };
     let top = r.levels.last();
     LmPipelineReport {
         size: 0,
@@ -234,8 +228,8 @@ fn c_report(r: &PipelineReport, json_bytes: u64) -> LmPipelineReport {
         control_vertices: figure("control", "vertices") as u64,
         map_size: figure("displacement", "width") as u32,
         level: top.map_or(0, |l| l.level),
-        forward: top.map(|l| stats(&l.metro.forward)).unwrap_or_default(),
-        backward: top.map(|l| stats(&l.metro.backward)).unwrap_or_default(),
+        forward: top.map(|l| LmDistanceStats::from(&l.metro.forward)).unwrap_or_default(),
+        backward: top.map(|l| LmDistanceStats::from(&l.metro.backward)).unwrap_or_default(),
         hausdorff: top.map_or(0.0, |l| l.metro.hausdorff),
         diagonal: top.map_or(0.0, |l| l.metro.diagonal),
         scan_file_bytes: r.sizes.scan_file.unwrap_or(0),

@@ -13,7 +13,7 @@ use super::options::{Versioned, c_option_error, read_options, report_size, write
 use super::param::LmParam;
 use super::status::{FfiError, LmStatus};
 use super::{CProgress, LmProgressFn};
-use crate::metro::{DistanceStats, MetroOptions};
+use crate::metro::MetroOptions;
 use crate::progress::Progress;
 use crate::simplify::{SimplifyOptions, SimplifyReport, StopReason};
 
@@ -330,13 +330,10 @@ unsafe fn read_simplify_options(
     Ok((core, threads))
 }
 
-fn stats(s: &DistanceStats) -> LmDistanceStats {
-    LmDistanceStats { max: s.max, mean: s.mean, rms: s.rms, samples: s.samples }
-}
-
 fn c_report(r: &SimplifyReport, param: &crate::param::Param) -> LmSimplifyReport {
     let p = param.report();
-    let c = &r.check;
+    // The check's figures converted once, as lm_param_check reports them.
+    let c = super::param::c_check_report(&r.check);
     let m = r.metro.as_ref();
     let zero = LmDistanceStats::default();
     LmSimplifyReport {
@@ -366,28 +363,28 @@ fn c_report(r: &SimplifyReport, param: &crate::param::Param) -> LmSimplifyReport
         rejected_fold: r.rejected.fold,
         initial_violations: r.initial_violations as u64,
         max_collapse_error: r.max_collapse_error,
-        metro_forward: m.map_or(zero, |m| stats(&m.forward)),
-        metro_backward: m.map_or(zero, |m| stats(&m.backward)),
+        metro_forward: m.map_or(zero, |m| (&m.forward).into()),
+        metro_backward: m.map_or(zero, |m| (&m.backward).into()),
         metro_hausdorff: m.map_or(0.0, |m| m.hausdorff),
         metro_diagonal: m.map_or(0.0, |m| m.diagonal),
         points: p.points as u64,
         mapped: p.mapped as u64,
         outside: p.outside as u64,
         mapped_fraction: if p.points == 0 { 1.0 } else { p.mapped as f64 / p.points as f64 },
-        check_triangles: c.flags.len() as u64,
-        eq10_violations: c.eq10_violations as u64,
-        flipped: c.flipped as u64,
-        triangles_with_unmapped_vertex: c.triangles_with_unmapped_vertex as u64,
-        violations: c.violations as u64,
-        fold_samples: c.fold.samples,
-        fold_exactly_once: c.fold.exactly_once,
-        fold_none: c.fold.none,
-        fold_multiple: c.fold.multiple,
-        fold_crossings: c.fold.crossings,
-        fold_consistent_crossings: c.fold.consistent_crossings,
-        fold_exactly_once_fraction: c.fold.exactly_once_fraction(),
-        fold_none_fraction: c.fold.none_fraction(),
-        fold_multiple_fraction: c.fold.multiple_fraction(),
+        check_triangles: c.triangles,
+        eq10_violations: c.eq10_violations,
+        flipped: c.flipped,
+        triangles_with_unmapped_vertex: c.triangles_with_unmapped_vertex,
+        violations: c.violations,
+        fold_samples: c.fold_samples,
+        fold_exactly_once: c.fold_exactly_once,
+        fold_none: c.fold_none,
+        fold_multiple: c.fold_multiple,
+        fold_crossings: c.fold_crossings,
+        fold_consistent_crossings: c.fold_consistent_crossings,
+        fold_exactly_once_fraction: c.fold_exactly_once_fraction,
+        fold_none_fraction: c.fold_none_fraction,
+        fold_multiple_fraction: c.fold_multiple_fraction,
         roundtrip_max_error: c.roundtrip_max_error,
         seconds_setup: r.seconds.setup,
         seconds_collapse: r.seconds.collapse,

@@ -77,7 +77,7 @@ pub(crate) fn metro_cmd(args: &MetroArgs) -> Result<(), String> {
         layermesh::metro::metro(&a, &b, &opts, Some(&progress))
     })
     .and_then(|r| r)
-    .map_err(|e| e.to_string())?;
+    .map_err(crate::option_flags::message)?;
     let seconds = start.elapsed().as_secs_f64();
     if args.json {
         println!("{}", metro_json(pa, pb, &r, seconds));

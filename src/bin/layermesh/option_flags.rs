@@ -46,6 +46,8 @@ pub(crate) fn flag(field: &str) -> String {
         "chain_joints" => "--joints",
         "picture_size" => "--picture-size",
         "up" => "--up",
+        "face_samples" => "--samples",
+        "edge_samples" => "--edge-samples",
         other => return other.to_string(),
     };
     flag.to_string()
