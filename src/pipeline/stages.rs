@@ -294,37 +294,8 @@ fn run_stages(
         )
     })?;
 
-    // The scan as loaded has positions and triangles only (load drops the rest).
-    let mut scan_ply = Vec::new();
-    crate::mesh::io::write_ply(&scan, crate::mesh::io::Format::PlyBinaryLittleEndian, &mut scan_ply)
-        .map_err(|e| at("report")(Error::Io { path: "scan.ply (memory)".into(), message: e.to_string() }))?;
-    let size_of = |name: &str| files.list.iter().find(|(f, _)| f == name).map_or(0, |(_, b)| *b);
-    let sizes = Sizes {
-        scan_file: inputs.scan_bytes,
-        scan_binary_ply: scan_ply.len() as u64,
-        control_obj: size_of("control.obj"),
-        displacement_png: size_of("displacement.png"),
-        displacement_sidecar: size_of("displacement.png.json"),
-        layered_glb: glb_sizes.0,
-        model_glb: glb_sizes.1,
-        control_skeleton_glb: glb_sizes.2,
-    };
-    let mut options_json = json!({
-        "faces": options.faces, "map_size": options.map_size, "level": options.level,
-        "metro_samples": options.metro_samples, "fold_samples": options.fold_samples,
-        "chain_joints": options.chain_joints, "cycle_seconds": options.cycle_seconds,
-        "cycle_degrees": options.cycle_degrees, "picture_size": options.picture_size,
-        "animation_pictures": options.animation_pictures, "up": options.up,
-        "fold_guard": options.fold_guard,
-    });
-    if let Some(v) = views {
-        let h = v.hull;
-        options_json["hull"] = json!({
-            "resolution": h.resolution, "bounds": h.bounds, "outside": h.outside.name(),
-            "smoothing_iterations": h.smoothing_iterations,
-        });
-        options_json["displacement"] = json!(v.displacement);
-    }
+    let sizes = sizes(inputs, &scan, &files, glb_sizes)?;
+    let options_json = options_json(options, views);
     let mut report = PipelineReport {
         out_dir: dir.to_path_buf(),
         scan: inputs.scan_name.to_string(),
@@ -356,6 +327,47 @@ fn run_stages(
     files.write("report.json", json.as_bytes()).map_err(at("report"))?;
     files.write("report.md", md.as_bytes()).map_err(at("report"))?;
     Ok(report)
+}
+
+/// The sizes of the report: the scan as given and as binary PLY, the files written, the glTF
+/// sizes of the animation stage (layered, model, control and skeleton).
+fn sizes(inputs: &Inputs, scan: &Mesh, files: &Files, glb_sizes: (u64, u64, u64)) -> PipelineResult<Sizes> {
+    // The scan as loaded has positions and triangles only (load drops the rest).
+    let mut scan_ply = Vec::new();
+    crate::mesh::io::write_ply(scan, crate::mesh::io::Format::PlyBinaryLittleEndian, &mut scan_ply)
+        .map_err(|e| at("report")(Error::Io { path: "scan.ply (memory)".into(), message: e.to_string() }))?;
+    let size_of = |name: &str| files.list.iter().find(|(f, _)| f == name).map_or(0, |(_, b)| *b);
+    Ok(Sizes {
+        scan_file: inputs.scan_bytes,
+        scan_binary_ply: scan_ply.len() as u64,
+        control_obj: size_of("control.obj"),
+        displacement_png: size_of("displacement.png"),
+        displacement_sidecar: size_of("displacement.png.json"),
+        layered_glb: glb_sizes.0,
+        model_glb: glb_sizes.1,
+        control_skeleton_glb: glb_sizes.2,
+    })
+}
+
+/// The report's `options`: the pipeline's, and a multiple-view run's hull options.
+fn options_json(options: &PipelineOptions, views: Option<&Views>) -> serde_json::Value {
+    let mut options_json = json!({
+        "faces": options.faces, "map_size": options.map_size, "level": options.level,
+        "metro_samples": options.metro_samples, "fold_samples": options.fold_samples,
+        "chain_joints": options.chain_joints, "cycle_seconds": options.cycle_seconds,
+        "cycle_degrees": options.cycle_degrees, "picture_size": options.picture_size,
+        "animation_pictures": options.animation_pictures, "up": options.up,
+        "fold_guard": options.fold_guard,
+    });
+    if let Some(v) = views {
+        let h = v.hull;
+        options_json["hull"] = json!({
+            "resolution": h.resolution, "bounds": h.bounds, "outside": h.outside.name(),
+            "smoothing_iterations": h.smoothing_iterations,
+        });
+        options_json["displacement"] = json!(v.displacement);
+    }
+    options_json
 }
 
 /// Metro between the fitted control and the data it was fitted to (forward: samples on the
