@@ -23,49 +23,6 @@ use crate::skin::{
     Clip, Detail, LayeredExport, LayeredModel, MapLayer, RetargetOptions, Skeleton, SkinWeights, Skinning,
 };
 
-pub(crate) fn check_options(o: &PipelineOptions) -> Result<()> {
-    let bad = |m: String| Err(Error::InvalidArgument(m));
-    if o.faces < 4 {
-        return bad(format!("faces must be at least 4 (a closed control mesh), got {}", o.faces));
-    }
-    if o.map_size != 0 && !(16..=16384).contains(&o.map_size) {
-        return bad(format!("the map size must be 0 (automatic) or in 16..=16384, got {}", o.map_size));
-    }
-    if !(o.map_step.is_finite() && (0.0..=1e-3).contains(&o.map_step)) {
-        return bad(format!("the map step must be in 0..=1e-3 of the diagonal, got {}", o.map_step));
-    }
-    if o.level > crate::displacement::MAX_LEVEL {
-        return bad(format!("the level must be at most {}, got {}", crate::displacement::MAX_LEVEL, o.level));
-    }
-    if !(1000..=crate::metro::MAX_SAMPLES).contains(&o.metro_samples) {
-        return bad(format!("metro samples must be at least 1000, got {}", o.metro_samples));
-    }
-    // The simplifier's own rules (fold samples, fold guard), before any work.
-    simplify_options(o).check().map_err(pipeline_field)?;
-    if !(2..=64).contains(&o.chain_joints) {
-        return bad(format!("the automatic skeleton needs 2..=64 joints, got {}", o.chain_joints));
-    }
-    if !(o.cycle_seconds.is_finite() && o.cycle_seconds > 0.0) {
-        return bad(format!(
-            "the cycle length must be a positive number of seconds, got {}",
-            o.cycle_seconds
-        ));
-    }
-    if !(o.cycle_degrees.is_finite() && (0.0..=90.0).contains(&o.cycle_degrees)) {
-        return bad(format!("the cycle amplitude must be in [0, 90] degrees, got {}", o.cycle_degrees));
-    }
-    if !(64..=4096).contains(&o.picture_size) {
-        return bad(format!("the picture size must be in 64..=4096 pixels, got {}", o.picture_size));
-    }
-    if !(o.up.iter().all(|c| c.is_finite()) && glam::DVec3::from(o.up).length() > 1e-9) {
-        return bad(format!("the up direction must be a finite non-zero vector, got {:?}", o.up));
-    }
-    if o.animation_pictures > 16 {
-        return bad(format!("at most 16 animation pictures, got {}", o.animation_pictures));
-    }
-    Ok(())
-}
-
 /// Times the stages, reports their progress and collects their reports.
 struct Runner<'a> {
     progress: Option<&'a dyn StageProgress>,
@@ -337,37 +294,8 @@ fn run_stages(
         )
     })?;
 
-    // The scan as loaded has positions and triangles only (load drops the rest).
-    let mut scan_ply = Vec::new();
-    crate::mesh::io::write_ply(&scan, crate::mesh::io::Format::PlyBinaryLittleEndian, &mut scan_ply)
-        .map_err(|e| at("report")(Error::Io { path: "scan.ply (memory)".into(), message: e.to_string() }))?;
-    let size_of = |name: &str| files.list.iter().find(|(f, _)| f == name).map_or(0, |(_, b)| *b);
-    let sizes = Sizes {
-        scan_file: inputs.scan_bytes,
-        scan_binary_ply: scan_ply.len() as u64,
-        control_obj: size_of("control.obj"),
-        displacement_png: size_of("displacement.png"),
-        displacement_sidecar: size_of("displacement.png.json"),
-        layered_glb: glb_sizes.0,
-        model_glb: glb_sizes.1,
-        control_skeleton_glb: glb_sizes.2,
-    };
-    let mut options_json = json!({
-        "faces": options.faces, "map_size": options.map_size, "level": options.level,
-        "metro_samples": options.metro_samples, "fold_samples": options.fold_samples,
-        "chain_joints": options.chain_joints, "cycle_seconds": options.cycle_seconds,
-        "cycle_degrees": options.cycle_degrees, "picture_size": options.picture_size,
-        "animation_pictures": options.animation_pictures, "up": options.up,
-        "fold_guard": options.fold_guard,
-    });
-    if let Some(v) = views {
-        let h = v.hull;
-        options_json["hull"] = json!({
-            "resolution": h.resolution, "bounds": h.bounds, "outside": h.outside.name(),
-            "smoothing_iterations": h.smoothing_iterations,
-        });
-        options_json["displacement"] = json!(v.displacement);
-    }
+    let sizes = sizes(inputs, &scan, &files, glb_sizes)?;
+    let options_json = options_json(options, views);
     let mut report = PipelineReport {
         out_dir: dir.to_path_buf(),
         scan: inputs.scan_name.to_string(),
@@ -399,6 +327,47 @@ fn run_stages(
     files.write("report.json", json.as_bytes()).map_err(at("report"))?;
     files.write("report.md", md.as_bytes()).map_err(at("report"))?;
     Ok(report)
+}
+
+/// The sizes of the report: the scan as given and as binary PLY, the files written, the glTF
+/// sizes of the animation stage (layered, model, control and skeleton).
+fn sizes(inputs: &Inputs, scan: &Mesh, files: &Files, glb_sizes: (u64, u64, u64)) -> PipelineResult<Sizes> {
+    // The scan as loaded has positions and triangles only (load drops the rest).
+    let mut scan_ply = Vec::new();
+    crate::mesh::io::write_ply(scan, crate::mesh::io::Format::PlyBinaryLittleEndian, &mut scan_ply)
+        .map_err(|e| at("report")(Error::Io { path: "scan.ply (memory)".into(), message: e.to_string() }))?;
+    let size_of = |name: &str| files.list.iter().find(|(f, _)| f == name).map_or(0, |(_, b)| *b);
+    Ok(Sizes {
+        scan_file: inputs.scan_bytes,
+        scan_binary_ply: scan_ply.len() as u64,
+        control_obj: size_of("control.obj"),
+        displacement_png: size_of("displacement.png"),
+        displacement_sidecar: size_of("displacement.png.json"),
+        layered_glb: glb_sizes.0,
+        model_glb: glb_sizes.1,
+        control_skeleton_glb: glb_sizes.2,
+    })
+}
+
+/// The report's `options`: the pipeline's, and a multiple-view run's hull options.
+fn options_json(options: &PipelineOptions, views: Option<&Views>) -> serde_json::Value {
+    let mut options_json = json!({
+        "faces": options.faces, "map_size": options.map_size, "level": options.level,
+        "metro_samples": options.metro_samples, "fold_samples": options.fold_samples,
+        "chain_joints": options.chain_joints, "cycle_seconds": options.cycle_seconds,
+        "cycle_degrees": options.cycle_degrees, "picture_size": options.picture_size,
+        "animation_pictures": options.animation_pictures, "up": options.up,
+        "fold_guard": options.fold_guard,
+    });
+    if let Some(v) = views {
+        let h = v.hull;
+        options_json["hull"] = json!({
+            "resolution": h.resolution, "bounds": h.bounds, "outside": h.outside.name(),
+            "smoothing_iterations": h.smoothing_iterations,
+        });
+        options_json["displacement"] = json!(v.displacement);
+    }
+    options_json
 }
 
 /// Metro between the fitted control and the data it was fitted to (forward: samples on the
@@ -502,7 +471,7 @@ fn surface_only(mesh: &Mesh) -> Mesh {
 
 /// The simplifier's options of a pipeline run: `faces` triangles, no Metro (the pipeline
 /// measures the levels itself), the run's fold samples and fold guard.
-fn simplify_options(options: &PipelineOptions) -> SimplifyOptions {
+pub(super) fn simplify_options(options: &PipelineOptions) -> SimplifyOptions {
     SimplifyOptions {
         target_triangles: Some(options.faces),
         metro: None,
@@ -513,7 +482,7 @@ fn simplify_options(options: &PipelineOptions) -> SimplifyOptions {
 }
 
 /// A simplifier option error named as the pipeline's options name the field.
-fn pipeline_field(mut e: OptionError) -> OptionError {
+pub(super) fn pipeline_field(mut e: OptionError) -> OptionError {
     if e.field == "target_triangles" {
         e.field = "faces";
     }
