@@ -39,6 +39,56 @@ impl clap::builder::TypedValueParser for Choices {
     }
 }
 
+/// `--threads N`, flattened into every command that runs in parallel.
+#[derive(clap::Args)]
+pub(crate) struct ThreadsArg {
+    /// Worker threads (0: all cores)
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
+    pub(crate) threads: usize,
+}
+
+/// `--json`, flattened into every command.
+#[derive(clap::Args)]
+pub(crate) struct JsonArg {
+    /// One JSON object on stdout
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+/// `--weld` of the commands that read a DETAIL mesh (`param`, `bake`).
+#[derive(clap::Args)]
+pub(crate) struct WeldDetailArg {
+    /// Weld DETAIL's vertices at identical positions first
+    #[arg(long)]
+    pub(crate) weld: bool,
+}
+
+impl WeldDetailArg {
+    /// DETAIL as read, or with --weld its vertices at identical positions merged.
+    pub(crate) fn apply(&self, detail: Mesh) -> Result<Mesh, String> {
+        match self.weld {
+            true => detail.weld(0.0).map(|(w, _)| w).map_err(|e| e.to_string()),
+            false => Ok(detail),
+        }
+    }
+}
+
+/// `--no-metro` of the commands that measure their result with metro (`simplify`, `fit`).
+#[derive(clap::Args)]
+pub(crate) struct NoMetroArg {
+    /// Do not measure the result with metro
+    #[arg(long)]
+    pub(crate) no_metro: bool,
+}
+
+/// `--picture-size N` of the commands that draw the pipeline's pictures (`pipeline`, `demo`).
+#[derive(clap::Args)]
+pub(crate) struct PictureSizeArg {
+    /// Size of the pictures in pixels
+    #[arg(long, value_name = "N", value_parser = number::<u32>)]
+    pub(crate) picture_size: Option<u32>,
+}
+
 pub(crate) fn load(path: &str) -> Result<Mesh, String> {
     mesh::io::load(Path::new(path)).map(|(m, _)| m).map_err(|e| e.to_string())
 }

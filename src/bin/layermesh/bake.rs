@@ -11,7 +11,9 @@ use layermesh::metro::MetroOptions;
 use layermesh::param::{Param, ParamOptions};
 use serde_json::json;
 
-use crate::args::{Bar, check_mesh_output, check_output_dir, load, number};
+use crate::args::{
+    Bar, JsonArg, ThreadsArg, WeldDetailArg, check_mesh_output, check_output_dir, load, number,
+};
 use crate::metro::{metro_json, print_metro_lines};
 
 /// `layermesh bake`.
@@ -47,15 +49,12 @@ pub(crate) struct BakeArgs {
     /// Envelope of the parameterisation (default CONTROL's bbox diagonal)
     #[arg(long, value_name = "X", value_parser = number::<f64>)]
     pub(crate) max_abs_d: Option<f64>,
-    /// Weld DETAIL's vertices at identical positions first
-    #[arg(long)]
-    pub(crate) weld: bool,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) welding: WeldDetailArg,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
@@ -65,12 +64,9 @@ pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
     let size = args.size;
     let (width, height) = (args.width.unwrap_or(size), args.height.unwrap_or(size));
     let gutter = args.gutter;
-    let threads = args.threads;
+    let threads = args.workers.threads;
     let control = load(pc)?;
-    let mut detail = load(pd)?;
-    if args.weld {
-        detail = detail.weld(0.0).map_err(|e| e.to_string())?.0;
-    }
+    let detail = args.welding.apply(load(pd)?)?;
     let start = Instant::now();
     let param = match &args.param {
         Some(p) => Param::load(p).map_err(|e| e.to_string())?,
@@ -119,7 +115,7 @@ pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
     let write_seconds = start.elapsed().as_secs_f64();
     let r = &baked.report;
     let step = written.quantisation.as_ref().map(|q| q.scale);
-    if args.json {
+    if args.output.json {
         let v = json!({
             "control": pc, "detail": pd, "output": out,
             "sidecar": written.sidecar_path.display().to_string(),
@@ -191,19 +187,17 @@ pub(crate) struct RebuildArgs {
     /// Measure the result with metro against SCAN (SCAN as A)
     #[arg(long, value_name = "SCAN")]
     pub(crate) against: Option<String>,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 pub(crate) fn rebuild_cmd(args: &RebuildArgs) -> Result<(), String> {
     let (pc, pdisp, out) = (&args.control, &args.displacement, &args.out);
     check_mesh_output("-o", out)?;
     let level = args.level;
-    let threads = args.threads;
+    let threads = args.workers.threads;
     let control = load(pc)?;
     let read = read_displacement(Path::new(pdisp)).map_err(|e| e.to_string())?;
     let atlas = Atlas::from_corner_uvs(&control, read.uvs).map_err(|e| format!("{pdisp}: {e}"))?;
@@ -229,7 +223,7 @@ pub(crate) fn rebuild_cmd(args: &RebuildArgs) -> Result<(), String> {
         }
         None => None,
     };
-    if args.json {
+    if args.output.json {
         let v = json!({
             "control": pc, "displacement": pdisp, "output": out, "level": level,
             "width": img.width, "height": img.height,

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde_json::json;
 
-use crate::args::number;
+use crate::args::{JsonArg, PictureSizeArg, ThreadsArg, number};
 use crate::pipeline::{StageBars, print_pipeline, report_json};
 
 /// `layermesh demo`.
@@ -19,15 +19,12 @@ pub(crate) struct DemoArgs {
     /// Triangles of the procedural scan, about (default 300000)
     #[arg(long, value_name = "N", value_parser = number::<usize>)]
     pub(crate) scan_triangles: Option<usize>,
-    /// Size of the pictures in pixels
-    #[arg(long, value_name = "N", value_parser = number::<u32>)]
-    pub(crate) picture_size: Option<u32>,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) pictures: PictureSizeArg,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 pub(crate) fn demo_cmd(args: &DemoArgs) -> Result<(), String> {
@@ -35,15 +32,15 @@ pub(crate) fn demo_cmd(args: &DemoArgs) -> Result<(), String> {
     let out = args.out.as_str();
     let mut options = if args.quick { DemoRunOptions::quick() } else { DemoRunOptions::default() };
     options.scan_triangles = args.scan_triangles.unwrap_or(options.scan_triangles);
-    options.pipeline.picture_size = args.picture_size.unwrap_or(options.pipeline.picture_size);
-    let threads = args.threads;
+    options.pipeline.picture_size = args.pictures.picture_size.unwrap_or(options.pipeline.picture_size);
+    let threads = args.workers.threads;
     let bars = StageBars::new();
     let progress = |stage: &'static str, f: f32| bars.report(stage, f);
     let report =
         layermesh::parallel::with_threads(threads, || run_demo(Path::new(out), &options, Some(&progress)))
             .map_err(|e| e.to_string())?
             .map_err(|e| format!("{e}; nothing was written to {out}"))?;
-    if args.json {
+    if args.output.json {
         let v = json!({
             "out_dir": out, "scan_triangles": report.scan_triangles,
             "generate_seconds": report.generate_seconds, "seconds": report.seconds,

@@ -8,7 +8,10 @@ use layermesh::fit::{FitData, FitOptions, FitReport, Landmark, Matching, PreAlig
 use layermesh::mesh::{self, Mesh};
 use serde_json::{Value, json};
 
-use crate::args::{Bar, check_mesh_output, load, number, points_diagonal, read_fields_file, read_index_file};
+use crate::args::{
+    Bar, JsonArg, NoMetroArg, ThreadsArg, check_mesh_output, load, number, points_diagonal, read_fields_file,
+    read_index_file,
+};
 use crate::metro::{metro_json, print_metro_lines};
 
 /// Reads a landmark file: after removing `#` comments, every non-blank line is
@@ -134,15 +137,12 @@ pub(crate) struct FitArgs {
     /// Use DATA's vertices as points
     #[arg(long)]
     pub(crate) as_points: bool,
-    /// Do not measure the result with metro
-    #[arg(long)]
-    pub(crate) no_metro: bool,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) measure: NoMetroArg,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 /// TEMPLATE as read, welded with --weld-template (with the weld), and the landmarks, excluded
@@ -238,7 +238,7 @@ fn fit_options(args: &FitArgs, template: &mut Template) -> FitOptions {
         final_iterations: args.iterations.unwrap_or(d.final_iterations),
         tolerance: args.tolerance.unwrap_or(d.tolerance),
         refine_iterations: args.refine.unwrap_or(d.refine_iterations),
-        metro: if args.no_metro { None } else { d.metro.clone() },
+        metro: if args.measure.no_metro { None } else { d.metro.clone() },
         ..d
     }
 }
@@ -264,7 +264,7 @@ pub(crate) fn fit_cmd(args: &FitArgs) -> Result<ExitCode, String> {
     let options = fit_options(args, &mut template);
     let bar = Bar::with_lines("fit");
     let progress = |f: f32| bar.report(f);
-    let (fitted, report): (Mesh, FitReport) = layermesh::parallel::with_threads(args.threads, || {
+    let (fitted, report): (Mesh, FitReport) = layermesh::parallel::with_threads(args.workers.threads, || {
         layermesh::fit::fit(template.mesh(), &data, &options, Some(&progress))
     })
     .and_then(|r| r)
@@ -284,7 +284,7 @@ pub(crate) fn fit_cmd(args: &FitArgs) -> Result<ExitCode, String> {
         output: &output,
         report: &report,
     };
-    if args.json {
+    if args.output.json {
         println!("{}", fit_json(&run));
     } else {
         print_fit(&run);

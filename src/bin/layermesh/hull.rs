@@ -7,7 +7,7 @@ use std::time::Instant;
 use layermesh::mesh::{self};
 use serde_json::json;
 
-use crate::args::{Bar, Choices, number};
+use crate::args::{Bar, Choices, JsonArg, ThreadsArg, number};
 
 /// The options of `hull` that `pipeline --views` shares (how the hull is carved).
 #[derive(clap::Args)]
@@ -55,12 +55,10 @@ pub(crate) struct HullArgs {
     pub(crate) out: String,
     #[command(flatten)]
     pub(crate) carve: CarveArgs,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 /// The hull options (`args` and `threads`) and the silhouette threshold.
@@ -103,7 +101,7 @@ pub(crate) fn hull_options(
 pub(crate) fn hull_cmd(args: &HullArgs) -> Result<(), String> {
     use layermesh::hull::{rig, visual_hull};
     let (rig_path, out) = (&args.rig, &args.out);
-    let (options, threshold) = hull_options(&args.carve, args.threads)?;
+    let (options, threshold) = hull_options(&args.carve, args.workers.threads)?;
     let start = Instant::now();
     let (_, cameras, silhouettes) =
         rig::load_views(Path::new(rig_path), threshold).map_err(|e| e.to_string())?;
@@ -113,7 +111,7 @@ pub(crate) fn hull_cmd(args: &HullArgs) -> Result<(), String> {
     let (hull, report) = visual_hull(&cameras, &silhouettes, &options, Some(&progress))
         .map_err(|e| format!("{e}; nothing was written"))?;
     mesh::io::save(&hull, Path::new(out)).map_err(|e| e.to_string())?;
-    if args.json {
+    if args.output.json {
         let mut v = report.to_json();
         v["rig"] = json!(rig_path);
         v["output"] = json!(out);

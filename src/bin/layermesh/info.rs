@@ -5,6 +5,8 @@ use std::path::Path;
 use layermesh::mesh::{self};
 use serde_json::json;
 
+use crate::args::JsonArg;
+
 /// `layermesh info`.
 #[derive(clap::Args)]
 pub(crate) struct InfoArgs {
@@ -14,9 +16,8 @@ pub(crate) struct InfoArgs {
     /// Weld vertices at identical positions first
     #[arg(long)]
     pub(crate) weld: bool,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 pub(crate) fn info(args: &InfoArgs) -> Result<(), String> {
@@ -29,7 +30,7 @@ pub(crate) fn info(args: &InfoArgs) -> Result<(), String> {
         m = w;
     }
     let t = mesh::topology(&m);
-    if args.json {
+    if args.output.json {
         let v = json!({
             "path": path,
             "vertices": t.vertices,

@@ -6,7 +6,7 @@ use std::time::Instant;
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use serde_json::{Value, json};
 
-use crate::args::{Bar, Choices, load, number};
+use crate::args::{Bar, Choices, JsonArg, ThreadsArg, load, number};
 
 pub(crate) fn stats_json(s: &layermesh::metro::DistanceStats, diag: f64) -> Value {
     json!({
@@ -44,12 +44,10 @@ pub(crate) struct MetroArgs {
     /// enlarged by 2 % (metro)
     #[arg(long, value_name = "first|metro", value_parser = Choices(&["first", "metro"]), hide_possible_values = true)]
     pub(crate) diagonal: Option<String>,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 pub(crate) fn metro_cmd(args: &MetroArgs) -> Result<(), String> {
@@ -67,7 +65,7 @@ pub(crate) fn metro_cmd(args: &MetroArgs) -> Result<(), String> {
         seed: args.seed.unwrap_or(defaults.seed),
         diagonal,
     };
-    let threads = args.threads;
+    let threads = args.workers.threads;
     let a = load(pa)?;
     let b = load(pb)?;
     let bar = Bar::new("metro");
@@ -79,7 +77,7 @@ pub(crate) fn metro_cmd(args: &MetroArgs) -> Result<(), String> {
     .and_then(|r| r)
     .map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
-    if args.json {
+    if args.output.json {
         println!("{}", metro_json(pa, pb, &r, seconds));
     } else {
         println!("metro {pa} -> {pb}  (diagonal {:.6}, {seconds:.3} s)", r.diagonal);

@@ -5,7 +5,7 @@ use std::time::Instant;
 use layermesh::param::{CheckOptions, FoldStats, Param, ParamOptions};
 use serde_json::{Value, json};
 
-use crate::args::{Bar, check_output_dir, load, number};
+use crate::args::{Bar, JsonArg, ThreadsArg, WeldDetailArg, check_output_dir, load, number};
 use crate::option_flags::message;
 
 /// `layermesh param`.
@@ -29,15 +29,12 @@ pub(crate) struct ParamArgs {
     /// Random seed of the fold test
     #[arg(long, value_name = "S", value_parser = number::<u64>)]
     pub(crate) seed: Option<u64>,
-    /// Weld DETAIL's vertices at identical positions first
-    #[arg(long)]
-    pub(crate) weld: bool,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) welding: WeldDetailArg,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
@@ -51,12 +48,9 @@ pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
         fold_samples: args.fold_samples.unwrap_or(defaults.fold_samples),
         seed: args.seed.unwrap_or(defaults.seed),
     };
-    let threads = args.threads;
+    let threads = args.workers.threads;
     let control = load(pc)?;
-    let mut detail = load(pd)?;
-    if args.weld {
-        detail = detail.weld(0.0).map_err(|e| e.to_string())?.0;
-    }
+    let detail = args.welding.apply(load(pd)?)?;
     let (build_bar, check_bar) = (Bar::new("param"), Bar::new("check"));
     let (build_progress, check_progress) = (|f: f32| build_bar.report(f), |f: f32| check_bar.report(f));
     let start = Instant::now();
@@ -79,7 +73,7 @@ pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
     let (cdiag, ddiag) = (control.bbox_diagonal(), detail.bbox_diagonal());
     let f = check.fold;
     let mapped_fraction = if report.points == 0 { 0.0 } else { report.mapped as f64 / report.points as f64 };
-    if args.json {
+    if args.output.json {
         let v = json!({
             "control": pc, "detail": pd, "output": args.out,
             "points": report.points, "mapped": report.mapped,

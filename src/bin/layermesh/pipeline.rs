@@ -10,7 +10,7 @@ use layermesh::pipeline::{
 };
 use serde_json::{Value, json};
 
-use crate::args::{Bar, Choices, number};
+use crate::args::{Bar, Choices, JsonArg, PictureSizeArg, ThreadsArg, number};
 use crate::hull::{CarveArgs, hull_options};
 
 /// The options `pipeline` and `batch` share.
@@ -46,18 +46,15 @@ pub(crate) struct RunArgs {
     /// Joints of the automatic chain without a template (default 6)
     #[arg(long, value_name = "N", value_parser = number::<usize>)]
     pub(crate) joints: Option<usize>,
-    /// Size of the pictures in pixels
-    #[arg(long, value_name = "N", value_parser = number::<u32>)]
-    pub(crate) picture_size: Option<u32>,
+    #[command(flatten)]
+    pub(crate) pictures: PictureSizeArg,
     /// The scan's up axis, for the camera (default y)
     #[arg(long, value_name = "x|y|z", value_parser = Choices(&["x", "y", "z"]), hide_possible_values = true)]
     pub(crate) up: Option<String>,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 /// `layermesh pipeline`.
@@ -109,7 +106,7 @@ pub(crate) fn pipeline_options(args: &RunArgs, mut o: PipelineOptions) -> Result
     o.metro_samples = args.metro_samples.unwrap_or(o.metro_samples);
     o.fold_samples = args.fold_samples.unwrap_or(o.fold_samples);
     o.chain_joints = args.joints.unwrap_or(o.chain_joints);
-    o.picture_size = args.picture_size.unwrap_or(o.picture_size);
+    o.picture_size = args.pictures.picture_size.unwrap_or(o.picture_size);
     o.fold_guard = args.fold_guard.or(o.fold_guard);
     if let Some(up) = args.up.as_deref() {
         o.up = match up {
@@ -226,7 +223,7 @@ pub(crate) fn pipeline_cmd(args: &PipelineArgs) -> Result<(), String> {
     }
     let out = &args.out;
     let options = pipeline_options(&args.run, PipelineOptions::default())?;
-    let threads = args.run.threads;
+    let threads = args.run.workers.threads;
     let hull = match views {
         Some(_) => Some(hull_options(&args.carve, threads)?),
         None => None,
@@ -259,7 +256,7 @@ pub(crate) fn pipeline_cmd(args: &PipelineArgs) -> Result<(), String> {
     })
     .map_err(|e| e.to_string())?
     .map_err(|e| format!("{}; nothing was written to {out}", crate::option_flags::pipeline_message(e)))?;
-    if args.run.json {
+    if args.run.output.json {
         println!("{}", report_json(&report));
     } else {
         print_pipeline(&report, "");

@@ -11,7 +11,9 @@ use layermesh::options::OptionError;
 use layermesh::param::Param;
 use layermesh::simplify::SimplifyReport;
 
-use crate::args::{Bar, check_mesh_output, check_output_dir, load, number, read_index_file};
+use crate::args::{
+    Bar, JsonArg, NoMetroArg, ThreadsArg, check_mesh_output, check_output_dir, load, number, read_index_file,
+};
 use crate::metro::{metro_json, print_metro_lines};
 use crate::option_flags::{flag, flag_message, message};
 
@@ -72,18 +74,15 @@ pub(crate) struct SimplifyArgs {
     /// Lines of the final fold test (default 100000; 0 skips it)
     #[arg(long, value_name = "N", value_parser = number::<u64>)]
     pub(crate) fold_samples: Option<u64>,
-    /// Do not measure the result with metro
-    #[arg(long)]
-    pub(crate) no_metro: bool,
+    #[command(flatten)]
+    pub(crate) measure: NoMetroArg,
     /// Weld MESH's vertices at identical positions first
     #[arg(long)]
     pub(crate) weld: bool,
-    /// Worker threads (0: all cores)
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
-    pub(crate) threads: usize,
-    /// One JSON object on stdout
-    #[arg(long)]
-    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) workers: ThreadsArg,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
 /// A lock as its file gave it: the line and the indices (as in MESH, before any weld).
@@ -171,7 +170,7 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
         min_triangle_quality: args.min_quality.unwrap_or(defaults.min_triangle_quality),
         max_abs_d: args.max_abs_d,
         barycentric_tolerance: defaults.barycentric_tolerance,
-        metro: if args.no_metro { None } else { Some(MetroOptions::default()) },
+        metro: if args.measure.no_metro { None } else { Some(MetroOptions::default()) },
         fold_samples: args.fold_samples.unwrap_or(defaults.fold_samples),
         fold_guard: args.fold_guard,
     };
@@ -183,7 +182,7 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
     options.locked_edges.dedup();
     let bar = Bar::new("simplify");
     let progress = |f: f32| bar.report(f);
-    let (control, param, report) = layermesh::parallel::with_threads(args.threads, || {
+    let (control, param, report) = layermesh::parallel::with_threads(args.workers.threads, || {
         layermesh::simplify::injective(&mesh, &options, Some(&progress))
     })
     .and_then(|r| r)
@@ -194,7 +193,7 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
     }
     let run =
         Run { args, options: &options, param: &param, report: &report, welded, diag: mesh.bbox_diagonal() };
-    if args.json {
+    if args.output.json {
         println!("{}", simplify_json(&run));
     } else {
         print_simplify(&run);
