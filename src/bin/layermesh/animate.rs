@@ -15,7 +15,7 @@ use layermesh::skin::{
     read_bvh, read_gltf_model, retarget,
 };
 
-use crate::args::{JsonArg, ThreadsArg, check_output_dir, load, median_ms, number, read_fields_file};
+use crate::args::{CommonArgs, check_output_dir, load, median_ms, number, read_fields_file};
 
 /// The skinned control mesh for `animate`: the model's mesh (or `--control`, or the param's
 /// control mesh) welded, with weights from the model by vertex index when the counts agree,
@@ -126,9 +126,7 @@ pub(crate) struct AnimateArgs {
     #[arg(long)]
     pub(crate) no_detail_mesh: bool,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 fn read_file(path: &str) -> Result<Vec<u8>, String> {
@@ -341,7 +339,7 @@ pub(crate) fn animate_cmd(args: &AnimateArgs) -> Result<(), String> {
     let model = read_model(model_path)?;
     let Layered { model: layered, control, refit_rms, detail_kind, map_data } = build_layered(args, &model)?;
     let (clip, retarget_json) = load_clip(args, &layered.skeleton)?;
-    let (skin_times, frame_times) = time_frames(&layered, &clip, args.workers.threads)?;
+    let (skin_times, frame_times) = time_frames(&layered, &clip, args.common.threads)?;
 
     let map_layer = map_data.as_ref().map(|(atlas, img, step)| MapLayer {
         atlas,
@@ -357,7 +355,7 @@ pub(crate) fn animate_cmd(args: &AnimateArgs) -> Result<(), String> {
     layermesh::files::write_atomic(Path::new(out), &bytes).map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
     let r = &model.repairs;
-    if args.output.json {
+    if args.common.output.json {
         let v = json!({
             "model": model_path, "motion": motion_path, "output": out, "bytes": bytes.len(),
             "joints": model.skeleton.len(), "frames": clip.frames.len(), "frame_time": clip.frame_time,

@@ -39,15 +39,17 @@ impl clap::builder::TypedValueParser for Choices {
     }
 }
 
-/// `--threads N`, flattened into every command that runs in parallel.
+/// `--threads N` and `--json`, flattened into every command that runs in parallel.
 #[derive(clap::Args)]
-pub(crate) struct ThreadsArg {
+pub(crate) struct CommonArgs {
     /// Worker threads (0: all cores)
     #[arg(long, value_name = "N", default_value_t = 0, value_parser = number::<usize>)]
     pub(crate) threads: usize,
+    #[command(flatten)]
+    pub(crate) output: JsonArg,
 }
 
-/// `--json`, flattened into every command.
+/// `--json`, flattened into every command (through [`CommonArgs`] where it has `--threads`).
 #[derive(clap::Args)]
 pub(crate) struct JsonArg {
     /// One JSON object on stdout

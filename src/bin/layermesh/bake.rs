@@ -11,9 +11,7 @@ use layermesh::metro::MetroOptions;
 use layermesh::param::{Param, ParamOptions};
 use serde_json::json;
 
-use crate::args::{
-    Bar, JsonArg, ThreadsArg, WeldDetailArg, check_mesh_output, check_output_dir, load, number,
-};
+use crate::args::{Bar, CommonArgs, WeldDetailArg, check_mesh_output, check_output_dir, load, number};
 use crate::metro::{metro_json, print_metro_lines};
 
 /// `layermesh bake`.
@@ -52,9 +50,7 @@ pub(crate) struct BakeArgs {
     #[command(flatten)]
     pub(crate) welding: WeldDetailArg,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
@@ -64,7 +60,7 @@ pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
     let size = args.size;
     let (width, height) = (args.width.unwrap_or(size), args.height.unwrap_or(size));
     let gutter = args.gutter;
-    let threads = args.workers.threads;
+    let threads = args.common.threads;
     let control = load(pc)?;
     let detail = args.welding.apply(load(pd)?)?;
     let start = Instant::now();
@@ -115,7 +111,7 @@ pub(crate) fn bake_cmd(args: &BakeArgs) -> Result<(), String> {
     let write_seconds = start.elapsed().as_secs_f64();
     let r = &baked.report;
     let step = written.quantisation.as_ref().map(|q| q.scale);
-    if args.output.json {
+    if args.common.output.json {
         let v = json!({
             "control": pc, "detail": pd, "output": out,
             "sidecar": written.sidecar_path.display().to_string(),
@@ -188,16 +184,14 @@ pub(crate) struct RebuildArgs {
     #[arg(long, value_name = "SCAN")]
     pub(crate) against: Option<String>,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 pub(crate) fn rebuild_cmd(args: &RebuildArgs) -> Result<(), String> {
     let (pc, pdisp, out) = (&args.control, &args.displacement, &args.out);
     check_mesh_output("-o", out)?;
     let level = args.level;
-    let threads = args.workers.threads;
+    let threads = args.common.threads;
     let control = load(pc)?;
     let read = read_displacement(Path::new(pdisp)).map_err(|e| e.to_string())?;
     let atlas = Atlas::from_corner_uvs(&control, read.uvs).map_err(|e| format!("{pdisp}: {e}"))?;
@@ -223,7 +217,7 @@ pub(crate) fn rebuild_cmd(args: &RebuildArgs) -> Result<(), String> {
         }
         None => None,
     };
-    if args.output.json {
+    if args.common.output.json {
         let v = json!({
             "control": pc, "displacement": pdisp, "output": out, "level": level,
             "width": img.width, "height": img.height,

@@ -103,7 +103,7 @@ pub(crate) fn batch_cmd(args: &BatchArgs) -> Result<(), String> {
     let (dir, out) = (&args.dir, &args.out);
     let options = pipeline_options(&args.run, PipelineOptions::default())?;
     options.check().map_err(crate::option_flags::pipeline_message)?;
-    let threads = args.run.workers.threads;
+    let threads = args.run.common.threads;
     let jobs = args.jobs;
     if jobs == 0 {
         return Err("--jobs must be at least 1".into());
@@ -178,7 +178,7 @@ pub(crate) fn batch_cmd(args: &BatchArgs) -> Result<(), String> {
     std::fs::write(&staged, text + "\n")
         .and_then(|()| std::fs::rename(&staged, &path))
         .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
-    if args.run.output.json {
+    if args.run.common.output.json {
         println!("{summary}");
     } else {
         for r in &records {

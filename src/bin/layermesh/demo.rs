@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde_json::json;
 
-use crate::args::{JsonArg, PictureSizeArg, ThreadsArg, number};
+use crate::args::{CommonArgs, PictureSizeArg, number};
 use crate::pipeline::{StageBars, print_pipeline, report_json};
 
 /// `layermesh demo`.
@@ -22,9 +22,7 @@ pub(crate) struct DemoArgs {
     #[command(flatten)]
     pub(crate) pictures: PictureSizeArg,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 pub(crate) fn demo_cmd(args: &DemoArgs) -> Result<(), String> {
@@ -33,14 +31,14 @@ pub(crate) fn demo_cmd(args: &DemoArgs) -> Result<(), String> {
     let mut options = if args.quick { DemoRunOptions::quick() } else { DemoRunOptions::default() };
     options.scan_triangles = args.scan_triangles.unwrap_or(options.scan_triangles);
     options.pipeline.picture_size = args.pictures.picture_size.unwrap_or(options.pipeline.picture_size);
-    let threads = args.workers.threads;
+    let threads = args.common.threads;
     let bars = StageBars::new();
     let progress = |stage: &'static str, f: f32| bars.report(stage, f);
     let report =
         layermesh::parallel::with_threads(threads, || run_demo(Path::new(out), &options, Some(&progress)))
             .map_err(|e| e.to_string())?
             .map_err(|e| format!("{e}; nothing was written to {out}"))?;
-    if args.output.json {
+    if args.common.output.json {
         let v = json!({
             "out_dir": out, "scan_triangles": report.scan_triangles,
             "generate_seconds": report.generate_seconds, "seconds": report.seconds,

@@ -9,7 +9,7 @@ use layermesh::mesh::{self, Mesh};
 use serde_json::{Value, json};
 
 use crate::args::{
-    Bar, JsonArg, NoMetroArg, ThreadsArg, check_mesh_output, load, number, points_diagonal, read_fields_file,
+    Bar, CommonArgs, NoMetroArg, check_mesh_output, load, number, points_diagonal, read_fields_file,
     read_index_file,
 };
 use crate::metro::{metro_json, print_metro_lines};
@@ -140,9 +140,7 @@ pub(crate) struct FitArgs {
     #[command(flatten)]
     pub(crate) measure: NoMetroArg,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 /// TEMPLATE as read, welded with --weld-template (with the weld), and the landmarks, excluded
@@ -264,7 +262,7 @@ pub(crate) fn fit_cmd(args: &FitArgs) -> Result<ExitCode, String> {
     let options = fit_options(args, &mut template);
     let bar = Bar::with_lines("fit");
     let progress = |f: f32| bar.report(f);
-    let (fitted, report): (Mesh, FitReport) = layermesh::parallel::with_threads(args.workers.threads, || {
+    let (fitted, report): (Mesh, FitReport) = layermesh::parallel::with_threads(args.common.threads, || {
         layermesh::fit::fit(template.mesh(), &data, &options, Some(&progress))
     })
     .and_then(|r| r)
@@ -284,7 +282,7 @@ pub(crate) fn fit_cmd(args: &FitArgs) -> Result<ExitCode, String> {
         output: &output,
         report: &report,
     };
-    if args.output.json {
+    if args.common.output.json {
         println!("{}", fit_json(&run));
     } else {
         print_fit(&run);

@@ -7,7 +7,7 @@ use std::time::Instant;
 use layermesh::mesh::{self};
 use serde_json::json;
 
-use crate::args::{Bar, Choices, JsonArg, ThreadsArg, number};
+use crate::args::{Bar, Choices, CommonArgs, number};
 
 /// The options of `hull` that `pipeline --views` shares (how the hull is carved).
 #[derive(clap::Args)]
@@ -56,9 +56,7 @@ pub(crate) struct HullArgs {
     #[command(flatten)]
     pub(crate) carve: CarveArgs,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 /// The hull options (`args` and `threads`) and the silhouette threshold.
@@ -101,7 +99,7 @@ pub(crate) fn hull_options(
 pub(crate) fn hull_cmd(args: &HullArgs) -> Result<(), String> {
     use layermesh::hull::{rig, visual_hull};
     let (rig_path, out) = (&args.rig, &args.out);
-    let (options, threshold) = hull_options(&args.carve, args.workers.threads)?;
+    let (options, threshold) = hull_options(&args.carve, args.common.threads)?;
     let start = Instant::now();
     let (_, cameras, silhouettes) =
         rig::load_views(Path::new(rig_path), threshold).map_err(|e| e.to_string())?;
@@ -111,7 +109,7 @@ pub(crate) fn hull_cmd(args: &HullArgs) -> Result<(), String> {
     let (hull, report) = visual_hull(&cameras, &silhouettes, &options, Some(&progress))
         .map_err(|e| format!("{e}; nothing was written"))?;
     mesh::io::save(&hull, Path::new(out)).map_err(|e| e.to_string())?;
-    if args.output.json {
+    if args.common.output.json {
         let mut v = report.to_json();
         v["rig"] = json!(rig_path);
         v["output"] = json!(out);

@@ -6,7 +6,7 @@ use std::time::Instant;
 use layermesh::metro::{DiagonalMode, MetroOptions, MetroReport};
 use serde_json::{Value, json};
 
-use crate::args::{Bar, Choices, JsonArg, ThreadsArg, load, number};
+use crate::args::{Bar, Choices, CommonArgs, load, number};
 
 pub(crate) fn stats_json(s: &layermesh::metro::DistanceStats, diag: f64) -> Value {
     json!({
@@ -45,9 +45,7 @@ pub(crate) struct MetroArgs {
     #[arg(long, value_name = "first|metro", value_parser = Choices(&["first", "metro"]), hide_possible_values = true)]
     pub(crate) diagonal: Option<String>,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 pub(crate) fn metro_cmd(args: &MetroArgs) -> Result<(), String> {
@@ -65,7 +63,7 @@ pub(crate) fn metro_cmd(args: &MetroArgs) -> Result<(), String> {
         seed: args.seed.unwrap_or(defaults.seed),
         diagonal,
     };
-    let threads = args.workers.threads;
+    let threads = args.common.threads;
     let a = load(pa)?;
     let b = load(pb)?;
     let bar = Bar::new("metro");
@@ -77,7 +75,7 @@ pub(crate) fn metro_cmd(args: &MetroArgs) -> Result<(), String> {
     .and_then(|r| r)
     .map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
-    if args.output.json {
+    if args.common.output.json {
         println!("{}", metro_json(pa, pb, &r, seconds));
     } else {
         println!("metro {pa} -> {pb}  (diagonal {:.6}, {seconds:.3} s)", r.diagonal);

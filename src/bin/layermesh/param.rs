@@ -5,7 +5,7 @@ use std::time::Instant;
 use layermesh::param::{CheckOptions, FoldStats, Param, ParamOptions};
 use serde_json::{Value, json};
 
-use crate::args::{Bar, JsonArg, ThreadsArg, WeldDetailArg, check_output_dir, load, number};
+use crate::args::{Bar, CommonArgs, WeldDetailArg, check_output_dir, load, number};
 use crate::option_flags::message;
 
 /// `layermesh param`.
@@ -32,9 +32,7 @@ pub(crate) struct ParamArgs {
     #[command(flatten)]
     pub(crate) welding: WeldDetailArg,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
@@ -48,7 +46,7 @@ pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
         fold_samples: args.fold_samples.unwrap_or(defaults.fold_samples),
         seed: args.seed.unwrap_or(defaults.seed),
     };
-    let threads = args.workers.threads;
+    let threads = args.common.threads;
     let control = load(pc)?;
     let detail = args.welding.apply(load(pd)?)?;
     let (build_bar, check_bar) = (Bar::new("param"), Bar::new("check"));
@@ -73,7 +71,7 @@ pub(crate) fn param_cmd(args: &ParamArgs) -> Result<(), String> {
     let (cdiag, ddiag) = (control.bbox_diagonal(), detail.bbox_diagonal());
     let f = check.fold;
     let mapped_fraction = if report.points == 0 { 0.0 } else { report.mapped as f64 / report.points as f64 };
-    if args.output.json {
+    if args.common.output.json {
         let v = json!({
             "control": pc, "detail": pd, "output": args.out,
             "points": report.points, "mapped": report.mapped,

@@ -10,7 +10,7 @@ use layermesh::pipeline::{
 };
 use serde_json::{Value, json};
 
-use crate::args::{Bar, Choices, JsonArg, PictureSizeArg, ThreadsArg, number};
+use crate::args::{Bar, Choices, CommonArgs, PictureSizeArg, number};
 use crate::hull::{CarveArgs, hull_options};
 
 /// The options `pipeline` and `batch` share.
@@ -52,9 +52,7 @@ pub(crate) struct RunArgs {
     #[arg(long, value_name = "x|y|z", value_parser = Choices(&["x", "y", "z"]), hide_possible_values = true)]
     pub(crate) up: Option<String>,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 /// `layermesh pipeline`.
@@ -223,7 +221,7 @@ pub(crate) fn pipeline_cmd(args: &PipelineArgs) -> Result<(), String> {
     }
     let out = &args.out;
     let options = pipeline_options(&args.run, PipelineOptions::default())?;
-    let threads = args.run.workers.threads;
+    let threads = args.run.common.threads;
     let hull = match views {
         Some(_) => Some(hull_options(&args.carve, threads)?),
         None => None,
@@ -256,7 +254,7 @@ pub(crate) fn pipeline_cmd(args: &PipelineArgs) -> Result<(), String> {
     })
     .map_err(|e| e.to_string())?
     .map_err(|e| format!("{}; nothing was written to {out}", crate::option_flags::pipeline_message(e)))?;
-    if args.run.output.json {
+    if args.run.common.output.json {
         println!("{}", report_json(&report));
     } else {
         print_pipeline(&report, "");

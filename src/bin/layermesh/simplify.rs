@@ -12,7 +12,7 @@ use layermesh::param::Param;
 use layermesh::simplify::SimplifyReport;
 
 use crate::args::{
-    Bar, JsonArg, NoMetroArg, ThreadsArg, check_mesh_output, check_output_dir, load, number, read_index_file,
+    Bar, CommonArgs, NoMetroArg, check_mesh_output, check_output_dir, load, number, read_index_file,
 };
 use crate::metro::{metro_json, print_metro_lines};
 use crate::option_flags::{flag, flag_message, message};
@@ -80,9 +80,7 @@ pub(crate) struct SimplifyArgs {
     #[arg(long)]
     pub(crate) weld: bool,
     #[command(flatten)]
-    pub(crate) workers: ThreadsArg,
-    #[command(flatten)]
-    pub(crate) output: JsonArg,
+    pub(crate) common: CommonArgs,
 }
 
 /// A lock as its file gave it: the line and the indices (as in MESH, before any weld).
@@ -182,7 +180,7 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
     options.locked_edges.dedup();
     let bar = Bar::new("simplify");
     let progress = |f: f32| bar.report(f);
-    let (control, param, report) = layermesh::parallel::with_threads(args.workers.threads, || {
+    let (control, param, report) = layermesh::parallel::with_threads(args.common.threads, || {
         layermesh::simplify::injective(&mesh, &options, Some(&progress))
     })
     .and_then(|r| r)
@@ -193,7 +191,7 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
     }
     let run =
         Run { args, options: &options, param: &param, report: &report, welded, diag: mesh.bbox_diagonal() };
-    if args.output.json {
+    if args.common.output.json {
         println!("{}", simplify_json(&run));
     } else {
         print_simplify(&run);
