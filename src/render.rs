@@ -178,7 +178,9 @@ pub fn render(
     Ok(image)
 }
 
-/// 3 x 5 pixel glyphs for legend labels: digits, '.', '-', 'e', '+', ' '.
+/// 3 x 5 pixel glyphs for legend labels and titles: digits, '.', '-', '+', lower-case 'e' (the
+/// numbers' exponent), upper-case letters, '(', ')', ',', ':', '%', '/' and ' '. Each row's
+/// bits 4, 2, 1 are its left, middle and right pixels; any other character is blank.
 fn glyph(c: char) -> [u8; 5] {
     match c {
         '0' => [7, 5, 5, 5, 7],
@@ -195,25 +197,63 @@ fn glyph(c: char) -> [u8; 5] {
         '-' => [0, 0, 7, 0, 0],
         '+' => [0, 2, 7, 2, 0],
         'e' => [0, 7, 7, 4, 7],
+        'A' => [2, 5, 7, 5, 5],
+        'B' => [6, 5, 6, 5, 6],
+        'C' => [3, 4, 4, 4, 3],
+        'D' => [6, 5, 5, 5, 6],
+        'E' => [7, 4, 6, 4, 7],
+        'F' => [7, 4, 6, 4, 4],
+        'G' => [3, 4, 5, 5, 3],
+        'H' => [5, 5, 7, 5, 5],
+        'I' => [7, 2, 2, 2, 7],
+        'J' => [1, 1, 1, 5, 2],
+        'K' => [5, 5, 6, 5, 5],
+        'L' => [4, 4, 4, 4, 7],
+        'M' => [5, 7, 7, 5, 5],
+        'N' => [6, 5, 5, 5, 5],
+        'O' => [2, 5, 5, 5, 2],
+        'P' => [6, 5, 6, 4, 4],
+        'Q' => [2, 5, 5, 7, 3],
+        'R' => [6, 5, 6, 5, 5],
+        'S' => [3, 4, 2, 1, 6],
+        'T' => [7, 2, 2, 2, 2],
+        'U' => [5, 5, 5, 5, 7],
+        'V' => [5, 5, 5, 5, 2],
+        'W' => [5, 5, 7, 7, 5],
+        'X' => [5, 5, 2, 5, 5],
+        'Y' => [5, 5, 2, 2, 2],
+        'Z' => [7, 1, 2, 4, 7],
+        '(' => [1, 2, 2, 2, 1],
+        ')' => [4, 2, 2, 2, 4],
+        ',' => [0, 0, 0, 2, 4],
+        ':' => [0, 2, 0, 2, 0],
+        '%' => [5, 1, 2, 4, 5],
+        '/' => [1, 1, 2, 4, 4],
         _ => [0, 0, 0, 0, 0],
     }
 }
 
-/// Draws `text` (digits, '.', '-', '+', 'e') at (x, y), each glyph pixel `scale` pixels.
+/// Draws `text` (the characters of [`glyph`]) at (x, y), each glyph pixel `scale` pixels.
 pub fn draw_text(image: &mut Image, text: &str, x: i64, y: i64, scale: i64, colour: [u8; 3]) {
+    glyph_pixels(text, scale, |dx, dy| image.put(x + dx, y + dy, colour));
+}
+
+/// Draws `text` turned a quarter turn anticlockwise, read from bottom to top: its first
+/// character's bottom-left corner (as upright text) at (x, y + 1) with the line going up.
+pub fn draw_text_vertical(image: &mut Image, text: &str, x: i64, y: i64, scale: i64, colour: [u8; 3]) {
+    // Upright (dx, dy) goes to (dy, -dx): rows become columns, left to right becomes upwards.
+    glyph_pixels(text, scale, |dx, dy| image.put(x + dy, y - dx, colour));
+}
+
+/// Calls `put(dx, dy)` for every pixel of `text` set upright at the origin, each glyph pixel
+/// `scale` x `scale` pixels and each character 4 glyph pixels wide.
+fn glyph_pixels(text: &str, scale: i64, mut put: impl FnMut(i64, i64)) {
     for (k, ch) in text.chars().enumerate() {
-        let g = glyph(ch);
-        for (row, bits) in g.iter().enumerate() {
-            for col in 0..3 {
-                if bits & (4 >> col) != 0 {
-                    for dy in 0..scale {
-                        for dx in 0..scale {
-                            image.put(
-                                x + (k as i64 * 4 + col) * scale + dx,
-                                y + row as i64 * scale + dy,
-                                colour,
-                            );
-                        }
+        for (row, bits) in glyph(ch).iter().enumerate() {
+            for col in (0..3).filter(|col| bits & (4 >> col) != 0) {
+                for dy in 0..scale {
+                    for dx in 0..scale {
+                        put((k as i64 * 4 + col) * scale + dx, row as i64 * scale + dy);
                     }
                 }
             }
@@ -222,8 +262,11 @@ pub fn draw_text(image: &mut Image, text: &str, x: i64, y: i64, scale: i64, colo
 }
 
 /// Adds a vertical colour bar of the heat ramp at the right edge, labelled with `min` at the
-/// bottom, `max` at the top and the middle value.
-pub fn draw_legend(image: &mut Image, min: f64, max: f64) {
+/// bottom, `max` at the top and the middle value, and `title` (what the numbers are and their
+/// unit, e.g. "DISTANCE TO MODEL (SCAN UNITS)"; upper case, see [`glyph`]) read upwards along
+/// the bar's left side. A picture `h` pixels high has room for `(h / 160).max(1)` x 34
+/// characters of title.
+pub fn draw_legend(image: &mut Image, min: f64, max: f64, title: &str) {
     let (w, h) = (image.width as i64, image.height as i64);
     let scale = (h / 160).max(1);
     let (bar_w, margin) = (12 * scale, 8 * scale);
@@ -247,6 +290,9 @@ pub fn draw_legend(image: &mut Image, min: f64, max: f64) {
         black,
     );
     draw_text(image, &label(min), x0 + bar_w + 2 * scale, bottom - 4 * scale, scale, black);
+    // The title, centred on the bar, 3 glyph pixels left of it.
+    let length = (4 * title.chars().count() as i64 - 1).max(0) * scale;
+    draw_text_vertical(image, title, x0 - 8 * scale, (top + bottom + length) / 2, scale, black);
 }
 
 /// Per-vertex heat colours of `values` over [min, max] (min = max: all at the bottom colour).
@@ -366,7 +412,7 @@ mod tests {
         assert_eq!(heat_colour(1.0), [217, 26, 26]);
         assert_eq!(heat_colour(f64::NAN), heat_colour(0.0));
         let mut img = Image::new(200, 160, [255, 255, 255]);
-        draw_legend(&mut img, 0.0, 0.5);
+        draw_legend(&mut img, 0.0, 0.5, "");
         assert!(img.pixels.contains(&[20, 20, 20]), "labels drawn");
         assert!(img.pixels.contains(&heat_colour(1.0)));
         let path = std::env::temp_dir().join(format!("layermesh-render-{}.png", std::process::id()));
@@ -382,5 +428,52 @@ mod tests {
                 .contains("1 colours for 4")
         );
         assert_eq!(heat_colours(&[0.0, 1.0], 0.0, 1.0), vec![heat_colour(0.0), heat_colour(1.0)]);
+    }
+
+    /// The legend's title: every pixel of each glyph drawn, upwards in the strip left of the
+    /// bar, and nothing else there.
+    #[test]
+    fn the_legend_says_what_its_numbers_are() {
+        let black = [20, 20, 20];
+        let title = "DISTANCE TO MODEL (SCAN UNITS)";
+        // Every character of the titles the pipeline draws has a glyph of its own.
+        let letters: Vec<[u8; 5]> = title.chars().filter(|c| *c != ' ').map(glyph).collect();
+        assert!(letters.iter().all(|g| g.iter().any(|&r| r != 0)), "a blank glyph in {title:?}");
+        let all: Vec<[u8; 5]> = ('A'..='Z').map(glyph).collect();
+        for (i, g) in all.iter().enumerate() {
+            assert!(!all[..i].contains(g), "{} looks like an earlier letter", (b'A' + i as u8) as char);
+        }
+        for (h, scale) in [(160u32, 1i64), (480, 3)] {
+            let w = 2 * h;
+            let (mut with, mut without) =
+                (Image::new(w, h, [255, 255, 255]), Image::new(w, h, [255, 255, 255]));
+            draw_legend(&mut with, 0.0, 0.5, title);
+            draw_legend(&mut without, 0.0, 0.5, "");
+            let changed: Vec<(u32, u32)> = (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .filter(|&(x, y)| with.get(x, y) != without.get(x, y))
+                .collect();
+            // As many pixels as the glyphs have bits, each scale x scale, all black.
+            let bits: u32 = title.chars().flat_map(|c| glyph(c)).map(|r| r.count_ones()).sum();
+            assert_eq!(changed.len() as i64, bits as i64 * scale * scale);
+            assert!(changed.iter().all(|&(x, y)| with.get(x, y) == black));
+            // In the strip between the picture and the bar (60 x scale wide at the right edge,
+            // the bar 48 x scale from it), and within the picture's height.
+            let x0 = w as i64 - 48 * scale;
+            assert!(changed.iter().all(|&(x, y)| {
+                (x0 - 8 * scale..x0 - 3 * scale).contains(&(x as i64)) && y > 0 && y < h - 1
+            }));
+            // Read upwards: the first character ('D') is at the bottom, the last (')', whose
+            // right column is blank) on top.
+            let lowest = changed.iter().map(|p| p.1).max().unwrap();
+            let highest = changed.iter().map(|p| p.1).min().unwrap();
+            assert_eq!(lowest - highest + 1, (4 * (title.len() as u32 - 1) + 2) * scale as u32);
+            // The 'D' (rows 6 5 5 5 6) turned: its first column (row 0 upright: bits 4, 2) at
+            // the bottom two glyph pixels of the leftmost column.
+            let left = changed.iter().map(|p| p.0).min().unwrap();
+            assert_eq!(with.get(left, lowest), black);
+            assert_eq!(with.get(left, lowest - scale as u32), black);
+            assert_eq!(with.get(left, lowest - 2 * scale as u32), [255, 255, 255]);
+        }
     }
 }

@@ -64,7 +64,7 @@ fn map_picture(map: &DisplacementImage, side: u32) -> Image {
             }
         }
     }
-    draw_legend(&mut image, min, max);
+    draw_legend(&mut image, min, max, "D ALONG THE NORMAL (SCAN UNITS)");
     image
 }
 
@@ -102,7 +102,7 @@ pub(crate) fn draw(
     let top = quantile(&distances, 0.99);
     let colours = heat_colours(&distances, 0.0, top);
     let mut error = render(s.scan, Some(&colours), &view, size + legend_width(size), size)?;
-    draw_legend(&mut error, 0.0, top);
+    draw_legend(&mut error, 0.0, top, "DISTANCE TO MODEL (SCAN UNITS)");
     save("pictures/error.png", &error)?;
     r.set("error_p99", top);
     r.set("error_max", distances.iter().copied().fold(0.0, f64::max));
