@@ -28,3 +28,7 @@ pub mod ffi;
 pub mod param;
 pub mod simplify;
 pub mod skin;
+/// Fixtures shared with the integration tests (one file, `tests/common/fixtures.rs`).
+#[cfg(test)]
+#[path = "../tests/common/fixtures.rs"]
+pub(crate) mod test_fixtures;

@@ -347,25 +347,10 @@ fn distance_stats(
 pub(crate) mod tests {
     use super::*;
     use crate::mesh::topology::tests::torus;
-    use glam::Vec3;
 
-    /// A unit-square grid of n x n quads with heights z(x, y).
+    /// A unit-square grid of n x n quads with heights z(x, y) ([`crate::test_fixtures::grid_parts`]).
     pub(crate) fn grid(n: u32, z: impl Fn(f32, f32) -> f32) -> Mesh {
-        let mut p = Vec::new();
-        for j in 0..=n {
-            for i in 0..=n {
-                let (x, y) = (i as f32 / n as f32, j as f32 / n as f32);
-                p.push(Vec3::new(x, y, z(x, y)));
-            }
-        }
-        let id = |i: u32, j: u32| j * (n + 1) + i;
-        let mut t = Vec::new();
-        for j in 0..n {
-            for i in 0..n {
-                t.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-                t.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-            }
-        }
+        let (p, t) = crate::test_fixtures::grid_parts(n, z);
         Mesh::new(p, t).unwrap()
     }
 

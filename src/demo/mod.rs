@@ -54,6 +54,25 @@ pub struct DemoCharacter {
     pub report: DemoReport,
 }
 
+impl DemoCharacter {
+    /// The generic model as a skinned template: a .glb of `generic` with `skeleton`, `weights`
+    /// and the `walk` clip, `asset.generator` = `generator`.
+    pub fn generic_glb(&self, generator: &str) -> Result<Vec<u8>> {
+        crate::skin::write_glb(&crate::skin::GltfExport {
+            skeleton: Some(&self.skeleton),
+            meshes: vec![crate::skin::ExportMesh {
+                name: "generic",
+                mesh: &self.generic,
+                weights: Some(&self.weights),
+                displacement: false,
+            }],
+            clip: Some(&self.walk),
+            displacement: None,
+            generator,
+        })
+    }
+}
+
 /// How the demo data was made.
 #[derive(Clone, Debug)]
 pub struct DemoReport {

@@ -86,9 +86,44 @@ fn displace(
     Ok(Mesh::from_valid_parts(positions, sub.triangles))
 }
 
+/// A displacement image read over an atlas of the control mesh: d at a subdivision sample is
+/// the bilinear value at the sample's point in its triangle's pixel frame (checked by
+/// [`pixel_frames`]). What [`rebuild_image`] and the layered model's detail read.
+pub(crate) struct ImageLookup<'a> {
+    frames: Vec<[DVec2; 3]>,
+    values: &'a [f32],
+    width: usize,
+    height: usize,
+}
+
+impl<'a> ImageLookup<'a> {
+    pub(crate) fn new(
+        control: &Mesh,
+        atlas: &Atlas,
+        values: &'a [f32],
+        width: u32,
+        height: u32,
+    ) -> Result<ImageLookup<'a>> {
+        let frames = pixel_frames(control, atlas, values, width, height)?;
+        Ok(ImageLookup { frames, values, width: width as usize, height: height as usize })
+    }
+
+    /// d at sample `s` (a sample of a control triangle).
+    #[inline]
+    pub(crate) fn d(&self, s: &Sample) -> f64 {
+        sample_bilinear(self.values, self.width, self.height, sample_pixel(&self.frames, s))
+    }
+
+    /// Asks the CPU for the texels [`ImageLookup::d`] will read at `s` (a hint only).
+    #[inline]
+    pub(crate) fn prefetch(&self, s: &Sample) {
+        prefetch_texels(self.values, self.width, self.height, sample_pixel(&self.frames, s))
+    }
+}
+
 /// Per control triangle, its atlas corners in the image's pixel coordinates, after checking
 /// the image size and the atlas against the control mesh.
-pub(crate) fn pixel_frames(
+fn pixel_frames(
     control: &Mesh,
     atlas: &Atlas,
     values: &[f32],
@@ -114,7 +149,7 @@ pub(crate) fn pixel_frames(
 
 /// Where subdivision sample `s` falls in the image: its barycentric point in its triangle's
 /// pixel frame (from [`pixel_frames`]).
-pub(crate) fn sample_pixel(frames: &[[DVec2; 3]], s: &Sample) -> DVec2 {
+fn sample_pixel(frames: &[[DVec2; 3]], s: &Sample) -> DVec2 {
     let f = &frames[s.triangle as usize];
     f[0] * s.alpha() + f[1] * s.beta() + f[2] * (1.0 - s.alpha() - s.beta())
 }
@@ -128,17 +163,16 @@ pub fn rebuild_image(
     height: u32,
     level: u32,
 ) -> Result<Mesh> {
-    let frames = pixel_frames(control, atlas, values, width, height)?;
-    let (w, h) = (width as usize, height as usize);
+    let image = ImageLookup::new(control, atlas, values, width, height)?;
     // Non-finite texels matter only where sampled: `displace` reports a non-finite vertex.
     let sub = Subdivision::new(control, level)?;
     displace(
         control,
         sub,
-        |_, s| sample_bilinear(values, w, h, sample_pixel(&frames, s)),
+        |_, s| image.d(s),
         |s| {
             if s.triangle != u32::MAX {
-                prefetch_texels(values, w, h, sample_pixel(&frames, s))
+                image.prefetch(s)
             }
         },
     )

@@ -103,19 +103,8 @@ pub fn run_demo(
     let c = character(&DemoOptions { scan_triangles: options.scan_triangles }).map_err(at("generate"))?;
     let generate_seconds = start.elapsed().as_secs_f64();
     crate::mesh::io::save(&c.scan, &dir.join("scan.ply")).map_err(at("generate"))?;
-    let generic = crate::skin::write_glb(&crate::skin::GltfExport {
-        skeleton: Some(&c.skeleton),
-        meshes: vec![crate::skin::ExportMesh {
-            name: "generic",
-            mesh: &c.generic,
-            weights: Some(&c.weights),
-            displacement: false,
-        }],
-        clip: Some(&c.walk),
-        displacement: None,
-        generator: concat!("layermesh ", env!("CARGO_PKG_VERSION"), " demo"),
-    })
-    .map_err(at("generate"))?;
+    let generic =
+        c.generic_glb(concat!("layermesh ", env!("CARGO_PKG_VERSION"), " demo")).map_err(at("generate"))?;
     std::fs::write(dir.join("generic.glb"), &generic)
         .map_err(|e| Error::Io { path: "generic.glb".into(), message: format!("cannot write file: {e}") })
         .map_err(at("generate"))?;

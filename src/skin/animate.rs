@@ -15,7 +15,7 @@ use super::deform::{Skinning, skin_checked};
 use super::motion::Clip;
 use super::skeleton::{Pose, Skeleton};
 use super::weights::SkinWeights;
-use crate::displacement::rebuild::{face_values_by_vertex, pixel_frames, sample_bilinear, sample_pixel};
+use crate::displacement::rebuild::{ImageLookup, face_values_by_vertex};
 use crate::displacement::{Atlas, Subdivision};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
@@ -76,8 +76,7 @@ impl Detail {
         height: u32,
         level: u32,
     ) -> Result<Detail> {
-        let frames = pixel_frames(control, atlas, values, width, height)?;
-        let (w, h) = (width as usize, height as usize);
+        let image = ImageLookup::new(control, atlas, values, width, height)?;
         let sub = Subdivision::new(control, level)?;
         let points = sub
             .samples
@@ -87,13 +86,7 @@ impl Detail {
                 if s.triangle == u32::MAX {
                     return DetailPoint { triangle: u32::MAX, alpha: v as f64, beta: 0.0, d: 0.0 };
                 }
-                let px = sample_pixel(&frames, s);
-                DetailPoint {
-                    triangle: s.triangle,
-                    alpha: s.alpha(),
-                    beta: s.beta(),
-                    d: sample_bilinear(values, w, h, px),
-                }
+                DetailPoint { triangle: s.triangle, alpha: s.alpha(), beta: s.beta(), d: image.d(s) }
             })
             .collect::<Vec<_>>();
         if let Some(v) = points.iter().position(|p| !p.d.is_finite()) {

@@ -210,24 +210,9 @@ fn flush_if_full(buf: &mut Vec<u8>, out: &mut impl Write) -> std::io::Result<()>
     Ok(())
 }
 
-/// The developer test-data directory: `$LAYERMESH_DATA`, else `<manifest>/../shared/data`.
-/// Missing: panics when `$CI` is set (the data must be there), otherwise prints a note and
-/// returns `None` (the caller skips its test).
+/// The developer test-data directory ([`crate::test_fixtures::data_dir`]).
 #[cfg(test)]
-pub(crate) fn test_data_dir() -> Option<PathBuf> {
-    let dir = match std::env::var_os("LAYERMESH_DATA") {
-        Some(d) => PathBuf::from(d),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("shared").join("data"),
-    };
-    if dir.is_dir() {
-        Some(dir)
-    } else if std::env::var_os("CI").is_some() {
-        panic!("test data directory {} is missing (set LAYERMESH_DATA)", dir.display());
-    } else {
-        eprintln!("note: test data directory {} not found; skipping", dir.display());
-        None
-    }
-}
+pub(crate) use crate::test_fixtures::data_dir as test_data_dir;
 
 #[cfg(test)]
 pub(crate) mod test_util {
