@@ -7,6 +7,7 @@ use glam::Vec3;
 use layermesh::Mesh;
 
 mod common;
+use common::fixtures::data_dir;
 use common::icosphere;
 
 fn bin() -> Command {
@@ -21,20 +22,7 @@ fn tmp(name: &str) -> PathBuf {
 
 /// A unit square grid at height z, n x n quads.
 fn grid(n: u32, z: f32) -> Mesh {
-    let mut p = Vec::new();
-    for j in 0..=n {
-        for i in 0..=n {
-            p.push(Vec3::new(i as f32 / n as f32, j as f32 / n as f32, z));
-        }
-    }
-    let id = |i: u32, j: u32| j * (n + 1) + i;
-    let mut t = Vec::new();
-    for j in 0..n {
-        for i in 0..n {
-            t.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-            t.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-        }
-    }
+    let (p, t) = common::fixtures::grid_parts(n, |_, _| z);
     Mesh::new(p, t).unwrap()
 }
 
@@ -561,23 +549,6 @@ fn bake_and_rebuild_refuse_bad_arguments() {
             .unwrap(),
     );
     assert!(e.contains("triangle"), "{e}");
-}
-
-/// The developer test-data directory ($LAYERMESH_DATA, else ../shared/data): missing, the test
-/// fails under CI and is skipped (with a note) otherwise.
-fn data_dir() -> Option<PathBuf> {
-    let dir = match std::env::var_os("LAYERMESH_DATA") {
-        Some(d) => PathBuf::from(d),
-        None => std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("shared").join("data"),
-    };
-    if dir.is_dir() {
-        Some(dir)
-    } else if std::env::var_os("CI").is_some() {
-        panic!("test data directory {} is missing (set LAYERMESH_DATA)", dir.display());
-    } else {
-        eprintln!("note: test data directory {} not found; skipping", dir.display());
-        None
-    }
 }
 
 /// A lumpy ellipsoid over `icosphere(levels)` (features that pin the correspondence), with
@@ -1291,19 +1262,7 @@ fn character_rig(dir: &std::path::Path) -> (PathBuf, PathBuf) {
     let cameras = rig_around(&c.scan, &ring(8), 256, 256);
     let silhouettes = render_silhouettes(&c.scan, &cameras, 256, 256).unwrap();
     let rig = layermesh::hull::rig::write_rig(dir, &cameras, &silhouettes).unwrap();
-    let glb = layermesh::skin::write_glb(&layermesh::skin::GltfExport {
-        skeleton: Some(&c.skeleton),
-        meshes: vec![layermesh::skin::ExportMesh {
-            name: "generic",
-            mesh: &c.generic,
-            weights: Some(&c.weights),
-            displacement: false,
-        }],
-        clip: Some(&c.walk),
-        displacement: None,
-        generator: "layermesh test",
-    })
-    .unwrap();
+    let glb = c.generic_glb("layermesh test").unwrap();
     let template = dir.join("generic.glb");
     std::fs::write(&template, glb).unwrap();
     (rig, template)

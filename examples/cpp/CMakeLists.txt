@@ -68,7 +68,8 @@ if(LAYERMESH_BUILD_TESTS AND NOT MSVC)
       COMMAND "${LAYERMESH_CLANGXX}" ${_lm_clang_flags} "${PROJECT_SOURCE_DIR}/tests/cpp/wrapper_test.cpp"
               -o "${_lm_clang_exe}" -L${LAYERMESH_CARGO_OUT_DIR} -llayermesh
               -Wl,-rpath,${LAYERMESH_CARGO_OUT_DIR} -lpthread -ldl -lm
-      DEPENDS "${PROJECT_SOURCE_DIR}/tests/cpp/wrapper_test.cpp" "${LAYERMESH_INCLUDE_DIR}/layermesh.hpp"
+      DEPENDS "${PROJECT_SOURCE_DIR}/tests/cpp/wrapper_test.cpp" "${PROJECT_SOURCE_DIR}/tests/cpp/check.hpp"
+              "${LAYERMESH_INCLUDE_DIR}/layermesh.hpp"
               "${LAYERMESH_INCLUDE_DIR}/layermesh.h" "${CMAKE_CURRENT_SOURCE_DIR}/shapes.hpp" layermesh_cargo
       COMMENT "clang++: tests/cpp/wrapper_test.cpp"
       VERBATIM)

@@ -47,41 +47,7 @@ static LmMesh *variant(const LmMesh *m, float dz, int swap_quad) {
 /* ---------------------------------------------------------------------------------------- */
 /* Progress                                                                                 */
 
-typedef struct Recorder {
-    float fractions[MAX_CALLS];
-    int calls;
-    float cancel_above; /* non-zero once fraction > cancel_above (< 0: at the first call) */
-    int cancel_at_one;
-    int cancelled;
-    int calls_after_cancel;
-} Recorder;
-
-static void recorder_init(Recorder *r) {
-    memset(r, 0, sizeof *r);
-    r->cancel_above = 2.0f;
-}
-
-static int record_progress(void *user, float fraction) {
-    Recorder *r = (Recorder *)user;
-    if (r->cancelled) r->calls_after_cancel++;
-    if (r->calls < MAX_CALLS) r->fractions[r->calls] = fraction;
-    r->calls++;
-    if (fraction > r->cancel_above || (r->cancel_at_one && fraction == 1.0f)) {
-        r->cancelled = 1;
-        return 1;
-    }
-    return 0;
-}
-
-static int recorder_monotone_ending_at_one(const Recorder *r) {
-    int i;
-    if (r->calls < 1 || r->calls > MAX_CALLS) return 0;
-    for (i = 0; i < r->calls; i++) {
-        if (!(r->fractions[i] >= 0.0f && r->fractions[i] <= 1.0f)) return 0;
-        if (i > 0 && r->fractions[i] < r->fractions[i - 1]) return 0;
-    }
-    return r->fractions[r->calls - 1] == 1.0f;
-}
+#include "recorder.h"
 
 /* ---------------------------------------------------------------------------------------- */
 /* Helpers                                                                                  */

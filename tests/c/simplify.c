@@ -49,46 +49,6 @@ static LmTopologyReport topology_of(const LmMesh *m) {
     return r;
 }
 
-/* Exact copies of a parameterisation's arrays. */
-typedef struct Arrays {
-    size_t n;
-    uint32_t *triangle;
-    double *alpha, *beta, *d;
-    uint8_t *status;
-} Arrays;
-
-static void arrays_free(Arrays *a) {
-    free(a->triangle);
-    free(a->alpha);
-    free(a->beta);
-    free(a->d);
-    free(a->status);
-    memset(a, 0, sizeof *a);
-}
-
-static Arrays arrays_of(const LmParam *p) {
-    Arrays a;
-    size_t n = lm_param_point_count(p), m = n ? n : 1;
-    a.n = n;
-    a.triangle = (uint32_t *)malloc(m * sizeof(uint32_t));
-    a.alpha = (double *)malloc(m * sizeof(double));
-    a.beta = (double *)malloc(m * sizeof(double));
-    a.d = (double *)malloc(m * sizeof(double));
-    a.status = (uint8_t *)malloc(m);
-    if (!a.triangle || !a.alpha || !a.beta || !a.d || !a.status ||
-        lm_param_copy_f64(p, a.triangle, a.alpha, a.beta, a.d, a.status, n) != LM_STATUS_OK) {
-        arrays_free(&a);
-    }
-    return a;
-}
-
-static int arrays_equal(const Arrays *a, const Arrays *b) {
-    size_t n = a->n;
-    return a->triangle && b->triangle && a->n == b->n && memcmp(a->triangle, b->triangle, n * 4) == 0 &&
-           memcmp(a->alpha, b->alpha, n * 8) == 0 && memcmp(a->beta, b->beta, n * 8) == 0 &&
-           memcmp(a->d, b->d, n * 8) == 0 && memcmp(a->status, b->status, n) == 0;
-}
-
 /* A report with its measured times zeroed, for comparisons. */
 static LmSimplifyReport untimed(LmSimplifyReport r) {
     r.seconds_setup = r.seconds_collapse = r.seconds_check = r.seconds_metro = r.seconds_total = 0.0;

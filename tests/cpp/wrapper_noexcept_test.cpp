@@ -3,23 +3,13 @@
 #include <layermesh.hpp>
 
 #include "../../examples/cpp/shapes.hpp"
+#include "check.hpp"
 
 #include <cstdio>
 #include <string>
 #include <vector>
 
 static_assert(LM_HPP_EXCEPTIONS == 0, "this test is built with -fno-exceptions");
-
-namespace {
-int failures = 0;
-#define CHECK(cond)                                                                \
-  do {                                                                             \
-    if (!(cond)) {                                                                 \
-      std::fprintf(stderr, "%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond); \
-      ++failures;                                                                  \
-    }                                                                              \
-  } while (0)
-}  // namespace
 
 int main() {
   const shapes::Soup s = shapes::sphere(10);

@@ -4,6 +4,7 @@
 #include <layermesh.hpp>
 
 #include "../../examples/cpp/shapes.hpp"
+#include "check.hpp"
 
 #include <algorithm>
 #include <array>
@@ -16,15 +17,6 @@
 #include <vector>
 
 namespace {
-
-int failures = 0;
-#define CHECK(cond)                                                     \
-  do {                                                                  \
-    if (!(cond)) {                                                      \
-      std::fprintf(stderr, "%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond); \
-      ++failures;                                                       \
-    }                                                                   \
-  } while (0)
 
 // Move-only, pointer-sized, nothrow-movable handles.
 template <class H>

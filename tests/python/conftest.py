@@ -1,22 +1,2 @@
-"""Shared fixtures: where the data and the built layermesh live."""
-import os
-import pathlib
-import pytest
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def data_dir():
-    d = pathlib.Path(os.environ.get("LAYERMESH_DATA", ROOT.parent / "shared" / "data"))
-    if not d.is_dir():
-        if os.environ.get("CI"):
-            raise RuntimeError(f"test data directory {d} is missing (CI must have ../shared/data)")
-        pytest.skip(f"test data directory {d} not found")
-    return d
-
-
-def layermesh_bin():
-    b = pathlib.Path(os.environ.get("LAYERMESH_BIN", ROOT / "target" / "release" / "layermesh"))
-    if not b.exists():
-        raise RuntimeError(f"{b} not built: run cargo build --release first")
-    return b
+"""Shared fixtures: where the data and the built layermesh live (testpaths.py)."""
+from testpaths import ROOT, data_dir, layermesh_bin  # noqa: F401 (the test modules import them from here)

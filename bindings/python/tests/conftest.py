@@ -6,29 +6,16 @@ The suite must stay under 60 s on a 2-core machine, so the heavy inputs are cut 
 `low` is the horse decimated by pymeshlab to 5,000 triangles, `small` to 8,000 (the input
 of the simplify, param, bake and pipeline comparisons)."""
 import json
-import os
 import pathlib
 import subprocess
+import sys
 
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
-
-
-def data_dir():
-    d = pathlib.Path(os.environ.get("LAYERMESH_DATA", ROOT.parent / "shared" / "data"))
-    if not d.is_dir():
-        if os.environ.get("CI"):
-            raise RuntimeError(f"test data directory {d} is missing (CI must have ../shared/data)")
-        pytest.skip(f"test data directory {d} not found")
-    return d
-
-
-def layermesh_bin():
-    b = pathlib.Path(os.environ.get("LAYERMESH_BIN", ROOT / "target" / "release" / "layermesh"))
-    if not b.exists():
-        raise RuntimeError(f"{b} not built: run cargo build --release first")
-    return b
+# data_dir() and layermesh_bin() are tests/python's (one definition for both suites).
+sys.path.append(str(ROOT / "tests" / "python"))
+from testpaths import data_dir, layermesh_bin  # noqa: E402,F401 (the test modules import them from here)
 
 
 def cli_json(*args):
