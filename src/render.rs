@@ -454,7 +454,7 @@ mod tests {
                 .filter(|&(x, y)| with.get(x, y) != without.get(x, y))
                 .collect();
             // As many pixels as the glyphs have bits, each scale x scale, all black.
-            let bits: u32 = title.chars().flat_map(|c| glyph(c)).map(|r| r.count_ones()).sum();
+            let bits: u32 = title.chars().flat_map(glyph).map(|r| r.count_ones()).sum();
             assert_eq!(changed.len() as i64, bits as i64 * scale * scale);
             assert!(changed.iter().all(|&(x, y)| with.get(x, y) == black));
             // In the strip between the picture and the bar (60 x scale wide at the right edge,
