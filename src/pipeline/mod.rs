@@ -31,6 +31,7 @@
 //! place only when every stage has succeeded: a failed run leaves no files presented as results.
 
 mod demo_run;
+mod figures;
 mod outdir;
 mod pictures;
 mod report;

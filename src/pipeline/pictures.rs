@@ -3,6 +3,7 @@
 use rayon::prelude::*;
 
 use super::PipelineOptions;
+use super::figures::PictureFigures;
 use super::report::StageReport;
 use crate::displacement::image::DisplacementImage;
 use crate::error::Result;
@@ -104,8 +105,7 @@ pub(crate) fn draw(
     let mut error = render(s.scan, Some(&colours), &view, size + legend_width(size), size)?;
     draw_legend(&mut error, 0.0, top, "DISTANCE TO MODEL (SCAN UNITS)");
     save("pictures/error.png", &error)?;
-    r.set("error_p99", top);
-    r.set("error_max", distances.iter().copied().fold(0.0, f64::max));
+    let error_max = distances.iter().copied().fold(0.0, f64::max);
     let _ = p.report(0.5);
 
     if let Some(map) = s.map {
@@ -125,10 +125,10 @@ pub(crate) fn draw(
         save(&format!("pictures/frame{k}.png"), &render(&mesh, None, &view, size, size)?)?;
         let _ = p.report(0.5 + 0.5 * (k + 1) as f32 / count as f32);
     }
-    if let Some(f) = s.worst_frame.filter(|&f| f < frames) {
+    let worst_frame = s.worst_frame.filter(|&f| f < frames);
+    if let Some(f) = worst_frame {
         save("pictures/worst_frame.png", &render(&posed_mesh(f)?, None, &view, size, size)?)?;
-        r.set("worst_frame", f);
     }
-    r.set("animation_frames", count);
+    r.put(&PictureFigures { error_p99: top, error_max, worst_frame, animation_frames: count });
     Ok(())
 }

@@ -22,8 +22,9 @@ impl StageReport {
         StageReport { name, seconds: 0.0, figures: Map::new(), warnings: Vec::new() }
     }
 
-    pub(crate) fn set(&mut self, key: &str, value: impl Into<Value>) {
-        self.figures.insert(key.to_string(), value.into());
+    /// Adds a typed figures struct's entries (see `figures`).
+    pub(crate) fn put(&mut self, figures: &impl serde::Serialize) {
+        self.figures.extend(super::figures::entries(figures));
     }
 
     /// A figure as f64 (None when missing or not a number).

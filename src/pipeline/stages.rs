@@ -7,6 +7,11 @@ use std::time::Instant;
 use glam::DVec3;
 use serde_json::json;
 
+use super::figures::{
+    AnimationFigures, AutoSkinFigures, BakeFigures, FileFigures, FitFigures, FoldGuardFigures, HullFigures,
+    LevelFigures, LoadFigures, MetroToData, MotionCounts, ParamFigures, ReportFigures, RetargetFigures,
+    SimplifyFigures, SkinFigures, TemplateCounts,
+};
 use super::report::{LevelReport, PipelineReport, Sizes, StageReport};
 use super::{Inputs, Motion, PipelineOptions, PipelineResult, StageProgress, Template, Views, at};
 use crate::displacement::image::{DisplacementImage, write_displacement, write_displacement_with_step};
@@ -171,10 +176,8 @@ pub(crate) fn run_views(
             r.figures.extend(figures);
         }
         let worst = h.per_view.iter().map(|v| v.reprojection_iou).fold(1.0, f64::min);
-        r.set("min_reprojection_iou", worst);
         let bytes = files.mesh("hull.ply", &hull)?;
-        r.set("file", "hull.ply");
-        r.set("bytes", bytes);
+        r.put(&HullFigures { min_reprojection_iou: worst, file: FileFigures { file: "hull.ply", bytes } });
         if worst < 0.95 {
             r.warnings.push(format!(
                 "the hull's projection matches a silhouette by IoU {worst:.3} only: check the calibration"
@@ -212,8 +215,7 @@ fn run_stages(
             Some(t) => fit_template(&scan, t, mode.matching, r, p)?,
         };
         let bytes = files.mesh("control.obj", &control.mesh)?;
-        r.set("file", "control.obj");
-        r.set("bytes", bytes);
+        r.put(&FileFigures { file: "control.obj", bytes });
         if mode.metro_control {
             metro_to_data(&control.mesh, &scan, options, r)?;
         }
@@ -247,7 +249,7 @@ fn run_stages(
                 options.level,
             )?)?;
         }
-        let (clip, template_clip) = clip_for(inputs, &layered.skeleton, carry.as_ref(), options, r)?;
+        let (clip, template_clip, source) = clip_for(inputs, &layered.skeleton, carry.as_ref(), options)?;
         let step = options.map_step * scan.bbox_diagonal();
         let reference = match (inputs.template, template_clip.as_ref()) {
             (Some(t), Some(clip)) => Some(super::tearing::Reference {
@@ -259,7 +261,7 @@ fn run_stages(
             _ => None,
         };
         let map = layer.as_ref().map(|(a, m)| (a, m));
-        let sizes = animate(&layered, &clip, reference.as_ref(), map, step, &mut files, r, p)?;
+        let sizes = animate(&layered, (&clip, source), reference.as_ref(), map, step, &mut files, r, p)?;
         Ok((layered, clip, sizes))
     })?;
     let level_mesh = levels.last().map(|(m, _)| m);
@@ -312,7 +314,7 @@ fn run_stages(
         seconds: 0.0,
     };
     run.stage("report", |r, _| {
-        r.set("files", files.list.len());
+        r.put(&ReportFigures { files: files.list.len() });
         Ok(())
     })?;
     report.stages = run.stages;
@@ -380,16 +382,22 @@ fn metro_to_data(control: &Mesh, data: &Mesh, options: &PipelineOptions, r: &mut
     };
     let m = crate::metro::metro(control, data, &o, None)?;
     let d = data.bbox_diagonal();
-    r.set(
-        "metro_to_data",
-        json!({
-            "forward_mean_relative": m.forward.mean / d, "forward_rms_relative": m.forward.rms / d,
-            "forward_max_relative": m.forward.max / d,
-            "backward_mean_relative": m.backward.mean / d, "backward_rms_relative": m.backward.rms / d,
-            "backward_max_relative": m.backward.max / d,
-            "hausdorff_relative": m.hausdorff / d, "diagonal": d,
-        }),
-    );
+    #[derive(serde::Serialize)]
+    struct Figures {
+        metro_to_data: MetroToData,
+    }
+    r.put(&Figures {
+        metro_to_data: MetroToData {
+            forward_mean_relative: m.forward.mean / d,
+            forward_rms_relative: m.forward.rms / d,
+            forward_max_relative: m.forward.max / d,
+            backward_mean_relative: m.backward.mean / d,
+            backward_rms_relative: m.backward.rms / d,
+            backward_max_relative: m.backward.max / d,
+            hausdorff_relative: m.hausdorff / d,
+            diagonal: d,
+        },
+    });
     Ok(())
 }
 
@@ -397,17 +405,6 @@ fn load(inputs: &Inputs, r: &mut StageReport) -> Result<Mesh> {
     let scan = inputs.scan;
     let (welded, weld) = scan.weld(0.0)?;
     let topo = crate::mesh::topology::topology(&welded);
-    r.set("vertices", scan.vertex_count());
-    r.set("triangles", scan.triangle_count());
-    r.set("welded_vertices", weld.merged_vertices);
-    r.set("boundary_loops", topo.boundary_loops);
-    r.set("non_manifold_edges", topo.non_manifold_edges);
-    r.set("non_manifold_vertices", topo.non_manifold_vertices);
-    r.set("components", topo.components);
-    r.set("diagonal", welded.bbox_diagonal());
-    if let Some(b) = inputs.scan_bytes {
-        r.set("bytes", b);
-    }
     if topo.unreferenced_vertices > 0 {
         r.warnings.push(format!(
             "{} scan vertices that no triangle uses were dropped (scanners leave them; only surface vertices are parameterised)",
@@ -426,25 +423,39 @@ fn load(inputs: &Inputs, r: &mut StageReport) -> Result<Mesh> {
     if topo.components > 1 {
         r.warnings.push(format!("the scan has {} separate pieces", topo.components));
     }
-    if let Some(t) = inputs.template {
-        r.set("template_vertices", t.mesh.vertex_count());
-        r.set("template_triangles", t.mesh.triangle_count());
-        r.set("template_joints", t.skeleton.len());
-        r.set("template_clips", t.clips.len());
-        if t.weights.len() != t.mesh.vertex_count() {
-            return Err(Error::InvalidArgument(format!(
-                "the template {} has {} skin weights for {} vertices",
-                t.name,
-                t.weights.len(),
-                t.mesh.vertex_count()
-            )));
-        }
+    if let Some(t) = inputs.template
+        && t.weights.len() != t.mesh.vertex_count()
+    {
+        return Err(Error::InvalidArgument(format!(
+            "the template {} has {} skin weights for {} vertices",
+            t.name,
+            t.weights.len(),
+            t.mesh.vertex_count()
+        )));
     }
     if let Some(m) = inputs.motion {
         m.clip.check(&m.skeleton)?;
-        r.set("motion_frames", m.clip.frames.len());
-        r.set("motion_joints", m.skeleton.len());
     }
+    r.put(&LoadFigures {
+        vertices: scan.vertex_count(),
+        triangles: scan.triangle_count(),
+        welded_vertices: weld.merged_vertices,
+        boundary_loops: topo.boundary_loops,
+        non_manifold_edges: topo.non_manifold_edges,
+        non_manifold_vertices: topo.non_manifold_vertices,
+        components: topo.components,
+        diagonal: welded.bbox_diagonal(),
+        bytes: inputs.scan_bytes,
+        template: inputs.template.map(|t| TemplateCounts {
+            template_vertices: t.mesh.vertex_count(),
+            template_triangles: t.mesh.triangle_count(),
+            template_joints: t.skeleton.len(),
+            template_clips: t.clips.len(),
+        }),
+        motion: inputs
+            .motion
+            .map(|m| MotionCounts { motion_frames: m.clip.frames.len(), motion_joints: m.skeleton.len() }),
+    });
     Ok(surface_only(&welded))
 }
 
@@ -500,18 +511,19 @@ fn simplify(
         Error::Option(e) => Error::Option(pipeline_field(e)),
         e => e,
     })?;
-    r.set("method", "injective simplification (paper 2.5)");
-    r.set("input_triangles", s.input_triangles);
-    r.set("target_triangles", options.faces);
-    r.set("triangles", s.triangles);
-    r.set("vertices", s.vertices);
-    r.set("collapses_applied", s.collapses_applied);
-    r.set("collapses_rejected", s.rejected.total());
-    if let Some(k) = options.fold_guard {
-        r.set("fold_guard", k);
-        r.set("collapses_rejected_fold", s.rejected.fold);
-    }
-    r.set("max_collapse_error_relative", s.max_collapse_error / scan.bbox_diagonal());
+    r.put(&SimplifyFigures {
+        method: "injective simplification (paper 2.5)",
+        input_triangles: s.input_triangles,
+        target_triangles: options.faces,
+        triangles: s.triangles,
+        vertices: s.vertices,
+        collapses_applied: s.collapses_applied,
+        collapses_rejected: s.rejected.total(),
+        fold_guard: options
+            .fold_guard
+            .map(|k| FoldGuardFigures { fold_guard: k, collapses_rejected_fold: s.rejected.fold }),
+        max_collapse_error_relative: s.max_collapse_error / scan.bbox_diagonal(),
+    });
     if !s.target_reached {
         let why = match s.stop {
             StopReason::Blocked => {
@@ -581,30 +593,6 @@ fn fit_template(
     let (skeleton, refit_rms) =
         crate::skin::refit_skeleton(&posed_skeleton, &weights, posed.positions(), fitted.positions())?;
     let diagonal = scan.bbox_diagonal();
-    r.set("method", "pose by the skeleton, then shape-constrained fit (paper 2.2)");
-    r.set(
-        "fit_matching",
-        match matching {
-            Matching::Rpm => "robust point matching",
-            Matching::ClosestPoint => "closest point",
-            Matching::Symmetric => "symmetric closest point",
-        },
-    );
-    r.set("template_vertices_welded", mesh.vertex_count());
-    r.set("triangles", fitted.triangle_count());
-    r.set("vertices", fitted.vertex_count());
-    r.set("pose_scale", pose.similarity.scale);
-    r.set("pose_joints_posed", pose.joints_posed);
-    r.set("pose_max_rotation_degrees", pose.max_rotation_degrees);
-    r.set("pose_seconds", pose.seconds);
-    r.set("fit_seconds", f.seconds);
-    r.set("pose_distance_before_relative", pose.distance_before / diagonal);
-    r.set("pose_distance_after_relative", pose.distance_after / diagonal);
-    r.set("fit_iterations", f.iterations);
-    r.set("fit_converged", f.converged);
-    r.set("fit_drift_rms", f.drift.rms);
-    r.set("fit_matched_vertices", f.matched_vertices);
-    r.set("skeleton_refit_rms_relative", refit_rms / diagonal);
     if !f.converged {
         r.warnings.push(format!(
             "the fit did not converge in {} iterations (last move {:.3e} of the diagonal); the last iterate is used",
@@ -619,7 +607,30 @@ fn fit_template(
     let rest = rest_skeleton(&t.skeleton, &pose.similarity, &posed_skeleton, &skeleton)?;
     let (rest_positions, fallbacks) =
         crate::skin::unskin_linear(&rest, &weights, fitted.positions(), &skeleton.bind_pose())?;
-    r.set("unposed_fallback_vertices", fallbacks);
+    r.put(&FitFigures {
+        method: "pose by the skeleton, then shape-constrained fit (paper 2.2)",
+        fit_matching: match matching {
+            Matching::Rpm => "robust point matching",
+            Matching::ClosestPoint => "closest point",
+            Matching::Symmetric => "symmetric closest point",
+        },
+        template_vertices_welded: mesh.vertex_count(),
+        triangles: fitted.triangle_count(),
+        vertices: fitted.vertex_count(),
+        pose_scale: pose.similarity.scale,
+        pose_joints_posed: pose.joints_posed,
+        pose_max_rotation_degrees: pose.max_rotation_degrees,
+        pose_seconds: pose.seconds,
+        fit_seconds: f.seconds,
+        pose_distance_before_relative: pose.distance_before / diagonal,
+        pose_distance_after_relative: pose.distance_after / diagonal,
+        fit_iterations: f.iterations,
+        fit_converged: f.converged,
+        fit_drift_rms: f.drift.rms,
+        fit_matched_vertices: f.matched_vertices,
+        skeleton_refit_rms_relative: refit_rms / diagonal,
+        unposed_fallback_vertices: fallbacks,
+    });
     let rig = Rig {
         similarity: pose.similarity,
         posed: posed_skeleton,
@@ -640,11 +651,8 @@ fn parameterise(
     r: &mut StageReport,
     p: &dyn Progress,
 ) -> Result<Param> {
-    let (param, check) = match given {
-        Some(pc) => {
-            r.set("source", "the simplification's own");
-            pc
-        }
+    let (param, check, source) = match given {
+        Some((param, check)) => (param, check, "the simplification's own"),
         None => {
             let (first, pr) =
                 Param::build(control, scan, &ParamOptions::default(), Some(&part(p, 0.0, 0.3)))?;
@@ -663,17 +671,11 @@ fn parameterise(
             };
             let o = CheckOptions { fold_samples: options.fold_samples, ..Default::default() };
             let check = param.check(scan, &o, Some(&part(p, 0.6, 0.4)))?;
-            r.set("source", "built over the fitted control mesh");
-            (param, check)
+            (param, check, "built over the fitted control mesh")
         }
     };
     let pr = param.report();
     let mapped_fraction = pr.mapped as f64 / pr.points.max(1) as f64;
-    r.set("points", pr.points);
-    r.set("mapped", pr.mapped);
-    r.set("mapped_fraction", mapped_fraction);
-    r.set("max_abs_d_relative", pr.max_abs_d / scan.bbox_diagonal());
-    r.set("envelope_relative", param.max_abs_d() / scan.bbox_diagonal());
     r.figures.extend(check.to_json());
     // Where the map is not one-to-one, beyond the folds the scan has itself: the control
     // triangles holding a violating scan vertex or failing the fold test.
@@ -689,11 +691,19 @@ fn parameterise(
     }
     failing.sort_unstable();
     failing.dedup();
-    r.set("scan_inverted_triangles", inverted.iter().filter(|&&i| i).count());
-    r.set("violations_beyond_scan", beyond);
-    r.set("fold_failed_control_triangles", check.fold_failures.len());
-    r.set("non_injective_control_triangles", failing.len());
-    r.set("non_injective_control_triangle_list", json!(failing.iter().take(MAX_LISTED).collect::<Vec<_>>()));
+    r.put(&ParamFigures {
+        source,
+        points: pr.points,
+        mapped: pr.mapped,
+        mapped_fraction,
+        max_abs_d_relative: pr.max_abs_d / scan.bbox_diagonal(),
+        envelope_relative: param.max_abs_d() / scan.bbox_diagonal(),
+        scan_inverted_triangles: inverted.iter().filter(|&&i| i).count(),
+        violations_beyond_scan: beyond,
+        fold_failed_control_triangles: check.fold_failures.len(),
+        non_injective_control_triangles: failing.len(),
+        non_injective_control_triangle_list: failing.iter().take(MAX_LISTED).copied().collect(),
+    });
     if pr.mapped < pr.points {
         r.warnings.push(format!(
             "{} of {} scan vertices lie in no normal volume of the control mesh (their detail is filled in)",
@@ -763,18 +773,12 @@ fn bake(
     r: &mut StageReport,
     p: &dyn Progress,
 ) -> Result<(Atlas, DisplacementImage)> {
-    let size = match options.map_size {
+    let (size, map_size_from, scan_median_edge, texel_size) = match options.map_size {
         0 => {
             let (size, spacing, texel) = map_size_for(scan, control)?;
-            r.set("map_size_from", "the scan's median edge length (automatic)");
-            r.set("scan_median_edge", spacing);
-            r.set("texel_size", texel / size as f64);
-            size
+            (size, "the scan's median edge length (automatic)", Some(spacing), Some(texel / size as f64))
         }
-        n => {
-            r.set("map_size_from", "--map");
-            n
-        }
+        n => (n, "--map", None, None),
     };
     let (atlas, a) =
         Atlas::generate(control, &AtlasOptions { width: size, height: size, gutter_texels: 2.0 })?;
@@ -809,19 +813,24 @@ fn bake(
     for f in ["displacement.png", "displacement.png.json", "displacement.exr", "displacement.exr.json"] {
         files.written(f)?;
     }
-    r.set("width", size);
-    r.set("height", size);
-    r.set("charts", a.charts);
-    r.set("utilisation", a.utilisation);
-    r.set("coverage_fraction", b.coverage_fraction());
-    r.set("fold_texels", b.fold);
-    r.set("filled_texels", b.filled());
-    r.set("min_d", b.min_d);
-    r.set("max_d", b.max_d);
-    r.set("quantisation_step", png.quantisation.map(|q| q.scale));
-    r.set("quantisation_step_relative", png.quantisation.map(|q| q.scale / scan.bbox_diagonal()));
-    r.set("png_bytes", png.image_bytes);
-    r.set("exr_bytes", exr.image_bytes);
+    r.put(&BakeFigures {
+        map_size_from,
+        scan_median_edge,
+        texel_size,
+        width: size,
+        height: size,
+        charts: a.charts,
+        utilisation: a.utilisation,
+        coverage_fraction: b.coverage_fraction(),
+        fold_texels: b.fold,
+        filled_texels: b.filled(),
+        min_d: b.min_d,
+        max_d: b.max_d,
+        quantisation_step: png.quantisation.map(|q| q.scale),
+        quantisation_step_relative: png.quantisation.map(|q| q.scale / scan.bbox_diagonal()),
+        png_bytes: png.image_bytes,
+        exr_bytes: exr.image_bytes,
+    });
     if b.coverage_fraction() < 0.9 {
         r.warnings.push(format!(
             "only {:.1} % of the map's texels are covered by the scan; the rest are filled",
@@ -852,6 +861,7 @@ fn levels(
     let total: f32 = work.iter().sum();
     let mut done = 0.0;
     let mut out = Vec::new();
+    let mut figures = LevelFigures { by_level: Default::default() };
     for level in 0..=options.level {
         let mesh = rebuild_image(control, atlas, &map.values, map.width, map.height, level)?;
         let name = format!("level{level}.obj");
@@ -860,8 +870,10 @@ fn levels(
         done += work[level as usize];
         let _ = p.report(done / total);
         let d = m.diagonal;
-        r.set(&format!("level{level}_mean_relative"), m.forward.mean.max(m.backward.mean) / d);
-        r.set(&format!("level{level}_rms_relative"), m.forward.rms.max(m.backward.rms) / d);
+        figures
+            .by_level
+            .insert(format!("level{level}_mean_relative"), m.forward.mean.max(m.backward.mean) / d);
+        figures.by_level.insert(format!("level{level}_rms_relative"), m.forward.rms.max(m.backward.rms) / d);
         let report = LevelReport {
             level,
             vertices: mesh.vertex_count(),
@@ -871,6 +883,7 @@ fn levels(
         };
         out.push((mesh, report));
     }
+    r.put(&figures);
     Ok(out)
 }
 
@@ -883,23 +896,27 @@ fn skin_stage(
     p: &dyn Progress,
 ) -> Result<(Skeleton, SkinWeights, Mesh)> {
     if let Some(Rig { rest, weights, rest_control, .. }) = given {
-        r.set(
-            "skeleton",
-            "the template's at its bind pose, with bone offsets refitted into the control mesh",
-        );
-        r.set("joints", rest.len());
-        r.set("weights", "the template's");
+        r.put(&SkinFigures {
+            skeleton: "the template's at its bind pose, with bone offsets refitted into the control mesh",
+            weights: "the template's",
+            joints: rest.len(),
+            automatic: None,
+        });
         return Ok((rest, weights, rest_control));
     }
     let (skeleton, a) = crate::skin::principal_skeleton(scan, options.chain_joints)?;
     let _ = p.report(0.3);
     let (weights, h) = crate::skin::bone_heat(control, &skeleton, &Default::default())?;
-    r.set("skeleton", "automatic: a chain along the scan's principal axis");
-    r.set("weights", "bone heat");
-    r.set("joints", skeleton.len());
-    r.set("joints_inside", a.inside);
-    r.set("axis", json!(a.axis));
-    r.set("invisible_vertices", h.invisible_vertices);
+    r.put(&SkinFigures {
+        skeleton: "automatic: a chain along the scan's principal axis",
+        weights: "bone heat",
+        joints: skeleton.len(),
+        automatic: Some(AutoSkinFigures {
+            joints_inside: a.inside,
+            axis: a.axis,
+            invisible_vertices: h.invisible_vertices,
+        }),
+    });
     if a.inside < skeleton.len() {
         r.warnings.push(format!(
             "{} of {} automatic joints lie outside the surface",
@@ -919,27 +936,26 @@ fn skin_stage(
 /// The clip: the given motion or the template's own animation, else the built-in sway cycle.
 /// With a template, a motion is first retargeted onto the template's own skeleton (the rig it
 /// was made for), then carried through the pose onto the refitted one ([`carry_clip`]); that
-/// clip on the template's own skeleton comes second.
+/// clip on the template's own skeleton comes second, and what it came from third.
 fn clip_for(
     inputs: &Inputs,
     skeleton: &Skeleton,
     carry: Option<&(Similarity, Skeleton, Skeleton)>,
     options: &PipelineOptions,
-    r: &mut StageReport,
-) -> Result<(Clip, Option<Clip>)> {
+) -> Result<(Clip, Option<Clip>, ClipSource)> {
     let source = match (inputs.motion, inputs.template) {
         (Some(m), _) => Some((&m.skeleton, &m.clip, m.name.as_str())),
         (None, Some(t)) if !t.clips.is_empty() => Some((&t.skeleton, &t.clips[0], t.name.as_str())),
         _ => None,
     };
     let Some((from, clip, name)) = source else {
-        r.set("clip", "built-in sway cycle");
         return Ok((
             crate::skin::sway_cycle(skeleton, options.cycle_seconds, 30.0, options.cycle_degrees)?,
             None,
+            ClipSource { clip: "built-in sway cycle".to_string(), retarget: None },
         ));
     };
-    r.set("clip", name);
+    let mut retarget = None;
     let rig = match (inputs.template, carry) {
         (Some(t), Some(c)) => Some((&t.skeleton, c)),
         _ => None,
@@ -952,17 +968,26 @@ fn clip_for(
             crate::skin::retarget(from, clip, target, &RetargetOptions::default()).map_err(|e| {
                 Error::InvalidArgument(format!("the motion of {name} cannot drive the model's skeleton: {e}"))
             })?;
-        r.set("retarget_method", rr.method);
-        r.set("retarget_pairs", rr.pairs.len());
-        r.set("retarget_scale", rr.scale);
+        retarget = Some(RetargetFigures {
+            retarget_method: rr.method.to_string(),
+            retarget_pairs: rr.pairs.len(),
+            retarget_scale: rr.scale,
+        });
         c
     };
+    let source = ClipSource { clip: name.to_string(), retarget };
     match rig {
         Some((original, (similarity, posed, refitted))) => {
-            Ok((carry_clip(original, &clip, similarity, posed, refitted)?, Some(clip)))
+            Ok((carry_clip(original, &clip, similarity, posed, refitted)?, Some(clip), source))
         }
-        None => Ok((clip, None)),
+        None => Ok((clip, None, source)),
     }
+}
+
+/// Where the animation stage's clip came from (its report's `clip` and `retarget_*`).
+struct ClipSource {
+    clip: String,
+    retarget: Option<RetargetFigures>,
 }
 
 /// The template's skeleton at its own bind pose, aligned by `similarity` and with the bone
@@ -1034,7 +1059,7 @@ pub(crate) fn carry_clip(
 #[allow(clippy::too_many_arguments)]
 fn animate(
     layered: &LayeredModel,
-    clip: &Clip,
+    (clip, source): (&Clip, ClipSource),
     reference: Option<&super::tearing::Reference>,
     map: Option<(&Atlas, &DisplacementImage)>,
     step: f64,
@@ -1072,15 +1097,19 @@ fn animate(
         )));
     }
     let tearing = super::tearing::measure(layered, clip, &back, reference)?;
-    tearing.report(r);
-    r.set("frames", clip.frames.len());
-    r.set("frame_time", clip.frame_time);
-    r.set("duration", clip.duration());
-    r.set("joints", layered.skeleton.len());
-    r.set("detail_vertices", layered.detail.as_ref().map_or(0, |d| d.vertex_count()));
-    r.set("model_glb_bytes", model_bytes);
-    r.set("layered_glb_bytes", layered_bytes);
-    r.set("read_back_vertices", back.mesh.vertex_count());
-    r.set("control_skeleton_glb_bytes", bare);
+    r.put(&AnimationFigures {
+        clip: source.clip,
+        retarget: source.retarget,
+        frames: clip.frames.len(),
+        frame_time: clip.frame_time,
+        duration: clip.duration(),
+        joints: layered.skeleton.len(),
+        detail_vertices: layered.detail.as_ref().map_or(0, |d| d.vertex_count()),
+        model_glb_bytes: model_bytes,
+        layered_glb_bytes: layered_bytes,
+        read_back_vertices: back.mesh.vertex_count(),
+        control_skeleton_glb_bytes: bare,
+        tearing: tearing.figures(),
+    });
     Ok(((layered_bytes, model_bytes, bare), tearing.detail.map(|d| d.worst_frame * tearing.step)))
 }

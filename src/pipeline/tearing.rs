@@ -6,7 +6,7 @@
 //! [`MAX_FRAMES`] at every k-th frame. With a template, the
 //! template's own mesh playing the same clip is the reference for how the control deforms.
 
-use super::report::StageReport;
+use super::figures::{DetailStretch, TearingFigures, TemplateStretch};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
 use crate::skin::{
@@ -120,23 +120,29 @@ pub(crate) fn measure(
 
 impl Tearing {
     /// The figures, in the animation stage's report.
-    pub(crate) fn report(&self, r: &mut StageReport) {
-        r.set("control_stretch_max", self.control.max);
-        r.set("control_stretch_p999", self.control.p999);
-        r.set("glb_control_stretch_max", self.glb_control.max);
-        r.set("stretch_frames", self.control.frames);
-        r.set("stretch_frame_step", self.step);
-        if let (Some(d), Some(g)) = (&self.detail, &self.glb_detail) {
-            r.set("detail_stretch_max", d.max);
-            r.set("detail_stretch_p999", d.p999);
-            r.set("detail_worst_frame", d.worst_frame * self.step);
-            r.set("detail_to_control_stretch", d.max / self.control.max);
-            r.set("glb_detail_stretch_max", g.max);
-            r.set("glb_detail_to_control_stretch", g.max / self.glb_control.max);
-        }
-        if let Some(t) = &self.template {
-            r.set("template_stretch_p999", t.p999);
-            r.set("control_to_template_stretch_p999", self.control.p999 / t.p999);
+    pub(crate) fn figures(&self) -> TearingFigures {
+        let detail = match (&self.detail, &self.glb_detail) {
+            (Some(d), Some(g)) => Some(DetailStretch {
+                detail_stretch_max: d.max,
+                detail_stretch_p999: d.p999,
+                detail_worst_frame: d.worst_frame * self.step,
+                detail_to_control_stretch: d.max / self.control.max,
+                glb_detail_stretch_max: g.max,
+                glb_detail_to_control_stretch: g.max / self.glb_control.max,
+            }),
+            _ => None,
+        };
+        TearingFigures {
+            control_stretch_max: self.control.max,
+            control_stretch_p999: self.control.p999,
+            glb_control_stretch_max: self.glb_control.max,
+            stretch_frames: self.control.frames,
+            stretch_frame_step: self.step,
+            detail,
+            template: self.template.as_ref().map(|t| TemplateStretch {
+                template_stretch_p999: t.p999,
+                control_to_template_stretch_p999: self.control.p999 / t.p999,
+            }),
         }
     }
 }
