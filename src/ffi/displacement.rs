@@ -358,6 +358,24 @@ fn c_atlas_report(r: &AtlasReport) -> LmAtlasReport {
     }
 }
 
+/// Hands a bake to the caller: its values, its mask unless `out_mask` is NULL, and its report.
+///
+/// SAFETY: `out_values` (and `out_mask` unless NULL) hold at least `values.len()` entries;
+/// `out_report` and `size` are as [`report_size`] returned them.
+unsafe fn write_baked(
+    (values, mask, report): (&[f32], &[u8], &BakeReport),
+    out_values: *mut f32,
+    out_mask: *mut u8,
+    out_report: *mut LmBakeReport,
+    size: Option<usize>,
+) {
+    unsafe { copy_out(out_values, values) };
+    if !out_mask.is_null() {
+        unsafe { copy_out(out_mask, mask) };
+    }
+    unsafe { write_report(out_report, size, c_bake_report(report)) };
+}
+
 fn c_bake_report(r: &BakeReport) -> LmBakeReport {
     LmBakeReport {
         size: 0,
@@ -717,11 +735,9 @@ pub unsafe extern "C" fn lm_displacement_bake(
             bake_image(&p.param, &control.mesh, &detail.mesh, &atlas.atlas, width, height, &core, progress)
         })??;
         // SAFETY: values and mask hold width * height <= capacity entries.
-        unsafe { copy_out(out_image, &baked.values) };
-        if !out_mask.is_null() {
-            unsafe { copy_out(out_mask, &baked.mask) };
-        }
-        unsafe { write_report(out_report, size, c_bake_report(&baked.report)) };
+        unsafe {
+            write_baked((&baked.values, &baked.mask, &baked.report), out_image, out_mask, out_report, size)
+        };
         Ok(())
     })
 }
@@ -777,11 +793,9 @@ pub unsafe extern "C" fn lm_displacement_bake_faces(
             bake_faces(&p.param, &control.mesh, &detail.mesh, level, &core, progress)
         })??;
         // SAFETY: values and mask hold `needed` <= capacity entries.
-        unsafe { copy_out(out_values, &baked.values) };
-        if !out_mask.is_null() {
-            unsafe { copy_out(out_mask, &baked.mask) };
-        }
-        unsafe { write_report(out_report, size, c_bake_report(&baked.report)) };
+        unsafe {
+            write_baked((&baked.values, &baked.mask, &baked.report), out_values, out_mask, out_report, size)
+        };
         Ok(())
     })
 }
@@ -1025,16 +1039,8 @@ pub unsafe extern "C" fn lm_displacement_read(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, LM_STATUS_OK, lm_last_error_message};
-
-    fn last() -> String {
-        unsafe { std::ffi::CStr::from_ptr(lm_last_error_message()) }.to_str().unwrap().to_owned()
-    }
-
-    fn square() -> Mesh {
-        let p = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
-        Mesh::new(p.iter().map(|&v| v.into()).collect(), vec![[0, 1, 2], [0, 2, 3]]).unwrap()
-    }
+    use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, LM_STATUS_OK};
+    use crate::ffi::test_support::{last, square};
 
     #[test]
     fn defaults_mirror_the_core() {

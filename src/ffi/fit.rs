@@ -673,17 +673,11 @@ mod tests {
     use super::*;
     use crate::ffi::metro::LM_METRO_MAX_SAMPLES;
     use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, LM_STATUS_NULL_ARGUMENT};
-    use crate::mesh::Mesh;
+    use crate::ffi::test_support::square;
     use glam::DVec3;
 
     fn dvec(p: [f32; 3]) -> DVec3 {
         Vec3::from_array(p).as_dvec3()
-    }
-
-    /// A unit square of two triangles: (0,1,2), (0,2,3).
-    fn square() -> Mesh {
-        let p = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
-        Mesh::new(p.iter().map(|&v| v.into()).collect(), vec![[0, 1, 2], [0, 2, 3]]).unwrap()
     }
 
     #[test]

@@ -43,12 +43,8 @@ pub(crate) fn infallible<T>(fallback: T, body: impl FnOnce() -> T) -> T {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, lm_last_error_message};
-    use std::ffi::CStr;
-
-    fn last() -> String {
-        unsafe { CStr::from_ptr(lm_last_error_message()) }.to_str().unwrap().to_owned()
-    }
+    use crate::ffi::status::LM_STATUS_INVALID_ARGUMENT;
+    use crate::ffi::test_support::last;
 
     #[test]
     fn panics_become_internal_with_a_message() {

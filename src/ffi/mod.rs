@@ -19,6 +19,8 @@ pub mod pipeline;
 pub mod simplify;
 pub mod skin;
 pub mod status;
+#[cfg(test)]
+mod test_support;
 pub mod version;
 
 pub use hull::*;

@@ -695,11 +695,8 @@ pub unsafe extern "C" fn lm_param_load(path: *const c_char, out_param: *mut *mut
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, LM_STATUS_OK, lm_last_error_message};
-
-    fn last() -> String {
-        unsafe { std::ffi::CStr::from_ptr(lm_last_error_message()) }.to_str().unwrap().to_owned()
-    }
+    use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, LM_STATUS_OK};
+    use crate::ffi::test_support::last;
 
     fn mesh(p: &[[f32; 3]], t: &[[u32; 3]]) -> *mut LmMesh {
         handle::into_raw(LmMesh {

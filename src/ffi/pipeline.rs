@@ -378,14 +378,10 @@ mod tests {
     use super::*;
     use crate::ffi::status::{
         LM_STATUS_CANCELLED, LM_STATUS_INVALID_ARGUMENT, LM_STATUS_IO, LM_STATUS_NULL_ARGUMENT, LM_STATUS_OK,
-        lm_last_error_message,
     };
+    use crate::ffi::test_support::last;
     use crate::pipeline::STAGES;
     use std::ffi::CString;
-
-    fn last() -> String {
-        unsafe { std::ffi::CStr::from_ptr(lm_last_error_message()) }.to_str().unwrap().to_owned()
-    }
 
     /// A fresh, empty directory of its own under the system temp directory.
     fn scratch(name: &str) -> std::path::PathBuf {

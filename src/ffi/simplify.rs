@@ -462,18 +462,8 @@ pub unsafe extern "C" fn lm_simplify_injective(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, LM_STATUS_NULL_ARGUMENT, lm_last_error_message};
-    use crate::mesh::Mesh;
-
-    fn last() -> String {
-        unsafe { std::ffi::CStr::from_ptr(lm_last_error_message()) }.to_str().unwrap().to_owned()
-    }
-
-    /// A unit square of two triangles: (0,1,2), (0,2,3).
-    fn square() -> Mesh {
-        let p = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
-        Mesh::new(p.iter().map(|&v| v.into()).collect(), vec![[0, 1, 2], [0, 2, 3]]).unwrap()
-    }
+    use crate::ffi::status::{LM_STATUS_INVALID_ARGUMENT, LM_STATUS_NULL_ARGUMENT};
+    use crate::ffi::test_support::{last, square};
 
     #[test]
     fn defaults_mirror_the_core() {
