@@ -16,7 +16,6 @@
 //!   level-L rebuild over a control of M triangles, default 3125, parameterised over it):
 //!   skin + eq 6 per detail vertex, goal <= 10 ms.
 
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use layermesh::Mesh;
@@ -26,14 +25,8 @@ use layermesh::simplify::{SimplifyOptions, injective};
 use layermesh::skin::{Detail, LayeredModel, Skinning, read_gltf_model, skin_positions};
 use layermesh::spatial::nearest_indices;
 
-fn flag(raw: &[String], name: &str, default: usize) -> usize {
-    raw.iter()
-        .position(|a| a == name)
-        .map(|i| {
-            raw.get(i + 1).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{name} needs a number"))
-        })
-        .unwrap_or(default)
-}
+mod common;
+use common::number_flag as flag;
 
 /// Median, min and max milliseconds of f over `frames` calls (frame index passed).
 fn per_frame(frames: usize, mut f: impl FnMut(usize)) -> (f64, f64, f64) {
@@ -89,9 +82,7 @@ fn main() {
         flag(&raw, "--exact-faces", 3125),
         flag(&raw, "--frames", 240),
     );
-    let data = std::env::var_os("LAYERMESH_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    let data = common::data_dir();
     let bytes = std::fs::read(data.join("CesiumMan.glb")).expect("CesiumMan.glb");
     let model = read_gltf_model(&bytes, "CesiumMan.glb", None).expect("read the model");
     let (welded, report) = model.mesh.weld(0.0).expect("weld");

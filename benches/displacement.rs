@@ -14,7 +14,7 @@
 //! - `rebuild_image` and `rebuild_faces` at level L and at level 5, in displaced vertices per
 //!   second. Goals (issue 5): bake <= 1 s, rebuild >= 20M displaced vertices/s.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use layermesh::Mesh;
@@ -40,23 +40,16 @@ fn median<T>(runs: usize, mut f: impl FnMut() -> T) -> (f64, f64, f64) {
     (t[t.len() / 2], t[0], t[t.len() - 1])
 }
 
-fn flag(raw: &[String], name: &str, default: usize) -> usize {
-    raw.iter()
-        .position(|a| a == name)
-        .map(|i| {
-            raw.get(i + 1).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{name} needs a number"))
-        })
-        .unwrap_or(default)
-}
+mod common;
+use common::number_flag as flag;
 
 fn main() {
     let raw: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
-    let mesh_path = raw.first().filter(|a| !a.starts_with("--")).map(PathBuf::from).unwrap_or_else(|| {
-        std::env::var_os("LAYERMESH_DATA")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"))
-            .join("horse.ply")
-    });
+    let mesh_path = raw
+        .first()
+        .filter(|a| !a.starts_with("--"))
+        .map(PathBuf::from)
+        .unwrap_or_else(|| common::data_dir().join("horse.ply"));
     let (faces, subdivide, size) =
         (flag(&raw, "--faces", 5000), flag(&raw, "--subdivide", 2), flag(&raw, "--size", 2048));
     let (level, runs) = (flag(&raw, "--level", 3) as u32, flag(&raw, "--runs", 11));

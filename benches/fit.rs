@@ -11,7 +11,6 @@
 //! report included), with the closest-point matcher and the eq-4 gradient-descent solver side
 //! by side, and the ratios. Goal (issue 6): <= 2 s for 100K points, <= 10 s for 1M.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
@@ -20,15 +19,8 @@ use layermesh::Mesh;
 use layermesh::fit::{FitData, FitOptions, FitReport, Matching, Solver, fit};
 use layermesh::simplify::{SimplifyOptions, injective};
 
-fn flag<'a>(raw: &'a [String], name: &str) -> Option<&'a str> {
-    raw.iter().position(|a| a == name).and_then(|i| raw.get(i + 1)).map(String::as_str)
-}
-
-fn data_dir() -> PathBuf {
-    std::env::var_os("LAYERMESH_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"))
-}
+mod common;
+use common::{data_dir, flag};
 
 /// `n` area-uniform points on `mesh` with their triangles' unit normals (xorshift, seeded).
 fn sample(mesh: &Mesh, n: usize, seed: u64) -> (Vec<Vec3>, Vec<Vec3>) {

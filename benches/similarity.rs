@@ -13,9 +13,8 @@ use std::time::Instant;
 use glam::{DQuat, DVec3};
 use layermesh::fit::Similarity;
 
-fn flag<'a>(raw: &'a [String], name: &str) -> Option<&'a str> {
-    raw.iter().position(|a| a == name).and_then(|i| raw.get(i + 1)).map(String::as_str)
-}
+mod common;
+use common::flag;
 
 fn pairs(n: usize, seed: u64) -> (Vec<(DVec3, DVec3, f64)>, Similarity) {
     let mut state = seed;

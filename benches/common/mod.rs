@@ -1,0 +1,22 @@
+//! Helpers shared by the benches (each takes them with `mod common;`).
+#![allow(dead_code)] // each bench uses some of them
+
+use std::path::{Path, PathBuf};
+
+/// The shared data: $LAYERMESH_DATA, else ../shared/data beside the repository.
+pub fn data_dir() -> PathBuf {
+    std::env::var_os("LAYERMESH_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"))
+}
+
+/// The word after `name` on the command line.
+pub fn flag<'a>(raw: &'a [String], name: &str) -> Option<&'a str> {
+    raw.iter().position(|a| a == name).and_then(|i| raw.get(i + 1)).map(String::as_str)
+}
+
+/// The number after `name`, or `default` when `name` is absent; a word that is not a number
+/// stops the bench with a message.
+pub fn number_flag(raw: &[String], name: &str, default: usize) -> usize {
+    flag(raw, name).map_or(default, |v| v.parse().unwrap_or_else(|_| panic!("{name} needs a number")))
+}
