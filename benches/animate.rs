@@ -19,14 +19,14 @@
 use std::time::Instant;
 
 use layermesh::Mesh;
-use layermesh::displacement::{Atlas, AtlasOptions, BakeOptions, Subdivision, bake_image, rebuild_image};
+use layermesh::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
 use layermesh::param::{Param, ParamOptions};
 use layermesh::simplify::{SimplifyOptions, injective};
 use layermesh::skin::{Detail, LayeredModel, Skinning, read_gltf_model, skin_positions};
 use layermesh::spatial::nearest_indices;
 
 mod common;
-use common::number_flag as flag;
+use common::{number_flag as flag, subdivided};
 
 /// Median, min and max milliseconds of f over `frames` calls (frame index passed).
 fn per_frame(frames: usize, mut f: impl FnMut(usize)) -> (f64, f64, f64) {
@@ -43,24 +43,6 @@ fn per_frame(frames: usize, mut f: impl FnMut(usize)) -> (f64, f64, f64) {
 
 fn pool(threads: usize) -> rayon::ThreadPool {
     rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool")
-}
-
-/// The flat level-k subdivision of a mesh (no displacement).
-fn subdivided(mesh: &Mesh, level: u32) -> Mesh {
-    let sub = Subdivision::new(mesh, level).expect("subdivide");
-    let positions = sub
-        .samples
-        .iter()
-        .enumerate()
-        .map(|(v, s)| {
-            if s.triangle == u32::MAX {
-                return mesh.positions()[v];
-            }
-            let c = mesh.triangle_f64(s.triangle as usize);
-            (c[0] * s.alpha() + c[1] * s.beta() + c[2] * (1.0 - s.alpha() - s.beta())).as_vec3()
-        })
-        .collect();
-    Mesh::new(positions, sub.triangles).expect("subdivided mesh")
 }
 
 fn control_of(scan: &Mesh, faces: usize) -> Mesh {

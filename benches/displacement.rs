@@ -17,9 +17,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use layermesh::Mesh;
 use layermesh::displacement::{
-    Atlas, AtlasOptions, BakeOptions, Subdivision, bake_faces, bake_image, rebuild_faces, rebuild_image,
+    Atlas, AtlasOptions, BakeOptions, bake_faces, bake_image, rebuild_faces, rebuild_image,
 };
 use layermesh::param::{Param, ParamOptions};
 use layermesh::simplify::{SimplifyOptions, injective};
@@ -56,21 +55,7 @@ fn main() {
 
     let (scan, _) = layermesh::mesh::io::load(&mesh_path).expect("load the scan");
     let (scan, _) = scan.weld(0.0).expect("weld");
-    let sub = Subdivision::new(&scan, subdivide as u32).expect("subdivide");
-    let corners: Vec<[glam::DVec3; 3]> = (0..scan.triangle_count()).map(|t| scan.triangle_f64(t)).collect();
-    let positions = sub
-        .samples
-        .iter()
-        .enumerate()
-        .map(|(v, s)| {
-            if s.triangle == u32::MAX {
-                return scan.positions()[v];
-            }
-            let c = &corners[s.triangle as usize];
-            (c[0] * s.alpha() + c[1] * s.beta() + c[2] * (1.0 - s.alpha() - s.beta())).as_vec3()
-        })
-        .collect();
-    let detail = Mesh::new(positions, sub.triangles).expect("detail mesh");
+    let detail = common::subdivided(&scan, subdivide as u32);
     let options = SimplifyOptions {
         target_triangles: Some(faces),
         injective: false,

@@ -3,6 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
+use layermesh::Mesh;
+use layermesh::displacement::Subdivision;
+
 /// The shared data: $LAYERMESH_DATA, else ../shared/data beside the repository.
 pub fn data_dir() -> PathBuf {
     std::env::var_os("LAYERMESH_DATA")
@@ -19,4 +22,22 @@ pub fn flag<'a>(raw: &'a [String], name: &str) -> Option<&'a str> {
 /// stops the bench with a message.
 pub fn number_flag(raw: &[String], name: &str, default: usize) -> usize {
     flag(raw, name).map_or(default, |v| v.parse().unwrap_or_else(|_| panic!("{name} needs a number")))
+}
+
+/// The flat level-k subdivision of a mesh (no displacement).
+pub fn subdivided(mesh: &Mesh, level: u32) -> Mesh {
+    let sub = Subdivision::new(mesh, level).expect("subdivide");
+    let positions = sub
+        .samples
+        .iter()
+        .enumerate()
+        .map(|(v, s)| {
+            if s.triangle == u32::MAX {
+                return mesh.positions()[v];
+            }
+            let c = mesh.triangle_f64(s.triangle as usize);
+            (c[0] * s.alpha() + c[1] * s.beta() + c[2] * (1.0 - s.alpha() - s.beta())).as_vec3()
+        })
+        .collect();
+    Mesh::new(positions, sub.triangles).expect("subdivided mesh")
 }
