@@ -18,15 +18,13 @@
 
 use std::time::Instant;
 
-use layermesh::Mesh;
 use layermesh::displacement::{Atlas, AtlasOptions, BakeOptions, bake_image, rebuild_image};
 use layermesh::param::{Param, ParamOptions};
-use layermesh::simplify::{SimplifyOptions, injective};
 use layermesh::skin::{Detail, LayeredModel, Skinning, read_gltf_model, skin_positions};
 use layermesh::spatial::nearest_indices;
 
 mod common;
-use common::{number_flag as flag, subdivided};
+use common::{number_flag as flag, plain_qem as control_of, subdivided};
 
 /// Median, min and max milliseconds of f over `frames` calls (frame index passed).
 fn per_frame(frames: usize, mut f: impl FnMut(usize)) -> (f64, f64, f64) {
@@ -43,17 +41,6 @@ fn per_frame(frames: usize, mut f: impl FnMut(usize)) -> (f64, f64, f64) {
 
 fn pool(threads: usize) -> rayon::ThreadPool {
     rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool")
-}
-
-fn control_of(scan: &Mesh, faces: usize) -> Mesh {
-    let options = SimplifyOptions {
-        target_triangles: Some(faces),
-        injective: false,
-        metro: None,
-        fold_samples: 0,
-        ..Default::default()
-    };
-    injective(scan, &options, None).expect("control mesh").0
 }
 
 fn main() {

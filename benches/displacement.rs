@@ -21,7 +21,6 @@ use layermesh::displacement::{
     Atlas, AtlasOptions, BakeOptions, bake_faces, bake_image, rebuild_faces, rebuild_image,
 };
 use layermesh::param::{Param, ParamOptions};
-use layermesh::simplify::{SimplifyOptions, injective};
 
 /// Median, min and max seconds of `runs` calls of f; what f returns is dropped after the clock
 /// stops (freeing a large result is not part of the call).
@@ -56,14 +55,7 @@ fn main() {
     let (scan, _) = layermesh::mesh::io::load(&mesh_path).expect("load the scan");
     let (scan, _) = scan.weld(0.0).expect("weld");
     let detail = common::subdivided(&scan, subdivide as u32);
-    let options = SimplifyOptions {
-        target_triangles: Some(faces),
-        injective: false,
-        metro: None,
-        fold_samples: 0,
-        ..Default::default()
-    };
-    let (control, _, _) = injective(&scan, &options, None).expect("control mesh");
+    let control = common::plain_qem(&scan, faces);
     println!(
         "scan {} ({} triangles) -> detail {} triangles, {} vertices; control {} triangles; {} threads",
         mesh_path.display(),

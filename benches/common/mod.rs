@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use layermesh::Mesh;
 use layermesh::displacement::Subdivision;
+use layermesh::simplify::{SimplifyOptions, injective};
 
 /// The shared data: $LAYERMESH_DATA, else ../shared/data beside the repository.
 pub fn data_dir() -> PathBuf {
@@ -40,4 +41,16 @@ pub fn subdivided(mesh: &Mesh, level: u32) -> Mesh {
         })
         .collect();
     Mesh::new(positions, sub.triangles).expect("subdivided mesh")
+}
+
+/// `scan` simplified by plain QEM (no injectivity, no Metro, no fold test) to `faces`.
+pub fn plain_qem(scan: &Mesh, faces: usize) -> Mesh {
+    let options = SimplifyOptions {
+        target_triangles: Some(faces),
+        injective: false,
+        metro: None,
+        fold_samples: 0,
+        ..Default::default()
+    };
+    injective(scan, &options, None).expect("control mesh").0
 }
