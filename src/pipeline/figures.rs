@@ -117,7 +117,7 @@ pub(crate) struct ParamFigures {
     pub violations_beyond_scan: usize,
     pub fold_failed_control_triangles: usize,
     pub non_injective_control_triangles: usize,
-    /// The first [`super::stages`]' MAX_LISTED of them.
+    /// The first 200 of them (`MAX_LISTED` in stages.rs), in index order.
     pub non_injective_control_triangle_list: Vec<u32>,
 }
 

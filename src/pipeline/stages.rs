@@ -261,7 +261,7 @@ fn run_stages(
             _ => None,
         };
         let map = layer.as_ref().map(|(a, m)| (a, m));
-        let sizes = animate(&layered, (&clip, source), reference.as_ref(), map, step, &mut files, r, p)?;
+        let sizes = animate(&layered, &clip, source, reference.as_ref(), map, step, &mut files, r, p)?;
         Ok((layered, clip, sizes))
     })?;
     let level_mesh = levels.last().map(|(m, _)| m);
@@ -1059,7 +1059,8 @@ pub(crate) fn carry_clip(
 #[allow(clippy::too_many_arguments)]
 fn animate(
     layered: &LayeredModel,
-    (clip, source): (&Clip, ClipSource),
+    clip: &Clip,
+    source: ClipSource,
     reference: Option<&super::tearing::Reference>,
     map: Option<(&Atlas, &DisplacementImage)>,
     step: f64,
