@@ -3,13 +3,13 @@
 //! tests each popped collapse must pass.
 
 use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, VecDeque};
 use std::time::Instant;
 
 use glam::DVec3;
 
 use super::quadric::Quadric;
-use super::remap::{Failure, Injectivity};
+use super::remap::{Failure, Injectivity, Marks, Reads, Writes};
 use super::{Rejections, SimplifyOptions, SimplifyReport, StopReason, Timings};
 use crate::error::{Error, Result};
 use crate::mesh::Mesh;
@@ -18,6 +18,7 @@ use crate::numeric::edge_key;
 use crate::param::mapper::Corners;
 use crate::param::{CheckOptions, Param, ParamOptions, PointParam};
 use crate::progress::{Progress, Tracker};
+use rayon::prelude::*;
 
 /// Weight of the planes that hold open borders in place, relative to the face planes.
 const BOUNDARY_WEIGHT: f64 = 100.0;
@@ -41,6 +42,13 @@ struct Work {
     boundary: Vec<bool>,
     stamp: Vec<u32>,
     alive_triangles: usize,
+    /// The sum of the live triangles' box sides (`box_side`), kept as they change.
+    size_sum: f64,
+}
+
+/// A triangle's size: the longest side of its box.
+fn box_side(c: &Corners) -> f64 {
+    (c.v[0].max(c.v[1]).max(c.v[2]) - c.v[0].min(c.v[1]).min(c.v[2])).max_element()
 }
 
 impl Work {
@@ -55,12 +63,6 @@ impl Work {
             acc += self.cross(t);
         }
         acc.normalize_or_zero()
-    }
-
-    fn update_corners(&mut self, t: u32) {
-        let tri = self.tris[t as usize];
-        self.corners[t as usize] =
-            Corners { v: tri.map(|v| self.pos[v as usize]), n: tri.map(|v| self.normal[v as usize]) };
     }
 
     /// Neighbouring vertices of v, ascending.
@@ -161,6 +163,17 @@ pub fn injective(
     options: &SimplifyOptions,
     progress: Option<&dyn Progress>,
 ) -> Result<(Mesh, Param, SimplifyReport)> {
+    injective_windowed(mesh, options, progress, None)
+}
+
+/// `injective` testing up to `window` queue entries side by side (None: four a thread when
+/// the constraint runs on several threads, else one). The result is the same for any window.
+pub(crate) fn injective_windowed(
+    mesh: &Mesh,
+    options: &SimplifyOptions,
+    progress: Option<&dyn Progress>,
+    window: Option<usize>,
+) -> Result<(Mesh, Param, SimplifyReport)> {
     let start = Instant::now();
     let limits = validate(mesh, options)?;
     // Edge collapse keeps a manifold mesh manifold; it cannot repair one that is not, and a
@@ -197,6 +210,7 @@ pub fn injective(
         &tracker,
         input_triangles,
         mesh.vertex_count(),
+        window,
     )?;
     let collapse = collapse_start.elapsed().as_secs_f64();
     // A blocked run ends short of the target: the rest of the collapse share is done.
@@ -267,8 +281,44 @@ struct CollapseStats {
     reported: u64,
 }
 
+/// A collapse tested without applying it: what it would change, or why it is refused, and
+/// what the test read.
+struct Verdict {
+    outcome: std::result::Result<Accepted, Reject>,
+    reads: Reads,
+}
+
+/// An accepted collapse, ready to apply.
+struct Accepted {
+    c: Candidate,
+    plan: Plan,
+    changed: Vec<(u32, PointParam)>,
+}
+
+/// A queue entry taken ahead of its turn, with its verdict once tested.
+struct Ahead {
+    q: Queued,
+    c: Option<Candidate>,
+    /// What of the mesh its test reads, as of its test.
+    footprint: Footprint,
+    verdict: Option<Verdict>,
+}
+
+/// Per slot and per point, set for one applied collapse's writes and cleared after.
+struct WriteMarks {
+    tris: Vec<bool>,
+    points: Vec<bool>,
+}
+
 /// The collapse passes: candidates cheapest first from a queue, each tried against the
 /// constraints, until the target is reached or a pass applies nothing.
+///
+/// With several threads the next few entries of the queue are tested side by side, each
+/// against the mesh as it is, and then applied one by one in queue order, exactly as one
+/// thread would: an entry's verdict is kept only while no collapse applied before it changed
+/// anything its test read (`Writes::conflicts`), and the entries behind a new queue entry
+/// that would come first go back to the queue. The result does not depend on the thread
+/// count.
 fn collapse_passes(
     work: &mut Work,
     limits: &Limits,
@@ -276,11 +326,16 @@ fn collapse_passes(
     tracker: &Tracker,
     input_triangles: usize,
     vertex_count: usize,
+    window: Option<usize>,
 ) -> Result<CollapseStats> {
     let mut stats = CollapseStats::default();
     let mut grid_size = constraint.as_ref().map_or(0.0, |c| c.cell_size());
     // Per vertex, 1 + the last pass in which an applied collapse changed a triangle around it.
     let mut touched = vec![0u32; vertex_count];
+    let threads = rayon::current_num_threads();
+    let width = window.unwrap_or(if constraint.is_some() && threads > 1 { 4 * threads } else { 1 }).max(1);
+    let mut pool: Vec<Marks> = Vec::new();
+    let mut marks = WriteMarks { tris: vec![false; work.tris.len()], points: vec![false; vertex_count] };
     for pass in 0u32.. {
         // The first pass tries every edge at its optimal placement, the second every edge
         // again with the alternatives too. Later passes retry only the edges next to a
@@ -289,58 +344,77 @@ fn collapse_passes(
         // what lets a blocked run stop soon after it stops making progress.
         let mut heap = work.all_candidates((pass >= 2).then_some((&touched[..], pass)));
         let applied_before = stats.applied;
+        let mut window: VecDeque<Ahead> = VecDeque::new();
         while work.alive_triangles > limits.target {
-            let Some(q) = heap.pop() else { break };
-            if work.stamp[q.keep as usize] != q.stamps[0] || work.stamp[q.gone as usize] != q.stamps[1] {
-                continue;
-            }
-            // Neither end changed since it was queued: the same candidate.
-            let Some(c) = work.candidate(q.keep, q.gone) else { continue };
-            if c.error > limits.max_error {
-                stats.skipped_for_error = true;
-                continue;
-            }
-            stats.tried += 1;
-            let mut outcome = work.try_collapse(&c, limits, constraint.as_deref_mut());
-            let mut c = c;
-            // Once the optimal placements are exhausted (later passes), a placement the
-            // constraints refuse may have an acceptable alternative: the ends and the
-            // midpoint, cheapest first, within the error limit.
-            if pass > 0 && matches!(outcome, Err(Reject::Flip | Reject::Quality | Reject::Injectivity(_))) {
-                for alt in work.alternatives(&c, limits.max_error) {
-                    if work.try_collapse(&alt, limits, constraint.as_deref_mut()).is_ok() {
-                        outcome = Ok(());
-                        c = alt;
-                        break;
-                    }
+            while window.len() < width {
+                let Some(q) = heap.pop() else { break };
+                if !work.is_stale(&q) {
+                    let c = work.candidate(q.keep, q.gone);
+                    window.push_back(Ahead { q, c, footprint: Footprint::default(), verdict: None });
                 }
             }
-            match outcome {
-                Ok(()) => {
-                    stats.applied += 1;
-                    stats.max_collapse_error = stats.max_collapse_error.max(c.error);
-                    for v in work.two_ring(c.keep) {
-                        touched[v as usize] = pass + 1;
-                    }
-                    for e in work.candidates_around(c.keep) {
-                        heap.push(e.queued());
-                    }
-                    // Keep the grid's cells near the triangles' size as they grow.
-                    if let Some(k) = constraint.as_deref_mut()
-                        && stats.applied % 64 == 0
-                        && work.mean_triangle_size() > 2.0 * grid_size
-                    {
-                        let alive = work.alive_slots();
-                        k.rebuild_grid(&alive, &work.corners);
-                        grid_size = k.cell_size();
-                    }
-                }
-                Err(reason) => reason.count(&mut stats.rejected),
+            if window.is_empty() {
+                break;
             }
-            let done = (input_triangles - work.alive_triangles) as u64;
-            if done - stats.reported >= 256 {
-                tracker.advance(done - stats.reported)?;
-                stats.reported = done;
+            let tester = Tester { work, limits, constraint: constraint.as_deref(), pass, record: width > 1 };
+            test_ahead(&tester, &mut window, &mut pool, &mut marks.tris);
+            // Apply in queue order while the verdicts are known.
+            while work.alive_triangles > limits.target {
+                let Some(front) = window.front() else { break };
+                // Neither end changed since it was queued: the same candidate.
+                let Some(c) = front.c.filter(|_| !work.is_stale(&front.q)) else {
+                    window.pop_front();
+                    continue;
+                };
+                if c.error > limits.max_error {
+                    stats.skipped_for_error = true;
+                    window.pop_front();
+                    continue;
+                }
+                // Not tested yet: the next round of tests takes it first.
+                let Some(verdict) = window.front_mut().and_then(|a| a.verdict.take()) else { break };
+                window.pop_front();
+                stats.tried += 1;
+                match verdict.outcome {
+                    Ok(accepted) => {
+                        let c = accepted.c;
+                        let writes = work.commit(&accepted, constraint.as_deref_mut(), width > 1);
+                        stats.applied += 1;
+                        stats.max_collapse_error = stats.max_collapse_error.max(c.error);
+                        for v in work.two_ring(c.keep) {
+                            touched[v as usize] = pass + 1;
+                        }
+                        let mut first: Option<Queued> = None;
+                        for e in work.candidates_around(c.keep) {
+                            let q = e.queued();
+                            first = first.max(Some(q));
+                            heap.push(q);
+                        }
+                        forget_stale_verdicts(&mut window, &writes, &mut marks);
+                        // A new entry that comes before some taken ahead: those go back.
+                        if let Some(first) = first
+                            && let Some(k) = window.iter().position(|a| first > a.q)
+                        {
+                            window.drain(k..).for_each(|a| heap.push(a.q));
+                        }
+                        // Keep the grid's cells near the triangles' size as they grow.
+                        if let Some(k) = constraint.as_deref_mut()
+                            && stats.applied % 64 == 0
+                            && work.mean_triangle_size() > 2.0 * grid_size
+                        {
+                            let alive = work.alive_slots();
+                            k.rebuild_grid(&alive, &work.corners);
+                            grid_size = k.cell_size();
+                            window.iter_mut().for_each(|a| a.verdict = None);
+                        }
+                    }
+                    Err(reason) => reason.count(&mut stats.rejected),
+                }
+                let done = (input_triangles - work.alive_triangles) as u64;
+                if done - stats.reported >= 256 {
+                    tracker.advance(done - stats.reported)?;
+                    stats.reported = done;
+                }
             }
         }
         // The queue ran dry (or the target is reached): another pass if this one applied
@@ -351,6 +425,138 @@ fn collapse_passes(
         }
     }
     Ok(stats)
+}
+
+/// Tests the window's untested entries whose footprints meet none of an earlier entry that
+/// may still change the mesh (untested or accepted), side by side. The first untested entry
+/// is always among them. `busy` is all false, and left so.
+fn test_ahead(tester: &Tester, window: &mut VecDeque<Ahead>, pool: &mut Vec<Marks>, busy: &mut [bool]) {
+    let Tester { work, limits, constraint, .. } = *tester;
+    let mut jobs = Vec::new();
+    let mut marked = Vec::new();
+    for (i, a) in window.iter_mut().enumerate() {
+        let Some(c) = a.c.filter(|c| !work.is_stale(&a.q) && c.error <= limits.max_error) else {
+            continue;
+        };
+        if a.verdict.is_none() {
+            a.footprint = work.footprint(c.keep, c.gone);
+            if a.footprint.old.iter().all(|&t| !busy[t as usize]) {
+                jobs.push((i, c));
+            }
+        }
+        if a.verdict.as_ref().is_none_or(|v| v.outcome.is_ok()) {
+            for &t in &a.footprint.old {
+                busy[t as usize] = true;
+            }
+            marked.extend_from_slice(&a.footprint.old);
+        }
+    }
+    for t in marked {
+        busy[t as usize] = false;
+    }
+    let new_marks = || constraint.map_or_else(Marks::default, |k| k.marks());
+    let verdicts: Vec<Verdict> = if jobs.len() == 1 {
+        let mut m = pool.pop().unwrap_or_else(new_marks);
+        let (i, c) = &jobs[0];
+        let v = tester.speculate(c, &window[*i].footprint, &mut m);
+        pool.push(m);
+        vec![v]
+    } else {
+        let shared = std::sync::Mutex::new(std::mem::take(pool));
+        let take = || shared.lock().ok().and_then(|mut p| p.pop()).unwrap_or_else(new_marks);
+        let verdicts = jobs
+            .par_iter()
+            .map(|(i, c)| {
+                let mut m = take();
+                let v = tester.speculate(c, &window[*i].footprint, &mut m);
+                if let Ok(mut p) = shared.lock() {
+                    p.push(m);
+                }
+                v
+            })
+            .collect();
+        *pool = shared.into_inner().unwrap_or_default();
+        verdicts
+    };
+    for ((i, _), v) in jobs.into_iter().zip(verdicts) {
+        window[i].verdict = Some(v);
+    }
+}
+
+/// What testing a collapse needs besides the collapse; read-only, shared by the tests that
+/// run side by side.
+#[derive(Clone, Copy)]
+struct Tester<'a> {
+    work: &'a Work,
+    limits: &'a Limits,
+    constraint: Option<&'a Injectivity>,
+    pass: u32,
+    /// List what each test reads (`Reads`): needed only when verdicts wait for their turn.
+    record: bool,
+}
+
+impl Tester<'_> {
+    /// Tests collapse `c` against the topology, flip and quality tests and the constraint,
+    /// and in later passes its alternative placements when the optimal one is refused.
+    /// Read-only but for `marks`.
+    fn speculate(&self, c: &Candidate, footprint: &Footprint, marks: &mut Marks) -> Verdict {
+        let mut reads = if self.record { Reads::recording(&footprint.old) } else { Reads::default() };
+        let mut outcome = self.test(c, footprint, marks, &mut reads);
+        // Once the optimal placements are exhausted (later passes), a placement the
+        // constraints refuse may have an acceptable alternative: the ends and the midpoint,
+        // cheapest first, within the error limit.
+        if self.pass > 0 && matches!(outcome, Err(Reject::Flip | Reject::Quality | Reject::Injectivity(_))) {
+            for alt in self.work.alternatives(c, self.limits.max_error) {
+                if let Ok(a) = self.test(&alt, footprint, marks, &mut reads) {
+                    outcome = Ok(a);
+                    break;
+                }
+            }
+        }
+        Verdict { outcome, reads }
+    }
+
+    fn test(
+        &self,
+        c: &Candidate,
+        footprint: &Footprint,
+        marks: &mut Marks,
+        reads: &mut Reads,
+    ) -> std::result::Result<Accepted, Reject> {
+        self.work.pre_test(c, self.limits)?;
+        let plan = self.work.plan(c, footprint);
+        let changed = match self.constraint {
+            Some(k) => k
+                .evaluate(marks, &plan.old, &plan.new, &self.work.corners, &plan.corners, c.p, reads)
+                .map_err(Reject::Injectivity)?,
+            None => Vec::new(),
+        };
+        Ok(Accepted { c: *c, plan, changed })
+    }
+}
+
+/// Drops the verdicts in `window` that an applied collapse's `writes` may have changed.
+fn forget_stale_verdicts(window: &mut VecDeque<Ahead>, writes: &Writes, marks: &mut WriteMarks) {
+    if window.iter().all(|a| a.verdict.is_none()) {
+        return;
+    }
+    for &t in &writes.tris {
+        marks.tris[t as usize] = true;
+    }
+    for &(i, ..) in &writes.points {
+        marks.points[i as usize] = true;
+    }
+    for a in window.iter_mut() {
+        if a.verdict.as_ref().is_some_and(|v| writes.conflicts(&v.reads, &marks.tris, &marks.points)) {
+            a.verdict = None;
+        }
+    }
+    for &t in &writes.tris {
+        marks.tris[t as usize] = false;
+    }
+    for &(i, ..) in &writes.points {
+        marks.points[i as usize] = false;
+    }
 }
 
 /// The input's points on the control mesh: the constraint's own assignment when it ran
@@ -410,13 +616,26 @@ impl Reject {
     }
 }
 
-/// What a tentative collapse overwrote, to undo it.
-struct Undo {
-    tris: Vec<(u32, [u32; 3], bool)>,
-    vertices: Vec<(u32, Vec<u32>, DVec3, DVec3, bool)>,
-    corners: Vec<(u32, Corners)>,
-    keep_quadric: Quadric,
-    alive_triangles: usize,
+/// What a collapse changes (`Work::footprint`).
+#[derive(Clone, Debug, Default)]
+struct Footprint {
+    /// Vertices whose normals change: the ends' rings and `keep`, ascending.
+    ring: Vec<u32>,
+    /// Slots whose normal-volumes change or vanish: those touching the ring or `gone`,
+    /// ascending.
+    old: Vec<u32>,
+}
+
+/// A collapse worked out without applying it (`Work::plan`).
+struct Plan {
+    /// Vertices whose normals change, ascending, and their normals afterwards.
+    ring: Vec<u32>,
+    normals: Vec<DVec3>,
+    /// Slots whose normal-volumes change or vanish, ascending; the surviving ones and their
+    /// corners afterwards.
+    old: Vec<u32>,
+    new: Vec<u32>,
+    corners: Vec<Corners>,
 }
 
 impl Work {
@@ -434,6 +653,7 @@ impl Work {
             pos,
             alive: vec![true; tris.len()],
             alive_triangles: tris.len(),
+            size_sum: 0.0,
             tris,
             vtris,
             normal: mesh.vertex_normals(),
@@ -449,6 +669,7 @@ impl Work {
                 Corners { v: tri.map(|v| w.pos[v as usize]), n: tri.map(|v| w.normal[v as usize]) }
             })
             .collect();
+        w.size_sum = w.corners.iter().map(box_side).sum();
         for v in 0..n as u32 {
             w.boundary[v as usize] = w.on_boundary(v);
         }
@@ -497,16 +718,7 @@ impl Work {
     }
 
     fn mean_triangle_size(&self) -> f64 {
-        // Sampled: every 16th live slot is plenty for a size estimate.
-        let (mut sum, mut n) = (0.0, 0usize);
-        for t in (0..self.tris.len()).step_by(16) {
-            if self.alive[t] {
-                let c = &self.corners[t];
-                sum += (c.v[0].max(c.v[1]).max(c.v[2]) - c.v[0].min(c.v[1]).min(c.v[2])).max_element();
-                n += 1;
-            }
-        }
-        if n == 0 { 0.0 } else { sum / n as f64 }
+        if self.alive_triangles == 0 { 0.0 } else { self.size_sum / self.alive_triangles as f64 }
     }
 
     /// The collapse of edge (a, b) (with both ends locked it is queued only to be counted as
@@ -675,63 +887,90 @@ impl Work {
         Ok(())
     }
 
-    fn try_collapse(
-        &mut self,
-        c: &Candidate,
-        limits: &Limits,
-        constraint: Option<&mut Injectivity>,
-    ) -> std::result::Result<(), Reject> {
-        self.pre_test(c, limits)?;
-        let (keep, gone) = (c.keep, c.gone);
-        // Vertices whose normals change: the ends and their rings.
+    fn is_stale(&self, q: &Queued) -> bool {
+        self.stamp[q.keep as usize] != q.stamps[0] || self.stamp[q.gone as usize] != q.stamps[1]
+    }
+
+    /// What a collapse of (keep, gone) changes, and so everything of the mesh its tests read.
+    fn footprint(&self, keep: u32, gone: u32) -> Footprint {
         let mut ring = self.neighbours(keep);
         ring.extend(self.neighbours(gone));
         ring.push(keep);
         ring.sort_unstable();
         ring.dedup();
         ring.retain(|&v| v != gone);
-        // Triangles whose normal-volumes change or vanish: those touching the ring or `gone`.
         let mut old: Vec<u32> =
             ring.iter().chain([&gone]).flat_map(|&v| self.vtris[v as usize].iter().copied()).collect();
         old.sort_unstable();
         old.dedup();
-        let undo = Undo {
-            tris: old.iter().map(|&t| (t, self.tris[t as usize], self.alive[t as usize])).collect(),
-            vertices: ring
-                .iter()
-                .chain([&gone])
-                .map(|&v| {
-                    let i = v as usize;
-                    (v, self.vtris[i].clone(), self.pos[i], self.normal[i], self.boundary[i])
-                })
-                .collect(),
-            corners: old.iter().map(|&t| (t, self.corners[t as usize])).collect(),
-            keep_quadric: self.quadric[keep as usize],
-            alive_triangles: self.alive_triangles,
-        };
-        self.apply_collapse(c);
-        for &v in &ring {
-            self.normal[v as usize] = self.vertex_normal(v);
-        }
-        let new: Vec<u32> = old.iter().copied().filter(|&t| self.alive[t as usize]).collect();
-        for &t in &new {
-            self.update_corners(t);
-        }
-        if let Some(k) = constraint {
-            match k.evaluate(&old, &new, &self.corners, c.p) {
-                Ok(changed) => k.apply(&old, &new, &self.corners, &changed),
-                Err(f) => {
-                    self.undo(undo, keep);
-                    return Err(Reject::Injectivity(f));
-                }
+        Footprint { ring, old }
+    }
+
+    /// The collapse worked out on the side: its patch's normals and corners afterwards, as
+    /// `commit` will leave them (the same sums in the same order).
+    fn plan(&self, c: &Candidate, footprint: &Footprint) -> Plan {
+        let (keep, gone) = (c.keep, c.gone);
+        let Footprint { ring, old } = footprint.clone();
+        // A slot's vertices afterwards (None: it dies with the edge).
+        let after = |t: u32| {
+            let tri = self.tris[t as usize];
+            match (tri.contains(&gone), tri.contains(&keep)) {
+                (true, true) => None,
+                (true, false) => Some(tri.map(|v| if v == gone { keep } else { v })),
+                _ => Some(tri),
             }
+        };
+        let at = |v: u32| if v == keep { c.p } else { self.pos[v as usize] };
+        let normals: Vec<DVec3> = ring
+            .iter()
+            .map(|&v| {
+                let mut around = self.vtris[v as usize].clone();
+                if v == keep {
+                    around.extend_from_slice(&self.vtris[gone as usize]);
+                    around.sort_unstable();
+                    around.dedup();
+                }
+                let mut acc = DVec3::ZERO;
+                for tri in around.into_iter().filter_map(after) {
+                    let [a, b, c] = tri.map(at);
+                    acc += (b - a).cross(c - a);
+                }
+                acc.normalize_or_zero()
+            })
+            .collect();
+        let normal = |v: u32| ring.binary_search(&v).map_or(self.normal[v as usize], |k| normals[k]);
+        let (new, corners) = old
+            .iter()
+            .filter_map(|&t| after(t).map(|tri| (t, Corners { v: tri.map(at), n: tri.map(normal) })))
+            .unzip();
+        Plan { ring, normals, old, new, corners }
+    }
+
+    /// Applies an accepted collapse to the mesh and the constraint; returns what changed.
+    fn commit(&mut self, a: &Accepted, constraint: Option<&mut Injectivity>, record: bool) -> Writes {
+        let (c, plan) = (&a.c, &a.plan);
+        self.apply_collapse(c);
+        for (&v, &n) in plan.ring.iter().zip(&plan.normals) {
+            // The plan summed what the applied mesh sums, in the same order.
+            debug_assert_eq!(self.vertex_normal(v), n);
+            self.normal[v as usize] = n;
         }
-        for &v in &ring {
+        self.size_sum -= plan.old.iter().map(|&t| box_side(&self.corners[t as usize])).sum::<f64>();
+        for (&t, &k) in plan.new.iter().zip(&plan.corners) {
+            self.corners[t as usize] = k;
+        }
+        self.size_sum += plan.corners.iter().map(box_side).sum::<f64>();
+        let writes = match constraint {
+            Some(k) => k.apply(&plan.old, &plan.new, &self.corners, &a.changed, record),
+            None if record => Writes::of_slots(&plan.old),
+            None => Writes::default(),
+        };
+        for &v in &plan.ring {
             self.boundary[v as usize] = self.on_boundary(v);
         }
-        self.stamp[keep as usize] += 1;
-        self.stamp[gone as usize] += 1;
-        Ok(())
+        self.stamp[c.keep as usize] += 1;
+        self.stamp[c.gone as usize] += 1;
+        writes
     }
 
     /// Moves `keep` to p and hands it `gone`'s triangles; the edge's triangles die.
@@ -762,25 +1001,6 @@ impl Work {
         }
         self.pos[keep as usize] = c.p;
         self.quadric[keep as usize] = self.quadric[keep as usize].add(&self.quadric[gone as usize]);
-    }
-
-    fn undo(&mut self, u: Undo, keep: u32) {
-        for (t, tri, alive) in u.tris {
-            self.tris[t as usize] = tri;
-            self.alive[t as usize] = alive;
-        }
-        for (v, list, pos, normal, boundary) in u.vertices {
-            let i = v as usize;
-            self.vtris[i] = list;
-            self.pos[i] = pos;
-            self.normal[i] = normal;
-            self.boundary[i] = boundary;
-        }
-        for (t, c) in u.corners {
-            self.corners[t as usize] = c;
-        }
-        self.quadric[keep as usize] = u.keep_quadric;
-        self.alive_triangles = u.alive_triangles;
     }
 
     /// The live mesh in slot order, vertices in index order; and each slot's output index.

@@ -35,6 +35,8 @@ use crate::metro::{MetroOptions, MetroReport};
 use crate::param::CheckReport;
 
 pub use collapse::injective;
+#[cfg(test)]
+use collapse::injective_windowed;
 pub use locks::parse_index_lines;
 
 /// Options of [`injective`]. At least one of `target_triangles`, `max_error` and

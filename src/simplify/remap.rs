@@ -105,7 +105,35 @@ impl Grid {
     }
 }
 
-fn triangle_box(c: &Corners) -> (DVec3, DVec3) {
+/// The triangles' corners as a collapse under test leaves them: the patch's own, computed
+/// for the test, over the working mesh's (which the test does not change, so that several
+/// collapses can be tested side by side).
+#[derive(Clone, Copy)]
+pub(crate) struct Geometry<'a> {
+    mesh: &'a [Corners],
+    /// Per slot: 0 = as in `mesh`, k = `patch[k - 1]` (empty: no patch).
+    patch_at: &'a [u32],
+    patch: &'a [Corners],
+}
+
+impl<'a> Geometry<'a> {
+    pub fn plain(mesh: &'a [Corners]) -> Geometry<'a> {
+        Geometry { mesh, patch_at: &[], patch: &[] }
+    }
+
+    #[inline]
+    fn get(&self, t: u32) -> &'a Corners {
+        match self.patch_at.get(t as usize) {
+            Some(&k) if k != 0 => &self.patch[k as usize - 1],
+            _ => &self.mesh[t as usize],
+        }
+    }
+}
+
+/// A box: its lowest and highest corners.
+type Bounds = (DVec3, DVec3);
+
+fn triangle_box(c: &Corners) -> Bounds {
     (c.v[0].min(c.v[1]).min(c.v[2]), c.v[0].max(c.v[1]).max(c.v[2]))
 }
 
@@ -133,8 +161,8 @@ struct LocalGrid {
 const INDEXED_SLOTS: usize = 12;
 
 impl Slots {
-    fn new(ts: &[u32], corners: &[Corners]) -> Slots {
-        let (lo, hi) = ts.iter().map(|&t| triangle_box(&corners[t as usize])).unzip();
+    fn new(ts: &[u32], geo: &Geometry) -> Slots {
+        let (lo, hi) = ts.iter().map(|&t| triangle_box(geo.get(t))).unzip();
         Slots { t: ts.to_vec(), lo, hi, index: None }
     }
 
@@ -145,8 +173,8 @@ impl Slots {
     }
 
     /// `new` with the local grid (about four cells a slot along the patch's longest side).
-    fn indexed(ts: &[u32], corners: &[Corners]) -> Slots {
-        let mut s = Slots::new(ts, corners);
+    fn indexed(ts: &[u32], geo: &Geometry) -> Slots {
+        let mut s = Slots::new(ts, geo);
         if s.len() < INDEXED_SLOTS {
             return s;
         }
@@ -236,11 +264,12 @@ const MAX_CELLS: usize = 1 << 18;
 /// second eight times as many, the third the rest.
 const STAGE_POINTS: usize = 64;
 
-/// Per-evaluation marks (`Injectivity::evaluate`), all clear between evaluations.
+/// Per-evaluation marks (`Injectivity::evaluate`), all clear between evaluations; one set per
+/// evaluation running at a time.
 #[derive(Default)]
-struct Marks {
-    /// Triangle slots of the old patch.
-    in_old: Vec<bool>,
+pub(crate) struct Marks {
+    /// Per triangle slot of the old patch: 1 + its index in the new patch, or `DEAD`.
+    patch_at: Vec<u32>,
     /// Per point: 1 + its index in the evaluation's changed list (0 = unchanged).
     changed_at: Vec<u32>,
     /// Per point: to be re-mapped, answer not final yet.
@@ -252,6 +281,69 @@ struct Marks {
     tris: Vec<u32>,
     /// Original triangles around settled points that wait for a pending vertex (kept empty).
     waiting: Vec<u32>,
+}
+
+/// `Marks::patch_at` of a slot of the old patch that the collapse removes.
+const DEAD: u32 = u32::MAX;
+
+/// What an evaluation read of the constraint's state, beyond the collapse's own patch: if a
+/// later-applied collapse changed none of it (`Writes::conflicts`), the verdict still holds.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Reads {
+    /// Off (`Default`): nothing is listed, for a verdict used at once.
+    record: bool,
+    /// Triangle slots whose corners or points it read.
+    pub tris: Vec<u32>,
+    /// Points whose answers it read.
+    pub points: Vec<u32>,
+    /// The new patch's box: points within their reach of it were candidates.
+    patch_box: Option<Bounds>,
+    /// The union of the boxes in which contested points searched unchanged triangles.
+    settle_box: Option<Bounds>,
+}
+
+/// What an applied collapse changed in the constraint's state.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Writes {
+    /// Slots whose corners, grid cells or points changed.
+    pub tris: Vec<u32>,
+    /// Points whose answers changed, with their positions and new reach.
+    pub points: Vec<(u32, DVec3, f64)>,
+    /// The union of the changed slots' boxes, before and after.
+    tri_box: Option<Bounds>,
+}
+
+impl Reads {
+    /// Lists what is read, starting with the mesh's topology around these slots.
+    pub fn recording(slots: &[u32]) -> Reads {
+        Reads { record: true, tris: slots.to_vec(), ..Reads::default() }
+    }
+}
+
+fn union(a: Option<Bounds>, b: Bounds) -> Option<Bounds> {
+    Some(a.map_or(b, |(lo, hi)| (lo.min(b.0), hi.max(b.1))))
+}
+
+fn boxes_overlap(a: Bounds, b: Bounds) -> bool {
+    a.0.cmple(b.1).all() && b.0.cmple(a.1).all()
+}
+
+impl Writes {
+    /// A collapse's writes without the constraint: its patch's slots.
+    pub fn of_slots(slots: &[u32]) -> Writes {
+        Writes { tris: slots.to_vec(), ..Writes::default() }
+    }
+
+    /// Could these changes alter an evaluation that read `reads`? The slots and points are
+    /// compared by the caller's marks (`tri_marked`, `point_marked`: this write's, set).
+    pub fn conflicts(&self, reads: &Reads, tri_marked: &[bool], point_marked: &[bool]) -> bool {
+        reads.tris.iter().any(|&t| tri_marked[t as usize])
+            || reads.points.iter().any(|&i| point_marked[i as usize])
+            || matches!((self.tri_box, reads.settle_box), (Some(a), Some(b)) if boxes_overlap(a, b))
+            || reads.patch_box.is_some_and(|(lo, hi)| {
+                self.points.iter().any(|&(_, x, r)| box_distance2(lo, hi, x) <= r * r)
+            })
+    }
 }
 
 pub(crate) struct Injectivity {
@@ -281,8 +373,6 @@ pub(crate) struct Injectivity {
     tri_range: Vec<Option<[[usize; 2]; 3]>>,
     /// Each slot's box, as inserted (current for every slot outside a patch under test).
     tri_box: Vec<(DVec3, DVec3)>,
-    /// Marks for one evaluation, clear between evaluations.
-    marks: Marks,
     /// Constrained points sorted by cell (CSR).
     point_start: Vec<u32>,
     point_ids: Vec<u32>,
@@ -298,7 +388,8 @@ impl Injectivity {
         tol: f64,
         fold_guard: Option<f64>,
     ) -> Injectivity {
-        let (n, orig_count) = (points.len(), orig.len());
+        let n = points.len();
+        let geo = &Geometry::plain(corners);
         let (orig_start, orig_of) = vertex_rings(&orig, n);
         let unmapped =
             PointParam { triangle: 0, alpha: 0.0, beta: 0.0, d: 0.0, status: PointStatus::Outside };
@@ -321,15 +412,6 @@ impl Injectivity {
             tri_cells: Vec::new(),
             tri_range: vec![None; corners.len()],
             tri_box: vec![(DVec3::ZERO, DVec3::ZERO); corners.len()],
-            marks: Marks {
-                in_old: vec![false; corners.len()],
-                changed_at: vec![0; n],
-                pending: vec![false; n],
-                checked: vec![false; orig_count],
-                points: Vec::new(),
-                tris: Vec::new(),
-                waiting: Vec::new(),
-            },
             point_start: Vec::new(),
             point_ids: Vec::new(),
         };
@@ -344,7 +426,7 @@ impl Injectivity {
                 let mut best = None;
                 let own = Slots::stored(s.triangles_of(i as u32), &s.tri_box);
                 for k in 0..own.len() {
-                    s.consider(x, &own, k, corners, &mut best);
+                    s.consider(x, &own, k, geo, &mut best);
                 }
                 let b = best?;
                 let r = DVec3::splat(s.reach(b.d));
@@ -352,7 +434,7 @@ impl Injectivity {
                 s.triangles_near(x - r, x + r, &mut near);
                 let near = Slots::stored(&near, &s.tri_box);
                 for k in 0..near.len() {
-                    s.consider(x, &near, k, corners, &mut best);
+                    s.consider(x, &near, k, geo, &mut best);
                 }
                 best
             })
@@ -366,7 +448,7 @@ impl Injectivity {
                 s.bucket[p.triangle as usize].push(i as u32);
             }
         }
-        s.excluded = (0..s.orig.len()).map(|t| s.flags(t, &|i| s.assign[i as usize], corners) != 0).collect();
+        s.excluded = (0..s.orig.len()).map(|t| s.flags(t, &|i| s.assign[i as usize], geo) != 0).collect();
         s.rebuild_grid(&alive, corners);
         s.rebuild_wide();
         s
@@ -378,7 +460,7 @@ impl Injectivity {
     }
 
     /// The flags of original triangle t with point parameters from `param`.
-    fn flags(&self, t: usize, param: &impl Fn(u32) -> PointParam, corners: &[Corners]) -> u8 {
+    fn flags(&self, t: usize, param: &impl Fn(u32) -> PointParam, geo: &Geometry) -> u8 {
         let tri = self.orig[t];
         let mut base = [(DVec3::ZERO, DVec3::ZERO); 3];
         for (b, &v) in base.iter_mut().zip(&tri) {
@@ -386,7 +468,7 @@ impl Injectivity {
             if p.status != PointStatus::Mapped {
                 return crate::param::TriangleFlags::UNMAPPED_VERTEX;
             }
-            let c = &corners[p.triangle as usize];
+            let c = geo.get(p.triangle);
             *b = (c.base(p.alpha, p.beta), c.normal(p.alpha, p.beta));
         }
         triangle_flags(tri.map(|v| self.points[v as usize]), base)
@@ -497,15 +579,8 @@ impl Injectivity {
 
     /// Solves x on slot `k` of `slots` (see `consider_box`).
     #[inline]
-    fn consider(
-        &self,
-        x: DVec3,
-        slots: &Slots,
-        k: usize,
-        corners: &[Corners],
-        best: &mut Option<PointParam>,
-    ) {
-        self.consider_box(x, slots.t[k], (slots.lo[k], slots.hi[k]), corners, best)
+    fn consider(&self, x: DVec3, slots: &Slots, k: usize, geo: &Geometry, best: &mut Option<PointParam>) {
+        self.consider_box(x, slots.t[k], (slots.lo[k], slots.hi[k]), geo, best)
     }
 
     /// Solves x on triangle slot t, whose box is (lo, hi), unless the box or the triangle lies
@@ -517,10 +592,10 @@ impl Injectivity {
         x: DVec3,
         t: u32,
         (lo, hi): (DVec3, DVec3),
-        corners: &[Corners],
+        geo: &Geometry,
         best: &mut Option<PointParam>,
     ) {
-        let c = &corners[t as usize];
+        let c = geo.get(t);
         let within = best.map_or(self.limit, |b| self.reach(b.d));
         if best.is_some() {
             let r2 = within * within;
@@ -539,19 +614,19 @@ impl Injectivity {
 
     /// The best answer of a point mapped into the old patch over the new patch, and whether
     /// unchanged triangles could still beat it. None if no new patch normal-volume holds it.
-    fn remap_inside(&self, i: u32, patch: &Slots, corners: &[Corners]) -> Option<(PointParam, bool)> {
+    fn remap_inside(&self, i: u32, patch: &Slots, geo: &Geometry) -> Option<(PointParam, bool)> {
         let x = self.points[i as usize];
         let was = self.assign[i as usize];
         let mut best = None;
         // The old triangle first (if it survives) for a tight bound.
         let own = patch.t.binary_search(&was.triangle).ok();
         if let Some(k) = own {
-            self.consider(x, patch, k, corners, &mut best);
+            self.consider(x, patch, k, geo, &mut best);
         }
         if let Some(b) = best {
             patch.for_near(x, self.reach(b.d), |k| {
                 if Some(k) != own {
-                    self.consider(x, patch, k, corners, &mut best);
+                    self.consider(x, patch, k, geo, &mut best);
                 }
             });
         } else {
@@ -564,7 +639,7 @@ impl Injectivity {
             order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             for (_, k) in order {
                 if Some(k) != own {
-                    self.consider(x, patch, k, corners, &mut best);
+                    self.consider(x, patch, k, geo, &mut best);
                 }
             }
         }
@@ -574,35 +649,57 @@ impl Injectivity {
 
     /// The new answer of a point mapped outside the patch, if a new patch normal-volume beats
     /// its current one.
-    fn remap_outside(&self, i: u32, patch: &Slots, corners: &[Corners]) -> Option<PointParam> {
+    fn remap_outside(&self, i: u32, patch: &Slots, geo: &Geometry) -> Option<PointParam> {
         let x = self.points[i as usize];
         let was = self.assign[i as usize];
         let mut best = Some(was);
-        patch.for_near(x, self.reach(was.d), |k| self.consider(x, patch, k, corners, &mut best));
+        patch.for_near(x, self.reach(was.d), |k| self.consider(x, patch, k, geo, &mut best));
         best.filter(|b| b.triangle != was.triangle)
     }
 
+    /// Clear marks for `evaluate`.
+    pub fn marks(&self) -> Marks {
+        Marks {
+            patch_at: vec![0; self.bucket.len()],
+            changed_at: vec![0; self.points.len()],
+            pending: vec![false; self.points.len()],
+            checked: vec![false; self.orig.len()],
+            points: Vec::new(),
+            tris: Vec::new(),
+            waiting: Vec::new(),
+        }
+    }
+
     /// Tests a collapse: `old` are the triangle slots whose normal-volumes changed or vanished
-    /// (ascending), `new` the surviving ones among them (ascending), `corners` the mesh after
-    /// the collapse, `focus` where it moved a vertex to. Returns every point whose answer
-    /// changes, with its new answer, by point.
+    /// (ascending), `new` the surviving ones among them (ascending), `patch` their corners
+    /// after the collapse (in `new`'s order) and `mesh` every other slot's, `focus` where it
+    /// moved a vertex to. Returns every point whose answer changes, with its new answer, by
+    /// point; lists in `reads` what else of the constraint's state the verdict depends on.
+    /// Read-only but for `marks`, which it leaves clear.
+    #[allow(clippy::too_many_arguments)]
     pub fn evaluate(
-        &mut self,
+        &self,
+        marks: &mut Marks,
         old: &[u32],
         new: &[u32],
-        corners: &[Corners],
+        mesh: &[Corners],
+        patch: &[Corners],
         focus: DVec3,
+        reads: &mut Reads,
     ) -> Result<Vec<(u32, PointParam)>, Failure> {
-        let mut marks = std::mem::take(&mut self.marks);
-        let mut in_old = std::mem::take(&mut marks.in_old);
+        let mut patch_at = std::mem::take(&mut marks.patch_at);
         for &t in old {
-            in_old[t as usize] = true;
+            patch_at[t as usize] = DEAD;
         }
-        let result = self.evaluate_marked(old, new, corners, focus, &in_old, &mut marks);
+        for (k, &t) in new.iter().enumerate() {
+            patch_at[t as usize] = k as u32 + 1;
+        }
+        let geo = Geometry { mesh, patch_at: &patch_at, patch };
+        let result = self.evaluate_marked(old, new, &geo, focus, marks, reads);
         for &t in old {
-            in_old[t as usize] = false;
+            patch_at[t as usize] = 0;
         }
-        marks.in_old = in_old;
+        marks.patch_at = patch_at;
         for i in marks.points.drain(..) {
             marks.changed_at[i as usize] = 0;
             marks.pending[i as usize] = false;
@@ -611,12 +708,11 @@ impl Injectivity {
             marks.checked[t as usize] = false;
         }
         marks.waiting.clear();
-        self.marks = marks;
         result
     }
 
-    /// `evaluate` with the old patch marked in `in_old`; leaves its other marks listed
-    /// in `marks.points` and `marks.tris` for the caller to clear.
+    /// `evaluate` with the old patch marked in `geo`; leaves its other marks listed in
+    /// `marks.points` and `marks.tris` for the caller to clear.
     ///
     /// Most collapses late in a run are refused, and each of those would re-map thousands of
     /// points, so the points are settled in stages, nearest `focus` first (where a collapse
@@ -627,11 +723,12 @@ impl Injectivity {
         &self,
         old: &[u32],
         new: &[u32],
-        corners: &[Corners],
+        geo: &Geometry,
         focus: DVec3,
-        in_old: &[bool],
         marks: &mut Marks,
+        reads: &mut Reads,
     ) -> Result<Vec<(u32, PointParam)>, Failure> {
+        let in_old = geo.patch_at;
         let mut inside: Vec<(f64, u32)> = old
             .iter()
             .flat_map(|&t| self.bucket[t as usize].iter())
@@ -639,7 +736,7 @@ impl Injectivity {
             .collect();
         inside.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let inside: Vec<u32> = inside.into_iter().map(|(_, i)| i).collect();
-        let patch = Slots::indexed(new, corners);
+        let patch = Slots::indexed(new, geo);
         // Candidates from elsewhere: within reach of the new patch's box.
         let (lo, hi) = patch.bounds();
         let mut outside = Vec::new();
@@ -649,7 +746,7 @@ impl Injectivity {
             let in_reach = |i: u32| {
                 let a = &self.assign[i as usize];
                 let r = self.reach(a.d);
-                !in_old[a.triangle as usize] && box_distance2(lo, hi, self.points[i as usize]) <= r * r
+                in_old[a.triangle as usize] == 0 && box_distance2(lo, hi, self.points[i as usize]) <= r * r
             };
             self.grid.for_cells(range, |c| {
                 let ids = &self.point_ids[self.point_start[c] as usize..self.point_start[c + 1] as usize];
@@ -663,11 +760,18 @@ impl Injectivity {
             marks.pending[i as usize] = true;
             marks.points.push(i);
         }
+        if reads.record {
+            reads.tris.extend_from_slice(old);
+            reads.points.extend(inside.iter().chain(&outside));
+            if !new.is_empty() {
+                reads.patch_box = union(reads.patch_box, (lo, hi));
+            }
+        }
         // A point mapped into the old patch: its best over the new patch and, when that is
         // worse than its old answer, over the unchanged triangles within its reach.
         let map_inside = |&i: &u32| {
-            let (p, open) = self.remap_inside(i, &patch, corners)?;
-            Some(if open { self.settle(i, p, in_old, corners) } else { p })
+            let (p, open) = self.remap_inside(i, &patch, geo)?;
+            Some(if open { self.settle(i, p, in_old, geo) } else { (p, None) })
         };
         let mut changed: Vec<(u32, PointParam)> = Vec::with_capacity(inside.len());
         let mut start = 0;
@@ -677,22 +781,26 @@ impl Injectivity {
                 break;
             }
             start += stage.len();
-            let results: Vec<Option<PointParam>> = if stage.len() >= PARALLEL_POINTS {
+            let results: Vec<Option<(PointParam, Option<Bounds>)>> = if stage.len() >= PARALLEL_POINTS {
                 stage.par_iter().map(map_inside).collect()
             } else {
                 stage.iter().map(map_inside).collect()
             };
             for (&i, r) in stage.iter().zip(results) {
-                changed.push((i, r.ok_or(Failure::Unmappable)?));
+                let (p, searched) = r.ok_or(Failure::Unmappable)?;
+                if let Some(b) = searched.filter(|_| reads.record) {
+                    reads.settle_box = union(reads.settle_box, b);
+                }
+                changed.push((i, p));
                 marks.changed_at[i as usize] = changed.len() as u32;
                 marks.pending[i as usize] = false;
             }
-            self.check_final(stage, &changed, corners, marks)?;
+            self.check_final(stage, &changed, geo, marks, reads)?;
         }
         let results: Vec<Option<PointParam>> = if outside.len() >= PARALLEL_POINTS {
-            outside.par_iter().map(|&i| self.remap_outside(i, &patch, corners)).collect()
+            outside.par_iter().map(|&i| self.remap_outside(i, &patch, geo)).collect()
         } else {
-            outside.iter().map(|&i| self.remap_outside(i, &patch, corners)).collect()
+            outside.iter().map(|&i| self.remap_outside(i, &patch, geo)).collect()
         };
         for (&i, r) in outside.iter().zip(results) {
             if let Some(p) = r {
@@ -705,8 +813,8 @@ impl Injectivity {
         // inside points that waited for an outside point.
         let moved: Vec<u32> = changed[inside.len()..].iter().map(|c| c.0).collect();
         let mut waiting = std::mem::take(&mut marks.waiting);
-        self.check_final(&moved, &changed, corners, marks)?;
-        let tested = self.check_triangles(waiting.drain(..), &changed, corners, marks);
+        self.check_final(&moved, &changed, geo, marks, reads)?;
+        let tested = self.check_triangles(waiting.drain(..), &changed, geo, marks, reads);
         marks.waiting = waiting;
         tested?;
         // The fold guard: no normal-volume of the patch folds within the offsets its points use.
@@ -715,7 +823,7 @@ impl Injectivity {
                 .iter()
                 .filter(|(_, p)| new.binary_search(&p.triangle).is_ok())
                 .fold(0.0f64, |m, (_, p)| m.max(p.d.abs()));
-            if new.iter().any(|&t| folds_within(&corners[t as usize], -band, band)) {
+            if new.iter().any(|&t| folds_within(geo.get(t), -band, band)) {
                 return Err(Failure::Fold);
             }
         }
@@ -725,22 +833,23 @@ impl Injectivity {
 
     /// A contested answer `p` of point i against the unchanged triangles within its reach
     /// (one query a point: late in a run the contested points of a patch spread over much of
-    /// the mesh, and one query for all of them would test each against most triangles).
-    fn settle(&self, i: u32, p: PointParam, in_old: &[bool], corners: &[Corners]) -> PointParam {
+    /// the mesh, and one query for all of them would test each against most triangles). Also
+    /// returns the box searched: triangles whose boxes lie outside it cannot win.
+    fn settle(&self, i: u32, p: PointParam, in_old: &[u32], geo: &Geometry) -> (PointParam, Option<Bounds>) {
         let x = self.points[i as usize];
         let r = DVec3::splat(self.reach(p.d));
         let mut best = Some(p);
         with_scratch(|near| {
             self.grid.for_cells(self.grid.range(x - r, x + r), |c| {
-                near.extend(self.tri_cells[c].iter().copied().filter(|&t| !in_old[t as usize]))
+                near.extend(self.tri_cells[c].iter().copied().filter(|&t| in_old[t as usize] == 0))
             });
             near.sort_unstable();
             near.dedup();
             for &t in near.iter() {
-                self.consider_box(x, t, self.tri_box[t as usize], corners, &mut best);
+                self.consider_box(x, t, self.tri_box[t as usize], geo, &mut best);
             }
         });
-        best.unwrap_or(p)
+        (best.unwrap_or(p), Some((x - r, x + r)))
     }
 
     /// Tests the original triangles around `points` whose three answers are final (no vertex
@@ -749,8 +858,9 @@ impl Injectivity {
         &self,
         points: &[u32],
         changed: &[(u32, PointParam)],
-        corners: &[Corners],
+        geo: &Geometry,
         marks: &mut Marks,
+        reads: &mut Reads,
     ) -> Result<(), Failure> {
         let mut ready = Vec::new();
         for &i in points {
@@ -765,7 +875,7 @@ impl Injectivity {
                 }
             }
         }
-        self.check_triangles(ready.into_iter(), changed, corners, marks)
+        self.check_triangles(ready.into_iter(), changed, geo, marks, reads)
     }
 
     /// Tests the original triangles `tris` not yet tested (all their answers final): eq 10
@@ -775,8 +885,9 @@ impl Injectivity {
         &self,
         tris: impl Iterator<Item = u32>,
         changed: &[(u32, PointParam)],
-        corners: &[Corners],
+        geo: &Geometry,
         marks: &mut Marks,
+        reads: &mut Reads,
     ) -> Result<(), Failure> {
         let mut todo = Vec::new();
         for t in tris {
@@ -784,6 +895,13 @@ impl Injectivity {
                 marks.checked[t as usize] = true;
                 marks.tris.push(t);
                 todo.push(t);
+                // The answers it reads that this evaluation did not compute.
+                for v in self.orig[t as usize] {
+                    if reads.record && marks.changed_at[v as usize] == 0 {
+                        reads.points.push(v);
+                        reads.tris.push(self.assign[v as usize].triangle);
+                    }
+                }
             }
         }
         let changed_at = &marks.changed_at;
@@ -791,7 +909,7 @@ impl Injectivity {
             0 => self.assign[v as usize],
             k => changed[k as usize - 1].1,
         };
-        let flags = |&t: &u32| self.flags(t as usize, &param, corners);
+        let flags = |&t: &u32| self.flags(t as usize, &param, geo);
         let any = if todo.len() >= 2 * PARALLEL_POINTS {
             todo.par_iter().map(flags).reduce(|| 0, |a, b| a | b)
         } else {
@@ -806,14 +924,31 @@ impl Injectivity {
         }
     }
 
-    /// Applies an accepted collapse: the new answers, and the new patch's triangles in the grid.
-    pub fn apply(&mut self, old: &[u32], new: &[u32], corners: &[Corners], changed: &[(u32, PointParam)]) {
+    /// Applies an accepted collapse: the new answers, and the new patch's triangles in the grid
+    /// (`corners` are the mesh's after it). Returns what it changed, if `record`.
+    pub fn apply(
+        &mut self,
+        old: &[u32],
+        new: &[u32],
+        corners: &[Corners],
+        changed: &[(u32, PointParam)],
+        record: bool,
+    ) -> Writes {
+        let mut writes = Writes::default();
+        for &t in old.iter().filter(|_| record) {
+            writes.tris.push(t);
+            writes.tri_box = union(writes.tri_box, self.tri_box[t as usize]);
+        }
         for &t in old {
             self.bucket[t as usize].clear();
             self.remove_triangle(t);
         }
         for &(i, p) in changed {
             let was = self.assign[i as usize].triangle;
+            if record {
+                writes.tris.extend([was, p.triangle]);
+                writes.points.push((i, self.points[i as usize], self.reach(p.d)));
+            }
             if old.binary_search(&was).is_err() {
                 let b = &mut self.bucket[was as usize];
                 if let Some(k) = b.iter().position(|&j| j == i) {
@@ -829,10 +964,14 @@ impl Injectivity {
         }
         for &t in new {
             self.insert_triangle(t, &corners[t as usize]);
+            if record {
+                writes.tri_box = union(writes.tri_box, self.tri_box[t as usize]);
+            }
         }
         if self.wide.len() > (self.points.len() / 100).max(64) * 2 {
             self.rebuild_wide();
         }
+        writes
     }
 
     pub fn is_constrained(&self, i: usize) -> bool {

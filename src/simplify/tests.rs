@@ -197,6 +197,34 @@ fn deterministic_across_thread_counts() {
     }
 }
 
+/// Collapses tested ahead of their turn (side by side, against the mesh before the ones ahead
+/// of them are applied) must give exactly the one-at-a-time result: a verdict that an earlier
+/// collapse could have changed is tested again. A wide window makes such verdicts common.
+#[test]
+fn collapses_tested_ahead_give_the_one_at_a_time_result() {
+    // A flat shape too: its two sides come within reach of each other's normal-volumes, so
+    // collapses far apart on the surface change each other's points.
+    let round = bumpy(4);
+    let flat: Vec<Vec3> = round.positions().iter().map(|v| Vec3::new(v.x, v.y, 0.08 * v.z)).collect();
+    let flat = Mesh::new(flat, round.triangles().to_vec()).unwrap();
+    for (mesh, target, guard) in [(&round, 100, None), (&round, 300, Some(1.0)), (&flat, 60, None)] {
+        let o = SimplifyOptions { fold_guard: guard, ..options(target) };
+        let run = |w| {
+            crate::parallel::with_threads(2, || injective_windowed(mesh, &o, None, Some(w)).unwrap()).unwrap()
+        };
+        let (c1, p1, r1) = run(1);
+        for w in [3, 32] {
+            let (c, p, r) = run(w);
+            assert_eq!(c, c1, "window {w}, target {target}");
+            assert!(p.points() == p1.points());
+            assert_eq!(
+                (r.collapses_tried, r.collapses_applied, r.rejected),
+                (r1.collapses_tried, r1.collapses_applied, r1.rejected)
+            );
+        }
+    }
+}
+
 #[test]
 fn cancellation_returns_cancelled() {
     let mesh = bumpy(4);
