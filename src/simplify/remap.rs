@@ -293,9 +293,9 @@ pub(crate) struct Reads {
     /// Off (`Default`): nothing is listed, for a verdict used at once.
     record: bool,
     /// Triangle slots whose corners or points it read.
-    pub tris: Vec<u32>,
+    tris: Vec<u32>,
     /// Points whose answers it read.
-    pub points: Vec<u32>,
+    points: Vec<u32>,
     /// The new patch's box: points within their reach of it were candidates.
     patch_box: Option<Bounds>,
     /// The union of the boxes in which contested points searched unchanged triangles.
