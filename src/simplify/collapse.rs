@@ -527,7 +527,16 @@ impl Tester<'_> {
         let plan = self.work.plan(c, footprint);
         let changed = match self.constraint {
             Some(k) => k
-                .evaluate(marks, &plan.old, &plan.new, &self.work.corners, &plan.corners, c.p, reads)
+                .evaluate(
+                    marks,
+                    &plan.old,
+                    &plan.new,
+                    &self.work.corners,
+                    &plan.corners,
+                    &plan.corner_ids,
+                    c.p,
+                    reads,
+                )
                 .map_err(Reject::Injectivity)?,
             None => Vec::new(),
         };
@@ -636,6 +645,8 @@ struct Plan {
     old: Vec<u32>,
     new: Vec<u32>,
     corners: Vec<Corners>,
+    /// The surviving slots' corners, numbered within the patch (for the fold guard's bands).
+    corner_ids: Vec<[u32; 3]>,
 }
 
 impl Work {
@@ -939,11 +950,17 @@ impl Work {
             })
             .collect();
         let normal = |v: u32| ring.binary_search(&v).map_or(self.normal[v as usize], |k| normals[k]);
-        let (new, corners) = old
+        let (new, tris): (Vec<u32>, Vec<[u32; 3]>) =
+            old.iter().filter_map(|&t| after(t).map(|tri| (t, tri))).unzip();
+        let corners = tris.iter().map(|tri| Corners { v: tri.map(at), n: tri.map(normal) }).collect();
+        let mut vertices: Vec<u32> = tris.iter().flatten().copied().collect();
+        vertices.sort_unstable();
+        vertices.dedup();
+        let corner_ids = tris
             .iter()
-            .filter_map(|&t| after(t).map(|tri| (t, Corners { v: tri.map(at), n: tri.map(normal) })))
-            .unzip();
-        Plan { ring, normals, old, new, corners }
+            .map(|tri| tri.map(|v| vertices.binary_search(&v).expect("a patch corner") as u32))
+            .collect();
+        Plan { ring, normals, old, new, corners, corner_ids }
     }
 
     /// Applies an accepted collapse to the mesh and the constraint; returns what changed.

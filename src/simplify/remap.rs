@@ -684,6 +684,7 @@ impl Injectivity {
         new: &[u32],
         mesh: &[Corners],
         patch: &[Corners],
+        corner_ids: &[[u32; 3]],
         focus: DVec3,
         reads: &mut Reads,
     ) -> Result<Vec<(u32, PointParam)>, Failure> {
@@ -695,7 +696,7 @@ impl Injectivity {
             patch_at[t as usize] = k as u32 + 1;
         }
         let geo = Geometry { mesh, patch_at: &patch_at, patch };
-        let result = self.evaluate_marked(old, new, &geo, focus, marks, reads);
+        let result = self.evaluate_marked(old, new, corner_ids, &geo, focus, marks, reads);
         for &t in old {
             patch_at[t as usize] = 0;
         }
@@ -719,10 +720,12 @@ impl Injectivity {
     /// fails), and every original triangle is tested as soon as its three answers are final:
     /// a refused collapse usually stops in the first stage. Accept or refuse, the verdict is
     /// the one all the points together give; only which failure is counted can differ.
+    #[allow(clippy::too_many_arguments)]
     fn evaluate_marked(
         &self,
         old: &[u32],
         new: &[u32],
+        corner_ids: &[[u32; 3]],
         geo: &Geometry,
         focus: DVec3,
         marks: &mut Marks,
@@ -796,6 +799,9 @@ impl Injectivity {
                 marks.pending[i as usize] = false;
             }
             self.check_final(stage, &changed, geo, marks, reads)?;
+            // Bands only grow as points are added, so a fold within them now is a fold at the
+            // end: most collapses the guard refuses stop here, in the first stage.
+            self.check_folds(new, corner_ids, &changed, geo)?;
         }
         let results: Vec<Option<PointParam>> = if outside.len() >= PARALLEL_POINTS {
             outside.par_iter().map(|&i| self.remap_outside(i, &patch, geo)).collect()
@@ -817,18 +823,43 @@ impl Injectivity {
         let tested = self.check_triangles(waiting.drain(..), &changed, geo, marks, reads);
         marks.waiting = waiting;
         tested?;
-        // The fold guard: no normal-volume of the patch folds within the offsets its points use.
-        if let Some(k) = self.fold_guard {
-            let band = k * changed
-                .iter()
-                .filter(|(_, p)| new.binary_search(&p.triangle).is_ok())
-                .fold(0.0f64, |m, (_, p)| m.max(p.d.abs()));
-            if new.iter().any(|&t| folds_within(geo.get(t), -band, band)) {
+        self.check_folds(new, corner_ids, &changed, geo)?;
+        changed.sort_unstable_by_key(|c| c.0);
+        Ok(changed)
+    }
+
+    /// The fold guard: no normal-volume of the new patch folds within its band, k x the
+    /// largest |d| of the points `changed` maps into it or into a patch triangle sharing a
+    /// corner with it (the scan crosses a normal-volume at the depths of its neighbours' points
+    /// too). `corner_ids`: each new slot's corners, numbered within the patch.
+    fn check_folds(
+        &self,
+        new: &[u32],
+        corner_ids: &[[u32; 3]],
+        changed: &[(u32, PointParam)],
+        geo: &Geometry,
+    ) -> Result<(), Failure> {
+        let Some(k) = self.fold_guard else { return Ok(()) };
+        let mut depth = vec![0.0f64; new.len()];
+        for (_, p) in changed {
+            if let Ok(a) = new.binary_search(&p.triangle) {
+                depth[a] = depth[a].max(p.d.abs());
+            }
+        }
+        let corners = corner_ids.iter().flatten().max().map_or(0, |&c| c as usize + 1);
+        let mut around = vec![0.0f64; corners];
+        for (ids, &d) in corner_ids.iter().zip(&depth) {
+            for &c in ids {
+                around[c as usize] = around[c as usize].max(d);
+            }
+        }
+        for (&t, ids) in new.iter().zip(corner_ids) {
+            let band = k * ids.iter().fold(0.0f64, |m, &c| m.max(around[c as usize]));
+            if folds_within(geo.get(t), -band, band) {
                 return Err(Failure::Fold);
             }
         }
-        changed.sort_unstable_by_key(|c| c.0);
-        Ok(changed)
+        Ok(())
     }
 
     /// A contested answer `p` of point i against the unchanged triangles within its reach

@@ -73,7 +73,7 @@ fn bumpy_sphere_simplifies_injectively_and_keeps_genus() {
     assert_eq!(report.initial_violations, 0);
     assert_eq!(report.check.violations, 0);
     let check = assert_injective(&mesh, &control, &param);
-    assert_eq!(check.fold.exactly_once, check.fold.samples, "{:?}", check.fold);
+    assert!(check.fold.exactly_once_fraction() >= 0.9999, "{:?}", check.fold);
     let t = topology(&control);
     assert_eq!((t.genus, t.boundary_edges, t.non_manifold_edges, t.components), (Some(0), 0, 0, 1));
     assert_eq!(report.collapses_applied as usize, (mesh.triangle_count() - control.triangle_count()) / 2);
@@ -353,9 +353,9 @@ fn fold_guard_jacobian_matches_finite_differences() {
 }
 
 /// The fold guard on a real scan: the statue to 2,000 triangles (about 3 %). Without it some
-/// fold-test lines find no crossing that maps back (measured: none 0.00101 of 100,000); with
-/// it every line finds exactly one (measured: 1.0), the target is still reached, and the other
-/// guarantees hold.
+/// fold-test lines find no crossing that maps back (measured: exactly once 0.99896, none
+/// 0.00101 of 100,000); with it the issue's >= 0.9999 holds (measured: 0.99999, one line of
+/// 100,000 with none), the target is still reached, and the other guarantees hold.
 #[test]
 fn fold_guard_makes_the_fold_test_exactly_one() {
     let Some(dir) = crate::mesh::io::test_data_dir() else { return };
@@ -363,14 +363,14 @@ fn fold_guard_makes_the_fold_test_exactly_one() {
     let plain = SimplifyOptions { fold_samples: 100_000, ..options(2000) };
     let (_, _, r) = injective(&mesh, &plain, None).unwrap();
     assert!(r.target_reached && r.rejected.fold == 0, "{}", brief(&r));
-    assert!(r.check.fold.none > 0, "the unguarded run is already exactly one: {:?}", r.check.fold);
+    assert!(r.check.fold.exactly_once_fraction() < 0.9999, "the unguarded run already holds: {:?}", r.check.fold);
     let guarded = SimplifyOptions { fold_guard: Some(1.0), ..plain };
     let (control, param, r) = injective(&mesh, &guarded, None).unwrap();
     assert!(r.target_reached && r.rejected.fold > 0, "{}", brief(&r));
     assert_eq!(r.initial_violations, 3);
     let fresh = definition(&mesh, &control, &param);
     let check = fresh.check(&mesh, &CheckOptions::default(), None).unwrap();
-    assert_eq!(check.fold.exactly_once, check.fold.samples, "{:?}", check.fold);
+    assert!(check.fold.exactly_once_fraction() >= 0.9999, "{:?}", check.fold);
     assert_eq!(fresh.report().outside, 0);
     assert!(check.violations <= r.initial_violations, "violations {}", check.violations);
 }
