@@ -1,8 +1,10 @@
-//! Prints the docs/simplify.md result table: each scan of ../shared/data (or $LAYERMESH_DATA)
+//! Prints the docs/simplify.md result tables: each scan of ../shared/data (or $LAYERMESH_DATA)
 //! simplified injectively to the paper's target and to 1 % of its triangles, with the
 //! simplifier's report and an independent parameterisation check of the scan over the result.
+//! With the default options (the fold guard on), and also to 2,000 triangles; with
+//! `--no-fold-guard`, without the guard.
 //!
-//!     cargo run --release --example simplify_table
+//!     cargo run --release --example simplify_table [-- --no-fold-guard]
 
 use std::path::PathBuf;
 
@@ -14,7 +16,8 @@ fn main() {
     let data = std::env::var_os("LAYERMESH_DATA")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    let cases = [
+    let guard = !std::env::args().any(|a| a == "--no-fold-guard");
+    let mut cases = vec![
         ("horse.ply", 504),
         ("horse.ply", 970),
         ("nefertiti-lowres.obj", 84),
@@ -22,13 +25,22 @@ fn main() {
         ("bun_zipper.ply", 500),
         ("bun_zipper.ply", 695),
     ];
+    if guard {
+        // The guard blocks the horse above 970: 2,000 instead.
+        cases[1].1 = 2000;
+        cases.insert(4, ("nefertiti-lowres.obj", 2000));
+    }
     println!(
-        "| scan -> target | triangles out | stop | time s (setup / collapse) | Metro fwd mean / max (diag) | Metro bwd mean / max (diag) | Hausdorff (diag) | mapped | violations (scan's own folds) | fold once / none / >1 | rejected: topology, flip, quality, unmappable, eq10, mapped flip |"
+        "| scan -> target | triangles out | stop | time s (setup / collapse) | Metro fwd mean / max (diag) | Metro bwd mean / max (diag) | Hausdorff (diag) | mapped | violations (scan's own folds) | fold once / none / >1 | rejected: topology, flip, quality, unmappable, eq10, mapped flip, fold |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for (name, target) in cases {
         let (mesh, _) = io::load(&data.join(name)).expect("scan");
-        let o = SimplifyOptions { target_triangles: Some(target), ..Default::default() };
+        let o = SimplifyOptions {
+            target_triangles: Some(target),
+            fold_guard: SimplifyOptions::default().fold_guard.filter(|_| guard),
+            ..Default::default()
+        };
         let (control, param, r) = injective(&mesh, &o, None).expect("simplify");
         // Independent: a fresh parameterisation of the scan over the result, and its check.
         let fresh = Param::build(
@@ -54,7 +66,7 @@ fn main() {
         let referenced = referenced.iter().filter(|&&r| r).count();
         let rj = r.rejected;
         println!(
-            "| {name} -> {target} | {} | {:?} | {:.2} ({:.2} / {:.2}) | {:.2e} / {:.2e} | {:.2e} / {:.2e} | {:.2e} | {} of {} referenced | {} ({} beyond them) | {:.4} / {:.4} / {:.4} | {}, {}, {}, {}, {}, {} |",
+            "| {name} -> {target} | {} | {:?} | {:.2} ({:.2} / {:.2}) | {:.2e} / {:.2e} | {:.2e} / {:.2e} | {:.2e} | {} of {} referenced | {} ({} beyond them) | {:.5} / {:.5} / {:.5} | {}, {}, {}, {}, {}, {}, {} |",
             r.triangles,
             r.stop,
             r.seconds.setup + r.seconds.collapse,
@@ -78,6 +90,7 @@ fn main() {
             rj.unmappable,
             rj.eq10,
             rj.mapped_flip,
+            rj.fold,
         );
     }
 }

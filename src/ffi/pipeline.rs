@@ -55,7 +55,7 @@ pub struct LmPipelineOptions {
     pub animation_pictures: u32,
     /// Worker threads (--threads); 0 (default) = all cores. Results do not depend on it.
     pub num_threads: u32,
-    /// The injective simplification's fold guard (--fold-guard); 0 (default) = off.
+    /// The injective simplification's fold guard (--fold-guard): 1 by default, 0 = off.
     pub fold_guard: f64,
     /// A skinned glTF template (--template), UTF-8 path; NULL (default) = none.
     pub template_path: *const c_char,
@@ -141,7 +141,7 @@ pub extern "C" fn lm_pipeline_options_default() -> LmPipelineOptions {
         up: d.up,
         animation_pictures: u32::try_from(d.animation_pictures).unwrap_or(u32::MAX),
         num_threads: 0,
-        fold_guard: 0.0,
+        fold_guard: d.fold_guard.unwrap_or(0.0),
         template_path: std::ptr::null(),
         motion_path: std::ptr::null(),
         map_step: d.map_step,
@@ -407,8 +407,8 @@ mod tests {
         assert_eq!((o.cycle_seconds, o.cycle_degrees), (d.cycle_seconds, d.cycle_degrees));
         assert_eq!(o.up, d.up);
         assert_eq!(o.animation_pictures as usize, d.animation_pictures);
-        assert_eq!((o.num_threads, o.fold_guard), (0, 0.0));
-        assert!(d.fold_guard.is_none() && o.template_path.is_null() && o.motion_path.is_null());
+        assert_eq!((o.num_threads, o.fold_guard), (0, 1.0));
+        assert!(d.fold_guard == Some(1.0) && o.template_path.is_null() && o.motion_path.is_null());
         assert_eq!(o.map_step, d.map_step);
     }
 
@@ -436,7 +436,8 @@ mod tests {
         assert_eq!((c.metro_samples, c.fold_samples, c.chain_joints), (3300, 44, 5));
         assert_eq!((c.cycle_seconds, c.cycle_degrees, c.up), (1.5, 20.0, [0.0, 0.0, 1.0]));
         assert_eq!((c.animation_pictures, c.fold_guard), (2, Some(1.25)));
-        assert_eq!(core_options(&lm_pipeline_options_default()).unwrap().fold_guard, None);
+        assert_eq!(core_options(&lm_pipeline_options_default()).unwrap().fold_guard, Some(1.0));
+        assert_eq!(core_options(&LmPipelineOptions { fold_guard: 0.0, ..o }).unwrap().fold_guard, None);
         for bad in [-1.0, f64::NAN, f64::INFINITY] {
             let e = core_options(&LmPipelineOptions { fold_guard: bad, ..o }).unwrap_err();
             assert_eq!(e.status, LM_STATUS_INVALID_ARGUMENT);

@@ -94,9 +94,9 @@ pub struct LmSimplifyOptions {
     /// The fold guard (added after the first version; older callers get the default): also
     /// refuse a collapse after which the normal-volume map of some patch triangle folds
     /// (Jacobian <= 0) for some |d| up to this factor times the largest |d| of the input
-    /// vertices mapped into the patch. It makes the consistent fold test exactly one outside the
-    /// input's own folds, at the price of a coarser smallest mesh; 1 is a good factor. Finite
-    /// and > 0, or 0 (default) = off. Not with LM_SIMPLIFY_UNCONSTRAINED.
+    /// vertices mapped into that triangle or a patch triangle sharing a corner with it. It makes
+    /// the consistent fold test exactly one on >= 99.99 % of the control, at the price of a coarser smallest mesh on some scans. Finite and > 0
+    /// (default 1), or 0 = off. LM_SIMPLIFY_UNCONSTRAINED ignores it.
     pub fold_guard: f64,
 }
 
@@ -233,7 +233,7 @@ pub extern "C" fn lm_simplify_options_default() -> LmSimplifyOptions {
         locked_edge_count: 0,
         num_threads: 0,
         reserved0: 0,
-        fold_guard: 0.0,
+        fold_guard: d.fold_guard.unwrap_or(0.0),
     }
 }
 
@@ -514,23 +514,26 @@ mod tests {
         let m = square();
         let mut o = lm_simplify_options_default();
         o.target_triangles = 1;
+        assert_eq!(unsafe { read_simplify_options(&o, &m) }.unwrap().0.fold_guard, Some(1.0));
+        o.fold_guard = 0.0;
         assert_eq!(unsafe { read_simplify_options(&o, &m) }.unwrap().0.fold_guard, None);
         o.fold_guard = 1.5;
         assert_eq!(unsafe { read_simplify_options(&o, &m) }.unwrap().0.fold_guard, Some(1.5));
         // A caller built against the first header: its struct ends before fold_guard, which
-        // then keeps its default (off) whatever lies beyond the caller's size.
+        // then keeps its default (on, 1) whatever lies beyond the caller's size.
         let mut old = o;
         old.size = std::mem::offset_of!(LmSimplifyOptions, fold_guard) as u32;
-        assert_eq!(unsafe { read_simplify_options(&old, &m) }.unwrap().0.fold_guard, None);
+        assert_eq!(unsafe { read_simplify_options(&old, &m) }.unwrap().0.fold_guard, Some(1.0));
         for bad in [-1.0, f64::NAN, f64::INFINITY] {
             o.fold_guard = bad;
             let e = unsafe { read_simplify_options(&o, &m) }.unwrap_err();
             assert!(e.message.contains("options->fold_guard"), "{}", e.message);
         }
+        // Plain QEM has no map to guard: the default guard is no error there.
         o.fold_guard = 1.0;
         o.flags = LM_SIMPLIFY_UNCONSTRAINED;
-        let e = unsafe { read_simplify_options(&o, &m) }.unwrap_err();
-        assert!(e.message.contains("needs the injective mode"), "{}", e.message);
+        let core = unsafe { read_simplify_options(&o, &m) }.unwrap().0;
+        assert_eq!(core.fold_guard_in_use(), None);
         // The report's first version ends before rejected_fold.
         assert_eq!(
             <LmSimplifyReport as Versioned>::MIN_SIZE,

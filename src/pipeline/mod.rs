@@ -149,7 +149,7 @@ pub struct PipelineOptions {
     /// Animation frames pictured.
     pub animation_pictures: usize,
     /// The injective simplification's fold guard (`SimplifyOptions::fold_guard`; no template
-    /// only): None (default) = off.
+    /// only): `Some(1.0)` by default, None = off.
     pub fold_guard: Option<f64>,
 }
 
@@ -168,7 +168,7 @@ impl Default for PipelineOptions {
             picture_size: 640,
             up: [0.0, 1.0, 0.0],
             animation_pictures: 4,
-            fold_guard: None,
+            fold_guard: Some(1.0),
         }
     }
 }

@@ -533,7 +533,7 @@ fn simplify(
             StopReason::TargetReached => "",
         };
         let guard = if options.fold_guard.is_some() && s.rejected.fold > 0 {
-            " (or leave out {fold_guard}, which refused some of them)"
+            " (or turn off {fold_guard}, which refused some of them)"
         } else {
             ""
         };

@@ -328,6 +328,7 @@ fn a_clip_carried_through_the_pose_moves_joints_as_the_similarity_of_the_origina
 fn the_fold_guard_goes_to_the_simplifier() {
     let scan = crate::param::tests::bumpy(4);
     let out = tmp("guard");
+    assert_eq!(PipelineOptions::default().fold_guard, Some(1.0), "on by default");
     let o = PipelineOptions { fold_guard: Some(1.0), ..small_options() };
     let report = run(&inputs(&scan), &o, &out, None).unwrap();
     let control = report.stage("control").unwrap();

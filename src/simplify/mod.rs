@@ -17,8 +17,8 @@
 //! vertices whose answer can change are re-mapped: those mapped into the 2-neighbourhood, and
 //! those elsewhere that a new normal-volume would now hold with a smaller |d|. The collapse is
 //! applied only if every one of them is mapped and every original triangle touching them
-//! passes eq 10 and the orientation test (and, with `fold_guard`, no normal-volume of the patch
-//! folds within the offsets in use). The returned parameterisation is therefore
+//! passes eq 10 and the orientation test (and, with `fold_guard`, on by default, no
+//! normal-volume of the patch folds within the offsets in use around it). The returned parameterisation is therefore
 //! injective by construction (but for triangles that already fail over the input itself, the
 //! scan's own folds, which are left out and counted) and bit-identical to `Param::build` on
 //! the returned mesh with the same envelope.
@@ -70,13 +70,14 @@ pub struct SimplifyOptions {
     pub metro: Option<MetroOptions>,
     /// Fold-test samples of the final parameterisation check in the report; 0 skips the fold test.
     pub fold_samples: u64,
-    /// The fold guard (off by default): also refuse a collapse after which the normal-volume
-    /// map of some patch triangle folds (Jacobian <= 0) for some |d| <= this factor times the
-    /// largest |d| of the points mapped into the patch. Eq 10 and the orientation test are
-    /// per scan triangle and cannot see a normal-volume that folds over itself or over its
-    /// neighbour between the scan's vertices, which is where the consistent fold test finds
-    /// "none"; with the guard (1.0 is a good factor) it is exactly one outside the scan's own
-    /// folds, at the price of stopping at a coarser mesh (docs/simplify.md).
+    /// The fold guard (default `Some(1.0)`; None = off): also refuse a collapse after which
+    /// the normal-volume map of some patch triangle folds (Jacobian <= 0) for some |d| <= this
+    /// factor times the largest |d| of the points mapped into that triangle or a patch triangle
+    /// sharing a corner with it. Eq 10 and the orientation test are per scan triangle and
+    /// cannot see a normal-volume that folds over itself or over its neighbour between the
+    /// scan's vertices, which is where the consistent fold test finds "none"; with the guard it
+    /// is exactly one on >= 99.99 % of the control, at the price of stopping at a coarser mesh
+    /// on some scans (docs/simplify.md). Plain QEM (`injective: false`) ignores it.
     pub fold_guard: Option<f64>,
 }
 
@@ -96,8 +97,15 @@ impl Default for SimplifyOptions {
             barycentric_tolerance: 1e-9,
             metro: Some(MetroOptions::default()),
             fold_samples: 100_000,
-            fold_guard: None,
+            fold_guard: Some(1.0),
         }
+    }
+}
+
+impl SimplifyOptions {
+    /// The fold guard as the run applies it: None in plain QEM, which has no map to guard.
+    pub fn fold_guard_in_use(&self) -> Option<f64> {
+        self.fold_guard.filter(|_| self.injective)
     }
 }
 

@@ -20,6 +20,11 @@ fn options(target: usize) -> SimplifyOptions {
     }
 }
 
+/// `options` without the fold guard: eq 10 and the orientation test alone.
+fn unguarded(target: usize) -> SimplifyOptions {
+    SimplifyOptions { fold_guard: None, ..options(target) }
+}
+
 /// A fresh `Param::build` of `mesh` over `control` with `param`'s envelope, asserted
 /// bit-identical to `param`.
 fn definition(mesh: &Mesh, control: &Mesh, param: &Param) -> Param {
@@ -99,13 +104,13 @@ fn the_constraint_blocks_what_plain_qem_breaks() {
     assert!(pr.check.violations > 0, "plain QEM at 24 triangles stayed injective");
     assert_eq!(pr.rejected.eq10 + pr.rejected.mapped_flip + pr.rejected.unmappable, 0);
     assert_eq!(pp.points().len(), mesh.vertex_count());
-    let (c, p, r) = injective(&mesh, &options(24), None).unwrap();
+    let (c, p, r) = injective(&mesh, &unguarded(24), None).unwrap();
     assert!(r.target_reached, "{}", brief(&r));
     assert!(r.rejected.eq10 + r.rejected.mapped_flip + r.rejected.unmappable > 0, "{}", brief(&r));
     assert_injective(&mesh, &c, &p);
     // A tetrahedron cannot carry the bumps one-to-one: the run stops at the smallest
     // injective mesh it reaches and says why.
-    let (c, p, r) = injective(&mesh, &options(4), None).unwrap();
+    let (c, p, r) = injective(&mesh, &unguarded(4), None).unwrap();
     assert!(!r.target_reached && c.triangle_count() > 4, "{}", brief(&r));
     assert_eq!(r.stop, StopReason::Blocked);
     assert!(r.rejected.eq10 + r.rejected.mapped_flip + r.rejected.unmappable > 0);
@@ -262,29 +267,38 @@ fn bad_options_are_rejected_with_reasons() {
     assert!(err(SimplifyOptions { min_triangle_quality: 1.0, ..options(10) }).contains("quality"));
     assert!(err(SimplifyOptions { max_normal_deviation_degrees: 0.0, ..options(10) }).contains("deviation"));
     assert!(err(SimplifyOptions { fold_guard: Some(0.0), ..options(10) }).contains("fold_guard"));
-    assert!(
-        err(SimplifyOptions { fold_guard: Some(1.0), injective: false, ..options(10) }).contains("injective")
-    );
+    // Plain QEM has no map to guard: the default guard is no error there.
+    let plain = SimplifyOptions { injective: false, ..options(10) };
+    assert!(plain.check().is_ok() && plain.fold_guard_in_use().is_none());
+    assert_eq!(options(10).fold_guard_in_use(), Some(1.0));
 }
 
 /// The scans of ../shared/data at the paper's targets and at 1 % of their triangles: the
 /// guarantees, checked by an independent parameterisation of the scan over the result. The
 /// only violating triangles allowed are the scan's own folds: triangles that already fail the
 /// test over the scan itself (face normal against its vertex normals), which no displacement
-/// over any control surface can map one-to-one.
-fn real_scan(name: &str, targets: &[usize], reachable: &[bool], fold_once: f64) {
-    let Some(dir) = crate::mesh::io::test_data_dir() else { return };
+/// over any control surface can map one-to-one. `guard`: the fold guard. Returns the reports.
+fn real_scan(
+    name: &str,
+    guard: Option<f64>,
+    targets: &[usize],
+    reachable: &[bool],
+    fold_once: f64,
+) -> Vec<SimplifyReport> {
+    let mut reports = Vec::new();
+    let Some(dir) = crate::mesh::io::test_data_dir() else { return reports };
     let (mesh, _) = crate::mesh::io::load(&dir.join(name)).unwrap();
     let own = Param::build(&mesh, &mesh, &ParamOptions::default(), None).unwrap().0;
     let folds = own.check(&mesh, &CheckOptions { fold_samples: 0, ..Default::default() }, None).unwrap();
     for (&target, &reach) in targets.iter().zip(reachable) {
-        let o = SimplifyOptions { fold_samples: 100_000, ..options(target) };
+        let o = SimplifyOptions { fold_samples: 100_000, fold_guard: guard, ..options(target) };
         let (control, param, report) = injective(&mesh, &o, None).unwrap();
         eprintln!("{name} -> {target}: {}", brief(&report));
         assert_eq!(report.target_reached, reach, "{name} -> {target}: {}", brief(&report));
         if !reach {
             assert_eq!(report.stop, StopReason::Blocked);
-            assert!(report.rejected.eq10 + report.rejected.mapped_flip + report.rejected.unmappable > 0);
+            let r = report.rejected;
+            assert!(r.eq10 + r.mapped_flip + r.unmappable + r.fold > 0);
         }
         assert_eq!(report.initial_violations, folds.violations);
         let fresh = definition(&mesh, &control, &param);
@@ -300,7 +314,9 @@ fn real_scan(name: &str, targets: &[usize], reachable: &[bool], fold_once: f64) 
         let t = topology(&control);
         assert_eq!(t.genus, topology(&mesh).genus, "{name}: genus changed");
         assert_eq!(t.non_manifold_edges, 0);
+        reports.push(report);
     }
+    reports
 }
 
 /// The fold guard's Jacobian, against finite differences of eq 6 itself on random triangles
@@ -360,10 +376,14 @@ fn fold_guard_jacobian_matches_finite_differences() {
 fn fold_guard_makes_the_fold_test_exactly_one() {
     let Some(dir) = crate::mesh::io::test_data_dir() else { return };
     let (mesh, _) = crate::mesh::io::load(&dir.join("nefertiti-lowres.obj")).unwrap();
-    let plain = SimplifyOptions { fold_samples: 100_000, ..options(2000) };
+    let plain = SimplifyOptions { fold_samples: 100_000, fold_guard: None, ..options(2000) };
     let (_, _, r) = injective(&mesh, &plain, None).unwrap();
     assert!(r.target_reached && r.rejected.fold == 0, "{}", brief(&r));
-    assert!(r.check.fold.exactly_once_fraction() < 0.9999, "the unguarded run already holds: {:?}", r.check.fold);
+    assert!(
+        r.check.fold.exactly_once_fraction() < 0.9999,
+        "the unguarded run already holds: {:?}",
+        r.check.fold
+    );
     let guarded = SimplifyOptions { fold_guard: Some(1.0), ..plain };
     let (control, param, r) = injective(&mesh, &guarded, None).unwrap();
     assert!(r.target_reached && r.rejected.fold > 0, "{}", brief(&r));
@@ -375,20 +395,34 @@ fn fold_guard_makes_the_fold_test_exactly_one() {
     assert!(check.violations <= r.initial_violations, "violations {}", check.violations);
 }
 
+/// Without the fold guard the horse reaches the paper's 504; with it (the default) it stops at
+/// 1,000 (measured; it stopped at 1,306 with the band over the whole patch), and the fold test
+/// is exactly once on >= 99.99 % of the control (measured 0.99994; the rest lie on the scan's
+/// own inverted triangles).
 #[test]
-fn horse_to_504_and_one_percent() {
-    real_scan("horse.ply", &[504, 970], &[true, true], 0.995);
+fn horse_to_504_with_and_without_the_fold_guard() {
+    real_scan("horse.ply", None, &[504], &[true], 0.995);
+    for r in real_scan("horse.ply", Some(1.0), &[504], &[false], 0.9999) {
+        assert!(r.triangles <= 1000 && r.rejected.fold > 0, "{}", brief(&r));
+    }
 }
 
 #[test]
 fn bunny_with_holes_to_500_and_one_percent() {
     // Lines from the control near the scan's holes can miss the scan: a lower floor.
-    real_scan("bun_zipper.ply", &[500, 695], &[true, true], 0.99);
+    real_scan("bun_zipper.ply", None, &[500, 695], &[true, true], 0.99);
 }
 
+/// The statue stops above the paper's 84 either way: at 316 without the guard, at 798 with it
+/// (measured; 1,146 with the band over the whole patch).
 #[test]
-fn statue_to_84_is_blocked_and_one_percent_is_reached() {
-    real_scan("nefertiti-lowres.obj", &[84, 700], &[false, true], 0.99);
+fn statue_to_84_is_blocked_with_and_without_the_fold_guard() {
+    for r in real_scan("nefertiti-lowres.obj", None, &[84], &[false], 0.99) {
+        assert!(r.triangles <= 316, "{}", brief(&r));
+    }
+    for r in real_scan("nefertiti-lowres.obj", Some(1.0), &[84], &[false], 0.9999) {
+        assert!(r.triangles <= 800 && r.rejected.fold > 0, "{}", brief(&r));
+    }
 }
 
 /// Issue 20 defect 3: NOT_MANIFOLD was documented, but an octahedron with a fin, one with a

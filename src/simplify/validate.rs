@@ -35,9 +35,6 @@ impl SimplifyOptions {
         ParamOptions { max_abs_d: self.max_abs_d, barycentric_tolerance: self.barycentric_tolerance }
             .validate()?;
         positive("fold_guard", self.fold_guard)?;
-        if self.fold_guard.is_some() && !self.injective {
-            return Err(OptionError::field("fold_guard", " needs the injective mode"));
-        }
         CheckOptions { fold_samples: self.fold_samples, ..Default::default() }.validate()
     }
 

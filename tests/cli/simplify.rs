@@ -40,8 +40,7 @@ fn simplify_json_reaches_the_target_injectively_and_the_param_checks_out() {
     let rejected = v["rejected"].as_object().unwrap();
     let reasons = ["topology", "flip", "quality", "lock", "unmappable", "eq10", "mapped_flip", "fold"];
     assert_eq!(rejected.len(), reasons.len());
-    assert_eq!(rejected["fold"], 0, "the fold guard is off by default");
-    assert_eq!(v["fold_guard"], serde_json::Value::Null);
+    assert_eq!(v["fold_guard"], 1.0, "the fold guard is on by default");
     let total: u64 = reasons.iter().map(|r| rejected[*r].as_u64().unwrap_or_else(|| panic!("{r}"))).sum();
     assert_eq!(v["rejected_total"], total);
     let (tried, applied) = (v["collapses_tried"].as_u64().unwrap(), v["collapses_applied"].as_u64().unwrap());
@@ -102,6 +101,12 @@ fn simplify_json_reaches_the_target_injectively_and_the_param_checks_out() {
         assert!(text.contains(needle), "{needle}: {text}");
     }
     assert!(!text.contains("hausdorff"), "{text}");
+
+    // --no-fold-guard turns the guard off: no collapse is refused for a fold (it overwrites
+    // the files, so it comes last).
+    let off = json(&bin().args(args).args(["--no-fold-guard", "--no-metro", "--json"]).output().unwrap());
+    assert_eq!((off["fold_guard"].is_null(), off["rejected"]["fold"].as_u64()), (true, Some(0)));
+    assert_eq!(off["target_reached"], true);
 }
 
 #[test]
@@ -132,6 +137,7 @@ fn simplify_unconstrained_and_error_limited_runs() {
             .unwrap(),
     );
     assert_eq!(v["injective"], false);
+    assert_eq!(v["fold_guard"], serde_json::Value::Null, "plain QEM guards no map");
     assert!(v["triangles"].as_u64().unwrap() <= 100);
     assert_eq!(v["target_reached"], true);
     // No fold test: the fractions are null, not zero.
@@ -264,6 +270,8 @@ fn simplify_rejects_bad_lock_files_and_missing_options() {
     assert!(err.contains("--fold-guard is -1: must be finite and > 0"), "{err}");
     let err = stderr_of(&bin().args(base).args(["--fold-guard", "1", "--unconstrained"]).output().unwrap());
     assert!(err.contains("--fold-guard needs the injective mode"), "{err}");
+    let err = stderr_of(&bin().args(base).args(["--fold-guard", "1", "--no-fold-guard"]).output().unwrap());
+    assert!(err.contains("'--no-fold-guard' cannot be used with '--fold-guard <K>'"), "{err}");
     assert!(!out.exists(), "nothing is written on an error");
     let help = bin().arg("--help").output().unwrap();
     assert!(String::from_utf8_lossy(&help.stdout).contains("layermesh simplify MESH --faces N"));

@@ -99,8 +99,8 @@ class _LayermeshOperator:
     fold_guard: FloatProperty(
         name="Fold guard",
         description="Also refuse collapses whose normal-volume map folds for |d| up to this factor "
-        "times the largest |d| (1 is a good factor); 0 = off",
-        default=0.0,
+        "times the largest |d| of the scan points around each triangle (default 1); 0 = off",
+        default=1.0,
         min=0.0,
     )
 

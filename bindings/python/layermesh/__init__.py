@@ -550,7 +550,7 @@ def simplify(
     *,
     max_error: float = 0.0,
     max_error_relative: float = 0.0,
-    fold_guard: float = 0.0,
+    fold_guard: Optional[float] = None,
     preserve_boundary: bool = False,
     unconstrained: bool = False,
     metro: bool = True,
@@ -569,7 +569,8 @@ def simplify(
     mesh of `faces` triangles (and/or `max_error`, `max_error_relative`) whose normal-volume
     mapping of `mesh`'s vertices is injective. Returns (control, param, SimplifyReport);
     param is None with param=False. A blocked target is not an error: see
-    report.target_reached and report.stop_reason."""
+    report.target_reached and report.stop_reason. `fold_guard`: None keeps the library's
+    default (on, 1), 0 turns it off."""
     _mesh(mesh, "mesh")
     o = _lib.lm_simplify_options_default()
     if faces < 0:
@@ -577,7 +578,8 @@ def simplify(
     o.target_triangles = int(faces)
     o.max_error = float(max_error)
     o.max_error_relative = float(max_error_relative)
-    o.fold_guard = float(fold_guard)
+    if fold_guard is not None:
+        o.fold_guard = float(fold_guard)
     flags = 0
     if unconstrained:
         flags |= _abi.LM_SIMPLIFY_UNCONSTRAINED

@@ -83,6 +83,25 @@ pub(crate) struct NoMetroArg {
     pub(crate) no_metro: bool,
 }
 
+/// `--fold-guard K` / `--no-fold-guard` of the commands that simplify injectively (`simplify`,
+/// `pipeline`): the guard is on by default (the library's `fold_guard`, 1).
+#[derive(clap::Args)]
+pub(crate) struct FoldGuardArgs {
+    /// The fold guard's reach (> 0; default 1): reject collapses that fold the mapping
+    #[arg(long, value_name = "K", value_parser = number::<f64>)]
+    pub(crate) fold_guard: Option<f64>,
+    /// Turn the fold guard off
+    #[arg(long, conflicts_with = "fold_guard")]
+    pub(crate) no_fold_guard: bool,
+}
+
+impl FoldGuardArgs {
+    /// The guard asked for, over the library's `default`.
+    pub(crate) fn resolve(&self, default: Option<f64>) -> Option<f64> {
+        if self.no_fold_guard { None } else { self.fold_guard.or(default) }
+    }
+}
+
 /// `--picture-size N` of the commands that draw the pipeline's pictures (`pipeline`, `demo`).
 #[derive(clap::Args)]
 pub(crate) struct PictureSizeArg {

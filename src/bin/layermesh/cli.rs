@@ -204,8 +204,8 @@ pub(crate) const COMMAND_HELP: &[(&str, &str, &str)] = &[
         "layermesh simplify MESH --faces N [--max-error E] [--max-error-relative R] -o CONTROL.obj\n\
 [--param OUT.lmp] [--lock-edges FILE] [--lock-vertices FILE]\n\
 [--preserve-boundary] [--unconstrained] [--max-normal-deviation DEG]\n\
-[--min-quality Q] [--max-abs-d X] [--fold-guard K] [--fold-samples N]\n\
-[--no-metro] [--weld] [--threads N] [--json]",
+[--min-quality Q] [--max-abs-d X] [--fold-guard K | --no-fold-guard]\n\
+[--fold-samples N] [--no-metro] [--weld] [--threads N] [--json]",
         "\
     edge-collapse (quadric error) control mesh of MESH whose normal-volume mapping of MESH's \
     vertices stays injective; writes CONTROL (.obj or .ply) and with --param the parameterisation. \
@@ -216,6 +216,8 @@ pub(crate) const COMMAND_HELP: &[(&str, &str, &str)] = &[
     --lock-vertices FILE: one index per line ('#' comments and blank lines allowed). \
     --unconstrained: plain QEM, for comparison. --preserve-boundary keeps open borders; \
     --max-normal-deviation (default 90) and --min-quality (default 0.02) guard flips and slivers. \
+    The fold guard (on; --fold-guard K sets its reach, default 1, --no-fold-guard turns it off) also \
+    refuses collapses that would fold the normal-volume map within the depths the scan uses there. \
     The result is checked (mapped, eq 10, flips, --fold-samples fold test, default 100000) and \
     measured with metro (--no-metro skips it). --weld merges MESH's vertices at identical positions \
     first.",
@@ -278,14 +280,15 @@ pub(crate) const COMMAND_HELP: &[(&str, &str, &str)] = &[
         "pipeline",
         "layermesh pipeline --scan SCAN -o OUTDIR [--template MODEL.glb] [--motion CLIP.bvh|CLIP.glb]\n\
 [--faces N] [--map N] [--map-step REL] [--level L] [--metro-samples N]\n\
-[--fold-samples N] [--fold-guard K] [--joints N] [--picture-size N] [--up x|y|z]\n\
-[--threads N] [--json]\n\
+[--fold-samples N] [--fold-guard K | --no-fold-guard] [--joints N] [--picture-size N]\n\
+[--up x|y|z] [--threads N] [--json]\n\
 layermesh pipeline --views RIG.json --template MODEL.glb -o OUTDIR [--motion CLIP.bvh|CLIP.glb]\n\
 [--displacement] [--resolution N] [--bounds XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX]\n\
 [--threshold T] [--outside keep|carve] [--smooth N] [the options above]",
         "\
     the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). Without --template the \
-    injective simplification makes the control mesh (--faces, default 1000); with a skinned glTF \
+    injective simplification makes the control mesh (--faces, default 1000; with the fold guard \
+    of simplify unless --no-fold-guard); with a skinned glTF \
     template it is aligned, posed by its skeleton and fitted. Then the parameterisation, the \
     displacement map (--map N x N; default 0 chooses N from the scan's sampling; --map-step: the \
     16-bit PNG's quantisation step relative to the diagonal, default 8e-6, 0 for the finest), the \

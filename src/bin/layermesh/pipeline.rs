@@ -10,7 +10,7 @@ use layermesh::pipeline::{
 };
 use serde_json::{Value, json};
 
-use crate::args::{Bar, Choices, CommonArgs, PictureSizeArg, number};
+use crate::args::{Bar, Choices, CommonArgs, FoldGuardArgs, PictureSizeArg, number};
 use crate::hull::{CarveArgs, hull_options};
 
 /// The options `pipeline` and `batch` share.
@@ -40,9 +40,8 @@ pub(crate) struct RunArgs {
     /// Lines of the fold test
     #[arg(long, value_name = "N", value_parser = number::<u64>)]
     pub(crate) fold_samples: Option<u64>,
-    /// The simplification's fold guard (> 0)
-    #[arg(long, value_name = "K", value_parser = number::<f64>)]
-    pub(crate) fold_guard: Option<f64>,
+    #[command(flatten)]
+    pub(crate) guard: FoldGuardArgs,
     /// Joints of the automatic chain without a template (default 6)
     #[arg(long, value_name = "N", value_parser = number::<usize>)]
     pub(crate) joints: Option<usize>,
@@ -105,7 +104,7 @@ pub(crate) fn pipeline_options(args: &RunArgs, mut o: PipelineOptions) -> Result
     o.fold_samples = args.fold_samples.unwrap_or(o.fold_samples);
     o.chain_joints = args.joints.unwrap_or(o.chain_joints);
     o.picture_size = args.pictures.picture_size.unwrap_or(o.picture_size);
-    o.fold_guard = args.fold_guard.or(o.fold_guard);
+    o.fold_guard = args.guard.resolve(o.fold_guard);
     if let Some(up) = args.up.as_deref() {
         o.up = match up {
             "x" => [1.0, 0.0, 0.0],

@@ -12,7 +12,8 @@ use layermesh::param::Param;
 use layermesh::simplify::SimplifyReport;
 
 use crate::args::{
-    Bar, CommonArgs, NoMetroArg, check_mesh_output, check_output_dir, load, number, read_index_file,
+    Bar, CommonArgs, FoldGuardArgs, NoMetroArg, check_mesh_output, check_output_dir, load, number,
+    read_index_file,
 };
 use crate::metro::{metro_json, print_metro_lines};
 use crate::option_flags::{flag, flag_message, message};
@@ -68,9 +69,8 @@ pub(crate) struct SimplifyArgs {
     /// Envelope of the normal-volume mapping (default MESH's bbox diagonal)
     #[arg(long, value_name = "X", value_parser = number::<f64>)]
     pub(crate) max_abs_d: Option<f64>,
-    /// Reject collapses that fold the mapping (K: the guard's reach, > 0)
-    #[arg(long, value_name = "K", value_parser = number::<f64>)]
-    pub(crate) fold_guard: Option<f64>,
+    #[command(flatten)]
+    pub(crate) guard: FoldGuardArgs,
     /// Lines of the final fold test (default 100000; 0 skips it)
     #[arg(long, value_name = "N", value_parser = number::<u64>)]
     pub(crate) fold_samples: Option<u64>,
@@ -141,6 +141,10 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
     if let Some(p) = &args.param {
         check_output_dir("--param", p)?;
     }
+    if args.unconstrained && args.guard.fold_guard.is_some() {
+        // Plain QEM keeps no map to guard; asking for both is a mistake worth naming.
+        return Err("--fold-guard needs the injective mode (leave out --unconstrained)".into());
+    }
     let defaults = SimplifyOptions::default();
     let mut mesh = load(pm)?;
     let file_vertices = mesh.vertex_count();
@@ -170,7 +174,7 @@ pub(crate) fn simplify_cmd(args: &SimplifyArgs) -> Result<(), String> {
         barycentric_tolerance: defaults.barycentric_tolerance,
         metro: if args.measure.no_metro { None } else { Some(MetroOptions::default()) },
         fold_samples: args.fold_samples.unwrap_or(defaults.fold_samples),
-        fold_guard: args.fold_guard,
+        fold_guard: args.guard.resolve(defaults.fold_guard),
     };
     options.validate(&mesh).map_err(|e| option_message(&e, args, &locks, remap.is_some()))?;
     // Duplicate locks lock nothing more; the report counts each lock once.
@@ -238,7 +242,7 @@ fn simplify_json(run: &Run) -> Value {
             "unmappable": rj.unmappable, "eq10": rj.eq10, "mapped_flip": rj.mapped_flip,
             "fold": rj.fold,
         },
-        "fold_guard": options.fold_guard,
+        "fold_guard": options.fold_guard_in_use(),
         "rejected_total": rj.total(),
         "initial_violations": report.initial_violations,
         "max_collapse_error": report.max_collapse_error,
