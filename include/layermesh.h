@@ -1520,7 +1520,7 @@ typedef struct LmPipelineOptions {
    */
   uint32_t num_threads;
   /**
-   * The injective simplification's fold guard (--fold-guard); 0 (default) = off.
+   * The injective simplification's fold guard (--fold-guard): 1 by default, 0 = off.
    */
   double fold_guard;
   /**
@@ -1714,9 +1714,9 @@ typedef struct LmSimplifyOptions {
    * The fold guard (added after the first version; older callers get the default): also
    * refuse a collapse after which the normal-volume map of some patch triangle folds
    * (Jacobian <= 0) for some |d| up to this factor times the largest |d| of the input
-   * vertices mapped into the patch. It makes the consistent fold test exactly one outside the
-   * input's own folds, at the price of a coarser smallest mesh; 1 is a good factor. Finite
-   * and > 0, or 0 (default) = off. Not with LM_SIMPLIFY_UNCONSTRAINED.
+   * vertices mapped into that triangle or a patch triangle sharing a corner with it. It makes
+   * the consistent fold test exactly one on >= 99.99 % of the control, at the price of a coarser smallest mesh on some scans. Finite and > 0
+   * (default 1), or 0 = off. LM_SIMPLIFY_UNCONSTRAINED ignores it.
    */
   double fold_guard;
 } LmSimplifyOptions;

@@ -101,7 +101,7 @@ static void test_defaults_and_layout(void) {
     CHECK(o.locked_edges == NULL && o.locked_edge_count == 0);
     CHECK_EQ_U64(o.num_threads, 0);
     CHECK_EQ_U64(o.reserved0, 0);
-    CHECK(o.fold_guard == 0.0);
+    CHECK(o.fold_guard == 1.0); /* the fold guard is on by default */
     /* Layout: size first, 8-byte fields aligned, pointer-sized fields at the end. */
     CHECK_EQ_U64(offsetof(LmSimplifyOptions, size), 0);
     CHECK_EQ_U64(offsetof(LmSimplifyOptions, flags), 4);
@@ -315,6 +315,7 @@ static void test_optional_outputs_threads_progress(void) {
     /* A caller that knows only the first 16 bytes of the report (a small mesh suffices). */
     CHECK(tiny != NULL);
     o = target_options(8);
+    o.fold_guard = 0.0; /* the guard stops this small mesh above 8 */
     memset(&shortr, 0xAB, sizeof shortr);
     shortr.r.size = 16;
     CHECK_OK(lm_simplify_injective(tiny, &o, NULL, NULL, &c3, NULL, &shortr.r));
@@ -347,6 +348,7 @@ static void test_unconstrained(void) {
     LmSimplifyReport ri, ru;
     CHECK(grid != NULL);
     if (grid == NULL) return;
+    o.fold_guard = 0.0; /* eq 10 and the orientation test alone: the guard stops above 20 here */
     o.flags = LM_SIMPLIFY_NO_METRO;
     o.fold_samples = 0;
     FILL_REPORT(ri);
@@ -430,6 +432,7 @@ static void test_blocked(void) {
     LmSimplifyReport r;
     CHECK(grid != NULL);
     if (grid == NULL) return;
+    o.fold_guard = 0.0;
     o.flags = LM_SIMPLIFY_NO_METRO;
     o.fold_samples = 0;
     FILL_REPORT(r);
@@ -454,10 +457,9 @@ static void test_blocked(void) {
     c = NULL;
     {
         /* A caller of the first version: options and report both end before the fields added
-           later (fold_guard, rejected_fold). The call runs unguarded and leaves the bytes
-           beyond the caller's report size alone. */
+           later (fold_guard, rejected_fold). The call gets the default guard (on, 1), as the
+           guarded run below, and leaves the bytes beyond the caller's report size alone. */
         LmSimplifyReport old_r, g;
-        uint64_t unguarded = r.triangles;
         LmSimplifyOptions old_o = o;
         LmMesh *g_c = NULL;
         old_o.size = (uint32_t)offsetof(LmSimplifyOptions, fold_guard);
@@ -466,7 +468,6 @@ static void test_blocked(void) {
         old_r.size = (uint32_t)offsetof(LmSimplifyReport, rejected_fold);
         CHECK_OK(lm_simplify_injective(grid, &old_o, NULL, NULL, &c, NULL, &old_r));
         CHECK_EQ_U64(old_r.size, offsetof(LmSimplifyReport, rejected_fold));
-        CHECK_EQ_U64(old_r.triangles, unguarded);
         CHECK_EQ_U64(old_r.rejected_fold, 0xABABABABABABABABull);
         lm_mesh_destroy(c);
         c = NULL;
@@ -482,6 +483,7 @@ static void test_blocked(void) {
                                            g.rejected_fold);
         CHECK_EQ_U64(g.violations, 0);
         CHECK(g.mapped_fraction == 1.0);
+        CHECK_EQ_U64(old_r.triangles, g.triangles);
         lm_mesh_destroy(g_c);
     }
     lm_mesh_destroy(grid);
@@ -688,9 +690,17 @@ static void test_bad_arguments(void) {
     o = target_options(TARGET);
     o.fold_guard = -1.0;
     FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->fold_guard is -1: must be finite and > 0, or 0 for off");
+    /* Plain QEM has no map to guard: the default guard is no error there, and refuses nothing. */
     o.fold_guard = 1.0;
-    o.flags = LM_SIMPLIFY_UNCONSTRAINED;
-    FAILS(input, &o, LM_STATUS_INVALID_ARGUMENT, "options->fold_guard needs the injective mode");
+    o.flags = LM_SIMPLIFY_UNCONSTRAINED | LM_SIMPLIFY_NO_METRO;
+    {
+        LmMesh *plain = NULL;
+        LmSimplifyReport pr;
+        FILL_REPORT(pr);
+        CHECK_OK(lm_simplify_injective(input, &o, NULL, NULL, &plain, NULL, &pr));
+        CHECK_EQ_U64(pr.rejected_fold, 0);
+        lm_mesh_destroy(plain);
+    }
 
     /* Ranges of the other options. */
     o = target_options(TARGET);

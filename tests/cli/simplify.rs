@@ -271,7 +271,7 @@ fn simplify_rejects_bad_lock_files_and_missing_options() {
     let err = stderr_of(&bin().args(base).args(["--fold-guard", "1", "--unconstrained"]).output().unwrap());
     assert!(err.contains("--fold-guard needs the injective mode"), "{err}");
     let err = stderr_of(&bin().args(base).args(["--fold-guard", "1", "--no-fold-guard"]).output().unwrap());
-    assert!(err.contains("'--no-fold-guard' cannot be used with '--fold-guard <K>'"), "{err}");
+    assert!(err.contains("the argument '--fold-guard <K>' cannot be used with '--no-fold-guard'"), "{err}");
     assert!(!out.exists(), "nothing is written on an error");
     let help = bin().arg("--help").output().unwrap();
     assert!(String::from_utf8_lossy(&help.stdout).contains("layermesh simplify MESH --faces N"));
