@@ -34,7 +34,7 @@ bpy.ops.wm.obj_import(filepath=path, forward_axis="Y", up_axis="Z")
 src = bpy.context.selected_objects[0]
 scan = lm.Mesh.load(path)
 bpy.context.view_layer.objects.active = src
-bpy.ops.object.layermesh_layered_model(faces=700, level=3, size=1024)
+bpy.ops.object.layermesh_layered_model(faces=700, level=3, size=1024, fold_guard=0.0)  # as measured: unguarded
 lay = bpy.context.active_object
 sub, disp = lay.modifiers
 control = arrays(lay.data)

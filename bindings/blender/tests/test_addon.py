@@ -17,7 +17,8 @@ import numpy as np
 
 T0 = time.time()
 SCAN = "nefertiti-lowres.obj"  # 70,000 triangles, closed
-FACES, LEVEL, SIZE = 700, 3, 1024
+# 800: with the fold guard (on by default) the statue stops at 798 triangles, above 700.
+FACES, LEVEL, SIZE = 800, 3, 1024
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
 

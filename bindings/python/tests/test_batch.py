@@ -13,7 +13,7 @@ import layermesh as lm
 import layermesh.batch
 from conftest import data_dir
 
-OPTS = dict(faces=300, level=1, metro_samples=20_000, fold_samples=10_000, picture_size=64, map_size=256)
+OPTS = dict(faces=700, level=1, metro_samples=20_000, fold_samples=10_000, picture_size=64, map_size=256)
 
 
 @pytest.fixture(scope="module")

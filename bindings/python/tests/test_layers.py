@@ -11,7 +11,8 @@ SIZE = 256
 
 @pytest.fixture(scope="module")
 def c500(small, tmp_path_factory):
-    control = lm.simplify(small, 500, fold_samples=1000, metro=False, param=False)[0]
+    # Without the fold guard (on by default, it stops the small horse at 652).
+    control = lm.simplify(small, 500, fold_guard=0, fold_samples=1000, metro=False, param=False)[0]
     path = tmp_path_factory.mktemp("c500") / "c500.obj"
     control.save(path)
     return control, path

@@ -11,8 +11,8 @@ import layermesh as lm
 from layermesh import _abi, _ffi
 from conftest import ROOT, cli_json
 
-OPTS = dict(faces=300, level=1, metro_samples=20_000, fold_samples=10_000, picture_size=64, map_size=256)
-FLAGS = ["--faces", 300, "--level", 1, "--metro-samples", 20_000, "--fold-samples", 10_000, "--picture-size", 64,
+OPTS = dict(faces=700, level=1, metro_samples=20_000, fold_samples=10_000, picture_size=64, map_size=256)
+FLAGS = ["--faces", 700, "--level", 1, "--metro-samples", 20_000, "--fold-samples", 10_000, "--picture-size", 64,
          "--map", 256]
 
 
@@ -23,7 +23,7 @@ def test_pipeline_equals_cli(small_path, tmp_path):
     ref = cli_json("pipeline", "--scan", small_path, "-o", tmp_path / "cli", *FLAGS)
     assert seen[-1] == 1.0
     assert rep.path == lm._abi.LM_PIPELINE_PATH_NO_TEMPLATE and js["path"] == ref["path"] == "no template"
-    assert rep.control_triangles == 300 and rep.level == 1 and rep.map_size == 256
+    assert rep.control_triangles == 700 and rep.level == 1 and rep.map_size == 256
     assert js["options"] == ref["options"]
     assert js["levels"] == ref["levels"]  # every level's Metro, bit-identical
     assert js["sizes"] == ref["sizes"]

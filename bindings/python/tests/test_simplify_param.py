@@ -6,7 +6,7 @@ import pytest
 import layermesh as lm
 from conftest import cli_json
 
-FACES = 500
+FACES = 700  # the small horse stops at 652 with the fold guard (on by default)
 FOLD = 20_000
 
 
@@ -96,8 +96,10 @@ def test_param_arrays_save_load_rebuild(small, simplified, tmp_path):
 
 def test_simplify_options(small):
     locked = np.array([0, 17, 123], np.int64)
-    c, p, r = lm.simplify(small, 300, locked_vertices=locked, metro=False, fold_samples=0, param=False)
+    # fold_guard=0: without the guard (on by default, it stops the small horse at 652).
+    c, p, r = lm.simplify(small, 300, locked_vertices=locked, fold_guard=0, metro=False, fold_samples=0, param=False)
     assert p is None and r.metro_computed == 0 and r.triangles == 300 and r.fold_samples == 0
+    assert r.rejected_fold == 0
     for i in locked:  # locked vertices survive unmoved
         assert (c.vertices == small.vertices[i]).all(axis=1).any()
     u = lm.simplify(small, 300, unconstrained=True, fold_samples=0, metro=False)[2]
