@@ -5,7 +5,7 @@ times, the ratio, layermesh's peak memory, and its 1-thread time when --threads-
 (with a byte comparison of the two outputs).
 
     bash benches/simplify_vs_peers.sh --runs 1      # once: builds target/peer-bench/simplify_peers
-    python3 benches/simplify_scale.py [--subdivisions 2] [--faces 10000] [--threads-compare]
+    python3 benches/simplify_scale.py [--subdivisions 2] [--faces 10000] [--threads-compare] [--million]
 
 Reference: Successive Self-Parameterization's published 185 s for 1,187,520 -> 10,000 (one
 thread). Scratch files go to target/scale-bench. Takes minutes (about 8 on the development
@@ -86,6 +86,8 @@ def main():
     ap.add_argument("--subdivisions", type=int, default=2)
     ap.add_argument("--faces", type=int, default=10000)
     ap.add_argument("--threads-compare", action="store_true", help="also run layermesh on 1 thread")
+    ap.add_argument("--million", action="store_true",
+                    help="also run the 1 M-triangle test against the definition (simplify::tests::a_million_triangles_to_10000)")
     args = ap.parse_args()
     data = pathlib.Path(os.environ.get("LAYERMESH_DATA", ROOT.parent / "shared" / "data"))
     peers = ROOT / "target" / "peer-bench" / "simplify_peers"
@@ -128,6 +130,11 @@ def main():
         same = c1.read_bytes() == c2.read_bytes()
         print(f"1 thread / 2 threads: {w1 / w2:.2f}x (goal >= 1.6); outputs byte-identical: {same}")
     print("SSP (Liu et al. 2020) published: 1,187,520 -> 10,000 in 185 s, one thread")
+    if args.million:
+        t0 = time.time()
+        subprocess.run(["cargo", "test", "--release", "--lib", "simplify::tests::a_million_triangles_to_10000",
+                        "--", "--ignored", "--nocapture"], cwd=ROOT, check=True)
+        print(f"the 1 M-triangle test against the definition passed in {time.time() - t0:.0f} s")
 
 
 if __name__ == "__main__":

@@ -319,6 +319,32 @@ fn real_scan(
     reports
 }
 
+/// Issue 18: the guarantees on a million triangles, checked against the definition: the demo's
+/// character scanned at about 1 M triangles, to 10,000 with the default options (the fold guard
+/// on). Takes minutes, so it is left out of the suite; `python3 benches/simplify_scale.py
+/// --million` runs it (`cargo test --release --lib simplify::tests::a_million_triangles --
+/// --ignored --nocapture`).
+#[test]
+#[ignore]
+fn a_million_triangles_to_10000() {
+    let (mesh, _) = crate::demo::scan(1_000_000).unwrap();
+    assert!(mesh.triangle_count() > 900_000, "{}", mesh.triangle_count());
+    let start = std::time::Instant::now();
+    let o = SimplifyOptions { fold_samples: 100_000, ..options(10_000) };
+    let (control, param, r) = injective(&mesh, &o, None).unwrap();
+    eprintln!("{} in {:.1} s (fold test {:?})", brief(&r), start.elapsed().as_secs_f64(), r.check.fold);
+    assert!(r.target_reached, "{}", brief(&r));
+    let fresh = definition(&mesh, &control, &param);
+    let check = fresh.check(&mesh, &CheckOptions::default(), None).unwrap();
+    assert_eq!(fresh.report().outside, 0);
+    let own = Param::build(&mesh, &mesh, &ParamOptions::default(), None).unwrap().0;
+    let folds = own.check(&mesh, &CheckOptions { fold_samples: 0, ..Default::default() }, None).unwrap();
+    let bad = check.triangles_with(0xff);
+    assert!(bad.iter().all(|&t| folds.flags[t as usize] != 0), "violations beyond the scan's own folds");
+    assert!(check.fold.exactly_once_fraction() >= 0.9999, "{:?}", check.fold);
+    assert_eq!(topology(&control).genus, topology(&mesh).genus);
+}
+
 /// The fold guard's Jacobian, against finite differences of eq 6 itself on random triangles
 /// with random unit normals: its corner quadratics give the minimum over the triangle.
 #[test]
