@@ -5,7 +5,9 @@
 use glam::DVec3;
 
 use super::Mesh;
-use crate::numeric::{UnionFind, edge_key};
+use rayon::prelude::*;
+
+use crate::numeric::UnionFind;
 
 /// Per connected component (vertices connected through triangles).
 #[derive(Clone, Debug, PartialEq)]
@@ -72,32 +74,62 @@ struct EdgeTable {
     offsets: Vec<usize>,
     /// (triangle, forward) where forward = the triangle goes lo -> hi.
     uses: Vec<(u32, bool)>,
+    /// The edge of each triangle side: `side_edge[3 t + k]` is side k of triangle t, from
+    /// corner k to corner k + 1 (mod 3).
+    side_edge: Vec<usize>,
+    vertex_count: usize,
 }
 
 impl EdgeTable {
-    fn new(triangles: &[[u32; 3]]) -> Self {
-        let mut half: Vec<(u32, u32, u32, bool)> = Vec::with_capacity(triangles.len() * 3);
+    /// In linear time: the sides are bucketed by their smaller vertex (a counting sort) and
+    /// each bucket sorted by (larger vertex, triangle), which is the order of sorting all
+    /// sides by (lo, hi, triangle). Buckets are sorted in parallel; the result does not
+    /// depend on the thread count.
+    fn new(triangles: &[[u32; 3]], vertex_count: usize) -> Self {
+        let lo_hi = |tri: &[u32; 3], k: usize| {
+            let (a, b) = (tri[k], tri[(k + 1) % 3]);
+            (a.min(b), a.max(b))
+        };
+        let mut start = vec![0usize; vertex_count + 1];
+        for tri in triangles {
+            for k in 0..3 {
+                start[lo_hi(tri, k).0 as usize + 1] += 1;
+            }
+        }
+        for v in 0..vertex_count {
+            start[v + 1] += start[v];
+        }
+        // Per side: (hi << 32 | triangle, corner k), placed in its lo bucket.
+        let mut sides: Vec<(u64, u8)> = vec![(0, 0); triangles.len() * 3];
+        let mut fill = start.clone();
         for (t, tri) in triangles.iter().enumerate() {
             for k in 0..3 {
-                let (a, b) = (tri[k], tri[(k + 1) % 3]);
-                half.push((a.min(b), a.max(b), t as u32, a < b));
+                let (lo, hi) = lo_hi(tri, k);
+                sides[fill[lo as usize]] = ((u64::from(hi) << 32) | t as u64, k as u8);
+                fill[lo as usize] += 1;
             }
         }
-        half.sort_unstable();
+        drop(fill);
+        sort_buckets(&mut sides, &start);
         let mut keys = Vec::new();
-        let mut offsets = vec![0];
-        let mut uses = Vec::with_capacity(half.len());
-        for (i, h) in half.iter().enumerate() {
-            if i > 0 && (half[i - 1].0, half[i - 1].1) != (h.0, h.1) {
-                offsets.push(uses.len());
+        let mut offsets = Vec::new();
+        let mut uses = Vec::with_capacity(sides.len());
+        let mut side_edge = vec![0usize; sides.len()];
+        for lo in 0..vertex_count {
+            let mut last_hi = None;
+            for &(key, k) in &sides[start[lo]..start[lo + 1]] {
+                let (hi, t) = ((key >> 32) as u32, key as u32);
+                if last_hi != Some(hi) {
+                    offsets.push(uses.len());
+                    keys.push((lo as u32, hi));
+                    last_hi = Some(hi);
+                }
+                uses.push((t, triangles[t as usize][k as usize] == lo as u32));
+                side_edge[3 * t as usize + k as usize] = keys.len() - 1;
             }
-            if i == 0 || (half[i - 1].0, half[i - 1].1) != (h.0, h.1) {
-                keys.push((h.0, h.1));
-            }
-            uses.push((h.2, h.3));
         }
         offsets.push(uses.len());
-        EdgeTable { keys, offsets, uses }
+        EdgeTable { keys, offsets, uses, side_edge, vertex_count }
     }
     fn len(&self) -> usize {
         self.keys.len()
@@ -105,10 +137,32 @@ impl EdgeTable {
     fn uses(&self, e: usize) -> &[(u32, bool)] {
         &self.uses[self.offsets[e]..self.offsets[e + 1]]
     }
-    fn find(&self, a: u32, b: u32) -> usize {
-        let key = edge_key(a, b);
-        self.keys.binary_search(&key).expect("edge of a mesh triangle is in the table")
+    /// The edge of side k of triangle t (corner k to corner k + 1).
+    fn side(&self, t: u32, k: usize) -> usize {
+        self.side_edge[3 * t as usize + k]
     }
+}
+
+/// Sorts each bucket `items[start[v]..start[v + 1]]` by its key (keys are distinct within a
+/// bucket, so the result is unique), in parallel over ranges of buckets.
+fn sort_buckets(items: &mut [(u64, u8)], start: &[usize]) {
+    let buckets = start.len() - 1;
+    let parts = 64.min(buckets.max(1));
+    let mut slices = Vec::with_capacity(parts);
+    let mut rest = items;
+    let mut done = 0;
+    for p in 1..=parts {
+        let (lo, hi) = (start[buckets * (p - 1) / parts], start[buckets * p / parts]);
+        let (head, tail) = rest.split_at_mut(hi - done);
+        slices.push((head, buckets * (p - 1) / parts, buckets * p / parts, lo));
+        rest = tail;
+        done = hi;
+    }
+    slices.into_par_iter().for_each(|(slice, first, last, base)| {
+        for v in first..last {
+            slice[start[v] - base..start[v + 1] - base].sort_unstable_by_key(|s| s.0);
+        }
+    });
 }
 
 /// The triangles incident to each vertex (CSR).
@@ -139,11 +193,14 @@ impl Incidence {
             i
         };
         for (i, &f) in faces.iter().enumerate() {
-            for &w in &tris[f as usize] {
+            let tri = &tris[f as usize];
+            for (k, &w) in tri.iter().enumerate() {
                 if w as usize == v {
                     continue;
                 }
-                let uses = edges.uses(edges.find(v as u32, w));
+                // The side joining v and w: side k starts at w and side k - 1 ends there.
+                let side = if tri[(k + 1) % 3] as usize == v { k } else { (k + 2) % 3 };
+                let uses = edges.uses(edges.side(f, side));
                 if uses.len() != 2 {
                     continue;
                 }
@@ -189,7 +246,7 @@ impl std::fmt::Display for NonManifold {
 /// None. The same definitions as [`topology`]'s counts.
 pub fn first_non_manifold(mesh: &Mesh) -> Option<NonManifold> {
     let tris = mesh.triangles();
-    let edges = EdgeTable::new(tris);
+    let edges = EdgeTable::new(tris, mesh.vertex_count());
     for e in 0..edges.len() {
         let uses = edges.uses(e);
         if uses.len() > 2 {
@@ -210,7 +267,7 @@ pub fn first_non_manifold(mesh: &Mesh) -> Option<NonManifold> {
 pub fn topology(mesh: &Mesh) -> TopologyReport {
     let tris = mesh.triangles();
     let nv = mesh.vertex_count();
-    let edges = EdgeTable::new(tris);
+    let edges = EdgeTable::new(tris, nv);
 
     let mut referenced = vec![false; nv];
     for tri in tris {
@@ -220,14 +277,35 @@ pub fn topology(mesh: &Mesh) -> TopologyReport {
     }
     let (comp_vertex, mut summaries) = components(tris, &referenced);
     let edge_classes = classify_edges(&edges, &comp_vertex, &mut summaries);
-    let non_manifold_vertices = non_manifold_vertices(tris, &edges, &comp_vertex, &mut summaries);
-    mark_non_orientable(tris, &edges, &comp_vertex, &mut summaries);
-    let genus = component_genera(&mut summaries);
-
     let (bbox_min, bbox_max) = mesh.bbox();
     let diagonal = (bbox_max - bbox_min).length();
-    let (area, zero_area_triangles) = area_and_zero_area_triangles(mesh, diagonal);
-    let duplicate_triangles = duplicate_triangles(tris);
+    // Independent passes side by side (the orientation walk is sequential); each gives the
+    // same result whatever the thread count, applied below in a fixed order.
+    let ((non_orientable, (area, zero_area_triangles)), (duplicate_triangles, non_manifold)) = rayon::join(
+        || {
+            rayon::join(
+                || {
+                    // With every manifold edge traversed both ways, no flip is wanted anywhere and
+                    // the walk could find no contradiction.
+                    if edge_classes.inconsistent_edges == 0 {
+                        vec![false; summaries.len()]
+                    } else {
+                        non_orientable_components(tris, &edges, &comp_vertex, summaries.len())
+                    }
+                },
+                || area_and_zero_area_triangles(mesh, diagonal),
+            )
+        },
+        || rayon::join(|| duplicate_triangles(tris, &edges), || non_manifold_vertices(tris, &edges)),
+    );
+    for &v in &non_manifold {
+        summaries[comp_vertex[v as usize] as usize].manifold = false;
+    }
+    let non_manifold_vertices = non_manifold.len();
+    for (s, bad) in summaries.iter_mut().zip(non_orientable) {
+        s.orientable &= !bad;
+    }
+    let genus = component_genera(&mut summaries);
 
     let referenced_count = referenced.iter().filter(|&&r| r).count();
     TopologyReport {
@@ -354,34 +432,29 @@ fn classify_edges(edges: &EdgeTable, comp_vertex: &[u32], summaries: &mut [Compo
     EdgeClasses { boundary_edges, non_manifold_edges, inconsistent_edges, boundary_loops }
 }
 
-/// Vertex fans: incident triangles joined through manifold edges at that vertex. A vertex
-/// with more than one fan is non-manifold (and so is its component).
-fn non_manifold_vertices(
-    tris: &[[u32; 3]],
-    edges: &EdgeTable,
-    comp_vertex: &[u32],
-    summaries: &mut [ComponentSummary],
-) -> usize {
-    let nv = comp_vertex.len();
+/// Vertex fans: incident triangles joined through manifold edges at that vertex. The vertices
+/// with more than one fan (non-manifold ones), ascending.
+fn non_manifold_vertices(tris: &[[u32; 3]], edges: &EdgeTable) -> Vec<u32> {
+    let nv = edges.vertex_count;
     let incidence = Incidence::new(tris, nv);
-    let mut non_manifold_vertices = 0;
-    let mut local: Vec<u32> = Vec::new();
-    for v in 0..nv {
-        if incidence.fans(v, tris, edges, &mut local) > 1 {
-            non_manifold_vertices += 1;
-            summaries[comp_vertex[v] as usize].manifold = false;
-        }
-    }
-    non_manifold_vertices
+    // Per vertex in parallel; the list comes out in vertex order.
+    (0..nv as u32)
+        .into_par_iter()
+        .with_min_len(4096)
+        .map_init(Vec::new, |local, v| (incidence.fans(v as usize, tris, edges, local) > 1).then_some(v))
+        .flatten_iter()
+        .collect()
 }
 
 /// Orientability: propagate a flip bit across manifold edges; a contradiction means none.
-fn mark_non_orientable(
+/// The components (by index) that cannot be oriented.
+fn non_orientable_components(
     tris: &[[u32; 3]],
     edges: &EdgeTable,
     comp_vertex: &[u32],
-    summaries: &mut [ComponentSummary],
-) {
+    components: usize,
+) -> Vec<bool> {
+    let mut bad = vec![false; components];
     let mut flip: Vec<i8> = vec![-1; tris.len()];
     let mut stack = Vec::new();
     for seed in 0..tris.len() {
@@ -393,7 +466,7 @@ fn mark_non_orientable(
         while let Some(f) = stack.pop() {
             let tri = tris[f as usize];
             for k in 0..3 {
-                let e = edges.find(tri[k], tri[(k + 1) % 3]);
+                let e = edges.side(f, k);
                 let uses = edges.uses(e);
                 if uses.len() != 2 {
                     continue;
@@ -406,11 +479,12 @@ fn mark_non_orientable(
                     flip[o] = want;
                     stack.push(other.0);
                 } else if flip[o] != want {
-                    summaries[comp_vertex[tri[0] as usize] as usize].orientable = false;
+                    bad[comp_vertex[tri[0] as usize] as usize] = true;
                 }
             }
         }
     }
+    bad
 }
 
 /// Each component's Euler characteristic and, when it is an orientable manifold, its genus
@@ -447,18 +521,23 @@ fn area_and_zero_area_triangles(mesh: &Mesh, diagonal: f64) -> (f64, usize) {
     (area, zero_area_triangles)
 }
 
-/// Triangles with the same three vertices as an earlier one, in any order.
-fn duplicate_triangles(tris: &[[u32; 3]]) -> usize {
-    let mut sorted: Vec<[u32; 3]> = tris
-        .iter()
-        .map(|t| {
-            let mut s = *t;
-            s.sort_unstable();
-            s
+/// Triangles with the same three vertices as an earlier one, in any order. Such a copy shares
+/// its sides with the earlier triangle, so only the other users of its first side are looked
+/// at.
+fn duplicate_triangles(tris: &[[u32; 3]], edges: &EdgeTable) -> usize {
+    let sorted = |t: &[u32; 3]| {
+        let mut s = *t;
+        s.sort_unstable();
+        s
+    };
+    (0..tris.len() as u32)
+        .into_par_iter()
+        .with_min_len(4096)
+        .filter(|&t| {
+            let me = sorted(&tris[t as usize]);
+            edges.uses(edges.side(t, 0)).iter().any(|&(u, _)| u < t && sorted(&tris[u as usize]) == me)
         })
-        .collect();
-    sorted.sort_unstable();
-    sorted.windows(2).filter(|w| w[0] == w[1]).count()
+        .count()
 }
 
 /// Per vertex, the triangles around it (CSR: `start[v]..start[v + 1]` indexes `ids`).
