@@ -17,6 +17,7 @@ use obvhs::BvhBuildParams;
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::Bvh2;
 use obvhs::bvh2::builder::build_bvh2;
+use rayon::prelude::*;
 
 use crate::mesh::Mesh;
 
@@ -160,8 +161,19 @@ pub struct TriangleBvh {
 }
 
 impl TriangleBvh {
+    /// [`TriangleBvh::new`] over the mesh's triangles, without the intermediate copy of them
+    /// (the same tree: a box of f32 corners is exact in f32).
     pub fn from_mesh(mesh: &Mesh) -> TriangleBvh {
-        Self::new((0..mesh.triangle_count()).map(|t| mesh.triangle_f64(t)).collect())
+        let p = mesh.positions();
+        let boxes: Vec<Aabb> = mesh
+            .triangles()
+            .par_iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|v| p[v as usize]);
+                Aabb { min: a.min(b).min(c).into(), max: a.max(b).max(c).into() }
+            })
+            .collect();
+        Self::from_boxes(&boxes, |id| mesh.triangle_f64(id as usize))
     }
 
     /// Builds over triangles given by their corners; ids are indices into `triangles`.
@@ -170,9 +182,13 @@ impl TriangleBvh {
             .iter()
             .map(|t| outward_box(t[0].min(t[1]).min(t[2]), t[0].max(t[1]).max(t[2])))
             .collect();
-        let bvh = build(&boxes);
+        Self::from_boxes(&boxes, |id| triangles[id as usize])
+    }
+
+    fn from_boxes(boxes: &[Aabb], corners: impl Fn(u32) -> [DVec3; 3] + Sync) -> TriangleBvh {
+        let bvh = build(boxes);
         let slot_ids = bvh.primitive_indices.clone();
-        let slot_triangles = slot_ids.iter().map(|&i| triangles[i as usize]).collect();
+        let slot_triangles = slot_ids.par_iter().map(|&i| corners(i)).collect();
         let mut id_slots = vec![0u32; slot_ids.len()];
         for (slot, &id) in slot_ids.iter().enumerate() {
             id_slots[id as usize] = slot as u32;
