@@ -59,7 +59,8 @@ fn parse_args(raw: &[String]) -> Args {
     let mut it = raw.iter();
     while let Some(flag) = it.next() {
         let mut value = || it.next().unwrap_or_else(|| usage(&format!("{flag} needs a value")));
-        let number = |v: &String| v.parse::<usize>().unwrap_or_else(|_| usage(&format!("{flag} needs a number")));
+        let number =
+            |v: &String| v.parse::<usize>().unwrap_or_else(|_| usage(&format!("{flag} needs a number")));
         match flag.as_str() {
             "--level" => a.level = number(value()) as u32,
             "--runs" => a.runs = number(value()).max(1),
@@ -177,7 +178,9 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// One child run: wall seconds, peak RSS in bytes, stdout.
+/// One child run: wall seconds, peak RSS in bytes, stdout. The child is reaped by wait4 (for
+/// its rusage), which clippy cannot see.
+#[allow(clippy::zombie_processes)]
 fn run(cmd: &mut Command) -> (f64, f64, String) {
     let start = Instant::now();
     let child = cmd.stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().expect("spawn");
@@ -253,8 +256,14 @@ fn main() {
 
     let mut steps = Vec::new();
     let mut measure = |name: &'static str, goal_seconds: f64, make: &dyn Fn() -> Command, inner: bool| {
-        let mut step =
-            Step { name, goal_seconds, seconds: Vec::new(), wall: Vec::new(), peak_rss: 0.0, note: String::new() };
+        let mut step = Step {
+            name,
+            goal_seconds,
+            seconds: Vec::new(),
+            wall: Vec::new(),
+            peak_rss: 0.0,
+            note: String::new(),
+        };
         for _ in 0..args.runs {
             let (wall, rss, out) = run(&mut make());
             step.wall.push(wall);
@@ -336,7 +345,9 @@ fn main() {
             if pass { "yes" } else { "NO" }
         );
     }
-    println!("(goal: every step's peak RSS <= 4 GB as well; `wall s` is the whole process's median wall time)");
+    println!(
+        "(goal: every step's peak RSS <= 4 GB as well; `wall s` is the whole process's median wall time)"
+    );
     if let Some(m) = steps.iter().find(|s| s.name == "metro") {
         println!("metro: {}", m.note);
     }
@@ -358,7 +369,8 @@ fn trimesh_load(path: &Path, runs: usize) -> Option<f64> {
                   print(time.perf_counter() - t, len(m.faces))\n";
     let mut times = Vec::new();
     for _ in 0..runs {
-        let out = Command::new("python3").arg("-c").arg(script).arg(path).stderr(Stdio::null()).output().ok()?;
+        let out =
+            Command::new("python3").arg("-c").arg(script).arg(path).stderr(Stdio::null()).output().ok()?;
         if !out.status.success() {
             println!("trimesh: not importable, skipped");
             return None;

@@ -47,6 +47,15 @@
 
 
 /**
+ * The most face (and edge) samples per direction that the default takes: Metro's 10 per
+ * triangle of the larger mesh up to 100,000 triangles, this many above (counts given in the
+ * options are used as they are). On the 5.2 M-triangle mesh of `benches/scale` the capped
+ * figures differ from those of 10 per triangle by the amounts docs/metro.md gives; every
+ * vertex is still sampled.
+ */
+#define DEFAULT_SAMPLE_CAP 1000000
+
+/**
  * Bake mask bit (lm_displacement_bake, lm_displacement_bake_faces): the sample is owned by a
  * control triangle, i.e. baked: every chart and gutter texel, every per-face sample. A mask of
  * 0 is an empty texel (value 0).
@@ -247,6 +256,13 @@
  * Largest face_samples or edge_samples accepted.
  */
 #define LM_METRO_MAX_SAMPLES 1099511627776
+
+/**
+ * The most face (and edge) samples per direction that a default count (0) takes: 10 per
+ * triangle of the larger mesh up to 100,000 triangles, this many above. A count given is
+ * used as it is.
+ */
+#define LM_METRO_DEFAULT_SAMPLE_CAP 1000000
 
 /**
  * Largest thread count accepted.
@@ -729,7 +745,8 @@ typedef struct LmFitOptions {
   double gradient_step;
   /**
    * Face samples per direction of the report's Metro error; default 50000; 0 = Metro's
-   * default (10 x the larger triangle count). At most LM_METRO_MAX_SAMPLES. The vertices
+   * default (10 x the larger triangle count, at most LM_METRO_DEFAULT_SAMPLE_CAP). At most
+   * LM_METRO_MAX_SAMPLES. The vertices
    * are sampled too. Ignored with LM_FIT_NO_METRO.
    */
   uint64_t metro_face_samples;
@@ -1234,8 +1251,8 @@ typedef struct LmMetroOptions {
    */
   uint32_t flags;
   /**
-   * Face samples per direction; 0 = 10 x the larger triangle count (Metro's default).
-   * At most LM_METRO_MAX_SAMPLES.
+   * Face samples per direction; 0 = 10 x the larger triangle count (Metro's default), at
+   * most LM_METRO_DEFAULT_SAMPLE_CAP. At most LM_METRO_MAX_SAMPLES.
    */
   uint64_t face_samples;
   /**
@@ -1683,8 +1700,8 @@ typedef struct LmSimplifyOptions {
   uint64_t fold_samples;
   /**
    * Face samples per direction of the report's Metro error; 0 (default) = 10 x the larger
-   * triangle count (Metro's default; vertices and edges are sampled too, as lm_metro's
-   * defaults). At most LM_METRO_MAX_SAMPLES. Ignored with LM_SIMPLIFY_NO_METRO.
+   * triangle count (Metro's default, at most LM_METRO_DEFAULT_SAMPLE_CAP; vertices and
+   * edges are sampled too, as lm_metro's defaults). At most LM_METRO_MAX_SAMPLES. Ignored with LM_SIMPLIFY_NO_METRO.
    */
   uint64_t metro_face_samples;
   /**
@@ -2676,7 +2693,7 @@ LmStatus lm_mesh_create_typed(const void *positions,
 
 /**
  * Default options: vertex, edge and face sampling (10 face and 10 edge samples per triangle
- * of the larger mesh), first-mesh diagonal, all cores, no progress.
+ * of the larger mesh, each at most LM_METRO_DEFAULT_SAMPLE_CAP), first-mesh diagonal, all cores, no progress.
  */
 struct LmMetroOptions lm_metro_options_default(void);
 

@@ -41,7 +41,8 @@ pub enum DiagonalMode {
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct MetroOptions {
-    /// Area samples per direction; None = 10 x the larger triangle count (Metro's default).
+    /// Area samples per direction; None = 10 x the larger triangle count (Metro's default),
+    /// at most [`DEFAULT_SAMPLE_CAP`].
     pub face_samples: Option<u64>,
     /// Samples over edges per direction; None = as many as face samples (as Metro's default
     /// face count when face sampling is off), 0 = none.
@@ -95,16 +96,26 @@ pub fn metro(
     progress: Option<&dyn Progress>,
 ) -> Result<MetroReport> {
     let (face_samples, edge_samples) =
-        sample_counts(options, 10 * a.triangle_count().max(b.triangle_count()) as u64)?;
-    let plan_a = SamplePlan::new(a, face_samples, edge_samples, options);
-    let plan_b = SamplePlan::new(b, face_samples, edge_samples, options);
+        sample_counts(options, default_samples(a.triangle_count().max(b.triangle_count())))?;
+    let no_samples = || Error::InvalidArgument("no samples: enable vertex, edge or face sampling".into());
+    if !options.sample_vertices && face_samples == 0 && edge_samples == 0 {
+        return Err(no_samples());
+    }
+    // The sample plans and the two trees side by side (each the same whatever the threads).
+    let ((plan_a, plan_b), (bvh_a, bvh_b)) = rayon::join(
+        || {
+            rayon::join(
+                || SamplePlan::new(a, face_samples, edge_samples, options),
+                || SamplePlan::new(b, face_samples, edge_samples, options),
+            )
+        },
+        || rayon::join(|| TriangleBvh::from_mesh(a), || TriangleBvh::from_mesh(b)),
+    );
     let total = plan_a.total() + plan_b.total();
     if total == 0 {
-        return Err(Error::InvalidArgument("no samples: enable vertex, edge or face sampling".into()));
+        return Err(no_samples());
     }
     let tracker = Tracker::new(progress, total);
-    let bvh_a = TriangleBvh::from_mesh(a);
-    let bvh_b = TriangleBvh::from_mesh(b);
     let forward = plan_a.measure(a, &bvh_b, &tracker)?;
     let backward = plan_b.measure(b, &bvh_a, &tracker)?;
     tracker.finish()?;
@@ -119,6 +130,12 @@ pub fn metro(
         }
     };
     Ok(MetroReport { forward, backward, hausdorff: forward.max.max(backward.max), diagonal })
+}
+
+/// The default face sample count per direction for meshes of at most `triangles` triangles
+/// each: Metro's 10 per triangle, at most [`DEFAULT_SAMPLE_CAP`].
+pub fn default_samples(triangles: usize) -> u64 {
+    (10 * triangles as u64).min(DEFAULT_SAMPLE_CAP)
 }
 
 /// Face and edge samples per direction: the options' counts, else `default_samples` faces and
@@ -166,7 +183,7 @@ pub fn metro_points(
     if points.is_empty() || tree.len() != points.len() {
         return Err(Error::InvalidArgument("metro_points needs a non-empty point set and its tree".into()));
     }
-    let (face_samples, edge_samples) = sample_counts(options, 10 * a.triangle_count() as u64)?;
+    let (face_samples, edge_samples) = sample_counts(options, default_samples(a.triangle_count()))?;
     let plan = SamplePlan::new(a, face_samples, edge_samples, options);
     if plan.total() == 0 {
         return Err(Error::InvalidArgument("no samples: enable vertex, edge or face sampling".into()));
@@ -213,6 +230,13 @@ pub fn one_sided(
 /// Largest face or edge sample count per direction (keeps every count exact in f64 and u64).
 pub const MAX_SAMPLES: u64 = 1 << 40;
 
+/// The most face (and edge) samples per direction that the default takes: Metro's 10 per
+/// triangle of the larger mesh up to 100,000 triangles, this many above (counts given in the
+/// options are used as they are). On the 5.2 M-triangle mesh of `benches/scale` the capped
+/// figures differ from those of 10 per triangle by the amounts docs/metro.md gives; every
+/// vertex is still sampled.
+pub const DEFAULT_SAMPLE_CAP: u64 = 1_000_000;
+
 /// Samples per chunk: the unit of parallel work, of progress and of the ordered reduction.
 const CHUNK: u64 = 4096;
 
@@ -245,14 +269,7 @@ impl SamplePlan {
             Vec::new()
         };
         let (edges, edge_prefix) = if edge_samples > 0 {
-            let mut edges: Vec<[u32; 2]> = mesh
-                .triangles()
-                .iter()
-                .flat_map(|t| [[t[0], t[1]], [t[1], t[2]], [t[2], t[0]]])
-                .map(|[a, b]| [a.min(b), a.max(b)])
-                .collect();
-            edges.sort_unstable();
-            edges.dedup();
+            let edges = crate::numeric::unique_edges(mesh.triangles(), mesh.vertex_count());
             let lengths = edges.iter().map(|e| mesh.position_f64(e[0]).distance(mesh.position_f64(e[1])));
             let prefix = allocate(lengths, edge_samples, unit(splitmix(seed ^ 1)));
             (edges, prefix)
@@ -330,11 +347,17 @@ fn distance_stats(
             .map(|c| {
                 tracker.check()?;
                 let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(total));
+                // Measured in space-filling-curve order, so that each query's hint (the previous
+                // answer) is near it, and reduced in index order: a distance does not depend on
+                // its hint, so the figures are those of measuring in index order.
+                let points: Vec<DVec3> = (lo..hi).map(&point).collect();
+                let mut distances = vec![0.0f64; points.len()];
                 let mut hint = None;
+                for j in curve_order(&points) {
+                    distances[j as usize] = distance(points[j as usize], &mut hint);
+                }
                 let (mut max, mut at, mut sum, mut sum2) = (-1.0f64, DVec3::ZERO, 0.0f64, 0.0f64);
-                for i in lo..hi {
-                    let p = point(i);
-                    let d = distance(p, &mut hint);
+                for (&p, &d) in points.iter().zip(&distances) {
                     if d > max {
                         max = d;
                         at = p;
@@ -359,6 +382,34 @@ fn distance_stats(
     }
     let n = total.max(1) as f64;
     Ok(DistanceStats { max, mean: sum / n, rms: (sum2 / n).sqrt(), samples: total, max_at: at })
+}
+
+/// The indices of `points` in Morton order of their position in the points' bounding box
+/// (10 bits per axis), ties by index.
+fn curve_order(points: &[DVec3]) -> Vec<u32> {
+    let (lo, hi) =
+        points.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(l, h), &p| (l.min(p), h.max(p)));
+    let scale = 1023.0 / (hi - lo).max(DVec3::splat(f64::MIN_POSITIVE));
+    // Spreads the low 10 bits of x to every third bit.
+    let spread = |x: u64| {
+        let mut x = x & 0x3ff;
+        x = (x | (x << 16)) & 0x0300_00ff;
+        x = (x | (x << 8)) & 0x0300_f00f;
+        x = (x | (x << 4)) & 0x030c_30c3;
+        (x | (x << 2)) & 0x0924_9249
+    };
+    let mut keyed: Vec<(u64, u32)> = points
+        .iter()
+        .enumerate()
+        .map(|(j, &p)| {
+            // Non-finite coordinates (not expected) land at 0 and only cost speed.
+            let q = ((p - lo) * scale).clamp(DVec3::ZERO, DVec3::splat(1023.0));
+            let key = spread(q.x as u64) | (spread(q.y as u64) << 1) | (spread(q.z as u64) << 2);
+            (key, j as u32)
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, j)| j).collect()
 }
 
 #[cfg(test)]
@@ -389,6 +440,29 @@ pub(crate) mod tests {
         let bound = (0.25f64 * 0.25 + 2.0 * (0.5 * step) * (0.5 * step)).sqrt();
         assert!(r.forward.mean >= 0.25 - 1e-7 && r.forward.max <= bound + 1e-7, "{:?}", r.forward);
         assert!(metro_points(&a, &[], &PointTree::new(&[]), &options, None).is_err());
+    }
+
+    #[test]
+    fn the_default_sample_count_is_capped_and_a_given_count_is_not() {
+        assert_eq!(default_samples(1_000), 10_000);
+        assert_eq!(default_samples(100_000), DEFAULT_SAMPLE_CAP);
+        assert_eq!(default_samples(5_000_000), DEFAULT_SAMPLE_CAP);
+        let given = MetroOptions { face_samples: Some(3 * DEFAULT_SAMPLE_CAP), ..Default::default() };
+        let big = default_samples(5_000_000);
+        assert_eq!(sample_counts(&given, big).unwrap(), (3 * DEFAULT_SAMPLE_CAP, 3 * DEFAULT_SAMPLE_CAP));
+        assert_eq!(
+            sample_counts(&MetroOptions::default(), big).unwrap(),
+            (DEFAULT_SAMPLE_CAP, DEFAULT_SAMPLE_CAP)
+        );
+    }
+
+    #[test]
+    fn the_curve_order_is_a_permutation() {
+        let points: Vec<DVec3> =
+            (0..1000).map(|i| DVec3::new((i * 7 % 31) as f64, (i % 13) as f64, 0.5)).collect();
+        let mut order = curve_order(&points);
+        order.sort_unstable();
+        assert_eq!(order, (0..1000).collect::<Vec<u32>>());
     }
 
     #[test]

@@ -122,7 +122,8 @@ pub struct LmFitOptions {
     /// Gradient descent: step length, in (0, 1] (1 = to the targets' mean); default 0.5.
     pub gradient_step: f64,
     /// Face samples per direction of the report's Metro error; default 50000; 0 = Metro's
-    /// default (10 x the larger triangle count). At most LM_METRO_MAX_SAMPLES. The vertices
+    /// default (10 x the larger triangle count, at most LM_METRO_DEFAULT_SAMPLE_CAP). At most
+    /// LM_METRO_MAX_SAMPLES. The vertices
     /// are sampled too. Ignored with LM_FIT_NO_METRO.
     pub metro_face_samples: u64,
     /// Edge samples per direction of the report's Metro error; default 50000; 0 = as many as

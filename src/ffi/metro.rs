@@ -31,6 +31,12 @@ pub const LM_METRO_DIAGONAL_METRO: u32 = 1;
 pub const LM_METRO_MAX_SAMPLES: u64 = 1_099_511_627_776; // 2^40
 const _: () = assert!(LM_METRO_MAX_SAMPLES == crate::metro::MAX_SAMPLES);
 
+/// The most face (and edge) samples per direction that a default count (0) takes: 10 per
+/// triangle of the larger mesh up to 100,000 triangles, this many above. A count given is
+/// used as it is.
+pub const LM_METRO_DEFAULT_SAMPLE_CAP: u64 = 1_000_000;
+const _: () = assert!(LM_METRO_DEFAULT_SAMPLE_CAP == crate::metro::DEFAULT_SAMPLE_CAP);
+
 /// Largest thread count accepted.
 pub const LM_MAX_THREADS: u32 = 1024;
 const _: () = assert!(LM_MAX_THREADS as usize == crate::parallel::MAX_THREADS);
@@ -44,8 +50,8 @@ pub struct LmMetroOptions {
     /// LM_METRO_SAMPLE_* bits; default VERTICES | FACES | EDGES (as Metro). Unknown bits are
     /// rejected.
     pub flags: u32,
-    /// Face samples per direction; 0 = 10 x the larger triangle count (Metro's default).
-    /// At most LM_METRO_MAX_SAMPLES.
+    /// Face samples per direction; 0 = 10 x the larger triangle count (Metro's default), at
+    /// most LM_METRO_DEFAULT_SAMPLE_CAP. At most LM_METRO_MAX_SAMPLES.
     pub face_samples: u64,
     /// Samples spread over the edges per direction, by length; 0 (default) = as many as face
     /// samples (face_samples, or its default when that is 0; also when LM_METRO_SAMPLE_FACES
@@ -99,7 +105,7 @@ unsafe impl Versioned for LmMetroReport {
 }
 
 /// Default options: vertex, edge and face sampling (10 face and 10 edge samples per triangle
-/// of the larger mesh), first-mesh diagonal, all cores, no progress.
+/// of the larger mesh, each at most LM_METRO_DEFAULT_SAMPLE_CAP), first-mesh diagonal, all cores, no progress.
 #[unsafe(no_mangle)]
 pub extern "C" fn lm_metro_options_default() -> LmMetroOptions {
     let d = MetroOptions::default();

@@ -73,8 +73,8 @@ pub struct LmSimplifyOptions {
     /// skips the fold test**. At most LM_PARAM_MAX_FOLD_SAMPLES.
     pub fold_samples: u64,
     /// Face samples per direction of the report's Metro error; 0 (default) = 10 x the larger
-    /// triangle count (Metro's default; vertices and edges are sampled too, as lm_metro's
-    /// defaults). At most LM_METRO_MAX_SAMPLES. Ignored with LM_SIMPLIFY_NO_METRO.
+    /// triangle count (Metro's default, at most LM_METRO_DEFAULT_SAMPLE_CAP; vertices and
+    /// edges are sampled too, as lm_metro's defaults). At most LM_METRO_MAX_SAMPLES. Ignored with LM_SIMPLIFY_NO_METRO.
     pub metro_face_samples: u64,
     /// Vertices of the input that must survive unmoved: `locked_vertex_count` indices, each
     /// < lm_mesh_vertex_count(mesh); duplicates are allowed. Borrowed for the call, not

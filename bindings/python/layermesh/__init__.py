@@ -326,7 +326,7 @@ def metro(
 ) -> Any:
     """Surface distance both ways (``layermesh metro A B``): samples on `a` against `b`
     (forward) and on `b` against `a` (backward). `samples` is face samples per direction (0 =
-    10 x the larger triangle count, Metro's default); `edge_samples` None = as many as face
+    10 x the larger triangle count, Metro's default, at most 1,000,000); `edge_samples` None = as many as face
     samples, 0 = none; `diagonal` "first" or "metro". Returns a MetroReport."""
     _mesh(a, "a")
     _mesh(b, "b")

@@ -183,7 +183,8 @@ pub(crate) const COMMAND_HELP: &[(&str, &str, &str)] = &[
 [--seed S] [--diagonal first|metro] [--threads N] [--json]",
         "\
     Metro-style surface distance between A and B, both ways (forward = samples on A measured against \
-    B). --samples: face samples per direction (default 10 x the larger triangle count); \
+    B). --samples: face samples per direction (default 10 x the larger triangle count, at most \
+    1,000,000: see docs/metro.md for the accuracy of the cap; a count given is used as it is); \
     --edge-samples: samples over the edges (default: as many as --samples); every vertex is also \
     sampled unless --no-vertex-samples. Relative figures are divided by A's bbox diagonal \
     (--diagonal metro: Metro's union box enlarged by 2 %).",

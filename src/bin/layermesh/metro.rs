@@ -25,7 +25,7 @@ pub(crate) struct MetroArgs {
     /// The second mesh
     #[arg(value_name = "B")]
     pub(crate) b: String,
-    /// Face samples per direction (default 10 x the larger triangle count)
+    /// Face samples per direction (default 10 x the larger triangle count, at most 1000000)
     #[arg(long, value_name = "N", value_parser = number::<u64>)]
     pub(crate) samples: Option<u64>,
     /// Samples over the edges (default: as many as --samples)
