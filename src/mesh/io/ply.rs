@@ -265,6 +265,20 @@ trait Source {
     fn skip(&mut self, ty: Scalar, n: u64) -> Res<()>;
     /// Where the reader is, for error messages.
     fn location(&self, element: &str, index: usize) -> String;
+    /// Reads up to `count` instances of `el` at once where that is quick and gives exactly what
+    /// [`read_instance`] would: the common binary little-endian layouts, stopping before the
+    /// first instance that needs the general path (a polygon, an index out of range, a value
+    /// that is not finite, truncation). Returns how many were read.
+    fn read_run(
+        &mut self,
+        _el: &ElementDef,
+        _kind: &ElementKind,
+        _count: usize,
+        _vertex_count: usize,
+        _out: &mut Output,
+    ) -> usize {
+        0
+    }
 }
 
 struct Binary<'a> {
@@ -343,6 +357,112 @@ impl Source for Binary<'_> {
     fn location(&self, element: &str, index: usize) -> String {
         format!("element {element} {index}")
     }
+
+    fn read_run(
+        &mut self,
+        el: &ElementDef,
+        kind: &ElementKind,
+        count: usize,
+        vertex_count: usize,
+        out: &mut Output,
+    ) -> usize {
+        if self.big_endian {
+            return 0;
+        }
+        let data = self.data.get(self.pos..).unwrap_or_default();
+        let read = match kind {
+            ElementKind::Vertex { roles, normals, uvs } => {
+                float_vertices(data, el, roles, (*normals, *uvs), count, out)
+            }
+            ElementKind::Faces { roles } => int_triangles(data, el, roles, count, vertex_count, out),
+            _ => (0, 0),
+        };
+        self.pos += read.1;
+        read.0
+    }
+}
+
+/// [`Source::read_run`] for vertices whose properties are all `float`: (instances, bytes) read.
+fn float_vertices(
+    data: &[u8],
+    el: &ElementDef,
+    roles: &[Role],
+    (normals, uvs): (bool, bool),
+    count: usize,
+    out: &mut Output,
+) -> (usize, usize) {
+    if !el.props.iter().all(|p| matches!(p.ty, PropType::Scalar(Scalar::F32))) {
+        return (0, 0);
+    }
+    let stride = 4 * el.props.len();
+    // (slot, byte offset) of every property with a slot, in declaration order.
+    let slots: Vec<(usize, usize)> = roles
+        .iter()
+        .enumerate()
+        .filter_map(|(j, r)| if let Role::Slot(s) = r { Some((*s, 4 * j)) } else { None })
+        .collect();
+    let n = count.min(data.len() / stride.max(1));
+    let mut done = 0;
+    for record in data.chunks_exact(stride.max(1)).take(n) {
+        let mut values = [0f32; SLOTS];
+        for &(s, off) in &slots {
+            let x = f32::from_le_bytes([record[off], record[off + 1], record[off + 2], record[off + 3]]);
+            if !x.is_finite() {
+                return (done, done * stride);
+            }
+            if let Some(v) = values.get_mut(s) {
+                *v = x;
+            }
+        }
+        out.positions.push(Vec3::new(values[0], values[1], values[2]));
+        if normals {
+            out.normals.push(Vec3::new(values[3], values[4], values[5]));
+        }
+        if uvs {
+            out.uvs.push(Vec2::new(values[6], values[7]));
+        }
+        done += 1;
+    }
+    (done, done * stride)
+}
+
+/// [`Source::read_run`] for faces with the one property `list uchar int` or `list uchar uint`
+/// and three distinct in-range corners: (instances, bytes) read.
+fn int_triangles(
+    data: &[u8],
+    el: &ElementDef,
+    roles: &[Role],
+    count: usize,
+    vertex_count: usize,
+    out: &mut Output,
+) -> (usize, usize) {
+    let signed = match (&el.props[..], roles) {
+        ([p], [Role::Indices]) => match p.ty {
+            PropType::List { count: Scalar::U8, item: Scalar::I32 } => true,
+            PropType::List { count: Scalar::U8, item: Scalar::U32 } => false,
+            _ => return (0, 0),
+        },
+        _ => return (0, 0),
+    };
+    // Indices at or above this are refused (a negative int reads as a large u32).
+    let limit = u32::try_from(vertex_count).unwrap_or(u32::MAX).min(if signed {
+        i32::MAX as u32 + 1
+    } else {
+        u32::MAX
+    });
+    let n = count.min(data.len() / 13);
+    let mut done = 0;
+    for record in data.chunks_exact(13).take(n) {
+        let index = |k: usize| u32::from_le_bytes([record[k], record[k + 1], record[k + 2], record[k + 3]]);
+        let (a, b, c) = (index(1), index(5), index(9));
+        let clean = record[0] == 3 && a < limit && b < limit && c < limit && a != b && a != c && b != c;
+        if !clean {
+            break;
+        }
+        out.triangles.push([a, b, c]);
+        done += 1;
+    }
+    (done, done * 13)
 }
 
 struct Ascii<'a> {
@@ -696,9 +816,14 @@ fn read_body(
         if let ElementKind::Faces { .. } = kind {
             out.triangles.reserve(el.count);
         }
-        for i in 0..el.count {
-            read_instance(src, el, kind, i, vertex_count, out)
-                .map_err(|m| parse_error(name, src.location(&el.name, i), m))?;
+        let mut i = 0;
+        while i < el.count {
+            i += src.read_run(el, kind, el.count - i, vertex_count, out);
+            if i < el.count {
+                read_instance(src, el, kind, i, vertex_count, out)
+                    .map_err(|m| parse_error(name, src.location(&el.name, i), m))?;
+                i += 1;
+            }
         }
     }
     Ok(())
@@ -1047,6 +1172,62 @@ mod tests {
         }
         b.u8(3).i32(0).i32(1).i32(2).u8(3).i32(1).i32(3).i32(2);
         b.0
+    }
+
+    /// The quick runs of binary little-endian vertices and triangles hand over to the general
+    /// path at a polygon, a degenerate triangle or a bad value, and back: the same mesh and
+    /// report as the ASCII form of the same file, and the general path's errors.
+    #[test]
+    fn binary_runs_hand_over_to_the_general_path_and_back() {
+        let faces: [&[i32]; 6] = [&[0, 1, 2], &[1, 3, 2], &[0, 1, 3, 2], &[2, 2, 3], &[4, 0, 2], &[3, 4, 1]];
+        let points = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.5, 0.5, 1.0]];
+        let header = |format: &str, item: &str, faces: usize| {
+            format!(
+                "ply\nformat {format} 1.0\nelement vertex 5\nproperty float x\nproperty float y\n\
+                 property float z\nelement face {faces}\nproperty list uchar {item} vertex_indices\nend_header\n"
+            )
+        };
+        let mut ascii = header("ascii", "int", faces.len());
+        for p in points {
+            ascii += &format!("{} {} {}\n", p[0], p[1], p[2]);
+        }
+        for f in faces {
+            ascii +=
+                &format!("{} {}\n", f.len(), f.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(" "));
+        }
+        let expected = read_ply(ascii.as_bytes(), "a.ply").unwrap();
+        assert_eq!((expected.1.triangulated_polygons, expected.1.dropped_triangles), (1, 1));
+        for item in ["int", "uint"] {
+            let mut b = Bytes(header("binary_little_endian", item, faces.len()).into_bytes(), false);
+            for p in points {
+                b.f32(p[0]).f32(p[1]).f32(p[2]);
+            }
+            for f in faces {
+                b.u8(f.len() as u8);
+                for &i in f {
+                    b.i32(i);
+                }
+            }
+            let mut got = read_ply(&b.0, "b.ply").unwrap();
+            got.1.format = expected.1.format;
+            assert_eq!(got, expected, "{item}");
+            // A header claiming one face more than the file holds: the general path's error.
+            let mut more = b.0.clone();
+            let at = more.windows(12).position(|w| w == b"element face").unwrap();
+            more.splice(at..at + 14, b"element face 7".iter().copied());
+            assert_eq!(parse_err(&more).0, "element face 6", "{item}");
+            // An index out of range after a quick run: the general path's error and location.
+            let mut bad = b.0.clone();
+            let last = bad.len() - 4;
+            bad[last..].copy_from_slice(&5i32.to_le_bytes());
+            assert_eq!(
+                parse_err(&bad),
+                (
+                    "element face 5".into(),
+                    "face 5 corner 2: vertex index 5 is out of range (vertex count 5)".into()
+                )
+            );
+        }
     }
 
     #[test]
