@@ -47,15 +47,6 @@
 
 
 /**
- * The most face (and edge) samples per direction that the default takes: Metro's 10 per
- * triangle of the larger mesh up to 100,000 triangles, this many above (counts given in the
- * options are used as they are). On the 5.2 M-triangle mesh of `benches/scale` the capped
- * figures differ from those of 10 per triangle by the amounts docs/metro.md gives; every
- * vertex is still sampled.
- */
-#define DEFAULT_SAMPLE_CAP 1000000
-
-/**
  * Bake mask bit (lm_displacement_bake, lm_displacement_bake_faces): the sample is owned by a
  * control triangle, i.e. baked: every chart and gutter texel, every per-face sample. A mask of
  * 0 is an empty texel (value 0).
