@@ -27,7 +27,7 @@ use crate::mesh::Mesh;
 use crate::options::OptionError;
 use crate::progress::{Progress, Tracker};
 use crate::sampling::{FaceSamples, allocate, splitmix, unit};
-use crate::spatial::{PointTree, TriangleBvh};
+use crate::spatial::{PointTree, TriangleBvh, curve_order};
 
 /// Which length the relative figures are divided by.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -384,34 +384,6 @@ fn distance_stats(
     Ok(DistanceStats { max, mean: sum / n, rms: (sum2 / n).sqrt(), samples: total, max_at: at })
 }
 
-/// The indices of `points` in Morton order of their position in the points' bounding box
-/// (10 bits per axis), ties by index.
-fn curve_order(points: &[DVec3]) -> Vec<u32> {
-    let (lo, hi) =
-        points.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(l, h), &p| (l.min(p), h.max(p)));
-    let scale = 1023.0 / (hi - lo).max(DVec3::splat(f64::MIN_POSITIVE));
-    // Spreads the low 10 bits of x to every third bit.
-    let spread = |x: u64| {
-        let mut x = x & 0x3ff;
-        x = (x | (x << 16)) & 0x0300_00ff;
-        x = (x | (x << 8)) & 0x0300_f00f;
-        x = (x | (x << 4)) & 0x030c_30c3;
-        (x | (x << 2)) & 0x0924_9249
-    };
-    let mut keyed: Vec<(u64, u32)> = points
-        .iter()
-        .enumerate()
-        .map(|(j, &p)| {
-            // Non-finite coordinates (not expected) land at 0 and only cost speed.
-            let q = ((p - lo) * scale).clamp(DVec3::ZERO, DVec3::splat(1023.0));
-            let key = spread(q.x as u64) | (spread(q.y as u64) << 1) | (spread(q.z as u64) << 2);
-            (key, j as u32)
-        })
-        .collect();
-    keyed.sort_unstable();
-    keyed.into_iter().map(|(_, j)| j).collect()
-}
-
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -454,15 +426,6 @@ pub(crate) mod tests {
             sample_counts(&MetroOptions::default(), big).unwrap(),
             (DEFAULT_SAMPLE_CAP, DEFAULT_SAMPLE_CAP)
         );
-    }
-
-    #[test]
-    fn the_curve_order_is_a_permutation() {
-        let points: Vec<DVec3> =
-            (0..1000).map(|i| DVec3::new((i * 7 % 31) as f64, (i % 13) as f64, 0.5)).collect();
-        let mut order = curve_order(&points);
-        order.sort_unstable();
-        assert_eq!(order, (0..1000).collect::<Vec<u32>>());
     }
 
     #[test]

@@ -176,6 +176,21 @@ pub fn self_inverted_triangles(mesh: &Mesh) -> Vec<bool> {
 /// Fold-test samples per unit of parallel work and progress.
 const CHUNK: u64 = 1024;
 
+/// Triangles per leaf run of the fold test's tree over a detail mesh with more than this many
+/// triangles per sample.
+const FOLD_TREE_RUN: usize = 16;
+
+/// The fold test's tree over the detail surface for `samples` lines. Few lines over many
+/// triangles: a tree over runs of triangles costs a fraction of one over single triangles to
+/// build (the 5.2 M-triangle scan's check: 4.2 s -> 1.5 s) and answers every line the same.
+pub(crate) fn fold_tree(detail: &Mesh, samples: u64) -> TriangleBvh {
+    if detail.triangle_count() as u64 > FOLD_TREE_RUN as u64 * samples {
+        TriangleBvh::from_mesh_clustered(detail, FOLD_TREE_RUN)
+    } else {
+        TriangleBvh::from_mesh(detail)
+    }
+}
+
 impl Param {
     /// Tests `detail` (the mesh whose vertices this parameterisation maps, in order).
     pub fn check(
@@ -243,8 +258,18 @@ impl Param {
         if n == 0 || detail.triangle_count() == 0 {
             return Ok((FoldStats::default(), Vec::new()));
         }
+        self.fold_test_over(&fold_tree(detail, n), options, tracker)
+    }
+
+    /// The fold test with its lines crossing the detail surface through `surface`.
+    pub(crate) fn fold_test_over(
+        &self,
+        surface: &TriangleBvh,
+        options: &CheckOptions,
+        tracker: &Tracker,
+    ) -> Result<(FoldStats, Vec<u32>)> {
+        let n = options.fold_samples;
         let mapper = Mapper::new(&self.control, self.max_abs_d, self.barycentric_tolerance);
-        let surface = TriangleBvh::from_mesh(detail);
         let samples = FaceSamples::new(&self.control, n, options.seed);
         let diag = self.control.bbox_diagonal();
         // A crossing maps back when its base point is this close to the sample's.

@@ -240,6 +240,34 @@ fn s_sheet_overhang_passes_eq10_but_not_the_flip_and_fold_tests() {
     assert_eq!(f.exactly_once + f.none + f.multiple, f.samples);
 }
 
+#[test]
+fn the_fold_test_counts_the_same_over_a_clustered_tree() {
+    // Few samples over many triangles take the clustered tree; forced both ways, the counts and
+    // the failing control triangles are the same, on an overhang (none, once and more) and on
+    // a bumpy sphere (once nearly everywhere).
+    let cases = [(flat_grid(4), swept_sheet(&s_curve(), 40, 0.1, 0.9)), (icosphere(1, 1.0), bumpy(4))];
+    for (control, detail) in cases {
+        let (param, _) = Param::build(&control, &detail, &ParamOptions::default(), None).unwrap();
+        let samples = (detail.triangle_count() / 20) as u64;
+        let options = CheckOptions { fold_samples: samples, ..Default::default() };
+        let tracker = crate::progress::Tracker::new(None, samples);
+        let single =
+            param.fold_test_over(&crate::spatial::TriangleBvh::from_mesh(&detail), &options, &tracker);
+        let clustered = param.fold_test_over(&super::check::fold_tree(&detail, samples), &options, &tracker);
+        let (single, clustered) = (single.unwrap(), clustered.unwrap());
+        assert_eq!(single, clustered);
+        assert_eq!(single.0.samples, samples);
+        assert!(single.0.exactly_once > 0 && single.0.crossings >= single.0.exactly_once, "{:?}", single.0);
+        // The check itself takes the clustered tree here and gives the same.
+        assert_eq!(param.check(&detail, &options, None).unwrap().fold, single.0);
+    }
+    let (control, detail) = (flat_grid(4), swept_sheet(&s_curve(), 40, 0.1, 0.9));
+    let (param, _) = Param::build(&control, &detail, &ParamOptions::default(), None).unwrap();
+    let options = CheckOptions { fold_samples: (detail.triangle_count() / 20) as u64, ..Default::default() };
+    let f = param.check(&detail, &options, None).unwrap().fold;
+    assert!(f.multiple > 0 && f.none > 0, "the overhang has every outcome: {f:?}");
+}
+
 /// A thin fin of height `fin` rising from a V-shaped valley (faces at 30 degrees), as a sheet
 /// swept along y, with two controls: the coarse valley alone (its normals converge over the
 /// fin), and the same profile at half resolution (a control that follows the fold).

@@ -149,6 +149,43 @@ fn build(boxes: &[Aabb]) -> Bvh2 {
     build_bvh2(boxes, params, &mut Duration::default())
 }
 
+/// The indices of `points` in Morton order of their position in the points' bounding box
+/// (10 bits per axis), ties by index: a space-filling-curve order, deterministic.
+pub fn curve_order(points: &[DVec3]) -> Vec<u32> {
+    let (lo, hi) =
+        points.iter().fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(l, h), &p| (l.min(p), h.max(p)));
+    let scale = 1023.0 / (hi - lo).max(DVec3::splat(f64::MIN_POSITIVE));
+    // The curve's 30 bits above the index, so one u64 sorts (ids are u32 throughout).
+    let key = |(j, &p): (usize, &DVec3)| {
+        // Non-finite coordinates (not expected) land at 0 and only cost speed.
+        let q = ((p - lo) * scale).clamp(DVec3::ZERO, DVec3::splat(1023.0));
+        let curve = spread_bits(q.x as u64) | (spread_bits(q.y as u64) << 1) | (spread_bits(q.z as u64) << 2);
+        (curve << 32) | j as u64
+    };
+    let mut keys: Vec<u64>;
+    if points.len() >= PARALLEL_SORT {
+        keys = points.par_iter().enumerate().map(key).collect();
+        keys.par_sort_unstable();
+    } else {
+        keys = points.iter().enumerate().map(key).collect();
+        keys.sort_unstable();
+    }
+    keys.into_iter().map(|k| k as u32).collect()
+}
+
+/// Inputs from this size on are keyed and sorted in parallel (the keys are unique, so the order
+/// is the same).
+const PARALLEL_SORT: usize = 1 << 16;
+
+/// The low 10 bits of `x` spread to every third bit.
+fn spread_bits(x: u64) -> u64 {
+    let mut x = x & 0x3ff;
+    x = (x | (x << 16)) & 0x0300_00ff;
+    x = (x | (x << 8)) & 0x0300_f00f;
+    x = (x | (x << 4)) & 0x030c_30c3;
+    (x | (x << 2)) & 0x0924_9249
+}
+
 /// A BVH over triangles with exact f64 queries.
 pub struct TriangleBvh {
     bvh: Bvh2,
@@ -176,6 +213,62 @@ impl TriangleBvh {
         Self::from_boxes(&boxes, |id| mesh.triangle_f64(id as usize))
     }
 
+    /// The same queries as [`TriangleBvh::from_mesh`] (every answer is the same), from a tree
+    /// built over runs of `run` triangles consecutive along a space-filling curve through their
+    /// centroids instead of over single triangles. The build is about `run` times cheaper and
+    /// each query dearer (a leaf holds a run): for a few queries over a big mesh, as the
+    /// fold test's 100,000 lines over a multi-million-triangle scan.
+    pub fn from_mesh_clustered(mesh: &Mesh, run: usize) -> TriangleBvh {
+        let run = run.max(1);
+        let p = mesh.positions();
+        let triangles = mesh.triangles();
+        let centroids: Vec<DVec3> = triangles
+            .par_iter()
+            .map(|t| t.iter().map(|&v| p[v as usize].as_dvec3()).sum::<DVec3>() / 3.0)
+            .collect();
+        let order = curve_order(&centroids);
+        drop(centroids);
+        let boxes: Vec<Aabb> = order
+            .par_chunks(run)
+            .map(|ids| {
+                let (mut lo, mut hi) = (Vec3A::splat(f32::INFINITY), Vec3A::splat(f32::NEG_INFINITY));
+                for &id in ids {
+                    for &v in &triangles[id as usize] {
+                        let q = Vec3A::from(p[v as usize]);
+                        lo = lo.min(q);
+                        hi = hi.max(q);
+                    }
+                }
+                Aabb { min: lo, max: hi }
+            })
+            .collect();
+        // One run a leaf: a leaf of several runs made each line test tens of triangles more
+        // (the 5.2 M-triangle scan's check: 1.8 s with 4 runs a leaf, 1.4-1.5 s with one).
+        let mut params = BvhBuildParams::fast_build();
+        params.max_prims_per_leaf = 1;
+        let mut bvh = build_bvh2(&boxes, params, &mut Duration::default());
+        // Lay the runs' triangles out in the tree's run order and point each leaf at the
+        // triangles of its runs, so the queries walk triangle slots as in any other tree.
+        let run_slots = |r: u32| {
+            let first = r as usize * run;
+            first..(first + run).min(order.len())
+        };
+        let mut first_slot = Vec::with_capacity(bvh.primitive_indices.len() + 1);
+        let mut slot_ids = Vec::with_capacity(order.len());
+        for &r in &bvh.primitive_indices {
+            first_slot.push(slot_ids.len() as u32);
+            slot_ids.extend_from_slice(&order[run_slots(r)]);
+        }
+        first_slot.push(slot_ids.len() as u32);
+        for node in bvh.nodes.iter_mut().filter(|n| n.is_leaf()) {
+            let (a, b) = (node.first_index as usize, node.first_index as usize + node.prim_count as usize);
+            node.first_index = first_slot[a];
+            node.prim_count = first_slot[b] - first_slot[a];
+        }
+        bvh.primitive_indices.clone_from(&slot_ids);
+        Self::from_tree(bvh, |id| mesh.triangle_f64(id as usize))
+    }
+
     /// Builds over triangles given by their corners; ids are indices into `triangles`.
     pub fn new(triangles: Vec<[DVec3; 3]>) -> TriangleBvh {
         let boxes: Vec<Aabb> = triangles
@@ -186,7 +279,11 @@ impl TriangleBvh {
     }
 
     fn from_boxes(boxes: &[Aabb], corners: impl Fn(u32) -> [DVec3; 3] + Sync) -> TriangleBvh {
-        let bvh = build(boxes);
+        Self::from_tree(build(boxes), corners)
+    }
+
+    /// The tree's leaves index `primitive_indices`, which holds triangle ids.
+    fn from_tree(bvh: Bvh2, corners: impl Fn(u32) -> [DVec3; 3] + Sync) -> TriangleBvh {
         let slot_ids = bvh.primitive_indices.clone();
         let slot_triangles = slot_ids.par_iter().map(|&i| corners(i)).collect();
         let mut id_slots = vec![0u32; slot_ids.len()];
@@ -470,83 +567,130 @@ mod tests {
         }
     }
 
+    /// The tree over single triangles and clustered trees of several run lengths (one run, a
+    /// length that does not divide the triangle count, a long one): every query must give the
+    /// same answer over each.
+    fn trees(mesh: &Mesh) -> Vec<TriangleBvh> {
+        let mut trees = vec![TriangleBvh::from_mesh(mesh)];
+        trees.extend([1, 5, 16].map(|run| TriangleBvh::from_mesh_clustered(mesh, run)));
+        trees
+    }
+
+    #[test]
+    fn the_curve_order_is_a_permutation_in_morton_order() {
+        let naive = |x: u64| (0..10).fold(0u64, |k, b| k | (((x >> b) & 1) << (3 * b)));
+        for x in [0u64, 1, 2, 3, 0x155, 0x2aa, 0x3ff, 123, 1000] {
+            assert_eq!(spread_bits(x), naive(x), "{x:#x}");
+        }
+        let points: Vec<DVec3> =
+            (0..1000).map(|i| DVec3::new((i * 7 % 31) as f64, (i % 13) as f64, 0.5)).collect();
+        let order = curve_order(&points);
+        let mut sorted = order.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..1000).collect::<Vec<u32>>());
+        // Along the order the Morton keys never decrease (the box is [0, 30] x [0, 12] x 0.5).
+        let top = 1023.0;
+        let key =
+            |p: DVec3| spread_bits((p.x / 30.0 * top) as u64) | (spread_bits((p.y / 12.0 * top) as u64) << 1);
+        assert!(order.windows(2).all(|w| key(points[w[0] as usize]) <= key(points[w[1] as usize])));
+    }
+
+    #[test]
+    fn a_clustered_tree_is_identical_across_thread_counts() {
+        // 72,000 triangles: the curve order is keyed and sorted in parallel.
+        let mesh = torus(300, 120);
+        let signature = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let bvh = pool.install(|| TriangleBvh::from_mesh_clustered(&mesh, 16));
+            let nodes: Vec<(u32, u32)> =
+                bvh.bvh.nodes.iter().map(|n| (n.prim_count, n.first_index)).collect();
+            (nodes, bvh.slot_ids.clone())
+        };
+        let one = signature(1);
+        assert_eq!(one.1.len(), mesh.triangle_count());
+        assert_eq!(one, signature(2));
+    }
+
     #[test]
     fn closest_point_equals_brute_force() {
         let mesh = torus(24, 12);
-        let bvh = TriangleBvh::from_mesh(&mesh);
-        let mut rng = Lcg(7);
-        for i in 0..500 {
-            let p = rng.point(3.5);
-            let mut best = (f64::INFINITY, u32::MAX);
-            for t in 0..mesh.triangle_count() {
-                let [a, b, c] = mesh.triangle_f64(t);
-                let d2 = closest_point_on_triangle(p, a, b, c).0.distance_squared(p);
-                if d2 < best.0 {
-                    best = (d2, t as u32);
+        for bvh in trees(&mesh) {
+            let mut rng = Lcg(7);
+            for i in 0..500 {
+                let p = rng.point(3.5);
+                let mut best = (f64::INFINITY, u32::MAX);
+                for t in 0..mesh.triangle_count() {
+                    let [a, b, c] = mesh.triangle_f64(t);
+                    let d2 = closest_point_on_triangle(p, a, b, c).0.distance_squared(p);
+                    if d2 < best.0 {
+                        best = (d2, t as u32);
+                    }
                 }
+                let hint = Some((i * 37 % mesh.triangle_count()) as u32);
+                for h in [None, hint] {
+                    let got = bvh.closest_point_within(p, f64::INFINITY, h).unwrap();
+                    assert_eq!((got.distance_squared, got.triangle), best, "point {p}");
+                }
+                // Within a radius smaller than the distance: nothing.
+                assert!(bvh.closest_point_within(p, best.0.sqrt() * 0.999, None).is_none());
             }
-            let hint = Some((i * 37 % mesh.triangle_count()) as u32);
-            for h in [None, hint] {
-                let got = bvh.closest_point_within(p, f64::INFINITY, h).unwrap();
-                assert_eq!((got.distance_squared, got.triangle), best, "point {p}");
-            }
-            // Within a radius smaller than the distance: nothing.
-            assert!(bvh.closest_point_within(p, best.0.sqrt() * 0.999, None).is_none());
         }
     }
 
     #[test]
     fn box_queries_and_branch_and_bound_over_triangles_equal_brute_force() {
         let mesh = torus(24, 12);
-        let bvh = TriangleBvh::from_mesh(&mesh);
-        let tris: Vec<[DVec3; 3]> = (0..mesh.triangle_count()).map(|t| mesh.triangle_f64(t)).collect();
-        let mut rng = Lcg(13);
-        for _ in 0..300 {
-            let (p, r) = (rng.point(3.0), rng.next() * 0.6);
-            let (lo, hi) = (p - r, p + r);
-            let brute: Vec<u32> = (0..tris.len() as u32)
-                .filter(|&t| {
-                    let v = &tris[t as usize];
-                    v[0].min(v[1]).min(v[2]).cmple(hi).all() && v[0].max(v[1]).max(v[2]).cmpge(lo).all()
-                })
-                .collect();
-            let mut got = vec![7];
-            bvh.overlapping_into(lo, hi, &mut got);
-            assert_eq!(got[0], 7);
-            assert_eq!(&got[1..], &brute[..]);
-            // The nearest triangle's squared distance by branch and bound over box distances.
-            let nearest = bvh.branch_and_bound(
-                f64::INFINITY,
-                |a, b| (a - p).max(p - b).max(DVec3::ZERO).length_squared(),
-                |t, limit| {
-                    let v = &tris[t as usize];
-                    limit.min(closest_point_on_triangle(p, v[0], v[1], v[2]).0.distance_squared(p))
-                },
-            );
-            assert_eq!(nearest, bvh.closest_point(p).unwrap().distance_squared);
+        for bvh in trees(&mesh) {
+            let tris: Vec<[DVec3; 3]> = (0..mesh.triangle_count()).map(|t| mesh.triangle_f64(t)).collect();
+            let mut rng = Lcg(13);
+            for _ in 0..300 {
+                let (p, r) = (rng.point(3.0), rng.next() * 0.6);
+                let (lo, hi) = (p - r, p + r);
+                let brute: Vec<u32> = (0..tris.len() as u32)
+                    .filter(|&t| {
+                        let v = &tris[t as usize];
+                        v[0].min(v[1]).min(v[2]).cmple(hi).all() && v[0].max(v[1]).max(v[2]).cmpge(lo).all()
+                    })
+                    .collect();
+                let mut got = vec![7];
+                bvh.overlapping_into(lo, hi, &mut got);
+                assert_eq!(got[0], 7);
+                assert_eq!(&got[1..], &brute[..]);
+                // The nearest triangle's squared distance by branch and bound over box distances.
+                let nearest = bvh.branch_and_bound(
+                    f64::INFINITY,
+                    |a, b| (a - p).max(p - b).max(DVec3::ZERO).length_squared(),
+                    |t, limit| {
+                        let v = &tris[t as usize];
+                        limit.min(closest_point_on_triangle(p, v[0], v[1], v[2]).0.distance_squared(p))
+                    },
+                );
+                assert_eq!(nearest, bvh.closest_point(p).unwrap().distance_squared);
+            }
         }
     }
 
     #[test]
     fn lines_cross_a_closed_surface_an_even_number_of_times() {
         let mesh = torus(24, 12);
-        let bvh = TriangleBvh::from_mesh(&mesh);
-        let mut rng = Lcg(11);
-        for _ in 0..200 {
-            let o = rng.point(3.0);
-            let d = rng.point(1.0);
-            let hits = bvh.line_hits(o, d, -100.0, 100.0);
-            let brute: usize = (0..mesh.triangle_count())
-                .filter(|&t| {
-                    let [a, b, c] = mesh.triangle_f64(t);
-                    ray_triangle(o, d, a, b, c).is_some_and(|(t, _)| t.abs() <= 100.0)
-                })
-                .count();
-            assert_eq!(hits.len(), brute);
-            assert_eq!(hits.len() % 2, 0, "a generic line enters and leaves");
-            let forward: Vec<_> = hits.iter().filter(|h| h.t >= 0.0).collect();
-            let first = bvh.ray_first_hit(o, d, 0.0, 100.0);
-            assert_eq!(first.map(|h| h.triangle), forward.first().map(|h| h.triangle));
+        for bvh in trees(&mesh) {
+            let mut rng = Lcg(11);
+            for _ in 0..200 {
+                let o = rng.point(3.0);
+                let d = rng.point(1.0);
+                let hits = bvh.line_hits(o, d, -100.0, 100.0);
+                let brute: usize = (0..mesh.triangle_count())
+                    .filter(|&t| {
+                        let [a, b, c] = mesh.triangle_f64(t);
+                        ray_triangle(o, d, a, b, c).is_some_and(|(t, _)| t.abs() <= 100.0)
+                    })
+                    .count();
+                assert_eq!(hits.len(), brute);
+                assert_eq!(hits.len() % 2, 0, "a generic line enters and leaves");
+                let forward: Vec<_> = hits.iter().filter(|h| h.t >= 0.0).collect();
+                let first = bvh.ray_first_hit(o, d, 0.0, 100.0);
+                assert_eq!(first.map(|h| h.triangle), forward.first().map(|h| h.triangle));
+            }
         }
     }
 
