@@ -533,7 +533,8 @@ fn simplify(
             StopReason::TargetReached => "",
         };
         let guard = if options.fold_guard.is_some() && s.rejected.fold > 0 {
-            " (or turn off {fold_guard}, which refused some of them)"
+            "; the fold guard ({fold_guard}) refused some of them, so without it the simplification may \
+             go further"
         } else {
             ""
         };

@@ -188,6 +188,15 @@ fn an_unreachable_target_stops_at_control() {
     let out = tmp("target");
     let o = PipelineOptions { faces: 4, ..small_options() };
     assert_fails_cleanly(run(&inputs(&scan), &o, &out, None), "control", "give faces", &out);
+    // The bumpy sphere stops above 4 triangles with the guard, which refused some collapses:
+    // the message names the guard's option (the CLI puts its flag there) and says what it cost.
+    let scan = crate::param::tests::bumpy(3);
+    let e = run(&inputs(&scan), &o, &out, None).expect_err("blocked");
+    assert!(e.to_string().contains("the fold guard (fold_guard) refused some of them, so without it"), "{e}");
+    // Without the guard the torus is still blocked, and the message does not mention it.
+    let o = PipelineOptions { fold_guard: None, ..o };
+    let e = run(&inputs(&torus(32)), &o, &out, None).map(|_| ()).expect_err("the hole stays");
+    assert!(e.to_string().contains("give faces") && !e.to_string().contains("fold guard"), "{e}");
 }
 
 #[test]
