@@ -2,6 +2,7 @@
 //! the `layermesh` command line:
 //!
 //!   cargo bench --bench scale -- [--level K] [--runs N] [--dir DIR] [--threads N] [--no-trimesh]
+//!                                [--pipeline]
 //!
 //! It makes its own data, the same bytes on every run: a control mesh, the icosphere of 5,120
 //! triangles (radius 1), and a scan-like detail mesh, that control's level-K subdivision
@@ -21,8 +22,12 @@
 //!
 //! `--threads N` is passed to the commands that take it (default 0: all cores). trimesh's load
 //! of the same file (`trimesh.load(path)`, its defaults, timed inside Python) is printed
-//! beside layermesh's when `python3 -c 'import trimesh'` works, unless `--no-trimesh`. The
-//! whole `layermesh pipeline` is not run: its injective simplification is issue 18's.
+//! beside layermesh's when `python3 -c 'import trimesh'` works, unless `--no-trimesh`.
+//!
+//! `--pipeline` also runs the whole `layermesh pipeline --scan scan.ply` (no template, its
+//! defaults) once into DIR/pipeline and prints its time and peak RSS against the 3-minute goal,
+//! with each stage's seconds from its report.json. It is off by default: on this 2-core machine
+//! the injective simplification of 5.2 M triangles alone takes tens of minutes (issue 18).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -40,11 +45,12 @@ struct Args {
     dir: PathBuf,
     threads: usize,
     trimesh: bool,
+    pipeline: bool,
 }
 
 fn usage(msg: &str) -> ! {
     eprintln!("scale: {msg}");
-    eprintln!("usage: scale [--level K] [--runs N] [--dir DIR] [--threads N] [--no-trimesh]");
+    eprintln!("usage: scale [--level K] [--runs N] [--dir DIR] [--threads N] [--no-trimesh] [--pipeline]");
     std::process::exit(2);
 }
 
@@ -55,6 +61,7 @@ fn parse_args(raw: &[String]) -> Args {
         dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("target/scale-bench"),
         threads: 0,
         trimesh: true,
+        pipeline: false,
     };
     let mut it = raw.iter();
     while let Some(flag) = it.next() {
@@ -67,6 +74,7 @@ fn parse_args(raw: &[String]) -> Args {
             "--dir" => a.dir = PathBuf::from(value()),
             "--threads" => a.threads = number(value()),
             "--no-trimesh" => a.trimesh = false,
+            "--pipeline" => a.pipeline = true,
             other => usage(&format!("unknown argument '{other}'")),
         }
     }
@@ -322,6 +330,8 @@ fn main() {
     );
 
     let trimesh = args.trimesh.then(|| trimesh_load(&scan_path, args.runs)).flatten();
+    let pipeline =
+        args.pipeline.then(|| pipeline_run(&exe, &scan_path, &args.dir.join("pipeline"), &threads));
 
     println!();
     println!(
@@ -355,9 +365,53 @@ fn main() {
         let ours = median(steps[0].seconds.clone());
         println!("trimesh.load: median {t:.3} s; layermesh load / trimesh = {:.2}", ours / t);
     }
-    println!("pipeline (no template): not run here (its injective simplification is issue 18's)");
+    match pipeline {
+        Some((wall, rss, stages)) => {
+            let pass = wall <= 180.0 && rss <= 4.0 * GIB;
+            all &= pass;
+            println!(
+                "pipeline (no template, one run): {wall:.1} s (goal 180 s), peak {:.2} GB, pass {}; stages: {stages}",
+                rss / GIB,
+                if pass { "yes" } else { "NO" }
+            );
+        }
+        None => {
+            println!("pipeline (no template): not run (--pipeline runs it; tens of minutes here, issue 18)")
+        }
+    }
     println!("load average at the end: {}", load_average());
     println!("all goals measured here met: {}", if all { "yes" } else { "no" });
+}
+
+/// One `layermesh pipeline` run on the scan into `out` (removed first): wall seconds, peak RSS
+/// and each stage's seconds from its report.json.
+fn pipeline_run(exe: &Path, scan: &Path, out: &Path, threads: &str) -> (f64, f64, String) {
+    if out.exists() {
+        std::fs::remove_dir_all(out).expect("remove the previous pipeline output");
+    }
+    let mut c = Command::new(exe);
+    c.args(["pipeline", "--threads", threads, "--scan"]).arg(scan).arg("-o").arg(out);
+    let (wall, rss, _) = run(&mut c);
+    let report: serde_json::Value = std::fs::read_to_string(out.join("report.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or_default();
+    let stages: Vec<String> = report["stages"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|s| {
+                    format!(
+                        "{} {:.1} s",
+                        s["name"].as_str().unwrap_or("?"),
+                        s["seconds"].as_f64().unwrap_or(0.0)
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    eprintln!("pipeline: {wall:.1} s");
+    (wall, rss, stages.join(", "))
 }
 
 /// The median of `runs` trimesh loads of `path`, timed inside Python, or None when trimesh
