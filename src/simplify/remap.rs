@@ -258,7 +258,16 @@ fn box_distance2(lo: DVec3, hi: DVec3, x: DVec3) -> f64 {
 /// Points above this many per evaluation are re-mapped in parallel (measured: below a few
 /// hundred, waking the pool costs more than the work).
 const PARALLEL_POINTS: usize = 1024;
-const MAX_CELLS: usize = 1 << 18;
+
+/// The grids' cells at most, for a scan of `points` points: about four a point, from 2^18 to
+/// 2^24. A surface fills a small part of a dense grid, so at a fixed 2^18 the cells of a
+/// multi-million-point scan held hundreds of points each, and every collapse scanned them all
+/// for candidates from outside its patch (82 % of the 5.2 M-triangle scan's samples). The
+/// horse after two subdivisions (775,730 points) to 10,000: 307 s at 2^18, 236 s at 2^20,
+/// 198 s at 2^22 (this rule), the same control byte for byte; 2^24 cells cost 0.5 GB.
+fn max_cells(points: usize) -> usize {
+    points.saturating_mul(4).next_power_of_two().clamp(1 << 18, 1 << 24)
+}
 
 /// The first stage of an evaluation re-maps this many points nearest the collapse, the
 /// second eight times as many, the third the rest.
@@ -494,7 +503,7 @@ impl Injectivity {
             hi = hi.max(*p);
         }
         let h = (size / alive.len().max(1) as f64).max((hi - lo).max_element() * 1e-6);
-        self.grid = Grid::new(lo, hi, h, MAX_CELLS);
+        self.grid = Grid::new(lo, hi, h, max_cells(self.points.len()));
         self.tri_cells = vec![Vec::new(); self.grid.cells()];
         self.tri_range.iter_mut().for_each(|r| *r = None);
         for &t in alive {
