@@ -16,7 +16,7 @@ use crate::mesh::vertex_rings;
 use crate::param::check::triangle_flags;
 use crate::param::mapper::{Corners, Prepared, better, solve_prepared};
 use crate::param::{PointParam, PointStatus};
-use crate::spatial::closest_point_on_triangle;
+use crate::spatial::{BoxBvh, closest_point_on_triangle};
 
 /// Why a collapse fails the constraint.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -376,15 +376,22 @@ pub(crate) struct Injectivity {
     wide_d: f64,
     wide: Vec<u32>,
     in_wide: Vec<bool>,
+    /// The reach boxes of `wide`'s points when the tree was built (ids index
+    /// `wide_tree_ids`), and the wide points that joined or whose |d| grew since: candidates
+    /// from `wide` are the tree's boxes that meet a patch, and these.
+    wide_tree: BoxBvh,
+    wide_tree_ids: Vec<u32>,
+    wide_recent: Vec<u32>,
     grid: Grid,
     /// Triangle slots per cell (by triangle box) and each slot's cell range.
     tri_cells: Vec<Vec<u32>>,
     tri_range: Vec<Option<[[usize; 2]; 3]>>,
     /// Each slot's box, as inserted (current for every slot outside a patch under test).
     tri_box: Vec<(DVec3, DVec3)>,
-    /// Constrained points sorted by cell (CSR).
+    /// Constrained points sorted by cell (CSR), and their positions in the same order.
     point_start: Vec<u32>,
     point_ids: Vec<u32>,
+    point_pos: Vec<DVec3>,
 }
 
 impl Injectivity {
@@ -417,12 +424,16 @@ impl Injectivity {
             wide_d: 0.0,
             wide: Vec::new(),
             in_wide: vec![false; n],
+            wide_tree: BoxBvh::new(&[]),
+            wide_tree_ids: Vec::new(),
+            wide_recent: Vec::new(),
             grid: Grid::new(DVec3::ZERO, DVec3::ONE, 1.0, 1),
             tri_cells: Vec::new(),
             tri_range: vec![None; corners.len()],
             tri_box: vec![(DVec3::ZERO, DVec3::ZERO); corners.len()],
             point_start: Vec::new(),
             point_ids: Vec::new(),
+            point_pos: Vec::new(),
         };
         let alive: Vec<u32> = (0..corners.len() as u32).collect();
         s.rebuild_grid(&alive, corners);
@@ -531,6 +542,7 @@ impl Injectivity {
                 fill[c] += 1;
             }
         }
+        self.point_pos = ids.iter().map(|&i| self.points[i as usize]).collect();
         self.point_start = start;
         self.point_ids = ids;
     }
@@ -567,10 +579,24 @@ impl Injectivity {
                 }
             }
             if self.wide.len() <= (n / 100).max(64) {
-                return;
+                return self.rebuild_wide_tree();
             }
             self.wide_d = if self.wide_d > 0.0 { self.wide_d * 2.0 } else { self.grid.h() * 1e-3 };
         }
+    }
+
+    fn rebuild_wide_tree(&mut self) {
+        let boxes: Vec<(DVec3, DVec3)> = self
+            .wide
+            .iter()
+            .map(|&i| {
+                let (x, r) = (self.points[i as usize], DVec3::splat(self.reach(self.assign[i as usize].d)));
+                (x - r, x + r)
+            })
+            .collect();
+        self.wide_tree = BoxBvh::new(&boxes);
+        self.wide_tree_ids.clone_from(&self.wide);
+        self.wide_recent.clear();
     }
 
     /// Triangles whose boxes overlap [lo, hi], ascending.
@@ -760,11 +786,26 @@ impl Injectivity {
                 let r = self.reach(a.d);
                 in_old[a.triangle as usize] == 0 && box_distance2(lo, hi, self.points[i as usize]) <= r * r
             };
+            // A point outside `wide` has |d| <= wide_d, so its reach is within the pad: the
+            // cell's own copy of the positions (read in order) rules most points out before
+            // their answers are read (at random: on a 5 M-triangle scan those reads were most
+            // of the run).
+            let pad2 = pad.x * pad.x;
             self.grid.for_cells(range, |c| {
-                let ids = &self.point_ids[self.point_start[c] as usize..self.point_start[c + 1] as usize];
-                outside.extend(ids.iter().copied().filter(|&i| !self.in_wide[i as usize] && in_reach(i)));
+                let cell = self.point_start[c] as usize..self.point_start[c + 1] as usize;
+                for (&i, &x) in self.point_ids[cell.clone()].iter().zip(&self.point_pos[cell]) {
+                    if box_distance2(lo, hi, x) <= pad2 && !self.in_wide[i as usize] && in_reach(i) {
+                        outside.push(i);
+                    }
+                }
             });
-            outside.extend(self.wide.iter().copied().filter(|&i| self.in_wide[i as usize] && in_reach(i)));
+            // Points of `wide` (up to 2 % of a scan's, too many to test every one at every
+            // collapse): a point within its reach of the patch has its reach box meet the
+            // patch's box, in the tree unless its |d| grew since, and then it is recent.
+            let wide_ids =
+                self.wide_tree.overlapping(lo, hi).into_iter().map(|k| self.wide_tree_ids[k as usize]);
+            let wide = wide_ids.chain(self.wide_recent.iter().copied());
+            outside.extend(wide.filter(|&i| self.in_wide[i as usize] && in_reach(i)));
             outside.sort_unstable();
             outside.dedup();
         }
@@ -995,11 +1036,17 @@ impl Injectivity {
                     b.swap_remove(k);
                 }
             }
+            let grew = p.d.abs() > self.assign[i as usize].d.abs();
             self.assign[i as usize] = p;
             self.bucket[p.triangle as usize].push(i);
-            if p.d.abs() > self.wide_d && !self.in_wide[i as usize] {
+            if self.in_wide[i as usize] {
+                if grew {
+                    self.wide_recent.push(i);
+                }
+            } else if p.d.abs() > self.wide_d {
                 self.in_wide[i as usize] = true;
                 self.wide.push(i);
+                self.wide_recent.push(i);
             }
         }
         for &t in new {
@@ -1010,6 +1057,8 @@ impl Injectivity {
         }
         if self.wide.len() > (self.points.len() / 100).max(64) * 2 {
             self.rebuild_wide();
+        } else if self.wide_recent.len() > (self.wide.len() / 8).max(64) {
+            self.rebuild_wide_tree();
         }
         writes
     }
