@@ -264,7 +264,8 @@ const PARALLEL_POINTS: usize = 1024;
 /// multi-million-point scan held hundreds of points each, and every collapse scanned them all
 /// for candidates from outside its patch (82 % of the 5.2 M-triangle scan's samples). The
 /// horse after two subdivisions (775,730 points) to 10,000: 307 s at 2^18, 236 s at 2^20,
-/// 198 s at 2^22 (this rule), the same control byte for byte; 2^24 cells cost 0.5 GB.
+/// 198 s at 2^22 (this rule), the same control byte for byte. The 5.2 M-triangle scan's
+/// pipeline, with 2^24 cells, peaked at 3.60 GB.
 fn max_cells(points: usize) -> usize {
     points.saturating_mul(4).next_power_of_two().clamp(1 << 18, 1 << 24)
 }
@@ -590,7 +591,10 @@ impl Injectivity {
             .wide
             .iter()
             .map(|&i| {
-                let (x, r) = (self.points[i as usize], DVec3::splat(self.reach(self.assign[i as usize].d)));
+                let (x, r) = (self.points[i as usize], self.reach(self.assign[i as usize].d));
+                // Widened past the rounding of x -/+ r: within reach, a point's box meets the
+                // patch's whatever the rounding (the exact test decides).
+                let r = DVec3::splat(r + 1e-9 * (x.abs().max_element() + r));
                 (x - r, x + r)
             })
             .collect();
