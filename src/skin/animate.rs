@@ -169,7 +169,7 @@ impl Detail {
     }
 
     /// Skin weights for the detail vertices: the control weights of each one's triangle,
-    /// blended barycentrically (weights clamped at 0), the four largest kept and renormalised.
+    /// blended barycentrically (weights clamped at 0) as [`SkinWeights::blend`] cuts them to four.
     pub fn weights(&self, control_weights: &SkinWeights) -> Result<SkinWeights> {
         if control_weights.len() != self.control_vertices {
             return Err(Error::InvalidArgument(format!(

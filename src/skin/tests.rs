@@ -113,6 +113,71 @@ fn weights_are_repaired_and_counted() {
 }
 
 /// A closed cylinder along x from 0 to 2 (radius 0.25), rings every 0.05, with two joints (at
+
+/// The blend of `weights` written out over every joint: the barycentric sums, less the fifth
+/// largest, the four above it kept and renormalised.
+fn blend_by_definition(lists: &[Vec<(usize, f64)>], terms: &[(usize, f64)], joints: usize) -> Vec<f64> {
+    let mut sum = vec![0.0; joints];
+    for &(v, t) in terms {
+        let total: f64 = lists[v].iter().map(|x| x.1).sum();
+        for &(j, w) in &lists[v] {
+            sum[j] += t * w / total;
+        }
+    }
+    let mut sorted = sum.clone();
+    sorted.sort_by(|a, b| b.total_cmp(a));
+    let fifth = sorted[4];
+    let cut: Vec<f64> = sum.iter().map(|&w| (w - fifth).max(0.0)).collect();
+    let total: f64 = cut.iter().sum();
+    cut.iter().map(|w| w / total).collect()
+}
+
+#[test]
+fn a_blend_cuts_to_four_joints_continuously() {
+    // Two corners sharing joints 0-2, one with joint 3 and one with joint 4 as its fourth, and
+    // a third corner on joints 5 and 6: across the triangle joints 3, 4, 5 and 6 trade places.
+    let lists = vec![
+        vec![(0, 0.5), (1, 0.3), (2, 0.15), (3, 0.05)],
+        vec![(0, 0.45), (1, 0.25), (2, 0.1), (4, 0.2)],
+        vec![(5, 0.6), (6, 0.4)],
+    ];
+    let (w, _) = SkinWeights::from_lists(&lists, 7).unwrap();
+    let at = |a: f64, b: f64| {
+        let terms = [(0u32, a), (1, b), (2, 1.0 - a - b)];
+        let inf = w.blend(&terms);
+        let mut dense = vec![0.0; 7];
+        inf.iter().for_each(|(j, x)| dense[j] = x);
+        (inf, dense)
+    };
+    // Against the definition, over a lattice of the triangle.
+    let n = 60;
+    for i in 0..=n {
+        for k in 0..=n - i {
+            let (a, b) = (i as f64 / n as f64, k as f64 / n as f64);
+            let (inf, dense) = at(a, b);
+            assert!(inf.iter().count() <= 4);
+            let expected = blend_by_definition(&lists, &[(0, a), (1, b), (2, 1.0 - a - b)], 7);
+            for (j, (x, e)) in dense.iter().zip(&expected).enumerate() {
+                assert!((x - e).abs() < 1e-12, "at ({a}, {b}) joint {j}: {x} against {e}");
+            }
+        }
+    }
+    // Continuous: along the edge from corner 0 to corner 1 and on into the triangle, no weight
+    // moves by more than a bounded multiple of the step. Keeping the four largest as they are
+    // jumps by the dropped joint's weight where joints 3 and 4 trade places.
+    let steps = 2000;
+    let path = |s: f64| if s <= 0.5 { (1.0 - 2.0 * s, 2.0 * s) } else { (0.0, 2.0 - 2.0 * s) };
+    let mut largest_step = 0.0f64;
+    let mut previous = at(1.0, 0.0).1;
+    for s in 1..=steps {
+        let (a, b) = path(s as f64 / steps as f64);
+        let dense = at(a, b).1;
+        let change = dense.iter().zip(&previous).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        largest_step = largest_step.max(change);
+        previous = dense;
+    }
+    assert!(largest_step < 10.0 / steps as f64, "a blended weight jumps by {largest_step}");
+}
 /// x = 0 and x = 1) blended linearly over 0.5 <= x <= 1.5.
 fn twist_cylinder() -> (Mesh, Skeleton, SkinWeights) {
     let (around, rings) = (32usize, 41usize);

@@ -162,7 +162,12 @@ impl SkinWeights {
     }
 
     /// Blends vertices' weights, e.g. barycentrically over a triangle: sums the products and
-    /// keeps the four largest, renormalised.
+    /// keeps the four largest, each less the fifth largest, renormalised.
+    ///
+    /// Subtracting the fifth makes the cut continuous in the terms: where a fourth and a fifth
+    /// joint trade places across a triangle, both weigh the same and so get 0 on either side.
+    /// Keeping the four largest as they are jumps by the dropped weight there, which tore the
+    /// detail mesh of an exported model apart at the chest (issue 17).
     pub fn blend(&self, terms: &[(u32, f64)]) -> Influences {
         let mut acc: Vec<(usize, f64)> = Vec::with_capacity(12);
         for &(v, t) in terms {
@@ -177,7 +182,13 @@ impl SkinWeights {
             }
         }
         acc.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        let fifth = acc.get(MAX_INFLUENCES).map_or(0.0, |x| x.1);
         acc.truncate(MAX_INFLUENCES);
+        // Five or more tied at the top leave nothing above the fifth: keep the four as they are.
+        if acc.first().is_some_and(|x| x.1 > fifth) {
+            acc.iter_mut().for_each(|x| x.1 -= fifth);
+            acc.retain(|x| x.1 > 0.0);
+        }
         let sum: f64 = acc.iter().map(|x| x.1).sum();
         let mut inf = Influences { joints: [0; MAX_INFLUENCES], weights: [0.0; MAX_INFLUENCES] };
         if sum > 0.0 {
