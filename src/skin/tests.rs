@@ -112,8 +112,6 @@ fn weights_are_repaired_and_counted() {
     assert_eq!(b.iter().count(), 4);
 }
 
-/// A closed cylinder along x from 0 to 2 (radius 0.25), rings every 0.05, with two joints (at
-
 /// The blend of `weights` written out over every joint: the barycentric sums, less the fifth
 /// largest, the four above it kept and renormalised.
 fn blend_by_definition(lists: &[Vec<(usize, f64)>], terms: &[(usize, f64)], joints: usize) -> Vec<f64> {
@@ -178,6 +176,8 @@ fn a_blend_cuts_to_four_joints_continuously() {
     }
     assert!(largest_step < 10.0 / steps as f64, "a blended weight jumps by {largest_step}");
 }
+
+/// A closed cylinder along x from 0 to 2 (radius 0.25), rings every 0.05, with two joints (at
 /// x = 0 and x = 1) blended linearly over 0.5 <= x <= 1.5.
 fn twist_cylinder() -> (Mesh, Skeleton, SkinWeights) {
     let (around, rings) = (32usize, 41usize);
