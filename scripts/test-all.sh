@@ -60,8 +60,9 @@ step "build"
 cargo build --release
 
 # Both CMake scripts drive cargo into the target directory just built, so the library is not
-# compiled a second time; they run before `cargo test`, whose build of the library (with the
-# dev-dependencies' features unified in) would make theirs recompile it (76 s measured).
+# compiled a second time. `cargo test` reuses this build too: Cargo.toml turns on in the
+# library's dependencies the features its dev-dependencies need (until then `cargo test` built
+# the library again, 76 s measured, and the steps after it had to rebuild theirs).
 export LAYERMESH_CARGO_TARGET_DIR="$PWD/target"
 
 step "cmake build, install, find_package and pkg-config consumers"
@@ -70,10 +71,9 @@ bash scripts/cmake_check.sh
 step "C++ wrapper, OpenMesh and CGAL examples (ctest -L integration)"
 bash scripts/cpp_integration.sh
 
-# The Python package is installed here, not after cargo test, for the reason the CMake steps
-# run first: its setup.py runs `cargo build --release --lib` into the same target/, which the
-# feature-unified library build of `cargo test` would make recompile. The installed package
-# holds its own copy of the library; its tests run after the other pytest step below.
+# The Python package is installed here: its setup.py runs `cargo build --release --lib` into
+# the same target/, which the build above has made current. The installed package holds its own
+# copy of the library; its tests run after the other pytest step below.
 step "python package: pip install ./bindings/python"
 t0=$(date +%s)
 python3 -m pip install --quiet --disable-pip-version-check ./bindings/python
