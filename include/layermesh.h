@@ -3292,13 +3292,14 @@ LmStatus lm_animate_frame(const struct LmSkin *skin,
  * Writes a .glb: the skin's skeleton and skinned control mesh; with `detail` (may be NULL)
  * the skinned detail mesh (rebuilt at the bind pose, weights blended from the control's through
  * the parameterisation, cut to 4: the 4 largest less the fifth); with `motion` (may be NULL;
- * poses of the skin's skeleton, e.g. from lm_motion_retarget) the animation; with `atlas` and `map_values` (both NULL or
- * both given: width * height floats) the displacement map as a 16-bit PNG image, the atlas
- * becoming the control mesh's TEXCOORD_0 (referenced from the material's extras, glTF having
- * no displacement slot). The file passes the Khronos glTF validator. Returns LM_STATUS_OK,
- * _NULL_ARGUMENT, _INVALID_ARGUMENT (also a map value NaN or infinite, naming the texel),
- * _INVALID_ATLAS, _IO, _OUT_OF_MEMORY, _INTERNAL. The file is written to a temporary file
- * beside `path` and renamed into place, so `path` never holds a partial file.
+ * poses of the skin's skeleton, e.g. from lm_motion_retarget) the animation; with `atlas` and
+ * `map_values` (both NULL or both given: width * height floats) the displacement map as a
+ * 16-bit PNG image, the atlas becoming the control mesh's TEXCOORD_0 (referenced from the
+ * material's extras, glTF having no displacement slot). The file passes the Khronos glTF
+ * validator. Returns LM_STATUS_OK, _NULL_ARGUMENT, _INVALID_ARGUMENT (also a map value NaN or
+ * infinite, naming the texel), _INVALID_ATLAS, _IO, _OUT_OF_MEMORY, _INTERNAL. The file is
+ * written to a temporary file beside `path` and renamed into place, so `path` never holds a
+ * partial file.
  */
 LM_NODISCARD
 LmStatus lm_export_gltf(const char *path,

@@ -112,8 +112,8 @@ fn weights_are_repaired_and_counted() {
     assert_eq!(b.iter().count(), 4);
 }
 
-/// The blend of `weights` written out over every joint: the barycentric sums, less the fifth
-/// largest, the four above it kept and renormalised.
+/// The blend of the weight `lists` by `terms`, written out over every joint: the barycentric
+/// sums, less the fifth largest, the four above it kept and renormalised.
 fn blend_by_definition(lists: &[Vec<(usize, f64)>], terms: &[(usize, f64)], joints: usize) -> Vec<f64> {
     let mut sum = vec![0.0; joints];
     for &(v, t) in terms {
