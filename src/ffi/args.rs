@@ -281,7 +281,7 @@ pub(crate) unsafe fn read_u32s(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::screen::BLOCK;
+    use crate::mesh::screen::{BLOCK, STREAM_BYTES};
 
     /// A strip of `n` triangles over `n + 2` vertices, more than one `BLOCK` of each.
     fn strip(n: usize) -> (Vec<f32>, Vec<u32>) {
@@ -333,5 +333,25 @@ mod tests {
             let e = create(&p2, n + 2, stride, &t).unwrap_err();
             assert_eq!(e.message, format!("positions[{}].z is not finite (NaN or Inf)", BLOCK + 3));
         }
+    }
+
+    /// Arrays past `STREAM_BYTES`, which the SIMD kernels write with streaming stores: the
+    /// copy bit for bit, and a defect near the end still named as Mesh::new names it.
+    #[test]
+    fn screened_readers_stream_large_arrays_exactly() {
+        let n = STREAM_BYTES / 12 + 1000;
+        let (p, t) = strip(n);
+        assert!(4 * p.len() >= STREAM_BYTES && 4 * t.len() >= STREAM_BYTES);
+        let mesh = create(&p, n + 2, 0, &t).unwrap();
+        assert!(mesh.positions().iter().flat_map(|v| v.to_array()).eq(p.iter().copied()));
+        assert!(mesh.triangles().iter().flatten().eq(t.iter()));
+        let mut t2 = t.clone();
+        t2[3 * (n - 40) + 1] = t2[3 * (n - 40)];
+        let e = create(&p, n + 2, 0, &t2).unwrap_err();
+        assert!(e.message.contains(&format!("triangles[{}]", n - 40)), "{}", e.message);
+        let mut p2 = p.clone();
+        p2[3 * (n - 7)] = f32::INFINITY;
+        let e = create(&p2, n + 2, 0, &t).unwrap_err();
+        assert_eq!(e.message, format!("positions[{}].x is not finite (NaN or Inf)", n - 7));
     }
 }

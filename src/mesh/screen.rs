@@ -14,6 +14,11 @@
 //!   so the screen costs no memory traffic beyond the copy's;
 //! - [`Kernel::Sse2`] (every x86-64 CPU): the same with 128-bit vectors, 4 triangles per step,
 //!   the unsigned range test as a signed compare of values biased by 2^31.
+//!
+//! The SIMD kernels write arrays of [`STREAM_BYTES`] and more with non-temporal stores
+//! ([`Stores::Streaming`]), as glibc's `memcpy` does for copies beyond the cache: the
+//! destination's lines are then not read before they are written. On a 1 M-vertex grid that
+//! took the positions' copy from about 1.5x a `memcpy` to about 0.8x (docs/cpp.md, "Hand-over cost").
 
 use glam::Vec3;
 
@@ -21,6 +26,30 @@ use super::Mesh;
 
 /// Records per block of the scalar kernel: 48 KB of triangles, within L2.
 pub(crate) const BLOCK: usize = 4096;
+
+/// Arrays of at least this many bytes are written past the cache: beyond a core's share of a
+/// typical last-level cache, the copy would not stay there for its next reader anyway.
+pub(crate) const STREAM_BYTES: usize = 8 << 20;
+
+/// How the SIMD kernels write the copy (the scalar kernel always goes through the cache).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Stores {
+    Cached,
+    /// Non-temporal 16-byte stores, where the destination is 16-byte aligned (else cached).
+    Streaming,
+}
+
+impl Stores {
+    /// Streaming for an array of at least [`STREAM_BYTES`].
+    pub(crate) fn for_bytes(bytes: usize) -> Stores {
+        if bytes >= STREAM_BYTES { Stores::Streaming } else { Stores::Cached }
+    }
+
+    /// Whether to stream into `to`: asked for, and `to` 16-byte aligned.
+    fn stream_into<T>(self, to: *mut T) -> bool {
+        self == Stores::Streaming && (to as usize).is_multiple_of(16)
+    }
+}
 
 /// Which implementation screens the copy. [`Kernel::best`] picks one at run time; tests run
 /// each in turn.
@@ -90,17 +119,28 @@ pub(crate) fn copy_screened_triangles(
     vertex_count: usize,
     out: &mut Vec<[u32; 3]>,
 ) -> bool {
+    copy_screened_triangles_with(kernel, Stores::for_bytes(size_of_val(src)), src, vertex_count, out)
+}
+
+/// [`copy_screened_triangles`] with the stores chosen.
+fn copy_screened_triangles_with(
+    kernel: Kernel,
+    stores: Stores,
+    src: &[[u32; 3]],
+    vertex_count: usize,
+    out: &mut Vec<[u32; 3]>,
+) -> bool {
     assert!(out.capacity() - out.len() >= src.len(), "copy_screened_triangles: room not reserved");
     match kernel {
         #[cfg(target_arch = "x86_64")]
         // No vertex: every triangle is refused, which the scalar rule says directly.
         Kernel::Avx2 if vertex_count > 0 => {
             // SAFETY: Kernel::Avx2 comes from `best`/`runnable`, which detected AVX2.
-            unsafe { avx2::copy_triangles(src, vertex_count, out) }
+            unsafe { avx2::copy_triangles(src, vertex_count, out, stores) }
         }
         #[cfg(target_arch = "x86_64")]
         // SAFETY: SSE2 is part of x86-64's baseline.
-        Kernel::Sse2 if vertex_count > 0 => unsafe { sse2::copy_triangles(src, vertex_count, out) },
+        Kernel::Sse2 if vertex_count > 0 => unsafe { sse2::copy_triangles(src, vertex_count, out, stores) },
         _ => {
             let mut all = true;
             for block in src.chunks(BLOCK) {
@@ -117,14 +157,19 @@ pub(crate) fn copy_screened_triangles(
 /// ([`Mesh::accepts_position`]). `out` must have room for `src`, as in
 /// [`copy_screened_triangles`].
 pub(crate) fn copy_screened_positions(kernel: Kernel, src: &[Vec3], out: &mut Vec<Vec3>) -> bool {
+    copy_screened_positions_with(kernel, Stores::for_bytes(size_of_val(src)), src, out)
+}
+
+/// [`copy_screened_positions`] with the stores chosen.
+fn copy_screened_positions_with(kernel: Kernel, stores: Stores, src: &[Vec3], out: &mut Vec<Vec3>) -> bool {
     assert!(out.capacity() - out.len() >= src.len(), "copy_screened_positions: room not reserved");
     match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: Kernel::Avx2 comes from `best`/`runnable`, which detected AVX2.
-        Kernel::Avx2 => unsafe { avx2::copy_positions(src, out) },
+        Kernel::Avx2 => unsafe { avx2::copy_positions(src, out, stores) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: SSE2 is part of x86-64's baseline.
-        Kernel::Sse2 => unsafe { sse2::copy_positions(src, out) },
+        Kernel::Sse2 => unsafe { sse2::copy_positions(src, out, stores) },
         Kernel::Scalar => {
             let mut all = true;
             for block in src.chunks(BLOCK) {
@@ -143,7 +188,26 @@ mod avx2 {
 
     use glam::Vec3;
 
-    use super::Mesh;
+    use super::{Mesh, Stores};
+
+    /// Stores the 8 u32 of `v` at `to`: as two non-temporal halves when `stream` (`to` 16-byte
+    /// aligned), else through the cache.
+    ///
+    /// # Safety
+    /// `to` must be valid for 8 u32 writes; the CPU must support AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn put(to: *mut u32, v: __m256i, stream: bool) {
+        // SAFETY: the caller's 8 writable u32; `stream` only when aligned (`Stores::stream_into`).
+        unsafe {
+            if stream {
+                _mm_stream_si128(to.cast(), _mm256_castsi256_si128(v));
+                _mm_stream_si128(to.add(4).cast(), _mm256_extracti128_si256::<1>(v));
+            } else {
+                _mm256_storeu_si256(to.cast(), v);
+            }
+        }
+    }
 
     /// Lane masks of the distinct-vertex test over the flat index stream x (x[3t..3t+3] is
     /// triangle t), for the three 8-lane vectors of a 24-index step: `NEXT` selects the lanes
@@ -171,6 +235,7 @@ mod avx2 {
         src: &[[u32; 3]],
         vertex_count: usize,
         out: &mut Vec<[u32; 3]>,
+        stores: Stores,
     ) -> bool {
         // The largest index in range; above u32::MAX vertices every index is.
         let max_index = u32::try_from(vertex_count - 1).unwrap_or(u32::MAX);
@@ -189,6 +254,7 @@ mod avx2 {
         let from = x.as_ptr();
         // SAFETY: the caller reserved room for src after out.len().
         let to = unsafe { out.as_mut_ptr().add(out.len()) }.cast::<u32>();
+        let stream = stores.stream_into(to);
         for s in 0..steps {
             for j in 0..3 {
                 let i = 24 * s + 8 * j;
@@ -197,7 +263,7 @@ mod avx2 {
                 let (v, v1, v2) = unsafe {
                     let p = from.add(i);
                     let v = _mm256_loadu_si256(p.cast());
-                    _mm256_storeu_si256(to.add(i).cast(), v);
+                    put(to.add(i), v, stream);
                     (v, _mm256_loadu_si256(p.add(1).cast()), _mm256_loadu_si256(p.add(2).cast()))
                 };
                 // Range: max(v, limit) == limit exactly when v <= limit (unsigned), so the xor
@@ -209,6 +275,11 @@ mod avx2 {
                 );
                 bad = _mm256_or_si256(bad, _mm256_or_si256(out_of_range, repeated));
             }
+        }
+        if stream {
+            // The streamed stores are ordered before any later store (and so before the mesh
+            // is handed to another thread).
+            _mm_sfence();
         }
         let done = 8 * steps;
         // SAFETY: the first 24 * steps indices of the reserved room were written above.
@@ -224,13 +295,14 @@ mod avx2 {
     /// # Safety
     /// The CPU must support AVX2; `out` must have room for `src`.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn copy_positions(src: &[Vec3], out: &mut Vec<Vec3>) -> bool {
+    pub(super) unsafe fn copy_positions(src: &[Vec3], out: &mut Vec<Vec3>, stores: Stores) -> bool {
         // Vec3 is three packed f32 (glam's scalar Vec3, repr(C), size 12, align 4).
         const _: () = assert!(std::mem::size_of::<Vec3>() == 12 && std::mem::align_of::<Vec3>() == 4);
         let words = 3 * src.len();
         let from = src.as_ptr().cast::<u32>();
         // SAFETY: the caller reserved room for src after out.len().
         let to = unsafe { out.as_mut_ptr().add(out.len()) }.cast::<u32>();
+        let stream = stores.stream_into(to);
         let abs = _mm256_set1_epi32(0x7fff_ffff);
         let largest_finite = _mm256_set1_epi32(0x7f7f_ffff);
         let mut bad = _mm256_setzero_si256();
@@ -240,7 +312,7 @@ mod avx2 {
             // the reserved room.
             let v = unsafe {
                 let v = _mm256_loadu_si256(from.add(8 * s).cast());
-                _mm256_storeu_si256(to.add(8 * s).cast(), v);
+                put(to.add(8 * s), v, stream);
                 v
             };
             // |x|'s bits above the largest finite float's: NaN or infinity (both operands are
@@ -252,6 +324,9 @@ mod avx2 {
         // position of src is written (whole records: 3 * src.len() words).
         unsafe {
             std::ptr::copy_nonoverlapping(from.add(8 * steps), to.add(8 * steps), tail_words);
+            if stream {
+                _mm_sfence();
+            }
             out.set_len(out.len() + src.len());
         }
         // The records holding the unscreened tail words (at most 3; re-testing a screened
@@ -268,7 +343,25 @@ mod sse2 {
 
     use glam::Vec3;
 
-    use super::Mesh;
+    use super::{Mesh, Stores};
+
+    /// Stores the 4 u32 of `v` at `to`: non-temporal when `stream` (`to` 16-byte aligned), else
+    /// through the cache.
+    ///
+    /// # Safety
+    /// `to` must be valid for 4 u32 writes.
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    unsafe fn put(to: *mut u32, v: __m128i, stream: bool) {
+        // SAFETY: the caller's 4 writable u32; `stream` only when aligned (`Stores::stream_into`).
+        unsafe {
+            if stream {
+                _mm_stream_si128(to.cast(), v);
+            } else {
+                _mm_storeu_si128(to.cast(), v);
+            }
+        }
+    }
 
     /// The 4-lane version of the AVX2 masks, over a 12-index step.
     const fn lane_masks(next2: bool) -> [[i32; 4]; 3] {
@@ -293,6 +386,7 @@ mod sse2 {
         src: &[[u32; 3]],
         vertex_count: usize,
         out: &mut Vec<[u32; 3]>,
+        stores: Stores,
     ) -> bool {
         let max_index = u32::try_from(vertex_count - 1).unwrap_or(u32::MAX);
         let x = src.as_flattened();
@@ -311,6 +405,7 @@ mod sse2 {
         let from = x.as_ptr();
         // SAFETY: the caller reserved room for src after out.len().
         let to = unsafe { out.as_mut_ptr().add(out.len()) }.cast::<u32>();
+        let stream = stores.stream_into(to);
         for s in 0..steps {
             for j in 0..3 {
                 let i = 12 * s + 4 * j;
@@ -319,7 +414,7 @@ mod sse2 {
                 let (v, v1, v2) = unsafe {
                     let p = from.add(i);
                     let v = _mm_loadu_si128(p.cast());
-                    _mm_storeu_si128(to.add(i).cast(), v);
+                    put(to.add(i), v, stream);
                     (v, _mm_loadu_si128(p.add(1).cast()), _mm_loadu_si128(p.add(2).cast()))
                 };
                 let out_of_range = _mm_cmpgt_epi32(_mm_xor_si128(v, bias), limit);
@@ -329,6 +424,9 @@ mod sse2 {
                 );
                 bad = _mm_or_si128(bad, _mm_or_si128(out_of_range, repeated));
             }
+        }
+        if stream {
+            _mm_sfence();
         }
         let done = 4 * steps;
         // SAFETY: the first 12 * steps indices of the reserved room were written above.
@@ -343,11 +441,12 @@ mod sse2 {
     /// # Safety
     /// The CPU must support SSE2 (every x86-64 CPU does); `out` must have room for `src`.
     #[target_feature(enable = "sse2")]
-    pub(super) unsafe fn copy_positions(src: &[Vec3], out: &mut Vec<Vec3>) -> bool {
+    pub(super) unsafe fn copy_positions(src: &[Vec3], out: &mut Vec<Vec3>, stores: Stores) -> bool {
         let words = 3 * src.len();
         let from = src.as_ptr().cast::<u32>();
         // SAFETY: the caller reserved room for src after out.len().
         let to = unsafe { out.as_mut_ptr().add(out.len()) }.cast::<u32>();
+        let stream = stores.stream_into(to);
         let abs = _mm_set1_epi32(0x7fff_ffff);
         let largest_finite = _mm_set1_epi32(0x7f7f_ffff);
         let mut bad = _mm_setzero_si128();
@@ -357,7 +456,7 @@ mod sse2 {
             // the reserved room.
             let v = unsafe {
                 let v = _mm_loadu_si128(from.add(4 * s).cast());
-                _mm_storeu_si128(to.add(4 * s).cast(), v);
+                put(to.add(4 * s), v, stream);
                 v
             };
             bad = _mm_or_si128(bad, _mm_cmpgt_epi32(_mm_and_si128(v, abs), largest_finite));
@@ -366,6 +465,9 @@ mod sse2 {
         // src is written.
         unsafe {
             std::ptr::copy_nonoverlapping(from.add(4 * steps), to.add(4 * steps), words - 4 * steps);
+            if stream {
+                _mm_sfence();
+            }
             out.set_len(out.len() + src.len());
         }
         _mm_movemask_epi8(bad) == 0 && Mesh::accepts_positions(&src[4 * steps / 3..])
@@ -401,22 +503,48 @@ mod tests {
             .collect()
     }
 
-    /// Runs `kernel` on `ts` after a prefix already in the output, and checks the copy and the
-    /// answer against the brute-force rule.
+    /// An output vector with room for `len` records after a prefix of `fill` copies of
+    /// `first`: one record (a destination off 16-byte alignment, so stores go through the
+    /// cache), or as many (0 to 3) as put the destination on a 16-byte boundary, where
+    /// streaming stores are taken.
+    fn output_after_prefix<T: Copy>(first: T, len: usize, aligned: bool) -> Vec<T> {
+        assert_eq!(size_of::<T>(), 12);
+        let mut out = Vec::with_capacity(4 + len);
+        let base = out.as_ptr() as usize;
+        let fill = if aligned {
+            (0..4).find(|k| (base + 12 * k).is_multiple_of(16)).expect("a 4-byte aligned vector")
+        } else if (base + 12).is_multiple_of(16) {
+            2
+        } else {
+            1
+        };
+        out.extend(std::iter::repeat_n(first, fill));
+        out
+    }
+
+    /// The ways a kernel is run: stores through the cache and streaming ones, each into an
+    /// unaligned destination (streaming then falls back) and a 16-byte aligned one.
+    const STORES: [(Stores, bool); 4] = [
+        (Stores::Cached, false),
+        (Stores::Cached, true),
+        (Stores::Streaming, false),
+        (Stores::Streaming, true),
+    ];
+
+    /// Runs `kernel` on `ts` after a prefix already in the output, every way of `STORES`, and
+    /// checks the copy and the answer against the brute-force rule.
     fn check_triangles(kernel: Kernel, ts: &[[u32; 3]], n: usize, what: &str) {
-        let prefix = [[7, 8, 9]];
-        let mut out = Vec::with_capacity(prefix.len() + ts.len());
-        out.extend_from_slice(&prefix);
-        let accepted = copy_screened_triangles(kernel, ts, n, &mut out);
-        assert_eq!(
-            accepted,
-            brute_triangles(ts, n),
-            "{kernel:?}: {what}, {} triangles, {n} vertices",
-            ts.len()
-        );
-        assert_eq!(accepted, Mesh::accepts_triangles(ts, n), "{kernel:?}: {what}");
-        assert_eq!(&out[..1], &prefix[..], "{kernel:?}: {what}: the prefix is kept");
-        assert_eq!(&out[1..], ts, "{kernel:?}: {what}: the copy");
+        for (stores, aligned) in STORES {
+            let prefix = [7, 8, 9];
+            let mut out = output_after_prefix(prefix, ts.len(), aligned);
+            let fill = out.len();
+            let accepted = copy_screened_triangles_with(kernel, stores, ts, n, &mut out);
+            let how = format!("{kernel:?}, {stores:?}, prefix {fill}: {what}");
+            assert_eq!(accepted, brute_triangles(ts, n), "{how}, {} triangles, {n} vertices", ts.len());
+            assert_eq!(accepted, Mesh::accepts_triangles(ts, n), "{how}");
+            assert!(out[..fill].iter().all(|&t| t == prefix), "{how}: the prefix is kept");
+            assert_eq!(&out[fill..], ts, "{how}: the copy");
+        }
     }
 
     /// Every defect the rule refuses, planted in every corner of triangle `t` in turn: an
@@ -491,15 +619,17 @@ mod tests {
     }
 
     fn check_positions(kernel: Kernel, ps: &[Vec3], what: &str) {
-        let prefix = [Vec3::new(f32::NAN, 1.0, 2.0)];
-        let mut out = Vec::with_capacity(1 + ps.len());
-        out.extend_from_slice(&prefix);
-        let accepted = copy_screened_positions(kernel, ps, &mut out);
-        let brute = ps.iter().all(|p| p.to_array().iter().all(|x| x.is_finite()));
-        assert_eq!(accepted, brute, "{kernel:?}: {what}, {} positions", ps.len());
-        assert!(out[0].x.is_nan() && out[0].y == 1.0, "{kernel:?}: {what}: the prefix is kept");
-        let bits = |v: &[Vec3]| v.iter().flat_map(|p| p.to_array().map(f32::to_bits)).collect::<Vec<_>>();
-        assert_eq!(bits(&out[1..]), bits(ps), "{kernel:?}: {what}: the copy, bit for bit");
+        for (stores, aligned) in STORES {
+            let mut out = output_after_prefix(Vec3::new(f32::NAN, 1.0, 2.0), ps.len(), aligned);
+            let fill = out.len();
+            let accepted = copy_screened_positions_with(kernel, stores, ps, &mut out);
+            let how = format!("{kernel:?}, {stores:?}, prefix {fill}: {what}");
+            let brute = ps.iter().all(|p| p.to_array().iter().all(|x| x.is_finite()));
+            assert_eq!(accepted, brute, "{how}, {} positions", ps.len());
+            assert!(out[..fill].iter().all(|p| p.x.is_nan() && p.y == 1.0), "{how}: the prefix is kept");
+            let bits = |v: &[Vec3]| v.iter().flat_map(|p| p.to_array().map(f32::to_bits)).collect::<Vec<_>>();
+            assert_eq!(bits(&out[fill..]), bits(ps), "{how}: the copy, bit for bit");
+        }
     }
 
     #[test]
@@ -515,6 +645,8 @@ mod tests {
                 })
                 .collect()
         };
+        assert_eq!(Stores::for_bytes(STREAM_BYTES - 1), Stores::Cached);
+        assert_eq!(Stores::for_bytes(STREAM_BYTES), Stores::Streaming);
         for kernel in Kernel::runnable() {
             for len in (0..=20).chain([BLOCK - 1, BLOCK, BLOCK + 1, 2 * BLOCK + 5]) {
                 let ps = positions(len, len as u64);
