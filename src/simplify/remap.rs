@@ -771,13 +771,15 @@ impl Injectivity {
         reads: &mut Reads,
     ) -> Result<Vec<(u32, PointParam)>, Failure> {
         let in_old = geo.patch_at;
-        let mut inside: Vec<(f64, u32)> = old
+        // The points mapped into the old patch, by distance to `focus`: each stage is sorted
+        // only when it is reached (most refusals stop in the first), and since the order is
+        // total, the stages hold what a sort of them all would put there.
+        let mut by_distance: Vec<(f64, u32)> = old
             .iter()
             .flat_map(|&t| self.bucket[t as usize].iter())
             .map(|&i| (self.points[i as usize].distance_squared(focus), i))
             .collect();
-        inside.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let inside: Vec<u32> = inside.into_iter().map(|(_, i)| i).collect();
+        let inside_count = by_distance.len();
         let patch = Slots::indexed(new, geo);
         // Candidates from elsewhere: within reach of the new patch's box.
         let (lo, hi) = patch.bounds();
@@ -813,13 +815,13 @@ impl Injectivity {
             outside.sort_unstable();
             outside.dedup();
         }
-        for &i in inside.iter().chain(&outside) {
+        for i in by_distance.iter().map(|p| p.1).chain(outside.iter().copied()) {
             marks.pending[i as usize] = true;
             marks.points.push(i);
         }
         if reads.record {
             reads.tris.extend_from_slice(old);
-            reads.points.extend(inside.iter().chain(&outside));
+            reads.points.extend(by_distance.iter().map(|p| p.1).chain(outside.iter().copied()));
             if !new.is_empty() {
                 reads.patch_box = union(reads.patch_box, (lo, hi));
             }
@@ -830,14 +832,23 @@ impl Injectivity {
             let (p, open) = self.remap_inside(i, &patch, geo)?;
             Some(if open { self.settle(i, p, in_old, geo) } else { (p, None) })
         };
-        let mut changed: Vec<(u32, PointParam)> = Vec::with_capacity(inside.len());
+        let mut changed: Vec<(u32, PointParam)> = Vec::with_capacity(inside_count);
+        let mut inside: Vec<u32> = Vec::with_capacity(inside_count);
+        let nearer = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         let mut start = 0;
         for end in [STAGE_POINTS, 8 * STAGE_POINTS, usize::MAX] {
-            let stage = &inside[start..end.min(inside.len())];
-            if stage.is_empty() {
+            let rest = &mut by_distance[start..];
+            let len = end.min(inside_count) - start;
+            if len == 0 {
                 break;
             }
-            start += stage.len();
+            if len < rest.len() {
+                rest.select_nth_unstable_by(len - 1, nearer);
+            }
+            rest[..len].sort_unstable_by(nearer);
+            inside.extend(rest[..len].iter().map(|p| p.1));
+            let stage = &inside[start..];
+            start += len;
             let results: Vec<Option<(PointParam, Option<Bounds>)>> = if stage.len() >= PARALLEL_POINTS {
                 stage.par_iter().map(map_inside).collect()
             } else {
@@ -871,7 +882,7 @@ impl Injectivity {
         }
         // What is left: the triangles around the outside points that moved, and those around
         // inside points that waited for an outside point.
-        let moved: Vec<u32> = changed[inside.len()..].iter().map(|c| c.0).collect();
+        let moved: Vec<u32> = changed[inside_count..].iter().map(|c| c.0).collect();
         let mut waiting = std::mem::take(&mut marks.waiting);
         self.check_final(&moved, &changed, geo, marks, reads)?;
         let tested = self.check_triangles(waiting.drain(..), &changed, geo, marks, reads);
