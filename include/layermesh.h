@@ -1480,7 +1480,7 @@ typedef struct LmPipelineOptions {
    */
   uint32_t size;
   /**
-   * Control-mesh triangles without a template (--faces); default 1000, at least 4.
+   * Control-mesh triangles without a template (--faces); default 1500, at least 4.
    */
   uint32_t faces;
   /**

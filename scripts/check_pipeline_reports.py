@@ -19,9 +19,10 @@ STAGES = ["load", "control", "param", "displacement", "levels", "skin", "animati
 BOUNDS = {
     "no-template": (6e-4, 6e-4, 1e-3),  # quick demo, level 2: 3.3e-4 / 2.7e-4 / 4.7e-4
     "template": (3e-4, 3e-4, 5e-4),  # quick demo, level 2: 1.4e-4 / 1.0e-4 / 2.1e-4
-    # horse.ply, 1000 faces with the fold guard (on by default; it stops the horse at 1,000),
-    # level 3: 2.1e-4 / 1.5e-4 / 3.1e-4 (504 faces without the guard: 1.3e-4 / 1.1e-4 / 2.0e-4)
-    "horse": (4e-4, 3e-4, 6e-4),
+    # horse.ply, the default 1500 faces with the fold guard, level 3: 8.0e-5 / 7.8e-5 / 1.2e-4
+    # (1000 faces, where the guard stops the horse: 2.1e-4 / 1.5e-4 / 3.1e-4; 504 faces without
+    # the guard: 1.3e-4 / 1.1e-4 / 2.0e-4)
+    "horse": (1.6e-4, 1.6e-4, 2.4e-4),
     # SMPL + CesiumMan, level 3, automatic 256 map, symmetric fit: 1.5e-4 / 1.8e-4 / 2.6e-4
     # (robust point matching: 1.8e-4 / 1.3e-3 / 4.0e-4; before the fit's refinement: 2.4e-4 /
     # 1.3e-3 / 8.3e-4)

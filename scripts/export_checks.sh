@@ -34,7 +34,7 @@ $bin animate --model "$data/CesiumMan.glb" --control "$out/work/control.obj" --a
 # The pipeline (issue 8): the quick demo both ways, the horse without a template and the SMPL
 # body with CesiumMan as the template; their report figures checked, their .glb files validated.
 $bin demo --quick -o "$out/work/demo" > /dev/null
-$bin pipeline --scan "$data/horse.ply" --faces 1000 --up z -o "$out/work/horse" > /dev/null
+$bin pipeline --scan "$data/horse.ply" --up z -o "$out/work/horse" > /dev/null
 $bin pipeline --scan "$data/smpl_human_man.obj" --template "$data/CesiumMan.glb" -o "$out/work/smpl" > /dev/null
 python3 scripts/check_pipeline_reports.py "$out/work/demo/no-template" "$out/work/demo/template" "$out/work/demo/views" \
   "$out/work/horse" "$out/work/smpl"

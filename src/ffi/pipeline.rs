@@ -31,7 +31,7 @@ pub const LM_PIPELINE_PATH_TEMPLATE: u32 = 1;
 pub struct LmPipelineOptions {
     /// sizeof(LmPipelineOptions); set by lm_pipeline_options_default().
     pub size: u32,
-    /// Control-mesh triangles without a template (--faces); default 1000, at least 4.
+    /// Control-mesh triangles without a template (--faces); default 1500, at least 4.
     pub faces: u32,
     /// Displacement map width and height (--map); 0 (default) = chosen from the scan.
     pub map_size: u32,

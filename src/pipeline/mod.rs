@@ -153,10 +153,20 @@ pub struct PipelineOptions {
     pub fold_guard: Option<f64>,
 }
 
+/// The default of [`PipelineOptions::faces`]. With the fold guard (on by default) a control of a
+/// given size is further from the scan than one simplified without it: the guard refuses cheap
+/// collapses around thin parts, so others are taken instead, and the horse's guarded
+/// simplification blocks at 1,000. Measured with `layermesh pipeline` (defaults otherwise),
+/// Metro mean of the control / of level 3 (relative to the diagonal): the horse 4.6e-3 /
+/// 2.05e-4 at 1,000, 3.2e-3 / 1.35e-4 at 1,200, 1.6e-3 / 8.0e-5 at 1,500 (1.4e-3 / 7.6e-5 at
+/// 1,000 without the guard); the statue 2.9e-3 / 1.8e-4, 1.7e-3 / 1.3e-4, 1.05e-3 / 9.3e-5
+/// (1.1e-3 / 1.0e-4 without). 1,500 is the first of these about as close as the unguarded 1,000.
+pub(crate) const DEFAULT_FACES: usize = 1500;
+
 impl Default for PipelineOptions {
     fn default() -> Self {
         PipelineOptions {
-            faces: 1000,
+            faces: DEFAULT_FACES,
             map_size: 0,
             map_step: DEFAULT_MAP_STEP,
             level: 3,

@@ -288,7 +288,7 @@ layermesh pipeline --views RIG.json --template MODEL.glb -o OUTDIR [--motion CLI
 [--threshold T] [--outside keep|carve] [--smooth N] [the options above]",
         "\
     the whole pipeline on SCAN, results in OUTDIR (see docs/pipeline.md). Without --template the \
-    injective simplification makes the control mesh (--faces, default 1000; with the fold guard \
+    injective simplification makes the control mesh (--faces, default 1500; with the fold guard \
     of simplify unless --no-fold-guard); with a skinned glTF \
     template it is aligned, posed by its skeleton and fitted. Then the parameterisation, the \
     displacement map (--map N x N; default 0 chooses N from the scan's sampling; --map-step: the \

@@ -22,7 +22,7 @@ pub(crate) struct RunArgs {
     /// A motion clip, retargeted (default: the template's own clip, else a sway cycle)
     #[arg(long, value_name = "CLIP.bvh|CLIP.glb")]
     pub(crate) motion: Option<String>,
-    /// Triangles of the control mesh without a template (default 1000)
+    /// Triangles of the control mesh without a template (default 1500)
     #[arg(long, value_name = "N", value_parser = number::<usize>)]
     pub(crate) faces: Option<usize>,
     /// Displacement map size N x N (default 0: chosen from the scan's sampling)
