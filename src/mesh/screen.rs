@@ -18,7 +18,8 @@
 //! The SIMD kernels write arrays of [`STREAM_BYTES`] and more with non-temporal stores
 //! ([`Stores::Streaming`]), as glibc's `memcpy` does for copies beyond the cache: the
 //! destination's lines are then not read before they are written. On a 1 M-vertex grid that
-//! took the positions' copy from about 1.5x a `memcpy` to about 0.8x (docs/cpp.md, "Hand-over cost").
+//! took the positions' copy from about 1.5x a `memcpy` to about 0.8x (docs/cpp.md, "Hand-over
+//! cost").
 
 use glam::Vec3;
 
@@ -503,9 +504,9 @@ mod tests {
             .collect()
     }
 
-    /// An output vector with room for `len` records after a prefix of `fill` copies of
-    /// `first`: one record (a destination off 16-byte alignment, so stores go through the
-    /// cache), or as many (0 to 3) as put the destination on a 16-byte boundary, where
+    /// An output vector with room for `len` records after a prefix of copies of `first`: one
+    /// or two when not `aligned` (the destination off a 16-byte boundary, so stores go through
+    /// the cache), else as many (0 to 3) as put the destination on a 16-byte boundary, where
     /// streaming stores are taken.
     fn output_after_prefix<T: Copy>(first: T, len: usize, aligned: bool) -> Vec<T> {
         assert_eq!(size_of::<T>(), 12);
