@@ -129,7 +129,7 @@ static LmPipelineReport fresh_report(void) {
 static void test_options_default(void) {
     LmPipelineOptions o = lm_pipeline_options_default();
     CHECK_EQ_U64(o.size, sizeof(LmPipelineOptions));
-    CHECK_EQ_U64(o.faces, 1000);
+    CHECK_EQ_U64(o.faces, 1500);
     CHECK_EQ_U64(o.map_size, 0);
     CHECK_EQ_U64(o.level, 3);
     CHECK_EQ_U64(o.metro_samples, 200000);
