@@ -348,7 +348,10 @@ mod tests {
         let mut t2 = t.clone();
         t2[3 * (n - 40) + 1] = t2[3 * (n - 40)];
         let e = create(&p, n + 2, 0, &t2).unwrap_err();
-        assert!(e.message.contains(&format!("triangles[{}]", n - 40)), "{}", e.message);
+        let vs: Vec<Vec3> = p.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
+        let ts2: Vec<[u32; 3]> = t2.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let want = FfiError::from(Mesh::new(vs, ts2).unwrap_err());
+        assert_eq!((e.status, e.message), (want.status, want.message));
         let mut p2 = p.clone();
         p2[3 * (n - 7)] = f32::INFINITY;
         let e = create(&p2, n + 2, 0, &t).unwrap_err();
