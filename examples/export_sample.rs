@@ -10,8 +10,8 @@
 //! `displacement::image::write_displacement` next to the output (`OUT_displacement.png` and its
 //! sidecar) and embedded from there.
 //!
-//! With `--variants`, also `OUT_one_frame.glb` (a one-frame clip), `OUT_static.glb` (no
-//! skeleton), `OUT_forest.glb` (a second, unweighted root joint) and `OUT_wide.glb` (300
+//! With `--variants`, also `OUT_one_frame.glb` (a one-frame clip), `OUT_unorm16_weights.glb`
+//! (the weights as normalized 16-bit codes), `OUT_static.glb` (no skeleton), `OUT_forest.glb` (a second, unweighted root joint) and `OUT_wide.glb` (300
 //! joints, a 72204-vertex tube: 16-bit joint indices and 32-bit vertex indices).
 
 use std::f64::consts::PI;
@@ -22,7 +22,8 @@ use layermesh::Mesh;
 use layermesh::displacement::Atlas;
 use layermesh::displacement::image::{DisplacementImage, write_displacement};
 use layermesh::skin::{
-    Clip, ExportImage, ExportMesh, GltfExport, Joint, Pose, Rigid, Skeleton, SkinWeights, write_glb,
+    Clip, ExportImage, ExportMesh, GltfExport, Joint, Pose, Rigid, Skeleton, SkinWeights, WeightFormat,
+    write_glb,
 };
 
 const SEGMENTS: usize = 16;
@@ -101,6 +102,7 @@ fn run(out: &Path, variants: bool) -> layermesh::Result<()> {
         clip: Some(&clip),
         displacement: Some(displacement),
         generator: concat!("layermesh ", env!("CARGO_PKG_VERSION"), " export_sample"),
+        weights: WeightFormat::F32,
     };
     save(out, &scene)?;
     if !variants {
@@ -112,6 +114,9 @@ fn run(out: &Path, variants: bool) -> layermesh::Result<()> {
     let mut still = clip.clone();
     still.frames.truncate(1);
     save(&variant("one_frame"), &GltfExport { clip: Some(&still), ..scene.clone() })?;
+
+    // The weights as normalized 16-bit codes (what the pipeline writes for computed weights).
+    save(&variant("unorm16_weights"), &GltfExport { weights: WeightFormat::Unorm16, ..scene.clone() })?;
 
     // No skeleton: both meshes static.
     let mut meshes = scene.meshes.clone();
@@ -157,6 +162,7 @@ fn run(out: &Path, variants: bool) -> layermesh::Result<()> {
             clip: Some(&wave),
             displacement: None,
             generator: scene.generator,
+            weights: WeightFormat::F32,
         },
     )
 }

@@ -307,6 +307,11 @@
 #define LM_PIPELINE_PATH_TEMPLATE 1
 
 /**
+ * `LmPipelineOptions::map_step`'s default: a quantisation step that follows the level.
+ */
+#define LM_MAP_STEP_AUTO -1.0
+
+/**
  * LmSimplifyOptions.flags: plain quadric-error simplification through the same code, without
  * the injectivity constraint (for comparison). The parameterisation and the report's check are
  * still computed, so its violations are measured, not prevented.
@@ -1484,7 +1489,8 @@ typedef struct LmPipelineOptions {
    */
   uint32_t faces;
   /**
-   * Displacement map width and height (--map); 0 (default) = chosen from the scan.
+   * Displacement map width and height (--map); 0 (default) = chosen from the scan's
+   * sampling and the rebuilt level's, a power of two in 256..=4096.
    */
   uint32_t map_size;
   /**
@@ -1541,7 +1547,8 @@ typedef struct LmPipelineOptions {
   const char *motion_path;
   /**
    * The 16-bit PNG's quantisation step relative to the scan's diagonal (--map-step), in
-   * 0..=1e-3; default 8e-6; 0 = the finest step the value range allows.
+   * 0..=1e-3 (0 = the finest step the value range allows), or LM_MAP_STEP_AUTO (the
+   * default): 6.4e-5 at level 3, halved per level above and doubled per level below.
    */
   double map_step;
 } LmPipelineOptions;
@@ -2910,7 +2917,7 @@ LM_NODISCARD LmStatus lm_param_load(const char *path, struct LmParam **out_param
 
 /**
  * Default options: those of `layermesh pipeline` without flags (no template, no motion,
- * 1000 control triangles, automatic map size, level 3, all cores).
+ * 1500 control triangles, automatic map size and step, level 3, all cores).
  */
 struct LmPipelineOptions lm_pipeline_options_default(void);
 

@@ -23,10 +23,16 @@ BOUNDS = {
     # (1000 faces, where the guard stops the horse: 2.1e-4 / 1.5e-4 / 3.1e-4; 504 faces without
     # the guard: 1.3e-4 / 1.1e-4 / 2.0e-4)
     "horse": (1.6e-4, 1.6e-4, 2.4e-4),
-    # SMPL + CesiumMan, level 3, automatic 256 map, symmetric fit: 1.5e-4 / 1.8e-4 / 2.6e-4
-    # (robust point matching: 1.8e-4 / 1.3e-3 / 4.0e-4; before the fit's refinement: 2.4e-4 /
-    # 1.3e-3 / 8.3e-4)
-    "smpl": (3e-4, 4e-4, 6e-4),
+    # SMPL + CesiumMan, level 3, automatic 1024 map (the level's spacing), symmetric fit:
+    # 7.9e-5 / 1.06e-4 / 1.56e-4 (at 256: 1.5e-4 / 1.8e-4 / 2.6e-4; robust point matching:
+    # 1.8e-4 / 1.3e-3 / 4.0e-4; before the fit's refinement: 2.4e-4 / 1.3e-3 / 8.3e-4)
+    "smpl": (1.6e-4, 2.2e-4, 3.2e-4),
+}
+
+
+# name: bound on layered.glb / the scan as binary PLY (issue 17's compact goal: at most 1/5)
+SIZE_BOUNDS = {
+    "horse": 0.2,  # default 512 map, PNG step 6.4e-5, 16-bit weights: 0.129
 }
 
 
@@ -110,6 +116,10 @@ def check(d):
         problems.append(f"the control deforms more than 1.6x the template: {stretch}")
     if "layered_to_scan_ratio" not in r["sizes"]:
         problems.append("sizes.layered_to_scan_ratio missing")
+    size_bound = SIZE_BOUNDS.get(os.path.basename(os.path.normpath(d)))
+    if size_bound is not None and not r["sizes"].get("layered_to_scan_ratio", 9) <= size_bound:
+        problems.append(f"layered.glb is {r['sizes'].get('layered_to_scan_ratio')} of the scan's PLY, "
+                        f"not at most {size_bound}")
     print(f"{d}: {r['path']}, level {top}: forward mean {got[0]:.3e}, backward mean {got[1]:.3e}, "
           f"forward rms {got[2]:.3e}; {r['seconds']:.1f} s; stretch detail/control "
           f"{stretch['detail_stretch_max']:.2f}/{stretch['control_stretch_max']:.2f} (model.glb "

@@ -69,6 +69,7 @@ impl DemoCharacter {
             clip: Some(&self.walk),
             displacement: None,
             generator,
+            weights: crate::skin::WeightFormat::F32,
         })
     }
 }

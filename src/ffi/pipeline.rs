@@ -33,7 +33,8 @@ pub struct LmPipelineOptions {
     pub size: u32,
     /// Control-mesh triangles without a template (--faces); default 1500, at least 4.
     pub faces: u32,
-    /// Displacement map width and height (--map); 0 (default) = chosen from the scan.
+    /// Displacement map width and height (--map); 0 (default) = chosen from the scan's
+    /// sampling and the rebuilt level's, a power of two in 256..=4096.
     pub map_size: u32,
     /// Highest subdivision level rebuilt (--level); default 3.
     pub level: u32,
@@ -62,7 +63,8 @@ pub struct LmPipelineOptions {
     /// A motion clip, BVH or glTF (--motion), UTF-8 path; NULL (default) = none.
     pub motion_path: *const c_char,
     /// The 16-bit PNG's quantisation step relative to the scan's diagonal (--map-step), in
-    /// 0..=1e-3; default 8e-6; 0 = the finest step the value range allows.
+    /// 0..=1e-3 (0 = the finest step the value range allows), or LM_MAP_STEP_AUTO (the
+    /// default): 6.4e-5 at level 3, halved per level above and doubled per level below.
     pub map_step: f64,
 }
 
@@ -122,8 +124,11 @@ unsafe impl Versioned for LmPipelineReport {
     const MIN_SIZE: usize = std::mem::size_of::<LmPipelineReport>();
 }
 
+/// `LmPipelineOptions::map_step`'s default: a quantisation step that follows the level.
+pub const LM_MAP_STEP_AUTO: f64 = -1.0;
+
 /// Default options: those of `layermesh pipeline` without flags (no template, no motion,
-/// 1000 control triangles, automatic map size, level 3, all cores).
+/// 1500 control triangles, automatic map size and step, level 3, all cores).
 #[unsafe(no_mangle)]
 pub extern "C" fn lm_pipeline_options_default() -> LmPipelineOptions {
     let d = PipelineOptions::default();
@@ -410,6 +415,7 @@ mod tests {
         assert_eq!((o.num_threads, o.fold_guard), (0, 1.0));
         assert!(d.fold_guard == Some(1.0) && o.template_path.is_null() && o.motion_path.is_null());
         assert_eq!(o.map_step, d.map_step);
+        assert_eq!((LM_MAP_STEP_AUTO, o.map_step), (crate::pipeline::MAP_STEP_AUTO, LM_MAP_STEP_AUTO));
     }
 
     #[test]
@@ -451,6 +457,8 @@ mod tests {
         );
         let e = core_options(&LmPipelineOptions { map_step: 0.01, ..o }).unwrap_err();
         assert!(e.message.starts_with("stage 'options': options->map_step is 0.01"), "{}", e.message);
+        let auto = core_options(&LmPipelineOptions { map_step: LM_MAP_STEP_AUTO, ..o }).unwrap();
+        assert_eq!(auto.map_step_relative(), 1.28e-4, "level 2: twice level 3's");
     }
 
     #[test]

@@ -29,7 +29,7 @@ use crate::error::Error;
 use crate::mesh::Mesh;
 use crate::skin::{
     Clip, Detail, HeatOptions, LayeredExport, LayeredModel, MapLayer, Pose, RetargetOptions, Rigid, Skeleton,
-    SkinWeights, Skinning, bone_heat, read_bvh, read_gltf_model, retarget,
+    SkinWeights, Skinning, WeightFormat, bone_heat, read_bvh, read_gltf_model, retarget,
 };
 
 /// Skinning method (lm_skin_pose, lm_animate_frame): linear blend.
@@ -914,7 +914,12 @@ pub unsafe extern "C" fn lm_export_gltf(
             }
             _ => return Err(FfiError::invalid("atlas and map_values must be both NULL or both given")),
         };
-        let bytes = model.to_glb(&LayeredExport { clip, map, detail: !detail.is_null() })?;
+        let bytes = model.to_glb(&LayeredExport {
+            clip,
+            map,
+            detail: !detail.is_null(),
+            weights: WeightFormat::F32,
+        })?;
         crate::files::write_atomic(&path, &bytes)?;
         Ok(())
     })

@@ -127,6 +127,10 @@ pub(crate) struct BakeFigures {
     pub map_size_from: &'static str,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub scan_median_edge: Option<f64>,
+    /// The rebuilt level's spacing: the scan's median edge x sqrt(scan triangles / level
+    /// triangles); the map follows it where it is the finer.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub level_spacing: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub texel_size: Option<f64>,
     pub width: u32,
@@ -323,6 +327,7 @@ mod tests {
         let bake = BakeFigures {
             map_size_from: "--map",
             scan_median_edge: None,
+            level_spacing: None,
             texel_size: None,
             width: 64,
             height: 64,

@@ -115,21 +115,28 @@ pub(crate) const NO_LAYER_REASON: &str = "multiple-view data: the visual hull is
      (its extra volume between the limbs and the body, where no camera separates them, is not surface detail); \
      the paper animates hull data without one (section 4). --displacement builds one all the same";
 
-/// [`PipelineOptions::map_step`]'s default.
-pub(crate) const DEFAULT_MAP_STEP: f64 = 8e-6;
+/// [`PipelineOptions::map_step`]'s default: the step follows the level
+/// ([`PipelineOptions::map_step_relative`]).
+pub const MAP_STEP_AUTO: f64 = -1.0;
+/// The automatic step at level 3, halved per level above (doubled per level below).
+pub(crate) const AUTO_MAP_STEP_LEVEL3: f64 = 6.4e-5;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PipelineOptions {
     /// Control-mesh triangles without a template (the injective simplification's target).
     pub faces: usize,
-    /// Displacement map width and height; 0 (the default) chooses it from the scan: one texel
-    /// about the scan's median edge length, a power of two in 256..=4096.
+    /// Displacement map width and height; 0 (the default) chooses it from the scan: two texels
+    /// per median scan edge (finer where the rebuilt level has more triangles than the scan),
+    /// a power of two in 256..=4096.
     pub map_size: u32,
-    /// The 16-bit PNG's quantisation step, relative to the scan's diagonal (0 = the finest step
-    /// the value range allows). The default 8e-6 rounds by at most 4e-6 of the diagonal, 4 % of
-    /// the 1e-4 the level-3 error is held to, and makes the map a quarter smaller than the finest
-    /// step (docs/displacement.md). The levels, `layered.glb` and `model.glb` use the rounded
-    /// values; the EXR keeps them exact.
+    /// The 16-bit PNG's quantisation step, relative to the scan's diagonal, in [0, 1e-3] (0 =
+    /// the finest step the value range allows), or [`MAP_STEP_AUTO`] (the default): 6.4e-5 at
+    /// level 3, halved per level above and doubled per level below, because each level's own
+    /// error is about half the one below. At level 3 it rounds by at most 3.2e-5 of the
+    /// diagonal (RMS 1.8e-5), which moved the level-3 Metro mean by 0.45 % on the horse and
+    /// 0.56 % on the statue (each level vertex interpolates four texels) and made their maps
+    /// 0.60x and 0.57x the bytes of 8e-6 (docs/displacement.md, with a table per level). The levels, `layered.glb` and
+    /// `model.glb` use the rounded values; the EXR keeps them exact.
     pub map_step: f64,
     /// Highest subdivision level rebuilt (levels 0..=level).
     pub level: u32,
@@ -168,7 +175,7 @@ impl Default for PipelineOptions {
         PipelineOptions {
             faces: DEFAULT_FACES,
             map_size: 0,
-            map_step: DEFAULT_MAP_STEP,
+            map_step: MAP_STEP_AUTO,
             level: 3,
             metro_samples: 200_000,
             fold_samples: 100_000,
@@ -188,6 +195,16 @@ impl PipelineOptions {
     /// many scans with the same options and would rather refuse bad ones once.
     pub fn check(&self) -> PipelineResult<()> {
         self.validate().map_err(options_error)
+    }
+
+    /// The PNG's quantisation step relative to the diagonal that a run uses: `map_step`, or
+    /// for [`MAP_STEP_AUTO`] 6.4e-5 x 2^(3 - level), at most 1e-3.
+    pub fn map_step_relative(&self) -> f64 {
+        if self.map_step == MAP_STEP_AUTO {
+            (AUTO_MAP_STEP_LEVEL3 * 2f64.powi(3 - self.level.min(64) as i32)).min(1e-3)
+        } else {
+            self.map_step
+        }
     }
 }
 

@@ -26,6 +26,7 @@ use crate::progress::Progress;
 use crate::simplify::{SimplifyOptions, StopReason};
 use crate::skin::{
     Clip, Detail, LayeredExport, LayeredModel, MapLayer, RetargetOptions, Skeleton, SkinWeights, Skinning,
+    WeightFormat,
 };
 
 /// Times the stages, reports their progress and collects their reports.
@@ -250,7 +251,7 @@ fn run_stages(
             )?)?;
         }
         let (clip, template_clip, source) = clip_for(inputs, &layered.skeleton, carry.as_ref(), options)?;
-        let step = options.map_step * scan.bbox_diagonal();
+        let step = options.map_step_relative() * scan.bbox_diagonal();
         let reference = match (inputs.template, template_clip.as_ref()) {
             (Some(t), Some(clip)) => Some(super::tearing::Reference {
                 mesh: &t.mesh,
@@ -261,7 +262,12 @@ fn run_stages(
             _ => None,
         };
         let map = layer.as_ref().map(|(a, m)| (a, m));
-        let sizes = animate(&layered, &clip, source, reference.as_ref(), map, step, &mut files, r, p)?;
+        // A template's weights are the animator's and are written as given (f32); computed
+        // ones in half the bytes (16-bit codes, each within 1.6e-5): they were 28 % of the
+        // layered model's mesh data, and issue 17 asks for a compact model.
+        let weights = if inputs.template.is_some() { WeightFormat::F32 } else { WeightFormat::Unorm16 };
+        let sizes =
+            animate(&layered, &clip, source, reference.as_ref(), map, step, weights, &mut files, r, p)?;
         Ok((layered, clip, sizes))
     })?;
     let level_mesh = levels.last().map(|(m, _)| m);
@@ -725,21 +731,62 @@ fn parameterise(
 
 /// Smallest and largest automatic map side.
 const AUTO_MAP_RANGE: (u32, u32) = (256, 4096);
-/// Texels along one median scan edge. One texel per edge stores as many samples as the scan
+/// Texels along one median edge. One texel per edge stores as many samples as the scan
 /// has vertices, but bilinear reads of it blur what lies between them (horse, 1,000 faces:
 /// level-3 Metro mean 1.19e-4 at 256, 7.6e-5 at 512); two per edge is where the level-3 error
 /// stops falling with the map (docs/displacement.md, map size table).
 const TEXELS_PER_EDGE: f64 = 2.0;
 
+/// The automatic map side and what chose it.
+pub(super) struct AutoMapSize {
+    pub side: u32,
+    /// The scan's median edge length.
+    pub scan_spacing: f64,
+    /// The same for the rebuilt level, estimated from the triangle counts over the same
+    /// surface: the scan's median edge x sqrt(scan triangles / level triangles).
+    pub level_spacing: f64,
+    /// Control area / chart utilisation of a probe atlas: texel = extent / side.
+    pub extent: f64,
+}
+
+impl AutoMapSize {
+    pub fn decided_by(&self) -> &'static str {
+        if self.level_spacing < self.scan_spacing {
+            "the rebuilt level's triangle count (automatic)"
+        } else {
+            "the scan's median edge length (automatic)"
+        }
+    }
+}
+
 /// The map side at which [`TEXELS_PER_EDGE`] texels span the scan's median edge length on the
-/// control's charts (control area / chart utilisation of a probe atlas = texel area x side^2),
-/// rounded to the nearest power of two (in log scale) within [`AUTO_MAP_RANGE`]: finer texels
-/// would store more than the scan holds. Returns the side, the median edge length and the
-/// chart extent (texel = extent / side).
-fn map_size_for(scan: &Mesh, control: &Mesh) -> Result<(u32, f64, f64)> {
+/// control's charts, rounded to the nearest power of two (in log scale) within
+/// [`AUTO_MAP_RANGE`]: finer texels would store more than the scan holds. When the rebuilt
+/// level has more triangles than the scan, the spacing shrinks with it (by the square root of
+/// the ratio): a coarse scan (SMPL's 13,776 triangles under a 4,672-triangle control at level
+/// 3, 299,008 triangles) is flat facets that the level reproduces only as far as the map
+/// resolves them (level-3 Metro mean 1.50e-4 at 256, 7.9e-5 at 1024).
+pub(super) fn map_size_for(scan: &Mesh, control: &Mesh, level: u32) -> Result<AutoMapSize> {
     let probe = 1024;
     let (_, report) =
         Atlas::generate(control, &AtlasOptions { width: probe, height: probe, gutter_texels: 2.0 })?;
+    let scan_spacing = median_edge(scan)?;
+    let level_triangles = control.triangle_count() as f64 * 4f64.powi(level.min(64) as i32);
+    let level_spacing = scan_spacing * (scan.triangle_count() as f64 / level_triangles).sqrt();
+    let spacing = scan_spacing.min(level_spacing);
+    let area = control.area_centroid().0;
+    let extent = (area / report.utilisation.max(1e-6)).sqrt();
+    let mut size = AutoMapSize { side: 2048, scan_spacing, level_spacing, extent };
+    if spacing > 0.0 && extent.is_finite() {
+        size.side = 2f64
+            .powf((TEXELS_PER_EDGE * extent / spacing).log2().round())
+            .clamp(AUTO_MAP_RANGE.0 as f64, AUTO_MAP_RANGE.1 as f64) as u32;
+    }
+    Ok(size)
+}
+
+/// The median length of the scan's triangle edges (each edge once per triangle).
+fn median_edge(scan: &Mesh) -> Result<f64> {
     let mut edges: Vec<f64> = Vec::new();
     edges.try_reserve_exact(3 * scan.triangle_count()).map_err(|_| {
         Error::OutOfMemory(format!("edge lengths of {} scan triangles", scan.triangle_count()))
@@ -749,17 +796,11 @@ fn map_size_for(scan: &Mesh, control: &Mesh) -> Result<(u32, f64, f64)> {
             edges.push(scan.position_f64(t[k]).distance(scan.position_f64(t[(k + 1) % 3])));
         }
     }
-    let mid = edges.len() / 2;
-    let spacing = *edges.select_nth_unstable_by(mid, f64::total_cmp).1;
-    let area = control.area_centroid().0;
-    let extent = (area / report.utilisation.max(1e-6)).sqrt();
-    if !(spacing > 0.0 && extent.is_finite()) {
-        return Ok((2048, spacing, extent));
+    if edges.is_empty() {
+        return Ok(0.0);
     }
-    let side = 2f64
-        .powf((TEXELS_PER_EDGE * extent / spacing).log2().round())
-        .clamp(AUTO_MAP_RANGE.0 as f64, AUTO_MAP_RANGE.1 as f64);
-    Ok((side as u32, spacing, extent))
+    let mid = edges.len() / 2;
+    Ok(*edges.select_nth_unstable_by(mid, f64::total_cmp).1)
 }
 
 /// Control triangles listed in the report where the map is not one-to-one (the count is full).
@@ -774,13 +815,11 @@ fn bake(
     r: &mut StageReport,
     p: &dyn Progress,
 ) -> Result<(Atlas, DisplacementImage)> {
-    let (size, map_size_from, scan_median_edge, texel_size) = match options.map_size {
-        0 => {
-            let (size, spacing, texel) = map_size_for(scan, control)?;
-            (size, "the scan's median edge length (automatic)", Some(spacing), Some(texel / size as f64))
-        }
-        n => (n, "--map", None, None),
+    let auto = match options.map_size {
+        0 => Some(map_size_for(scan, control, options.level)?),
+        _ => None,
     };
+    let size = auto.as_ref().map_or(options.map_size, |a| a.side);
     let (atlas, a) =
         Atlas::generate(control, &AtlasOptions { width: size, height: size, gutter_texels: 2.0 })?;
     let baked = bake_image(
@@ -796,7 +835,7 @@ fn bake(
     let b = &baked.report;
     let mut image = DisplacementImage { width: size, height: size, values: baked.values };
     let exr = write_displacement(&files.path("displacement.exr"), &image, &atlas, Some(&baked.mask))?;
-    let step = options.map_step * scan.bbox_diagonal();
+    let step = options.map_step_relative() * scan.bbox_diagonal();
     let png = write_displacement_with_step(
         &files.path("displacement.png"),
         &image,
@@ -815,9 +854,10 @@ fn bake(
         files.written(f)?;
     }
     r.put(&BakeFigures {
-        map_size_from,
-        scan_median_edge,
-        texel_size,
+        map_size_from: auto.as_ref().map_or("--map", AutoMapSize::decided_by),
+        scan_median_edge: auto.as_ref().map(|a| a.scan_spacing),
+        level_spacing: auto.as_ref().map(|a| a.level_spacing),
+        texel_size: auto.as_ref().map(|a| a.extent / a.side as f64),
         width: size,
         height: size,
         charts: a.charts,
@@ -1065,6 +1105,7 @@ fn animate(
     reference: Option<&super::tearing::Reference>,
     map: Option<(&Atlas, &DisplacementImage)>,
     step: f64,
+    weights: WeightFormat,
     files: &mut Files,
     r: &mut StageReport,
     p: &dyn Progress,
@@ -1079,9 +1120,9 @@ fn animate(
         step,
     });
     let detail = layered.detail.is_some();
-    let model = layered.to_glb(&LayeredExport { clip: Some(clip), map: layer, detail })?;
-    let layers = layered.to_glb(&LayeredExport { clip: None, map: layer, detail: false })?;
-    let bare = layered.to_glb(&LayeredExport::default())?.len() as u64;
+    let model = layered.to_glb(&LayeredExport { clip: Some(clip), map: layer, detail, weights })?;
+    let layers = layered.to_glb(&LayeredExport { clip: None, map: layer, detail: false, weights })?;
+    let bare = layered.to_glb(&LayeredExport { weights, ..LayeredExport::default() })?.len() as u64;
     let _ = p.report(0.8);
     let model_bytes = files.write("model.glb", &model)?;
     let layered_bytes = files.write("layered.glb", &layers)?;

@@ -69,9 +69,10 @@ fn a_small_sphere_runs_end_to_end_without_a_template() {
     assert_eq!(report.path, "no template");
     assert!(report.stage("control").unwrap().number("triangles").unwrap() <= 80.0);
     assert_eq!(report.stage("param").unwrap().number("mapped_fraction"), Some(1.0));
-    // The PNG is quantised with the default step of the diagonal; the EXR keeps the exact bake.
+    // The PNG is quantised with the automatic step of the diagonal (level 1: 4 x level 3's);
+    // the EXR keeps the exact bake.
     let step = report.stage("displacement").unwrap().number("quantisation_step_relative").unwrap();
-    assert!((step / super::DEFAULT_MAP_STEP - 1.0).abs() < 1e-9, "{step}");
+    assert!((step / (4.0 * 6.4e-5) - 1.0).abs() < 1e-9, "{step}");
     let png = crate::displacement::image::read_displacement(&out.join("displacement.png")).unwrap();
     let exr = crate::displacement::image::read_displacement(&out.join("displacement.exr")).unwrap();
     let q = png.quantisation.unwrap();
@@ -110,6 +111,57 @@ fn a_small_sphere_runs_end_to_end_without_a_template() {
     assert!(!out.join("stale.txt").exists());
     assert!(out.join("model.glb").is_file());
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn the_automatic_map_follows_the_finer_of_the_scan_and_the_level() {
+    use super::stages::map_size_for;
+    // The scan as its own control: level L has 4^L times the scan's triangles, so the spacing
+    // halves with each level and the side doubles (until the range's end).
+    let scan = icosphere(5, 1.0);
+    let mut edges: Vec<f64> = (scan.triangles().iter())
+        .flat_map(|t| (0..3).map(move |k| (t[k], t[(k + 1) % 3])))
+        .map(|(a, b)| scan.position_f64(a).distance(scan.position_f64(b)))
+        .collect();
+    edges.sort_by(f64::total_cmp);
+    let median = edges[edges.len() / 2];
+    let side = |extent: f64, spacing: f64| {
+        2f64.powf((2.0 * extent / spacing).log2().round()).clamp(256.0, 4096.0) as u32
+    };
+    let level0 = map_size_for(&scan, &scan, 0).unwrap();
+    assert_eq!(level0.scan_spacing, median);
+    assert!((level0.level_spacing / median - 1.0).abs() < 1e-12);
+    assert_eq!(level0.decided_by(), "the scan's median edge length (automatic)");
+    assert_eq!(level0.side, side(level0.extent, median));
+    for level in [1, 2] {
+        let a = map_size_for(&scan, &scan, level).unwrap();
+        let spacing = median / f64::from(1u32 << level);
+        assert!((a.level_spacing / spacing - 1.0).abs() < 1e-12, "level {level}");
+        assert_eq!(a.decided_by(), "the rebuilt level's triangle count (automatic)");
+        assert_eq!(a.side, side(a.extent, spacing), "level {level}");
+        assert_eq!(a.side, level0.side << level, "level {level}: doubled per level");
+    }
+    // A scan four times finer than the control's level 1: the scan decides.
+    let fine = icosphere(5, 1.0);
+    let coarse = icosphere(2, 1.0);
+    let a = map_size_for(&fine, &coarse, 1).unwrap();
+    assert_eq!(a.decided_by(), "the scan's median edge length (automatic)");
+    assert!(a.level_spacing > a.scan_spacing);
+}
+
+#[test]
+fn the_automatic_map_step_halves_per_level() {
+    let at = |level: u32| PipelineOptions { level, ..PipelineOptions::default() };
+    assert_eq!(PipelineOptions::default().map_step, super::MAP_STEP_AUTO);
+    assert_eq!(at(3).map_step_relative(), 6.4e-5);
+    assert_eq!(at(5).map_step_relative(), 1.6e-5);
+    assert_eq!(at(0).map_step_relative(), 5.12e-4);
+    // A given step is used as given, at any level.
+    assert_eq!(PipelineOptions { map_step: 2e-5, ..at(5) }.map_step_relative(), 2e-5);
+    assert_eq!(PipelineOptions { map_step: 0.0, ..at(5) }.map_step_relative(), 0.0);
+    assert!(at(6).check().is_ok());
+    let e = PipelineOptions { map_step: -2.0, ..at(3) }.check().unwrap_err().to_string();
+    assert!(e.contains("map_step is -2: must be in [0, 1e-3] of the diagonal, or -1 (automatic)"), "{e}");
 }
 
 #[test]

@@ -7,8 +7,9 @@ use crate::options::{OptionError, positive};
 
 impl PipelineOptions {
     /// `faces` at least 4 (a closed control mesh), `map_size` 0 (automatic) or in 16..=16384,
-    /// `map_step` in [0, 1e-3] of the diagonal, `level` at most `displacement::MAX_LEVEL`,
-    /// `metro_samples` in 1000..=`metro::MAX_SAMPLES`, the simplifier's own rules
+    /// `map_step` in [0, 1e-3] of the diagonal or -1 (automatic), `level` at most
+    /// `displacement::MAX_LEVEL`, `metro_samples` in 1000..=`metro::MAX_SAMPLES`, the
+    /// simplifier's own rules
     /// (`fold_samples`, `fold_guard`: [`crate::simplify::SimplifyOptions::check`]),
     /// `chain_joints` in 2..=64, `cycle_seconds` finite and > 0, `cycle_degrees` in [0, 90],
     /// `picture_size` in 64..=4096, `up` finite and non-zero, `animation_pictures` at most 16.
@@ -24,8 +25,14 @@ impl PipelineOptions {
                 ": must be 0 (automatic) or in 16..=16384",
             ));
         }
-        if !(o.map_step.is_finite() && (0.0..=1e-3).contains(&o.map_step)) {
-            return Err(OptionError::value("map_step", o.map_step, ": must be in [0, 1e-3] of the diagonal"));
+        if !(o.map_step == super::MAP_STEP_AUTO
+            || o.map_step.is_finite() && (0.0..=1e-3).contains(&o.map_step))
+        {
+            return Err(OptionError::value(
+                "map_step",
+                o.map_step,
+                ": must be in [0, 1e-3] of the diagonal, or -1 (automatic)",
+            ));
         }
         let most = crate::displacement::MAX_LEVEL;
         if o.level > most {

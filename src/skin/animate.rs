@@ -12,6 +12,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::deform::{Skinning, skin_checked};
+use super::io::glb::WeightFormat;
 use super::motion::Clip;
 use super::skeleton::{Pose, Skeleton};
 use super::weights::SkinWeights;
@@ -295,6 +296,8 @@ pub struct LayeredExport<'a> {
     /// Also write the detail mesh (the model's [`Detail`] rebuilt at the bind pose), skinned with
     /// weights blended from the control mesh's through the parameterisation.
     pub detail: bool,
+    /// How the skin weights are stored (default f32).
+    pub weights: WeightFormat,
 }
 
 impl LayeredModel {
@@ -365,6 +368,7 @@ impl LayeredModel {
                 scale: q.scale * 65535.0,
             }),
             generator: &generator,
+            weights: export.weights,
         })
     }
 }

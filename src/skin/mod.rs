@@ -19,7 +19,7 @@ pub use auto::{AutoSkeletonReport, principal_skeleton, sway_cycle};
 pub use deform::{Skinning, skin_positions, unskin_linear};
 pub use heat::{HeatOptions, HeatReport, bone_heat};
 pub use io::bvh::{BvhReport, read_bvh};
-pub use io::glb::{ExportImage, ExportMesh, GltfExport, write_glb};
+pub use io::glb::{ExportImage, ExportMesh, GltfExport, WeightFormat, write_glb};
 pub use io::gltf::{GltfModel, read_gltf_model};
 pub use motion::Clip;
 pub use retarget::{RetargetOptions, RetargetReport, RootMotion, retarget};

@@ -593,6 +593,7 @@ fn an_exported_layered_model_reloads_with_the_same_data() {
         clip: Some(clip),
         map: Some(MapLayer { atlas: &atlas, values: &image, width: 256, height: 256, step: 0.0 }),
         detail: true,
+        weights: WeightFormat::F32,
     };
     let bytes = layered.to_glb(&export).unwrap();
     assert_eq!(bytes, layered.to_glb(&export).unwrap(), "deterministic");

@@ -141,7 +141,7 @@ static void test_options_default(void) {
     CHECK(o.up[0] == 0.0 && o.up[1] == 1.0 && o.up[2] == 0.0);
     CHECK(o.cycle_seconds == 2.0 && o.cycle_degrees == 15.0);
     CHECK(o.fold_guard == 1.0); /* the fold guard is on by default */
-    CHECK(o.map_step == 8e-6);
+    CHECK(o.map_step == LM_MAP_STEP_AUTO);
     CHECK(o.template_path == NULL && o.motion_path == NULL);
     CHECK(LM_PIPELINE_PATH_NO_TEMPLATE == 0 && LM_PIPELINE_PATH_TEMPLATE == 1);
 }

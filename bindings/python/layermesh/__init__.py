@@ -649,7 +649,8 @@ def pipeline(scan: PathLike, out_dir: PathLike, *, progress: Progress = None, **
     LmPipelineOptions fields (faces, map_size, level, metro_samples, fold_samples,
     chain_joints, picture_size, cycle_seconds, cycle_degrees, up, animation_pictures,
     num_threads, fold_guard, template_path, motion_path, map_step; also threads, template,
-    motion, map, joints). Returns the PipelineReport (the C struct's fields); its ``.json``
+    motion, map, joints; map_step defaults to LM_MAP_STEP_AUTO, -1, a step that follows the
+    level). Returns the PipelineReport (the C struct's fields); its ``.json``
     is the full report.json as a dict, which is what ``layermesh pipeline --json`` prints."""
     o, _keep = _pipeline_options(options)
     rep = _new(_abi.LmPipelineReport)

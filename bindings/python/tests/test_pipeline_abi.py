@@ -65,6 +65,8 @@ def test_every_function_is_bound_and_structs_match_the_library():
         o = getattr(_ffi.lib, fn)()
         assert o.size == ctypes.sizeof(type(o)), fn
     assert _ffi.lib.lm_abi_version() == _abi.LM_ABI_VERSION
+    # A float constant of the header reaches the mirror: the pipeline's automatic PNG step.
+    assert _ffi.lib.lm_pipeline_options_default().map_step == _abi.LM_MAP_STEP_AUTO == -1.0
 
 
 def test_error_classes_follow_the_status_enum():

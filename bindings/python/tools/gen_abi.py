@@ -79,7 +79,7 @@ def split_decl(decl):
 def parse(text):
     raw = text
     text = strip_comments(text)
-    defines = re.findall(r"^#define (LM_[A-Z0-9_]+) (-?\d+)\s*$", text, flags=re.M)
+    defines = re.findall(r"^#define (LM_[A-Z0-9_]+) (-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)\s*$", text, flags=re.M)
     opaque = re.findall(r"typedef struct (\w+) \1;", text)
     structs = {}
     order = []

@@ -12,7 +12,7 @@ use serde_json::{Value, json};
 
 use layermesh::skin::{
     Clip, Detail, GltfModel, LayeredExport, LayeredModel, MapLayer, RetargetOptions, Skeleton, Skinning,
-    read_bvh, read_gltf_model, retarget,
+    WeightFormat, read_bvh, read_gltf_model, retarget,
 };
 
 use crate::args::{CommonArgs, check_output_dir, load, median_ms, number, read_fields_file};
@@ -350,7 +350,12 @@ pub(crate) fn animate_cmd(args: &AnimateArgs) -> Result<(), String> {
     });
     let with_detail = layered.detail.is_some() && !args.no_detail_mesh;
     let bytes = layered
-        .to_glb(&LayeredExport { clip: Some(&clip), map: map_layer, detail: with_detail })
+        .to_glb(&LayeredExport {
+            clip: Some(&clip),
+            map: map_layer,
+            detail: with_detail,
+            weights: WeightFormat::F32,
+        })
         .map_err(|e| e.to_string())?;
     layermesh::files::write_atomic(Path::new(out), &bytes).map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();

@@ -280,7 +280,7 @@ pub(crate) const COMMAND_HELP: &[(&str, &str, &str)] = &[
     (
         "pipeline",
         "layermesh pipeline --scan SCAN -o OUTDIR [--template MODEL.glb] [--motion CLIP.bvh|CLIP.glb]\n\
-[--faces N] [--map N] [--map-step REL] [--level L] [--metro-samples N]\n\
+[--faces N] [--map N] [--map-step REL|auto] [--level L] [--metro-samples N]\n\
 [--fold-samples N] [--fold-guard K | --no-fold-guard] [--joints N] [--picture-size N]\n\
 [--up x|y|z] [--threads N] [--json]\n\
 layermesh pipeline --views RIG.json --template MODEL.glb -o OUTDIR [--motion CLIP.bvh|CLIP.glb]\n\
@@ -292,7 +292,8 @@ layermesh pipeline --views RIG.json --template MODEL.glb -o OUTDIR [--motion CLI
     of simplify unless --no-fold-guard); with a skinned glTF \
     template it is aligned, posed by its skeleton and fitted. Then the parameterisation, the \
     displacement map (--map N x N; default 0 chooses N from the scan's sampling; --map-step: the \
-    16-bit PNG's quantisation step relative to the diagonal, default 8e-6, 0 for the finest), the \
+    16-bit PNG's quantisation step relative to the diagonal, default auto: 6.4e-5 at level 3, \
+    halved per level above, doubled per level below; 0 for the finest), the \
     model rebuilt at levels 0..L (--level, default 3), measured with metro (--metro-samples per \
     direction, default 200000), skin weights (the template's, or bone heat on an automatic --joints \
     chain, default 6), the animation (--motion retargeted, else the template's own clip, else a \

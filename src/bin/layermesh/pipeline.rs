@@ -13,6 +13,14 @@ use serde_json::{Value, json};
 use crate::args::{Bar, Choices, CommonArgs, FoldGuardArgs, PictureSizeArg, number};
 use crate::hull::{CarveArgs, hull_options};
 
+/// `--map-step`: a number, or `auto` for the step that follows the level.
+fn map_step(value: &str) -> Result<f64, String> {
+    match value {
+        "auto" => Ok(layermesh::pipeline::MAP_STEP_AUTO),
+        _ => number::<f64>(value),
+    }
+}
+
 /// The options `pipeline` and `batch` share.
 #[derive(clap::Args)]
 pub(crate) struct RunArgs {
@@ -28,8 +36,9 @@ pub(crate) struct RunArgs {
     /// Displacement map size N x N (default 0: chosen from the scan's sampling)
     #[arg(long, value_name = "N", value_parser = number::<u32>)]
     pub(crate) map: Option<u32>,
-    /// The 16-bit PNG's quantisation step relative to the diagonal (default 8e-6; 0: finest)
-    #[arg(long, value_name = "REL", value_parser = number::<f64>)]
+    /// The 16-bit PNG's quantisation step relative to the diagonal (default auto: 6.4e-5 at
+    /// level 3, halved per level above; 0: finest)
+    #[arg(long, value_name = "REL|auto", value_parser = map_step)]
     pub(crate) map_step: Option<f64>,
     /// The model rebuilt at levels 0..L (default 3)
     #[arg(long, value_name = "L", value_parser = number::<u32>)]

@@ -27,11 +27,14 @@
 //!   is zero too, no incident area, (0, 0, 1)), TEXCOORD_0 when the mesh has uvs (v flipped:
 //!   `v_gltf = 1 - v`, glTF's v points down, layermesh's up, see `mesh::io::gltf`; exact when
 //!   1 - v is an f32, e.g. for v in [0.5, 1] or dyadic v, else within 2^-25 for v in [0, 1]),
-//!   JOINTS_0 (VEC4 UNSIGNED_BYTE below 256 joints, else UNSIGNED_SHORT) and WEIGHTS_0 (VEC4
-//!   FLOAT) when weighted, and the indices (SCALAR UNSIGNED_SHORT below 65536 vertices, else
-//!   UNSIGNED_INT).
-//!   Weights are renormalised in f64 and rounded to f32 with the rounding residual put on the
-//!   largest weight, so that their f32 sum is as close to 1 as f32 allows; unused slots have
+//!   JOINTS_0 (VEC4 UNSIGNED_BYTE below 256 joints, else UNSIGNED_SHORT) and WEIGHTS_0 (VEC4)
+//!   when weighted, and the indices (SCALAR UNSIGNED_SHORT below 65536 vertices, else
+//!   UNSIGNED_INT). Weights are renormalised in f64 and written as [`GltfExport::weights`]
+//!   says: [`WeightFormat::F32`] (the default) rounds to f32 with the rounding residual put on
+//!   the largest weight, so that their f32 sum is as close to 1 as f32 allows;
+//!   [`WeightFormat::Unorm16`] writes UNSIGNED_SHORT `normalized` codes c / 65535 that sum to
+//!   exactly 65535 (the largest remainders take the units the floors lose), every weight within
+//!   1.6e-5 of its value, in half the bytes. Unused slots, and weights that round to 0, have
 //!   weight 0 and joint 0. One material per mesh (named after it, metallic 0).
 //! - **Displacement.** glTF has no displacement slot (only normal, occlusion and emissive maps
 //!   beside the base colour and metallic-roughness), so the 16-bit PNG is stored as an image
@@ -109,6 +112,19 @@ pub struct GltfExport<'a> {
     pub displacement: Option<ExportImage<'a>>,
     /// `asset.generator`, e.g. "layermesh 0.1.0".
     pub generator: &'a str,
+    /// How WEIGHTS_0 is stored.
+    pub weights: WeightFormat,
+}
+
+/// How [`write_glb`] stores skin weights (WEIGHTS_0); both are core glTF 2.0.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum WeightFormat {
+    /// FLOAT: the weights to f32 precision, their f32 sum as close to 1 as f32 allows.
+    #[default]
+    F32,
+    /// UNSIGNED_SHORT normalized (c / 65535), summing to exactly 1: every weight within 1.6e-5
+    /// of its value, in half the bytes. The pipeline writes computed weights so.
+    Unorm16,
 }
 
 const ARRAY_BUFFER: u32 = 34962;
@@ -181,7 +197,7 @@ fn write_glb_limited(export: &GltfExport, limit: u64) -> Result<Vec<u8>> {
     let mut materials = Vec::with_capacity(export.meshes.len());
     for (i, m) in export.meshes.iter().enumerate() {
         let name = if m.name.is_empty() { format!("mesh_{i}") } else { m.name.to_string() };
-        let primitive = write_primitive(&mut bin, m, joint_count, i)?;
+        let primitive = write_primitive(&mut bin, m, joint_count, export.weights, i)?;
         meshes.push(json!({"name": name, "primitives": [primitive]}));
         let mut material = json!({"name": name, "pbrMetallicRoughness": {"metallicFactor": 0.0}});
         if let (true, Some(img), Some(t)) = (m.displacement, image, texture) {
@@ -386,7 +402,13 @@ impl Bin {
 }
 
 /// The primitive of mesh `i`, its data written to `bin`.
-fn write_primitive(bin: &mut Bin, m: &ExportMesh, joint_count: usize, i: usize) -> Result<Value> {
+fn write_primitive(
+    bin: &mut Bin,
+    m: &ExportMesh,
+    joint_count: usize,
+    format: WeightFormat,
+    i: usize,
+) -> Result<Value> {
     let mesh = m.mesh;
     let mut attributes = Map::new();
     let positions: Vec<f32> = mesh.positions().iter().flat_map(|p| p.to_array()).collect();
@@ -402,20 +424,33 @@ fn write_primitive(bin: &mut Bin, m: &ExportMesh, joint_count: usize, i: usize) 
             .insert("TEXCOORD_0".into(), json!(bin.floats(&flipped, "VEC2", 2, Some(ARRAY_BUFFER), false)?));
     }
     if let Some(weights) = m.weights {
-        let mut joints = Vec::with_capacity(MAX_INFLUENCES * weights.len());
-        let mut values = Vec::with_capacity(MAX_INFLUENCES * weights.len());
-        for inf in weights.influences() {
-            let w = weights_f32(inf.weights);
-            for (&weight, &joint) in w.iter().zip(&inf.joints) {
-                joints.push(if weight > 0.0 { u32::from(joint) } else { 0 });
-                values.push(weight);
+        let influences = weights.influences();
+        let (floats, codes): (Vec<f32>, Vec<u32>) = match format {
+            WeightFormat::F32 => {
+                (influences.iter().flat_map(|inf| weights_f32(inf.weights)).collect(), Vec::new())
             }
-        }
+            WeightFormat::Unorm16 => (
+                Vec::new(),
+                influences.iter().flat_map(|inf| weights_unorm16(inf.weights).map(u32::from)).collect(),
+            ),
+        };
+        let positive =
+            |s: usize| floats.get(s).is_some_and(|&w| w > 0.0) || codes.get(s).is_some_and(|&c| c > 0);
+        let joints: Vec<u32> = (influences.iter().flat_map(|inf| inf.joints).enumerate())
+            .map(|(s, joint)| if positive(s) { u32::from(joint) } else { 0 })
+            .collect();
         let component = if joint_count < 256 { UNSIGNED_BYTE } else { UNSIGNED_SHORT };
         attributes
             .insert("JOINTS_0".into(), json!(bin.ints(&joints, component, "VEC4", 4, Some(ARRAY_BUFFER))?));
-        attributes
-            .insert("WEIGHTS_0".into(), json!(bin.floats(&values, "VEC4", 4, Some(ARRAY_BUFFER), false)?));
+        let weights = match format {
+            WeightFormat::F32 => bin.floats(&floats, "VEC4", 4, Some(ARRAY_BUFFER), false)?,
+            WeightFormat::Unorm16 => {
+                let accessor = bin.ints(&codes, UNSIGNED_SHORT, "VEC4", 4, Some(ARRAY_BUFFER))?;
+                bin.accessors[accessor]["normalized"] = json!(true);
+                accessor
+            }
+        };
+        attributes.insert("WEIGHTS_0".into(), json!(weights));
     }
     let indices: Vec<u32> = mesh.triangles().iter().flatten().copied().collect();
     let component = if mesh.vertex_count() < 65536 { UNSIGNED_SHORT } else { UNSIGNED_INT };
@@ -468,6 +503,26 @@ fn weights_f32(w: [f64; MAX_INFLUENCES]) -> [f32; MAX_INFLUENCES] {
         }
     }
     best
+}
+
+/// Weights (non-negative, positive sum) as 16-bit unsigned normalized codes (c / 65535) whose
+/// sum is exactly 65535, so that a viewer's sum is 1: each weight renormalised in f64, floored,
+/// and the remaining units given one each to the largest remainders (ties to the lower slot).
+/// Every code is within one unit of its exact w * 65535, so a weight is off by under 1.6e-5.
+fn weights_unorm16(w: [f64; MAX_INFLUENCES]) -> [u16; MAX_INFLUENCES] {
+    let sum: f64 = w.iter().sum();
+    let scaled = w.map(|x| x / sum * f64::from(u16::MAX));
+    let mut codes = scaled.map(|x| x.floor().clamp(0.0, f64::from(u16::MAX)) as u16);
+    let given: u32 = codes.iter().map(|&c| u32::from(c)).sum();
+    let mut order: [usize; MAX_INFLUENCES] = std::array::from_fn(|k| k);
+    let remainder = |k: usize| scaled[k] - f64::from(codes[k]);
+    order.sort_by(|&a, &b| remainder(b).total_cmp(&remainder(a)).then(a.cmp(&b)));
+    // The floors lose less than one unit each, so at most MAX_INFLUENCES - 1 units remain.
+    let missing = (u32::from(u16::MAX).saturating_sub(given) as usize).min(MAX_INFLUENCES);
+    for &k in &order[..missing] {
+        codes[k] += 1;
+    }
+    codes
 }
 
 /// The animation of `clip` (its frames checked and normalised in `frames`).

@@ -130,6 +130,7 @@ impl Scene {
             clip: Some(&self.clip),
             displacement: Some(ExportImage { png: &self.png, offset: self.offset, scale: self.scale }),
             generator: "layermesh test",
+            weights: WeightFormat::F32,
         }
     }
 }
@@ -421,18 +422,22 @@ fn bad_input_is_an_invalid_argument_naming_it() {
     assert!(write_glb_limited(&e, size - 1).is_err());
 }
 
+/// Weights to round: thirds, uneven, tiny, single, equal, unnormalised (divided by the sum
+/// first) and ones near the smallest doubles.
+const WEIGHT_CASES: [[f64; 4]; 8] = [
+    [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0],
+    [0.1, 0.2, 0.3, 0.4],
+    [0.7, 0.1, 0.1, 0.1],
+    [0.999_999_9, 1e-7, 0.0, 0.0],
+    [1.0, 0.0, 0.0, 0.0],
+    [0.25, 0.25, 0.25, 0.25],
+    [2.0, 1.0, 1.0, 0.0],
+    [1e-300, 1e-300, 0.0, 0.0],
+];
+
 #[test]
 fn weights_round_to_an_f32_sum_of_one() {
-    let cases = [
-        [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0],
-        [0.1, 0.2, 0.3, 0.4],
-        [0.7, 0.1, 0.1, 0.1],
-        [0.999_999_9, 1e-7, 0.0, 0.0],
-        [1.0, 0.0, 0.0, 0.0],
-        [0.25, 0.25, 0.25, 0.25],
-        [2.0, 1.0, 1.0, 0.0], // not normalised: divided by the sum first
-    ];
-    for w in cases {
+    for w in WEIGHT_CASES {
         let out = weights_f32(w);
         let sum = out.iter().fold(0.0f32, |a, &x| a + x);
         assert!((sum - 1.0).abs() <= f32::EPSILON / 2.0, "{w:?}: {out:?} sums to {sum}");
@@ -446,6 +451,84 @@ fn weights_round_to_an_f32_sum_of_one() {
     // The residual goes to the largest weight: the others are the nearest f32.
     let out = weights_f32([0.1, 0.2, 0.3, 0.4]);
     assert_eq!(&out[..3], &[0.1f32, 0.2, 0.3]);
+}
+
+#[test]
+fn weights_round_to_codes_that_sum_to_one() {
+    for w in WEIGHT_CASES {
+        let out = weights_unorm16(w);
+        let sum: u32 = out.iter().map(|&c| u32::from(c)).sum();
+        assert_eq!(sum, 65535, "{w:?}: {out:?}");
+        let total: f64 = w.iter().sum();
+        for k in 0..4 {
+            let exact = w[k] / total * 65535.0;
+            assert!((f64::from(out[k]) - exact).abs() < 1.0, "{w:?}: {out:?}");
+        }
+        assert_eq!(out[3] == 0, w[3] == 0.0);
+    }
+    // Thirds: 21845 each exactly. 3:1 is 49151.25 and 16383.75: the floors lose one unit, and
+    // the larger remainder takes it.
+    assert_eq!(weights_unorm16([1.0, 1.0, 1.0, 0.0]), [21845, 21845, 21845, 0]);
+    assert_eq!(weights_unorm16([3.0, 1.0, 0.0, 0.0]), [49151, 16384, 0, 0]);
+    // Brute force: no other codes summing to 65535 are closer (largest error) for these.
+    for w in [[0.1, 0.2, 0.3, 0.4], [0.6, 0.2, 0.15, 0.05], [0.5, 0.5, 0.0, 0.0]] {
+        let out = weights_unorm16(w);
+        let exact = w.map(|x| x * 65535.0);
+        let worst = |c: [i64; 4]| (0..4).map(|k| (c[k] as f64 - exact[k]).abs()).fold(0.0, f64::max);
+        let ours = worst(out.map(i64::from));
+        let floors = exact.map(|x| x.floor() as i64);
+        for bits in 0..16u32 {
+            let c: [i64; 4] = std::array::from_fn(|k| floors[k] + i64::from((bits >> k) & 1));
+            if c.iter().sum::<i64>() == 65535 {
+                assert!(ours <= worst(c) + 1e-9, "{w:?}: {out:?} against {c:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn unorm16_weights_read_back_as_normalized_codes_summing_to_one() {
+    let s = scene();
+    let glb = write_glb(&GltfExport { weights: WeightFormat::Unorm16, ..s.export() }).unwrap();
+    let doc = Document::parse(&glb, "t.glb", None).unwrap();
+    let attributes = &doc.array("meshes").unwrap()[0]["primitives"][0]["attributes"];
+    // Half the weight bytes: 4 x 2 a vertex instead of 4 x 4.
+    let n = s.leg.vertex_count();
+    let view = |glb: &[u8]| {
+        let doc = Document::parse(glb, "t.glb", None).unwrap();
+        let a = &doc.array("meshes").unwrap()[0]["primitives"][0]["attributes"]["WEIGHTS_0"];
+        let acc = &doc.array("accessors").unwrap()[a.as_u64().unwrap() as usize];
+        doc.array("bufferViews").unwrap()[acc["bufferView"].as_u64().unwrap() as usize]["byteLength"].as_u64()
+    };
+    assert_eq!(view(&glb), Some(8 * n as u64));
+    assert_eq!(view(&write_glb(&s.export()).unwrap()), Some(16 * n as u64));
+    let weights_acc = doc.accessor(attributes["WEIGHTS_0"].as_u64().unwrap() as usize).unwrap();
+    assert_eq!(weights_acc.component.code(), UNSIGNED_SHORT);
+    assert!(weights_acc.normalized);
+    let joints = u32s(&doc, &attributes["JOINTS_0"]);
+    let weights = f32s(&doc, &attributes["WEIGHTS_0"]);
+    assert_eq!(weights.len(), 4 * n);
+    for (v, inf) in s.weights.influences().iter().enumerate() {
+        let w = &weights[4 * v..4 * v + 4];
+        let codes: Vec<f64> = w.iter().map(|&x| (f64::from(x) * 65535.0).round()).collect();
+        assert_eq!(codes.iter().sum::<f64>(), 65535.0, "vertex {v}: {w:?}");
+        let total: f64 = inf.weights.iter().sum();
+        for k in 0..4 {
+            assert!((f64::from(w[k]) - inf.weights[k] / total).abs() < 1.0 / 65535.0, "vertex {v} slot {k}");
+            let expected = if codes[k] > 0.0 { u32::from(inf.joints[k]) } else { 0 };
+            assert_eq!(joints[4 * v + k], expected);
+        }
+    }
+    // The skin reader (which wants every mesh skinned: the leg alone) needs no renormalising.
+    let leg = GltfExport { weights: WeightFormat::Unorm16, meshes: vec![s.export().meshes[0]], ..s.export() };
+    let back = crate::skin::read_gltf_model(&write_glb(&leg).unwrap(), "t.glb", None).unwrap();
+    assert_eq!(back.repairs.renormalized, 0);
+    assert!(back.weights.influences().iter().zip(s.weights.influences()).all(|(a, b)| {
+        let total: f64 = b.weights.iter().sum();
+        b.iter().all(|(j, w)| {
+            a.iter().any(|(k, x)| k == j && (x - w / total).abs() < 1.0 / 65535.0) || w / total < 1e-5
+        })
+    }));
 }
 
 #[test]
@@ -464,6 +547,7 @@ fn normals_are_unit_vectors() {
         clip: None,
         displacement: None,
         generator: "",
+        weights: WeightFormat::F32,
     };
     let glb = write_glb(&export).unwrap();
     let doc = Document::parse(&glb, "t.glb", None).unwrap();
@@ -498,6 +582,7 @@ fn component_types_follow_the_ranges() {
         clip: None,
         displacement: None,
         generator: "t",
+        weights: WeightFormat::F32,
     };
     let glb = write_glb(&export).unwrap();
     let doc = Document::parse(&glb, "t.glb", None).unwrap();
