@@ -35,6 +35,12 @@ SIZE_BOUNDS = {
     "horse": 0.2,  # default 512 map, PNG step 6.4e-5, 16-bit weights: 0.129
 }
 
+# name: bound on the largest detail edge stretch over the control's, in the library's frames
+# and in model.glb (issue 17's no-tearing goal: at most 1.5)
+TEARING_BOUNDS = {
+    "smpl": 1.5,  # its own walk: 1.477 in the library's frames, 1.417 in model.glb
+}
+
 
 VIEWS_STAGES = ["hull", "load", "control", "skin", "animation", "pictures", "report"]
 # name: bound on the fitted control's forward mean distance to the hull (of its diagonal)
@@ -114,6 +120,10 @@ def check(d):
     # but it folded the chest): a regression guard until the goal is met.
     if r["path"] == "template" and not (stretch["control_to_template_stretch_p999"] or 9) <= 1.6:
         problems.append(f"the control deforms more than 1.6x the template: {stretch}")
+    tearing_bound = TEARING_BOUNDS.get(os.path.basename(os.path.normpath(d)))
+    for key in ["detail_to_control_stretch", "glb_detail_to_control_stretch"]:
+        if tearing_bound is not None and not anim.get(key, 9) <= tearing_bound:
+            problems.append(f"{key} is {anim.get(key)}, not at most {tearing_bound}")
     if "layered_to_scan_ratio" not in r["sizes"]:
         problems.append("sizes.layered_to_scan_ratio missing")
     size_bound = SIZE_BOUNDS.get(os.path.basename(os.path.normpath(d)))

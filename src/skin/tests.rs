@@ -113,7 +113,8 @@ fn weights_are_repaired_and_counted() {
 }
 
 /// The blend of the weight `lists` by `terms`, written out over every joint: the barycentric
-/// sums, less the fifth largest, the four above it kept and renormalised.
+/// sums, less the fifth largest and the share of the gap from it to the fourth (the gap at
+/// most the fifth), the four above that kept and renormalised.
 fn blend_by_definition(lists: &[Vec<(usize, f64)>], terms: &[(usize, f64)], joints: usize) -> Vec<f64> {
     let mut sum = vec![0.0; joints];
     for &(v, t) in terms {
@@ -124,8 +125,9 @@ fn blend_by_definition(lists: &[Vec<(usize, f64)>], terms: &[(usize, f64)], join
     }
     let mut sorted = sum.clone();
     sorted.sort_by(|a, b| b.total_cmp(a));
-    let fifth = sorted[4];
-    let cut: Vec<f64> = sum.iter().map(|&w| (w - fifth).max(0.0)).collect();
+    let (fourth, fifth) = (sorted[3], sorted[4]);
+    let less = fifth + crate::skin::weights::BLEND_CUT_GAP_SHARE * (fourth - fifth).min(fifth);
+    let cut: Vec<f64> = sum.iter().map(|&w| (w - less).max(0.0)).collect();
     let total: f64 = cut.iter().sum();
     cut.iter().map(|w| w / total).collect()
 }

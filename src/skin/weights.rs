@@ -9,6 +9,13 @@
 use crate::error::{Error, Result};
 
 pub const MAX_INFLUENCES: usize = 4;
+/// The share of the gap between the fourth and the fifth largest blended weight (the gap at
+/// most the fifth) that [`SkinWeights::blend`] subtracts on top of the fifth: near a trade the
+/// fourth joint then fades at 0.7 of the rate at which the two part. Measured on SMPL +
+/// CesiumMan, model.glb's largest detail / control edge stretch over the walk and the CMU
+/// clip: 1.552 / 1.322 at 0, 1.509 / 1.306 at 0.2, 1.489 / 1.324 at 0.3, 1.474 / 1.397 at
+/// 0.5 (docs/skin.md).
+pub(crate) const BLEND_CUT_GAP_SHARE: f64 = 0.3;
 
 /// One vertex's influences, largest weight first; unused slots have weight 0 and joint 0.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -162,12 +169,16 @@ impl SkinWeights {
     }
 
     /// Blends vertices' weights, e.g. barycentrically over a triangle: sums the products and
-    /// keeps the four largest, each less the fifth largest, renormalised.
+    /// keeps the four largest, each less the fifth largest plus [`BLEND_CUT_GAP_SHARE`] of the
+    /// gap between the fourth and the fifth (at most of the fifth), renormalised.
     ///
-    /// Subtracting the fifth makes the cut continuous in the terms: where a fourth and a fifth
-    /// joint trade places across a triangle, both weigh the same and so get 0 on either side.
-    /// Keeping the four largest as they are jumps by the dropped weight there, which tore the
-    /// detail mesh of an exported model apart at the chest (issue 17).
+    /// Subtracting at least the fifth makes the cut continuous in the terms: where a fourth
+    /// and a fifth joint trade places across a triangle, both weigh the same and so get 0 on
+    /// either side. Keeping the four largest as they are jumps by the dropped weight there,
+    /// which tore the detail mesh of an exported model apart at the chest (issue 17). The
+    /// share of the gap makes the fourth fade more gently; held to the fifth, it is 0 where
+    /// there is no fifth, so a blend of at most four joints (a point on a control vertex) is
+    /// exact.
     pub fn blend(&self, terms: &[(u32, f64)]) -> Influences {
         let mut acc: Vec<(usize, f64)> = Vec::with_capacity(12);
         for &(v, t) in terms {
@@ -186,7 +197,9 @@ impl SkinWeights {
         acc.truncate(MAX_INFLUENCES);
         // Five or more tied at the top leave nothing above the fifth: keep the four as they are.
         if acc.first().is_some_and(|x| x.1 > fifth) {
-            acc.iter_mut().for_each(|x| x.1 -= fifth);
+            let fourth = acc.get(MAX_INFLUENCES - 1).map_or(0.0, |x| x.1);
+            let cut = fifth + BLEND_CUT_GAP_SHARE * (fourth - fifth).min(fifth);
+            acc.iter_mut().for_each(|x| x.1 -= cut);
             acc.retain(|x| x.1 > 0.0);
         }
         let sum: f64 = acc.iter().map(|x| x.1).sum();
