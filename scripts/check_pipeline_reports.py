@@ -38,7 +38,7 @@ SIZE_BOUNDS = {
 # name: bound on the largest detail edge stretch over the control's, in the library's frames
 # and in model.glb (issue 17's no-tearing goal: at most 1.5)
 TEARING_BOUNDS = {
-    "smpl": 1.5,  # its own walk: 1.477 in the library's frames, 1.417 in model.glb
+    "smpl": 1.5,  # its own walk: 1.477 in the library's frames, 1.489 in model.glb
 }
 
 
